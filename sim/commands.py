@@ -1,0 +1,109 @@
+"""The one command schema for every source: the console, the bus and the protocol runner.
+
+``parse_command`` checks the shape of a command (known op, required fields, types, sizes) and
+never looks at the engine's state; the engine checks what depends on state (no start while a trip
+is latched, no device switch while running) and device-specific values (parameter ranges, modes).
+Every rejection carries a reason a person can act on.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+OPS = (
+    "start",
+    "pause",
+    "stop",
+    "estop",
+    "reset",
+    "set_mode",
+    "set_params",
+    "select_exercise",
+    "select_device",
+    "set_patient",
+)
+
+DEVICES = ("myoshirt", "raupex", "cable4")
+
+MAX_COMMAND_BYTES = 16_384
+
+# Fields each op requires (name -> accepted Python types) and those it may carry.
+_REQUIRED: dict[str, dict[str, tuple[type, ...]]] = {
+    "set_mode": {"mode": (str,)},
+    "set_params": {"params": (dict,)},
+    "select_exercise": {"exercise": (dict,)},
+    "select_device": {"device": (str,)},
+    "set_patient": {"patient": (dict,)},
+}
+_OPTIONAL: dict[str, dict[str, tuple[type, ...]]] = {
+    "estop": {"reason": (str,)},
+    "reset": {"confirm": (bool,)},
+}
+_COMMON_OPTIONAL: dict[str, tuple[type, ...]] = {"source": (str,), "id": (str, int)}
+
+
+class CommandError(ValueError):
+    """A command that was refused; ``str(error)`` is the reason."""
+
+
+@dataclass(frozen=True)
+class Command:
+    """A validated command.
+
+    Attributes:
+        op: one of OPS.
+        args: the op's fields (read-only).
+        source: who sent it ("ui", "bus", "protocol", ...), for events and logs.
+    """
+
+    op: str
+    args: Mapping[str, Any] = field(default_factory=dict)
+    source: str = "api"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "args", MappingProxyType(dict(self.args)))
+
+
+def parse_command(raw: object, source: str = "api") -> Command:
+    """A Command from a JSON string/bytes or a mapping; CommandError says why not."""
+    if isinstance(raw, (bytes, bytearray)):
+        if len(raw) > MAX_COMMAND_BYTES:
+            raise CommandError(f"command is {len(raw)} bytes; the limit is {MAX_COMMAND_BYTES}")
+        try:
+            raw = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise CommandError(f"command is not UTF-8: {exc}") from None
+    if isinstance(raw, str):
+        if len(raw) > MAX_COMMAND_BYTES:
+            raise CommandError(f"command is {len(raw)} characters; the limit is {MAX_COMMAND_BYTES}")
+        try:
+            raw = json.loads(raw)
+        except (json.JSONDecodeError, RecursionError) as exc:
+            raise CommandError(f"command is not valid JSON: {exc}") from None
+    if not isinstance(raw, Mapping):
+        raise CommandError(f"command must be a JSON object, got {type(raw).__name__}")
+    op = raw.get("op")
+    if not isinstance(op, str) or op not in OPS:
+        raise CommandError(f"'op' must be one of {list(OPS)}, got {op!r}")
+    required = _REQUIRED.get(op, {})
+    allowed = {**required, **_OPTIONAL.get(op, {}), **_COMMON_OPTIONAL}
+    for name in raw:
+        if name != "op" and name not in allowed:
+            raise CommandError(f"{op}: unexpected field {name!r}; allowed: {sorted(allowed)}")
+    for name, types in required.items():
+        if name not in raw:
+            raise CommandError(f"{op}: missing field {name!r}")
+    for name, types in allowed.items():
+        if name in raw and (
+            not isinstance(raw[name], types) or (bool not in types and isinstance(raw[name], bool))
+        ):
+            names = "/".join(t.__name__ for t in types)
+            raise CommandError(f"{op}: field {name!r} must be {names}, got {type(raw[name]).__name__}")
+    if op == "select_device" and raw["device"] not in DEVICES:
+        raise CommandError(f"select_device: device must be one of {list(DEVICES)}, got {raw['device']!r}")
+    args = {k: v for k, v in raw.items() if k not in ("op", "source", "id")}
+    return Command(op=op, args=args, source=str(raw.get("source", source)))

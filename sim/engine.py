@@ -1,0 +1,358 @@
+"""The fixed-rate simulation loop, its command entry point and its observers.
+
+One tick: apply pending commands -> sense -> simulated wearer -> controller -> safety supervisor
+-> actuate -> physics -> snapshot to observers. The same ``tick`` runs paced to real time
+(``run(realtime=True)``, the console) or as fast as possible (protocols, tests).
+
+Thread safety: ``submit`` may be called from any thread. It validates the command's shape and
+its fit to the present state at once (so the caller gets a reason), queues it, and the loop
+applies it at the start of the next tick, re-checking the state then. Observers run on the loop's
+thread and must be quick (decimate, copy, hand off).
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, Literal
+
+from sim.commands import Command, CommandError, parse_command
+from sim.devices.base import Device, DeviceError
+from sim.params import ParamError
+from sim.safety import SafetyStatus, SafetySupervisor
+
+RunState = Literal["idle", "running", "paused"]
+
+SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Immutable record of one tick.
+
+    Attributes:
+        seq: tick counter since the engine was made (+1 per tick).
+        t_s: simulation time at the end of the tick [s].
+        wall_ns: wall clock when the snapshot was made [ns].
+        device, mode, controller, run_state: what ran.
+        safety: supervisor status after this tick.
+        actuators: effort each drive applied after the supervisor [N or N m].
+        signals: the device's named signals (units in names).
+        params: parameter values in force.
+        qpos: generalized positions for drawing.
+    """
+
+    seq: int
+    t_s: float
+    wall_ns: int
+    device: str
+    mode: str
+    controller: str
+    run_state: RunState
+    safety: SafetyStatus
+    actuators: Mapping[str, float]
+    signals: Mapping[str, float]
+    params: Mapping[str, float]
+    qpos: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something that happened: a command taken or refused, a trip, a mode change."""
+
+    kind: str
+    t_s: float
+    data: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    ok: bool
+    error: str | None = None
+
+
+Observer = Callable[[Snapshot], None]
+EventListener = Callable[[Event], None]
+DeviceFactory = Callable[[str], Device]
+
+
+class Engine:
+    """Owns one device and runs its loop.
+
+    Args:
+        device: the device to run.
+        seed: seed of every random element (sensor noise, wearer).
+        device_factory: builds a device by name, for ``select_device``; None disables switching.
+    """
+
+    def __init__(self, device: Device, seed: int = 0, device_factory: DeviceFactory | None = None) -> None:
+        self.seed = seed
+        self._factory = device_factory
+        self._lock = threading.Lock()
+        self._pending: collections.deque[Command] = collections.deque()
+        self._observers: list[Observer] = []
+        self._listeners: list[EventListener] = []
+        self._stop_loop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.seq = 0
+        self.run_state: RunState = "idle"
+        self.patient: dict[str, Any] = {}
+        self.last_snapshot: Snapshot | None = None
+        self._install(device)
+
+    # -- set-up --------------------------------------------------------------------------------
+    def _install(self, device: Device) -> None:
+        self.device = device
+        self.device.reset(self.seed)
+        self.supervisor = SafetySupervisor(device.actuator_names, device.limits)
+        self.t_s = 0.0
+        self.dt_s = device.control_dt_s
+
+    def add_observer(self, observer: Observer) -> None:
+        self._observers.append(observer)
+
+    def remove_observer(self, observer: Observer) -> None:
+        if observer in self._observers:
+            self._observers.remove(observer)
+
+    def add_listener(self, listener: EventListener) -> None:
+        self._listeners.append(listener)
+
+    def remove_listener(self, listener: EventListener) -> None:
+        if listener in self._listeners:
+            self._listeners.remove(listener)
+
+    def _emit(self, kind: str, **data: Any) -> None:
+        event = Event(kind, self.t_s, MappingProxyType(data))
+        for listener in list(self._listeners):
+            listener(event)
+
+    # -- commands ------------------------------------------------------------------------------
+    def submit(self, raw: object, source: str = "api") -> CommandResult:
+        """Validate and queue a command (JSON text, bytes, mapping or Command)."""
+        try:
+            command = raw if isinstance(raw, Command) else parse_command(raw, source)
+            with self._lock:
+                self._check_state(command)
+                if command.op == "estop":
+                    # Latch now: the next tick's supervisor output is zero whatever else is queued.
+                    self.supervisor.estop(str(command.args.get("reason", "emergency stop pressed")))
+                self._pending.append(command)
+        except (CommandError, DeviceError, ParamError) as exc:
+            self._emit("command_rejected", op=getattr(raw, "op", None) or _op_of(raw), reason=str(exc), source=source)
+            return CommandResult(False, str(exc))
+        return CommandResult(True)
+
+    def _check_state(self, command: Command) -> None:
+        """Raise CommandError if ``command`` does not fit the present state; validate values."""
+        op, args, device = command.op, command.args, self.device
+        safety = self.supervisor.status
+        if op == "start":
+            if not safety.ok:
+                raise CommandError(f"start refused: safety {safety.state} ({safety.reason}); reset first")
+            if self.run_state == "running":
+                raise CommandError("start refused: already running")
+        elif op == "pause" and self.run_state != "running":
+            raise CommandError(f"pause refused: not running (state {self.run_state})")
+        elif op == "reset":
+            if self.run_state == "running" and safety.ok:
+                raise CommandError("reset refused: running; stop first")
+        elif op == "select_device":
+            if self.run_state != "idle":
+                raise CommandError(f"select_device refused: device is {self.run_state}; stop first")
+            if self._factory is None:
+                raise CommandError("select_device refused: this engine runs a fixed device")
+        elif op == "set_patient":
+            if self.run_state != "idle":
+                raise CommandError(f"set_patient refused: device is {self.run_state}; stop first")
+            device.validate_patient(args["patient"])
+        elif op == "set_mode":
+            if args["mode"] not in device.modes:
+                raise CommandError(f"set_mode: mode must be one of {list(device.modes)}, got {args['mode']!r}")
+        elif op == "set_params":
+            device.params.validate(args["params"])
+        elif op == "select_exercise":
+            if self.run_state == "running":
+                raise CommandError("select_exercise refused: running; pause or stop first")
+            device.validate_exercise(args["exercise"])
+
+    def _apply_pending(self) -> None:
+        with self._lock:
+            commands = list(self._pending)
+            self._pending.clear()
+        for command in commands:
+            try:
+                with self._lock:
+                    self._check_state(command)
+                self._apply(command)
+            except (CommandError, DeviceError, ParamError) as exc:
+                self._emit("command_rejected", op=command.op, reason=str(exc), source=command.source)
+                continue
+            self._emit("command_accepted", op=command.op, source=command.source, args=dict(command.args))
+
+    def _apply(self, command: Command) -> None:
+        op, args, device = command.op, command.args, self.device
+        if op == "start":
+            device.activate()
+            previous = self.run_state
+            self.run_state = "running"
+            self._emit("session_started" if previous == "idle" else "resumed")
+        elif op == "pause":
+            device.deactivate()
+            self.run_state = "paused"
+            self._emit("paused")
+        elif op == "stop":
+            device.deactivate()
+            was = self.run_state
+            self.run_state = "idle"
+            if was != "idle":
+                self._emit("session_stopped")
+        elif op == "estop":
+            device.deactivate()
+            self.supervisor.estop(str(args.get("reason", "emergency stop pressed")))
+            if self.run_state == "running":
+                self.run_state = "paused"
+            self._emit("safety_trip", state="estop", reason=self.supervisor.status.reason)
+        elif op == "reset":
+            device.deactivate()
+            self.supervisor.reset()
+            self.run_state = "idle"
+            self._emit("safety_reset")
+        elif op == "set_mode":
+            if self.run_state == "running":
+                device.deactivate()
+                device.set_mode(args["mode"])
+                device.activate()
+            else:
+                device.set_mode(args["mode"])
+            self._emit("mode_changed", mode=device.mode)
+        elif op == "set_params":
+            device.params.request(device.params.validate(args["params"]), immediately=self.run_state == "idle")
+        elif op == "select_exercise":
+            device.select_exercise(args["exercise"])
+        elif op == "set_patient":
+            device.set_patient(args["patient"])
+            device.reset(self.seed)
+            self.patient = dict(args["patient"])
+            self._emit("patient_changed", patient=self.patient)
+        elif op == "select_device":
+            assert self._factory is not None
+            self._install(self._factory(args["device"]))
+            self._emit("device_changed", device=self.device.name)
+
+    # -- the loop --------------------------------------------------------------------------------
+    def tick(self, late_s: float = 0.0) -> Snapshot:
+        """Run one control period and return its snapshot."""
+        self._apply_pending()
+        device = self.device
+        running = self.run_state == "running"
+        device.sense(self.t_s)
+        device.drive_wearer(self.t_s)
+        command = device.control(self.t_s, running)
+        was_ok = self.supervisor.status.ok
+        gated, status = self.supervisor.filter(
+            command, device.safety_readings(), late_s, device.hold_command()
+        )
+        if was_ok and not status.ok:
+            device.deactivate()
+            if self.run_state == "running":
+                self.run_state = "paused"
+            self._emit("safety_trip", state=status.state, reason=status.reason, category=status.category)
+        device.actuate(gated)
+        device.params.advance(self.dt_s)
+        device.advance()
+        self.t_s += self.dt_s
+        self.seq += 1
+        snapshot = Snapshot(
+            seq=self.seq,
+            t_s=self.t_s,
+            wall_ns=time.time_ns(),
+            device=device.name,
+            mode=device.mode,
+            controller=device.controller_name,
+            run_state=self.run_state,
+            safety=status,
+            actuators=dict(zip(device.actuator_names, device.applied_efforts(), strict=True)),
+            signals=device.signals(),
+            params=device.params.in_force(),
+            qpos=tuple(device.qpos()),
+        )
+        self.last_snapshot = snapshot
+        for observer in self._observers:
+            observer(snapshot)
+        return snapshot
+
+    def run(self, duration_s: float | None = None, realtime: bool = False) -> None:
+        """Tick for ``duration_s`` of simulated time (forever if None) or until ``stop_loop``.
+
+        With ``realtime`` the loop sleeps to its schedule and passes each tick's lateness to
+        the supervisor; a tick that falls far behind re-anchors the schedule after it is
+        reported, so one stall is one trip, not a burst.
+        """
+        self._stop_loop.clear()
+        n_ticks = None if duration_s is None else round(duration_s / self.dt_s)
+        done = 0
+        start = time.perf_counter()
+        while not self._stop_loop.is_set() and (n_ticks is None or done < n_ticks):
+            late = 0.0
+            if realtime:
+                due = start + done * self.dt_s
+                now = time.perf_counter()
+                if now < due:
+                    _sleep_until(due)
+                    now = time.perf_counter()
+                late = now - due
+                if late > 0.1:
+                    start = now - done * self.dt_s
+            self.tick(late)
+            done += 1
+
+    def start_thread(self, realtime: bool = True) -> None:
+        """Run the loop on a background thread."""
+        self._thread = threading.Thread(target=self.run, kwargs={"realtime": realtime}, daemon=True, name="engine")
+        self._thread.start()
+
+    def stop_loop(self) -> None:
+        """End ``run`` after the present tick and join its thread."""
+        self._stop_loop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+            self._thread = None
+
+    def status(self) -> dict[str, Any]:
+        """What the status query answers."""
+        device = self.device
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "device": device.name,
+            "modes": list(device.modes),
+            "mode": device.mode,
+            "controller": device.controller_name,
+            "run_state": self.run_state,
+            "t": self.t_s,
+            "params": device.params.in_force(),
+            "param_targets": device.params.targets(),
+            "patient": self.patient,
+            "safety": {"state": self.supervisor.status.state, "reason": self.supervisor.status.reason},
+            **device.status_extra(),
+        }
+
+
+def _op_of(raw: object) -> str | None:
+    if isinstance(raw, Mapping):
+        op = raw.get("op")
+        return op if isinstance(op, str) else None
+    return None
+
+
+def _sleep_until(due: float) -> None:
+    """Sleep coarsely, then spin the last fraction of a millisecond for a tight schedule."""
+    remaining = due - time.perf_counter()
+    if remaining > 0.0015:
+        time.sleep(remaining - 0.001)
+    while time.perf_counter() < due:
+        pass

@@ -1,0 +1,149 @@
+"""Reference profiles of the Myoshirt protocols (paper 000 eq. 15-18), pure functions of time.
+
+Each profile is a frozen dataclass with ``value(t_s)``, ``rate(t_s)`` where it matters, and
+``duration_s``, so a protocol, the console and the tests use the same definition.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class StepProfile:
+    """Square wave with increasing amplitude, eq. 15 [N].
+
+    (sgn(sin(2 pi f t)) + 1) * ceil(t / 8 s) * 7.5 N with f = 0.125 Hz: a 4 s high, 4 s low wave
+    whose high level grows by 15 N every period. ``periods`` high/low cycles are played
+    (10 reach 150 N, the paper's "forces up to 150 N").
+    """
+
+    frequency_hz: float = 0.125
+    increment_n: float = 7.5
+    periods: int = 10
+
+    @property
+    def duration_s(self) -> float:
+        return self.periods / self.frequency_hz
+
+    def value(self, t_s: float) -> float:
+        if t_s <= 0.0 or t_s >= self.duration_s:
+            return 0.0
+        s = math.sin(2.0 * math.pi * self.frequency_hz * t_s)
+        sign = 1.0 if s > 0 else (-1.0 if s < 0 else 0.0)
+        return (sign + 1.0) * math.ceil(t_s * self.frequency_hz) * self.increment_n
+
+
+@dataclass(frozen=True)
+class RampProfile:
+    """Ramp to 150 N at 50 N/s, hold to 6 s, then 0, eq. 16 [N]; ``tail_s`` of zero after."""
+
+    slope_n_s: float = 50.0
+    plateau_n: float = 150.0
+    hold_until_s: float = 6.0
+    tail_s: float = 2.0
+
+    @property
+    def duration_s(self) -> float:
+        return self.hold_until_s + self.tail_s
+
+    def value(self, t_s: float) -> float:
+        ramp_end = self.plateau_n / self.slope_n_s
+        if t_s < ramp_end:
+            return max(t_s, 0.0) * self.slope_n_s
+        if t_s <= self.hold_until_s:
+            return self.plateau_n
+        return 0.0
+
+
+@dataclass(frozen=True)
+class SineSegment:
+    """One frequency of a stepped-sine sweep.
+
+    Attributes:
+        frequency_hz: [Hz].
+        start_s: when it starts [s].
+        end_s: when it ends [s] (whole periods).
+    """
+
+    frequency_hz: float
+    start_s: float
+    end_s: float
+
+
+def _segments(frequencies_hz: tuple[float, ...], periods: int, lead_in_s: float) -> tuple[SineSegment, ...]:
+    out = []
+    t = lead_in_s
+    for f in frequencies_hz:
+        if not (f > 0.0):
+            raise ValueError(f"frequencies must be > 0 Hz, got {f}")
+        end = t + periods / f
+        out.append(SineSegment(f, t, end))
+        t = end
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class SineSweep:
+    """Stepped sine sweep offset + amplitude * sin(2 pi f (t - t_seg)) over segments.
+
+    Each frequency starts at phase zero and lasts a whole number of periods, so the signal is
+    continuous at every change of frequency. Before the first segment (``lead_in_s``) the value
+    is the offset, letting the system settle.
+
+    Used for eq. 17 (force: offset = amplitude = 75 N) and eq. 18 (elevation: 50 deg +- 40 deg).
+    """
+
+    frequencies_hz: tuple[float, ...]
+    offset: float
+    amplitude: float
+    periods: int = 5
+    lead_in_s: float = 2.0
+    segments: tuple[SineSegment, ...] = field(init=False)
+
+    def __post_init__(self) -> None:
+        if self.periods < 1:
+            raise ValueError(f"periods must be >= 1, got {self.periods}")
+        object.__setattr__(self, "segments", _segments(tuple(self.frequencies_hz), self.periods, self.lead_in_s))
+        object.__setattr__(self, "_starts", [s.start_s for s in self.segments])
+
+    @property
+    def duration_s(self) -> float:
+        return self.segments[-1].end_s if self.segments else self.lead_in_s
+
+    def _segment(self, t_s: float) -> SineSegment | None:
+        i = bisect.bisect_right(self._starts, t_s) - 1  # type: ignore[attr-defined]
+        if i < 0 or t_s >= self.segments[i].end_s:
+            return None
+        return self.segments[i]
+
+    def value(self, t_s: float) -> float:
+        seg = self._segment(t_s)
+        if seg is None:
+            return self.offset
+        return self.offset + self.amplitude * math.sin(2.0 * math.pi * seg.frequency_hz * (t_s - seg.start_s))
+
+    def rate(self, t_s: float) -> float:
+        seg = self._segment(t_s)
+        if seg is None:
+            return 0.0
+        w = 2.0 * math.pi * seg.frequency_hz
+        return self.amplitude * w * math.cos(w * (t_s - seg.start_s))
+
+
+def force_sine_sweep(frequencies_hz: tuple[float, ...], periods: int = 5) -> SineSweep:
+    """Eq. 17: (1 + sin(2 pi f t)) * 75 N."""
+    return SineSweep(frequencies_hz, offset=75.0, amplitude=75.0, periods=periods)
+
+
+def elevation_sweep(frequencies_hz: tuple[float, ...], periods: int = 5, lead_in_s: float = 3.0) -> SineSweep:
+    """Eq. 18: 50 deg + 40 deg sin(2 pi f t) [rad]."""
+    return SineSweep(
+        frequencies_hz,
+        offset=math.radians(50.0),
+        amplitude=math.radians(40.0),
+        periods=periods,
+        lead_in_s=lead_in_s,
+    )
