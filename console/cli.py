@@ -1,0 +1,51 @@
+"""The ``rehab`` command line: one entry point, one subcommand per job.
+
+Each job's module contributes its own subcommand through ``add_parser(subparsers)`` and a
+handler it sets with ``parser.set_defaults(handler=...)``; a module whose optional
+dependencies are missing simply does not register.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+# Modules that provide subcommands, in help order.
+_SUBCOMMAND_MODULES = (
+    "console.run_cmd",
+    "console.serve",
+    "console.bus.cli",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rehab",
+        description="Simulated upper-limb rehabilitation devices: protocols, therapist console, Zenoh bus.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in _SUBCOMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name is not None and exc.name.startswith(name.rsplit(".", 1)[0]):
+                continue  # that job is not part of this build
+            raise
+        module.add_parser(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler = getattr(args, "handler", None)
+    if handler is None:
+        parser.print_help()
+        return 2
+    return int(handler(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

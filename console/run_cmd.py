@@ -1,0 +1,45 @@
+"""``rehab run FILE --out DIR``: run a protocol headless and write its results, report and recording."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from protocols.schema import ProtocolError
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("run", help="run a protocol file headless (faster than real time)")
+    parser.add_argument("protocol", type=Path, help="protocol TOML file, e.g. protocols/myoshirt_testbench.toml")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: runs/<protocol name>)")
+    parser.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="parallel processes")
+    parser.add_argument("--only", action="append", default=None, help="run only conditions whose id starts with this (repeatable)")
+    parser.set_defaults(handler=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from protocols.runner import run_protocol
+
+    out = args.out or Path("runs") / args.protocol.stem
+    bar = tqdm(total=None, unit="condition", desc=args.protocol.stem, file=sys.stderr)
+
+    def progress(done: int, total: int, condition_id: str) -> None:
+        bar.total = total
+        bar.set_postfix_str(condition_id)
+        bar.update(1)
+
+    try:
+        run_protocol(args.protocol, out, jobs=args.jobs, progress=progress, only=args.only)
+    except ProtocolError as exc:
+        bar.close()
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    bar.close()
+    print(f"results: {out / 'results.json'}")
+    print(f"report:  {out / 'report.md'}")
+    print(f"recording: {out / 'recording.mcap'}")
+    return 0

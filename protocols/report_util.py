@@ -1,0 +1,31 @@
+"""Small helpers shared by the protocol reports: markdown tables and headless matplotlib figures."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402 - the backend must be chosen first
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
+    """Lines of a GitHub-flavoured markdown table."""
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(str(cell) for cell in row) + " |" for row in rows]
+    return out
+
+
+def figure(rows: int, cols: int, size: tuple[float, float]) -> tuple[Any, list[Any]]:
+    """A figure and its axes as a flat list."""
+    fig, axes = plt.subplots(rows, cols, figsize=size, squeeze=False)
+    return fig, [ax for row in axes for ax in row]
+
+
+def save(fig: Any, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
