@@ -38,6 +38,13 @@ PAPER_FIG5_MEDIANS = {
     "unpowered": {"pos_rmse_deg": 3.7, "pos_sparc": -4.2, "force_rmse_N": None, "force_sparc": None},
 }
 
+_METRIC_KEYS = {
+    "step": ("overshoot_pct", "rise_time_s", "settling_time_s"),
+    "ramp": ("rmse_N", "sd_N"),
+    "sine": ("cutoff_hz",),
+    "tracking": ("pos_rmse_deg", "pos_sparc", "force_rmse_N", "force_sparc"),
+}
+
 _LOGGED = ("force_ref_n", "force_meas_n", "theta_rad", "theta_ref_rad", "theta_meas_rad", "exercise_time_s")
 
 
@@ -88,6 +95,13 @@ class MyoshirtAnalysis:
         if condition.test == "tracking":
             return self._tracking(t, signals, ref, force, device, condition)
         raise ValueError(f"myoshirt has no test {condition.test!r}")
+
+    def partial_metrics(self, condition: Condition, signals: dict[str, np.ndarray], device: Any) -> dict[str, Any]:
+        """Metrics of a run cut short by a safety trip; null where the part is too short."""
+        try:
+            return self.metrics(condition, signals, device)
+        except mx.MetricsError as exc:
+            return {**{key: None for key in _METRIC_KEYS[condition.test]}, "error": str(exc)}
 
     @staticmethod
     def _bode(t: np.ndarray, ref: np.ndarray, measured: np.ndarray, device: Any) -> list[mx.BodePoint]:

@@ -46,13 +46,15 @@ class _Collector:
     def __init__(self, names: Sequence[str], every: int, recorder: McapRecorder) -> None:
         self.names, self.every, self.recorder = tuple(names), every, recorder
         self.columns: dict[str, list[float]] = {name: [] for name in ("t_s", *self.names)}
-        self.safety_trips = 0
+        self.trip_index: int | None = None
         self._count = 0
 
     def __call__(self, snapshot: Snapshot) -> None:
         self._count += 1
         if self._count % self.every:
             return
+        if self.trip_index is None and not snapshot.safety.ok:
+            self.trip_index = len(self.columns["t_s"])
         self.columns["t_s"].append(snapshot.t_s)
         signals = snapshot.signals
         for name in self.names:
@@ -61,6 +63,11 @@ class _Collector:
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {name: np.asarray(values, dtype=float) for name, values in self.columns.items()}
+
+    def arrays_before_trip(self) -> dict[str, np.ndarray]:
+        """The signals up to the first safety trip (all of them when none happened)."""
+        end = self.trip_index
+        return {name: values[:end] for name, values in self.arrays().items()}
 
 
 def _safe_name(condition_id: str) -> str:
@@ -93,8 +100,12 @@ def run_condition(protocol: Protocol, condition: Condition, parts_dir: Path) -> 
         engine.tick()
         recorder.close()
     signals = collector.arrays()
-    metrics = analysis.metrics(condition, signals, device)
-    if not engine.supervisor.status.ok:
+    if collector.trip_index is None:
+        metrics = analysis.metrics(condition, signals, device)
+    else:
+        # A tripped run is reported, not scored as if it had finished: metrics come from the
+        # part before the trip where they can be computed, and are null otherwise.
+        metrics = analysis.partial_metrics(condition, collector.arrays_before_trip(), device)
         metrics["safety_trip"] = engine.supervisor.status.reason
     return ConditionResult(condition, metrics, signals, engine.t_s, recording)
 
@@ -166,7 +177,8 @@ def run_protocol(
         ]
         + analysis.aggregate(protocol, results),
     }
-    (out / "results.json").write_text(json.dumps(_finite(document), indent=2) + "\n", encoding="utf-8")
+    document = _finite(document)
+    (out / "results.json").write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
     merge_recordings([(r.condition.id, r.recording) for r in results], out / "recording.mcap")
     shutil.rmtree(parts_dir, ignore_errors=True)
     analysis.write_report(protocol, results, document, out)

@@ -222,9 +222,9 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
         controllers = c.get(raw, where, "controllers", list, f"a list of controllers from {list(controllers_valid)}")
         if not controllers:
             raise c.fail((*where, "controllers"), f"a non-empty list from {list(controllers_valid)}")
-        for name in controllers:
-            if name not in controllers_valid:
-                raise c.fail((*where, "controllers"), f"controllers from {list(controllers_valid)}", name)
+        for controller_name in controllers:
+            if controller_name not in controllers_valid:
+                raise c.fail((*where, "controllers"), f"controllers from {list(controllers_valid)}", controller_name)
         exercise = c.get(raw, where, "exercise", dict, "an exercise table, e.g. { kind = \"ramp\" }", {})
         use_participants = c.get(raw, where, "participants", bool, "true or false", bool(participants))
         if use_participants and not participants:

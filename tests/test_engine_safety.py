@@ -1,0 +1,175 @@
+"""The engine's command entry, its lifecycle and every trip of the safety supervisor (Myoshirt)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from sim.commands import CommandError, parse_command
+from sim.devices.myoshirt import Myoshirt
+from sim.engine import Engine, Snapshot
+from sim.safety import ActuatorCommand, SafetyLimits, SafetyReading, SafetySupervisor
+
+
+def _running_engine(mode: str = "IF", variant: str = "wearable", seconds: float = 1.0) -> tuple[Engine, list[Snapshot]]:
+    engine = Engine(Myoshirt(variant, mode=mode), seed=3)
+    snapshots: list[Snapshot] = []
+    engine.add_observer(snapshots.append)
+    assert engine.submit({"op": "start"}).ok
+    engine.run(seconds)
+    return engine, snapshots
+
+
+# -- command schema ---------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("raw", "fragment"),
+    [
+        ("not json", "not valid JSON"),
+        ("[1, 2]", "JSON object"),
+        ({"op": "fly"}, "'op' must be one of"),
+        ({"op": "set_mode"}, "missing field 'mode'"),
+        ({"op": "set_mode", "mode": 3}, "must be str"),
+        ({"op": "start", "speed": 2}, "unexpected field 'speed'"),
+        ({"op": "select_device", "device": "toaster"}, "device must be one of"),
+        ({"op": "set_params", "params": True}, "must be dict"),
+        (b"\xff\xfe", "not UTF-8"),
+        ("x" * 20000, "limit"),
+    ],
+)
+def test_malformed_commands_are_refused_with_a_reason(raw: object, fragment: str) -> None:
+    with pytest.raises(CommandError, match=fragment):
+        parse_command(raw)
+
+
+def test_state_dependent_refusals_name_the_reason() -> None:
+    engine = Engine(Myoshirt(mode="IF"), seed=0)
+    assert "not running" in (engine.submit({"op": "pause"}).error or "")
+    assert "mode must be one of" in (engine.submit({"op": "set_mode", "mode": "XYZ"}).error or "")
+    result = engine.submit({"op": "set_params", "params": {"support_pct": 150}})
+    assert not result.ok and "support_pct must be within 0.0..100.0" in (result.error or "")
+    result = engine.submit({"op": "set_params", "params": {"no_such": 1}})
+    assert not result.ok and "unknown parameter" in (result.error or "")
+    assert engine.submit({"op": "start"}).ok
+    engine.tick()
+    assert "stop first" in (engine.submit({"op": "select_device", "device": "myoshirt"}).error or "")
+    assert "already running" in (engine.submit({"op": "start"}).error or "")
+
+
+def test_rejections_are_events_and_the_loop_keeps_running() -> None:
+    engine = Engine(Myoshirt(mode="IF"), seed=0)
+    events = []
+    engine.add_listener(events.append)
+    engine.submit({"op": "start"})
+    engine.run(0.2)
+    engine.submit({"op": "set_params", "params": {"if_kp": "fast"}})
+    before = engine.seq
+    engine.run(0.2)
+    assert engine.seq == before + 200
+    assert engine.run_state == "running"
+    assert any(e.kind == "command_rejected" and "if_kp must be a number" in e.data["reason"] for e in events)
+
+
+# -- the loop ------------------------------------------------------------------------------------------
+def test_snapshots_are_immutable_and_sequential() -> None:
+    _, snaps = _running_engine(seconds=0.05)
+    assert [s.seq for s in snaps] == list(range(snaps[0].seq, snaps[0].seq + len(snaps)))
+    with pytest.raises(AttributeError):
+        snaps[0].seq = 5  # type: ignore[misc]
+    assert math.isclose(snaps[-1].t_s - snaps[0].t_s, 0.049, abs_tol=1e-9)
+
+
+def test_motor_is_off_until_started() -> None:
+    engine = Engine(Myoshirt(mode="IF"), seed=0)
+    snaps: list[Snapshot] = []
+    engine.add_observer(snaps.append)
+    engine.run(0.2)
+    assert all(s.actuators["motor"] == 0.0 for s in snaps)
+    assert all(s.run_state == "idle" for s in snaps)
+
+
+# -- emergency stop --------------------------------------------------------------------------------------
+def test_estop_zeroes_effort_from_the_next_tick_and_latches() -> None:
+    engine, snaps = _running_engine(seconds=1.0)
+    assert any(abs(s.actuators["motor"]) > 1.0 for s in snaps[-200:]), "the drive should be working before the stop"
+    assert engine.submit({"op": "estop"}).ok
+    next_tick = engine.tick()
+    assert next_tick.actuators["motor"] == 0.0
+    assert next_tick.safety.state == "estop"
+    engine.run(0.5)
+    assert engine.last_snapshot is not None and engine.last_snapshot.actuators["motor"] == 0.0
+    refused = engine.submit({"op": "start"})
+    assert not refused.ok and "reset first" in (refused.error or "")
+
+
+def test_reset_clears_the_latch_but_never_restarts_motion() -> None:
+    engine, _ = _running_engine(seconds=0.3)
+    engine.submit({"op": "estop"})
+    engine.tick()
+    assert engine.submit({"op": "reset", "confirm": True}).ok
+    snaps: list[Snapshot] = []
+    engine.add_observer(snaps.append)
+    engine.run(0.5)
+    assert engine.supervisor.status.ok
+    assert engine.run_state == "idle"
+    assert all(s.actuators["motor"] == 0.0 for s in snaps)
+    assert engine.submit({"op": "start"}).ok
+
+
+# -- other trips ------------------------------------------------------------------------------------------
+def test_tendon_force_limit_trips_and_turns_torque_off() -> None:
+    engine = Engine(Myoshirt("testbench", mode="DF"), seed=1)
+    engine.submit({"op": "select_exercise", "exercise": {"kind": "ramp"}})
+    engine.submit({"op": "set_params", "params": {"tendon_force_limit_n": 60.0}})
+    engine.submit({"op": "start"})
+    snaps: list[Snapshot] = []
+    engine.add_observer(snaps.append)
+    engine.run(4.0)
+    tripped = [i for i, s in enumerate(snaps) if s.safety.state == "tripped"]
+    assert tripped, "a 150 N ramp must exceed a 60 N limit"
+    first = tripped[0]
+    assert "tendon force" in (snaps[first].safety.reason or "")
+    assert all(s.actuators["motor"] == 0.0 for s in snaps[first:])
+    assert snaps[-1].run_state == "paused"
+
+
+def test_deadline_miss_trips() -> None:
+    engine, _ = _running_engine(seconds=0.1)
+    snap = engine.tick(late_s=0.05)
+    assert snap.safety.state == "tripped"
+    assert "late" in (snap.safety.reason or "")
+    assert snap.actuators["motor"] == 0.0
+
+
+def test_nan_command_trips_before_reaching_the_drive() -> None:
+    supervisor = SafetySupervisor(("a",), SafetyLimits((10.0,), (1.0,)))
+    out, status = supervisor.filter(ActuatorCommand((math.nan,), ("effort",)), (), 0.0, None)
+    assert not out.enabled and out.values == (0.0,)
+    assert status.state == "tripped" and "non-finite" in (status.reason or "")
+
+
+def test_nan_reading_trips() -> None:
+    supervisor = SafetySupervisor(("a",), SafetyLimits((10.0,), (1.0,)))
+    reading = SafetyReading("force", math.inf, 5.0, "N")
+    _, status = supervisor.filter(ActuatorCommand((1.0,), ("effort",)), (reading,), 0.0, None)
+    assert status.state == "tripped"
+
+
+def test_commands_beyond_the_drive_are_clamped_and_reported() -> None:
+    supervisor = SafetySupervisor(("a", "b"), SafetyLimits((10.0, 10.0), (1.0, 1.0)))
+    out, status = supervisor.filter(ActuatorCommand((25.0, -3.0), ("effort", "velocity")), (), 0.0, None)
+    assert out.values == (10.0, -1.0)
+    assert status.ok and status.clamped == ("a", "b")
+
+
+def test_hold_trips_use_the_hold_command() -> None:
+    supervisor = SafetySupervisor(("a",), SafetyLimits((10.0,), (1.0,)))
+    hold = ActuatorCommand((2.0,), ("effort",))
+    reading = SafetyReading("tracking error", 0.3, 0.17, "rad", category="hold")
+    out, status = supervisor.filter(ActuatorCommand((5.0,), ("effort",)), (reading,), 0.0, hold)
+    assert status.category == "hold" and out == hold
+    out, status = supervisor.filter(ActuatorCommand((5.0,), ("effort",)), (), 0.0, hold)
+    assert out == hold, "a hold trip stays latched"
+    supervisor.estop()
+    out, _ = supervisor.filter(ActuatorCommand((5.0,), ("effort",)), (), 0.0, hold)
+    assert not out.enabled, "the e-stop overrides a hold"

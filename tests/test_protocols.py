@@ -1,0 +1,162 @@
+"""Protocol files, the headless runner, results.json, the report and the recording."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import jsonschema
+import pytest
+
+from protocols.recording import read_messages
+from protocols.runner import run_protocol
+from protocols.schema import ProtocolError, load_protocol
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(__file__).parent / "data"
+RESULTS_SCHEMA = json.loads((ROOT / "protocols" / "results.schema.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def bench_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("bench")
+    document = run_protocol(DATA / "myoshirt_bench_short.toml", out, jobs=2)
+    return out, document
+
+
+@pytest.fixture(scope="module")
+def tracking_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("tracking")
+    document = run_protocol(DATA / "myoshirt_short.toml", out, jobs=2)
+    return out, document
+
+
+def _metrics(document: dict, test: str, controller: str, participant: str | None = None) -> dict:
+    for c in document["conditions"]:
+        if (c["test"], c["controller"], c["participant"]) == (test, controller, participant):
+            return c["metrics"]
+    raise KeyError((test, controller, participant))
+
+
+# -- shipped protocol files -------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["myoshirt_testbench.toml", "myoshirt_tracking.toml"])
+def test_shipped_protocols_parse(name: str) -> None:
+    protocol = load_protocol(ROOT / "protocols" / name)
+    assert protocol.conditions
+
+
+def test_tracking_protocol_matches_the_paper() -> None:
+    protocol = load_protocol(ROOT / "protocols" / "myoshirt_tracking.toml")
+    people = {c.participant.id: c.participant.profile for c in protocol.conditions if c.participant}
+    assert len(people) == 5
+    assert sum(p.sex == "female" for p in people.values()) == 1
+    assert min(p.mass_kg for p in people.values()) >= 53 and max(p.mass_kg for p in people.values()) <= 80
+    assert min(p.height_m for p in people.values()) >= 1.60 and max(p.height_m for p in people.values()) <= 1.90
+    assert {c.controller for c in protocol.conditions} == {"DF", "IF", "unpowered"}
+    freqs = protocol.conditions[0].exercise["frequencies_hz"]
+    assert min(freqs) == 0.1 and max(freqs) == 1.0 and protocol.conditions[0].exercise["periods"] >= 5
+    assert protocol.settings["support_pct"] == 70
+
+
+# -- bad files ------------------------------------------------------------------------------------------------
+BAD_FILES = {
+    "missing_protocol": ("[[tests]]\ntest = 'ramp'\ncontrollers = ['DF']\n", "field 'protocol'"),
+    "bad_device": ("[protocol]\nname = 'x'\ndevice = 'toaster'\n[[tests]]\ntest='ramp'\ncontrollers=['DF']\n", ":3: field 'protocol.device'"),
+    "bad_controller": (
+        "[protocol]\nname = 'x'\ndevice = 'myoshirt'\n\n[[tests]]\ntest = 'ramp'\ncontrollers = ['DF', 'PID']\n",
+        ":7: field 'tests[0].controllers': expected controllers from",
+    ),
+    "bad_type": ("[protocol]\nname = 'x'\ndevice = 'myoshirt'\nseed = 'one'\n[[tests]]\ntest='ramp'\ncontrollers=['DF']\n", ":4: field 'protocol.seed': expected an integer"),
+    "bad_participant": (
+        "[protocol]\nname='x'\ndevice='myoshirt'\n[[tests]]\ntest='tracking'\ncontrollers=['IF']\n"
+        "[[participants]]\nid='P1'\nsex='male'\nheight_m=1.8\nmass_kg=500.0\n",
+        ":11: field 'participants[0].mass_kg'",
+    ),
+    "unknown_test": ("[protocol]\nname='x'\ndevice='myoshirt'\n[[tests]]\ntest='jump'\ncontrollers=['IF']\n", ":5: field 'tests[0].test'"),
+    "syntax": ("[protocol\nname='x'\n", "not valid TOML"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_FILES))
+def test_bad_protocol_files_name_file_line_and_field(tmp_path: Path, case: str) -> None:
+    text, fragment = BAD_FILES[case]
+    path = tmp_path / f"{case}.toml"
+    path.write_text(text)
+    with pytest.raises(ProtocolError) as info:
+        load_protocol(path)
+    message = str(info.value)
+    assert str(path) in message
+    assert fragment in message
+
+
+def test_cli_reports_a_bad_file_and_exits_nonzero(tmp_path: Path) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(BAD_FILES["bad_controller"][0])
+    proc = subprocess.run(
+        [sys.executable, "-m", "console.cli", "run", str(path), "--out", str(tmp_path / "out")],
+        capture_output=True, text=True, cwd=ROOT, timeout=120,
+    )
+    assert proc.returncode == 2
+    assert "tests[0].controllers" in proc.stderr
+    assert not (tmp_path / "out" / "results.json").exists()
+
+
+# -- end to end -----------------------------------------------------------------------------------------------
+def test_results_follow_the_schema(bench_run: tuple[Path, dict], tracking_run: tuple[Path, dict]) -> None:
+    for out, document in (bench_run, tracking_run):
+        on_disk = json.loads((out / "results.json").read_text())
+        assert on_disk == json.loads(json.dumps(document))
+        jsonschema.validate(on_disk, RESULTS_SCHEMA)
+    ids = [c["id"] for c in tracking_run[1]["conditions"]]
+    assert "tracking/IF" in ids and "tracking/DF" in ids, "per-controller cut-offs over all participants"
+
+
+def test_report_and_plots_are_written(bench_run: tuple[Path, dict]) -> None:
+    out, _ = bench_run
+    report = (out / "report.md").read_text()
+    assert "Table I" in report and "| IF |" in report
+    assert "What must hold" in report
+    png = out / "testbench_responses.png"
+    assert png.exists() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_recording_holds_every_condition_at_200_hz(bench_run: tuple[Path, dict]) -> None:
+    out, document = bench_run
+    counts: dict[str, int] = {}
+    for topic, _ in read_messages(out / "recording.mcap"):
+        counts[topic] = counts.get(topic, 0) + 1
+    ramp = counts["/ramp/IF/state"]
+    # Eq. 16 lasts 8 s (+0.5 s run-out): 200 Hz gives about 1700 samples.
+    assert 1600 <= ramp <= 1800
+    assert counts["/ramp/IF/event"] >= 2
+    assert not (out / "parts").exists()
+
+
+def test_same_seed_same_results(tmp_path: Path) -> None:
+    a = run_protocol(DATA / "myoshirt_bench_short.toml", tmp_path / "a", only=["ramp/IF"])
+    b = run_protocol(DATA / "myoshirt_bench_short.toml", tmp_path / "b", only=["ramp/IF"])
+    assert a == b
+
+
+# -- the paper's orderings (section 8), on shortened protocols ------------------------------------------------
+def test_testbench_orderings(bench_run: tuple[Path, dict]) -> None:
+    _, doc = bench_run
+    ramp = {c: _metrics(doc, "ramp", c)["rmse_N"] for c in ("DF", "DFF", "IF")}
+    assert ramp["IF"] < ramp["DF"] < ramp["DFF"], ramp
+    step_if, step_df = _metrics(doc, "step", "IF"), _metrics(doc, "step", "DF")
+    assert step_if["rise_time_s"] < step_df["rise_time_s"]
+    assert step_if["settling_time_s"] < step_df["settling_time_s"]
+
+
+def test_tracking_orderings(tracking_run: tuple[Path, dict]) -> None:
+    _, doc = tracking_run
+    for participant in ("A", "B"):
+        df = _metrics(doc, "tracking", "DF", participant)
+        if_ = _metrics(doc, "tracking", "IF", participant)
+        unpowered = _metrics(doc, "tracking", "unpowered", participant)
+        assert if_["force_rmse_N"] < 0.7 * df["force_rmse_N"]
+        for powered in (df, if_):
+            assert abs(powered["pos_rmse_deg"] - unpowered["pos_rmse_deg"]) <= max(1.5, 0.4 * unpowered["pos_rmse_deg"])
+        assert unpowered["force_rmse_N"] is None
