@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, Literal
 
+import numpy as np
+
 from sim.commands import Command, CommandError, parse_command
 from sim.devices.base import Device, DeviceError
 from sim.params import ParamError
@@ -43,7 +45,7 @@ class Snapshot:
         actuators: effort each drive applied after the supervisor [N or N m].
         signals: the device's named signals (units in names).
         params: parameter values in force.
-        qpos: generalized positions for drawing.
+        qpos: generalized positions for drawing (a read-only copy).
     """
 
     seq: int
@@ -57,7 +59,7 @@ class Snapshot:
     actuators: Mapping[str, float]
     signals: Mapping[str, float]
     params: Mapping[str, float]
-    qpos: tuple[float, ...]
+    qpos: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -267,6 +269,8 @@ class Engine:
         device.advance()
         self.t_s += self.dt_s
         self.seq += 1
+        qpos = device.qpos()
+        qpos.flags.writeable = False
         snapshot = Snapshot(
             seq=self.seq,
             t_s=self.t_s,
@@ -279,7 +283,7 @@ class Engine:
             actuators=dict(zip(device.actuator_names, device.applied_efforts(), strict=True)),
             signals=device.signals(),
             params=device.params.in_force(),
-            qpos=tuple(device.qpos()),
+            qpos=qpos,
         )
         self.last_snapshot = snapshot
         for observer in self._observers:
@@ -334,7 +338,7 @@ class Engine:
             "controller": device.controller_name,
             "run_state": self.run_state,
             "t": self.t_s,
-            "params": device.params.in_force(),
+            "params": dict(device.params.in_force()),
             "param_targets": device.params.targets(),
             "patient": self.patient,
             "safety": {"state": self.supervisor.status.state, "reason": self.supervisor.status.reason},

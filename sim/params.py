@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 
 class ParamError(ValueError):
@@ -64,6 +65,8 @@ class ParamTable:
         self.specs: dict[str, ParamSpec] = {s.name: s for s in specs}
         self._target = {name: s.default for name, s in self.specs.items()}
         self._in_force = dict(self._target)
+        self._view: Mapping[str, float] | None = None
+        self._moving = False
 
     def validate(self, values: Mapping[str, object]) -> dict[str, float]:
         """Checked copy of ``values``; raises ParamError on the first unknown or bad entry."""
@@ -82,9 +85,15 @@ class ParamTable:
         self._target.update(values)
         if immediately:
             self._in_force.update(values)
+        self._moving = True
+        self._view = None
 
     def advance(self, dt_s: float) -> None:
         """Move every value in force towards its target by at most its ramp rate times ``dt_s``."""
+        if not self._moving:
+            return
+        self._view = None
+        self._moving = False
         for name, target in self._target.items():
             current = self._in_force[name]
             if current == target:
@@ -95,14 +104,20 @@ class ParamTable:
                 continue
             step = (spec.maximum - spec.minimum) / spec.ramp_time_s * dt_s
             delta = target - current
-            self._in_force[name] = target if abs(delta) <= step else current + math.copysign(step, delta)
+            if abs(delta) <= step:
+                self._in_force[name] = target
+            else:
+                self._in_force[name] = current + math.copysign(step, delta)
+                self._moving = True
 
     def __getitem__(self, name: str) -> float:
         return self._in_force[name]
 
-    def in_force(self) -> dict[str, float]:
-        """Copy of the values in force."""
-        return dict(self._in_force)
+    def in_force(self) -> Mapping[str, float]:
+        """Read-only view of the values in force (a new one only after a change, so cheap per tick)."""
+        if self._view is None:
+            self._view = MappingProxyType(dict(self._in_force))
+        return self._view
 
     def targets(self) -> dict[str, float]:
         """Copy of the requested values."""

@@ -1,0 +1,91 @@
+"""Loop speed: bare mj_step vs the full engine tick, and a protocol's real-time factor.
+
+Prints, per device: bare ``mj_step`` steps/s on the device's own model, the full engine's ticks/s
+(sensors, wearer, controller, supervisor, physics, snapshot), their ratio in simulated time, the
+real-time factor of a headless run, and the peak resident memory of this process.
+
+    python benchmarks/loop_speed.py [--device myoshirt|raupex|cable4|all] [--seconds 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import time
+
+import mujoco
+
+from sim.devices import available_devices, make_device
+from sim.engine import Engine
+
+
+def bare_step_rate(model_xml: str, seconds: float) -> float:
+    """mj_step calls per wall second on a fresh copy of the model, no control."""
+    model = mujoco.MjModel.from_xml_string(model_xml)
+    data = mujoco.MjData(model)
+    steps = int(seconds / model.opt.timestep)
+    start = time.perf_counter()
+    for _ in range(steps):
+        mujoco.mj_step(model, data)
+    return steps / (time.perf_counter() - start)
+
+
+def engine_tick_rate(device_name: str, seconds: float, **kwargs: object) -> tuple[float, float]:
+    """(ticks per wall second, mj_step substeps per tick) of the full loop, running."""
+    device = make_device(device_name, **kwargs)
+    engine = Engine(device, seed=1)
+    engine.submit({"op": "start"})
+    ticks = int(seconds / engine.dt_s)
+    start = time.perf_counter()
+    engine.run(seconds)
+    rate = ticks / (time.perf_counter() - start)
+    substeps = engine.dt_s / mujoco.MjModel.from_xml_string(device.model_xml).opt.timestep
+    return rate, substeps
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--device", default="all")
+    parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per measurement")
+    args = parser.parse_args()
+    names = available_devices() if args.device == "all" else (args.device,)
+    for name in names:
+        device = make_device(name)
+        bare = bare_step_rate(device.model_xml, args.seconds)
+        ticks, substeps = engine_tick_rate(name, args.seconds)
+        sim_per_wall_bare = bare * mujoco.MjModel.from_xml_string(device.model_xml).opt.timestep
+        sim_per_wall_engine = ticks * device.control_dt_s
+        print(f"[{name}]")
+        print(f"  bare mj_step:        {bare:10.0f} steps/s  = {sim_per_wall_bare:6.1f}x real time")
+        print(f"  full engine tick:    {ticks:10.0f} ticks/s  = {sim_per_wall_engine:6.1f}x real time ({substeps:.0f} substeps/tick)")
+        print(f"  engine / bare (sim time per wall second): {sim_per_wall_engine / sim_per_wall_bare:.3f}")
+    if "myoshirt" in names:
+        from protocols.runner import run_protocol
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as out:
+            start = time.perf_counter()
+            doc = run_protocol("protocols/myoshirt_testbench.toml", out, jobs=1)
+            wall = time.perf_counter() - start
+        sim_s = sum(_duration(c) for c in doc["conditions"])
+        print(f"[myoshirt testbench protocol] {len(doc['conditions'])} conditions, "
+              f"{sim_s:.0f} s simulated in {wall:.1f} s wall (one process) = {sim_s / wall:.1f}x real time")
+    peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"peak RSS: {peak_mib:.0f} MiB")
+
+
+def _duration(condition: dict) -> float:
+    # Eq. 15: 10 periods of 8 s; eq. 16: 8 s; eq. 17: lead-in + 5 periods per frequency (+0.5 s run-out each).
+    from sim.references import RampProfile, StepProfile, force_sine_sweep
+
+    test = condition["test"]
+    if test == "step":
+        return StepProfile().duration_s + 0.5
+    if test == "ramp":
+        return RampProfile().duration_s + 0.5
+    freqs = [p["freq_hz"] for p in condition["metrics"].get("bode", [])]
+    return force_sine_sweep(tuple(freqs)).duration_s + 0.5 if freqs else 0.0
+
+
+if __name__ == "__main__":
+    main()
