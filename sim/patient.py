@@ -1,12 +1,17 @@
 """The simulated wearer: a patient profile and a volitional joint-torque model.
 
 The person follows a target trajectory the way a participant follows a reference on a screen
-(Myoshirt paper II-F): feedback on a delayed sense of their own arm, a short anticipation of the
-target (a familiarised participant predicts a periodic reference instead of reacting to it),
-limited bandwidth (muscle activation), limited strength, a little motor noise, and an impairment
-level from 0 (healthy) to 1 (no voluntary torque). The person's internal model of their own arm's
-weight is imperfect; an integral term plays the slow adaptation a participant shows after the
-familiarisation period, so an assisting device is learned, not known.
+(Myoshirt paper II-F). Like any practised mover they carry an internal model of their limb's
+dynamics: the planned trajectory's inverse dynamics (inertia x target acceleration plus the
+limb's weight) is issued as a feed-forward torque, ahead of the muscle's activation lag, and a
+modest feedback on a delayed sense of the arm corrects what the model gets wrong. A familiarised
+participant predicts a periodic reference instead of reacting to it, with a short residual lag.
+Further: limited strength, a little motor noise, and an impairment level from 0 (healthy) to 1
+(no voluntary torque). The internal model is a few percent off, and an assisting device is
+learned, not known: the model adapts from the tracking error, as a participant does during a
+familiarisation period, through an integral (a constant load) and a gain on the limb's own
+weight (a load that varies with posture like gravity, such as gravity assistance; motor
+adaptation learns loads as functions of limb state, Shadmehr and Mussa-Ivaldi 1994).
 
 All numbers are stated estimates from the motor-control literature, chosen once for every device
 and every controller (see ``MotorControl``); none is tuned to a result.
@@ -15,8 +20,8 @@ and every controller (see ``MotorControl``); none is tuned to a result.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
 from typing import Any, Literal
 
 import numpy as np
@@ -111,26 +116,31 @@ class MotorControl:
     """Parameters of the volitional torque model, the same for every device.
 
     Attributes:
-        feedback_delay_s: proprioceptive/visual loop delay of the corrective feedback [s]
-            (long-latency responses, 30-50 ms; visual corrections are slower, but a tracked
-            periodic target is anticipated, see ``anticipation_error_s``).
-        anticipation_error_s: residual lag of the predicted target behind the true one [s]
-            (familiarised participants track sinusoids with a few tens of ms of lag).
-        natural_frequency_hz: closed-loop bandwidth the feedback gains are scaled to, given
-            the limb's inertia [Hz] (voluntary arm tracking is limited to about 1-2 Hz).
+        feedback_delay_s: proprioceptive loop delay of the corrective feedback [s]
+            (long-latency responses, 30-50 ms).
+        anticipation_error_s: residual lag of the person's plan behind the true target [s]
+            (familiarised participants track predictable sinusoids with a few tens of ms of lag).
+        natural_frequency_hz: bandwidth the feedback gains are scaled to, given the limb's
+            inertia [Hz]. The feed-forward carries the movement, so the feedback only has to
+            correct; 1 Hz gives a joint stiffness of I (2 pi)^2, about 20 N m/rad for an
+            extended adult arm, the order of the low joint stiffness measured during
+            movement (Gomi and Kawato 1996), well inside what the 40 ms loop can stabilise.
         damping_ratio: of the feedback loop [-].
         activation_time_constant_s: first-order muscle activation dynamics [s] (30-40 ms).
-        adaptation_time_s: time constant of the integral term learning unmodelled loads [s].
+        adaptation_time_s: time constant of learning unmodelled loads [s]: the integral's
+            gain is k_p / adaptation_time_s, and the gravity gain learns at the same torque
+            rate where the limb's weight is at its largest.
         strength_nm: largest voluntary torque of a healthy joint [N m] (shoulder abductors
             40-60 N m in healthy adults; elbow flexors similar).
         noise_nm: standard deviation of motor noise (white, then activation-filtered) [N m].
         signal_noise_fraction: signal-dependent noise as a fraction of the torque [-].
-        internal_model_error: relative error of the person's own gravity model [-].
+        internal_model_error: relative error of the person's model of their own limb's
+            inertia and weight [-] (positive: overestimated).
     """
 
     feedback_delay_s: float = 0.04
     anticipation_error_s: float = 0.03
-    natural_frequency_hz: float = 1.6
+    natural_frequency_hz: float = 1.0
     damping_ratio: float = 0.8
     activation_time_constant_s: float = 0.035
     adaptation_time_s: float = 1.0
@@ -139,109 +149,184 @@ class MotorControl:
     signal_noise_fraction: float = 0.02
     internal_model_error: float = 0.05
 
-
-@dataclass
-class _History:
-    """Ring buffer of (theta, dtheta) so feedback can use delayed state."""
-
-    size: int
-    n: int
-    theta: np.ndarray = field(init=False)
-    dtheta: np.ndarray = field(init=False)
-    index: int = 0
-
     def __post_init__(self) -> None:
-        self.theta = np.zeros((self.size, self.n))
-        self.dtheta = np.zeros((self.size, self.n))
+        for name, (lo, hi) in _MOTOR_CONTROL_RANGES.items():
+            _check_range(name, getattr(self, name), lo, hi)
 
-    def fill(self, theta: np.ndarray) -> None:
-        self.theta[:] = theta
-        self.dtheta[:] = 0.0
 
-    def push(self, theta: np.ndarray, dtheta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Store the present state; return the oldest (delayed) one."""
-        self.index = (self.index + 1) % self.size
-        old_theta = self.theta[self.index].copy()
-        old_dtheta = self.dtheta[self.index].copy()
-        self.theta[self.index] = theta
-        self.dtheta[self.index] = dtheta
-        return old_theta, old_dtheta
+_MOTOR_CONTROL_RANGES: dict[str, tuple[float, float]] = {
+    "feedback_delay_s": (0.0, 0.5),
+    "anticipation_error_s": (0.0, 0.5),
+    "natural_frequency_hz": (0.05, 10.0),
+    "damping_ratio": (0.05, 5.0),
+    "activation_time_constant_s": (0.001, 0.5),
+    "adaptation_time_s": (0.01, 1000.0),
+    "strength_nm": (0.0, 500.0),
+    "noise_nm": (0.0, 50.0),
+    "signal_noise_fraction": (0.0, 1.0),
+    "internal_model_error": (-0.5, 0.5),
+}
 
 
 class VolitionalTorque:
     """Voluntary joint torques tau_b of a person tracking a target, for n joints.
 
+    Per joint and tick, with the plan (target, its rate and acceleration, and the limb's weight
+    at the target posture) given by the caller:
+
+        tau_ff = (1 + eps) (I * target_accel + gravity) + lam * gravity   internal model
+        u_ff   = tau_ff + tau_act * d(tau_ff)/dt            issued ahead of activation
+        e      = target(t - d) - theta(t - d)               sensed with delay d
+        u      = capacity (u_ff + k_p e + k_d de/dt + k_i int e) + noise, clipped to strength
+        tau_b  = activation low-pass of u
+        d(lam)/dt = k_i e gravity(t - d) / G_s^2            gravity-gain adaptation
+
+    Comparing the delayed sense with the equally delayed plan is what the nervous system can
+    do (an efference copy of the plan); comparing it with the present plan would read the
+    delay itself as an error. The derivative term inverts the first-order activation exactly,
+    so the feed-forward arrives on time.
+
     Args:
-        inertia_kgm2: (n,) effective inertia of each joint's limb [kg m^2], scales the gains.
-        impairment: 0..1, scales strength and feedback down to nothing.
+        inertia_kgm2: (n,) effective inertia of each joint's limb [kg m^2]; scales the gains
+            and is the internal model's inertia.
+        impairment: 0..1, scales strength and every voluntary term down to nothing.
         dt_s: control period [s].
         rng: random generator (seeded by the caller).
         params: motor-control parameters.
+        gravity_scale_nm: (n,) each limb's largest gravity torque G_s [N m] (limb
+            horizontal); None or 0 for a joint turns its gravity-gain adaptation off.
     """
 
     def __init__(
         self,
-        inertia_kgm2: np.ndarray,
+        inertia_kgm2: Sequence[float],
         impairment: float,
         dt_s: float,
         rng: np.random.Generator,
         params: MotorControl | None = None,
+        gravity_scale_nm: Sequence[float] | None = None,
     ) -> None:
         self.params = params or MotorControl()
         p = self.params
-        self.n = len(inertia_kgm2)
+        _check_range("impairment", impairment, 0.0, 1.0)
+        _check_range("dt_s", dt_s, 1e-5, 0.1)
+        inertia = [float(i) for i in inertia_kgm2]
+        if not inertia:
+            raise PatientError("inertia_kgm2 must have one entry per joint")
+        for value in inertia:
+            _check_range("inertia_kgm2", value, 1e-4, 100.0)
+        self.n = len(inertia)
+        self.inertia = tuple(inertia)
         omega = 2.0 * math.pi * p.natural_frequency_hz
-        self.kp = np.asarray(inertia_kgm2) * omega**2
-        self.kd = np.asarray(inertia_kgm2) * 2.0 * p.damping_ratio * omega
-        self.ki = self.kp / p.adaptation_time_s
+        self.kp = tuple(i * omega**2 for i in inertia)
+        self.kd = tuple(i * 2.0 * p.damping_ratio * omega for i in inertia)
+        self.ki = tuple(k / p.adaptation_time_s for k in self.kp)
+        if gravity_scale_nm is None:
+            gravity_scale_nm = (0.0,) * self.n
+        scales = [float(g) for g in gravity_scale_nm]
+        if len(scales) != self.n:
+            raise PatientError(f"gravity_scale_nm must have {self.n} entries, got {len(scales)}")
+        for value in scales:
+            _check_range("gravity_scale_nm", value, 0.0, 1000.0)
+        self._gravity_rate = tuple(
+            k / (g * g) if g > 0.0 else 0.0 for k, g in zip(self.ki, scales, strict=True)
+        )
         self.capacity = 1.0 - impairment
         self.dt_s = dt_s
         self.rng = rng
         self._alpha = dt_s / (p.activation_time_constant_s + dt_s)
-        self._history = _History(max(1, round(p.feedback_delay_s / dt_s)), self.n)
-        self._integral = np.zeros(self.n)
-        self._torque = np.zeros(self.n)
+        self._lead = p.activation_time_constant_s / dt_s
+        self._model_gain = 1.0 + p.internal_model_error
+        self._limit = p.strength_nm * self.capacity
         self._noise_scale = p.noise_nm * math.sqrt(p.activation_time_constant_s / dt_s)
+        self._delay = max(1, round(p.feedback_delay_s / dt_s))
+        zeros = (0.0,) * self.n
+        self._ring: list[tuple[tuple[float, ...], ...]] = []
+        self._index = 0
+        self._integral = list(zeros)
+        self._gravity_gain = list(zeros)
+        self._ff_last = list(zeros)
+        self._torque = list(zeros)
+        self.reset(zeros)
 
-    def reset(self, theta: np.ndarray) -> None:
-        self._history.fill(theta)
-        self._integral[:] = 0.0
-        self._torque[:] = 0.0
+    def reset(self, theta: Sequence[float], gravity_nm: Sequence[float] | None = None) -> None:
+        """Start at rest at ``theta`` [rad], holding the limb against ``gravity_nm`` [N m].
+
+        With ``gravity_nm`` the person begins already holding the posture (torque and
+        feed-forward at the modelled weight); without it, from zero torque.
+        """
+        theta = tuple(float(x) for x in theta)
+        if len(theta) != self.n:
+            raise PatientError(f"theta must have {self.n} entries, got {len(theta)}")
+        zeros = (0.0,) * self.n
+        held = zeros if gravity_nm is None else tuple(float(g) for g in gravity_nm)
+        self._ring = [(theta, zeros, theta, zeros, held)] * self._delay
+        self._index = 0
+        self._integral = list(zeros)
+        self._gravity_gain = list(zeros)
+        if len(held) != self.n:
+            raise PatientError(f"gravity_nm must have {self.n} entries, got {len(held)}")
+        self._ff_last = [self._model_gain * g for g in held]
+        self._torque = [self.capacity * f for f in self._ff_last]
+
+    @property
+    def gravity_gain(self) -> tuple[float, ...]:
+        """Learned correction lam of the gravity model per joint [-] (0 at reset)."""
+        return tuple(self._gravity_gain)
+
+    @property
+    def torque(self) -> tuple[float, ...]:
+        """The present voluntary torque per joint [N m] (after the last step or reset)."""
+        return tuple(self._torque)
 
     def step(
         self,
-        theta: np.ndarray,
-        dtheta: np.ndarray,
-        target: np.ndarray,
-        dtarget: np.ndarray,
-        gravity_nm: np.ndarray,
-    ) -> np.ndarray:
-        """tau_b for this tick [N m], shape (n,).
+        theta: Sequence[float],
+        dtheta: Sequence[float],
+        target: Sequence[float],
+        dtarget: Sequence[float],
+        ddtarget: Sequence[float],
+        gravity_nm: Sequence[float],
+    ) -> tuple[float, ...]:
+        """tau_b for this tick [N m], one per joint.
 
         Args:
             theta, dtheta: true joint angles [rad] and rates [rad/s] (the body's own sense).
-            target, dtarget: the (anticipated) target and its rate.
-            gravity_nm: the person's internal estimate of their limb's gravity torque [N m].
+            target, dtarget, ddtarget: the person's plan [rad], [rad/s], [rad/s^2] (the
+                reference as anticipated, i.e. with the residual lag already applied).
+            gravity_nm: the limb's gravity torque at the planned posture [N m]; the
+                person's internal model of it is off by ``internal_model_error``.
         """
         p = self.params
-        delayed_theta, delayed_dtheta = self._history.push(theta, dtheta)
+        old_theta, old_dtheta, old_target, old_dtarget, old_gravity = self._ring[self._index]
+        self._ring[self._index] = (
+            tuple(theta), tuple(dtheta), tuple(target), tuple(dtarget), tuple(gravity_nm)
+        )
+        self._index = (self._index + 1) % self._delay
         if self.capacity <= 0.0:
-            self._torque[:] = 0.0
-            return self._torque
-        error = target - delayed_theta
-        self._integral += self.ki * error * self.dt_s
-        limit = p.strength_nm * self.capacity
-        np.clip(self._integral, -limit, limit, out=self._integral)
-        drive = (
-            gravity_nm * (1.0 + p.internal_model_error)
-            + self.kp * error
-            + self.kd * (dtarget - delayed_dtheta)
-            + self._integral
-        )
-        drive *= self.capacity
-        noise = self.rng.standard_normal(self.n) * (
-            self._noise_scale + p.signal_noise_fraction * np.abs(drive)
-        )
-        np.clip(drive + noise, -limit, limit, out=drive)
-        self._torque += self._alpha * (drive - self._torque)
-        return self._torque
+            self._torque = [0.0] * self.n
+            return tuple(self._torque)
+        limit, alpha, capacity = self._limit, self._alpha, self.capacity
+        out = []
+        dt = self.dt_s
+        for i in range(self.n):
+            error = old_target[i] - old_theta[i]
+            integral = self._integral[i] + self.ki[i] * error * dt
+            integral = max(-limit, min(limit, integral))
+            self._integral[i] = integral
+            # The error sensed now belongs to the posture planned one delay ago.
+            gain = self._gravity_gain[i] + self._gravity_rate[i] * error * old_gravity[i] * dt
+            gain = max(-2.0, min(2.0, gain))
+            self._gravity_gain[i] = gain
+            weight = (self._model_gain + gain) * gravity_nm[i]
+            feedforward = self._model_gain * self.inertia[i] * ddtarget[i] + weight
+            issued = feedforward + self._lead * (feedforward - self._ff_last[i])
+            self._ff_last[i] = feedforward
+            rate_error = old_dtarget[i] - old_dtheta[i]
+            drive = capacity * (issued + self.kp[i] * error + self.kd[i] * rate_error + integral)
+            noise_std = self._noise_scale + p.signal_noise_fraction * abs(drive)
+            drive = max(-limit, min(limit, drive + noise_std * self.rng.standard_normal()))
+            torque = self._torque[i] + alpha * (drive - self._torque[i])
+            self._torque[i] = torque
+            out.append(torque)
+        return tuple(out)

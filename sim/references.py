@@ -1,7 +1,8 @@
 """Reference profiles of the Myoshirt protocols (paper 000 eq. 15-18), pure functions of time.
 
-Each profile is a frozen dataclass with ``value(t_s)``, ``rate(t_s)`` where it matters, and
-``duration_s``, so a protocol, the console and the tests use the same definition.
+Each profile is a frozen dataclass with ``value(t_s)``, ``rate(t_s)`` and ``accel(t_s)`` where
+they matter (the simulated wearer plans its limb dynamics from them), and ``duration_s``, so a
+protocol, the console and the tests use the same definition.
 """
 
 from __future__ import annotations
@@ -9,6 +10,10 @@ from __future__ import annotations
 import bisect
 import math
 from dataclasses import dataclass, field
+
+
+class ProfileError(ValueError):
+    """A reference profile argument outside its valid range."""
 
 
 @dataclass(frozen=True)
@@ -38,7 +43,11 @@ class StepProfile:
 
 @dataclass(frozen=True)
 class RampProfile:
-    """Ramp to 150 N at 50 N/s, hold to 6 s, then 0, eq. 16 [N]; ``tail_s`` of zero after."""
+    """Ramp to 150 N at 50 N/s, hold to 6 s, then 0, eq. 16 [N]; ``tail_s`` of zero after.
+
+    Eq. 16 is max(t, 0) * 50 N/s for t < 3 s; with the defaults the ramp ends exactly at the
+    plateau, so the profile is continuous until its drop at 6 s.
+    """
 
     slope_n_s: float = 50.0
     plateau_n: float = 150.0
@@ -73,12 +82,14 @@ class SineSegment:
     end_s: float
 
 
-def _segments(frequencies_hz: tuple[float, ...], periods: int, lead_in_s: float) -> tuple[SineSegment, ...]:
+def _segments(
+    frequencies_hz: tuple[float, ...], periods: int, lead_in_s: float
+) -> tuple[SineSegment, ...]:
     out = []
     t = lead_in_s
     for f in frequencies_hz:
         if not (f > 0.0):
-            raise ValueError(f"frequencies must be > 0 Hz, got {f}")
+            raise ProfileError(f"frequencies_hz entries must be > 0 Hz, got {f}")
         end = t + periods / f
         out.append(SineSegment(f, t, end))
         t = end
@@ -105,8 +116,11 @@ class SineSweep:
 
     def __post_init__(self) -> None:
         if self.periods < 1:
-            raise ValueError(f"periods must be >= 1, got {self.periods}")
-        object.__setattr__(self, "segments", _segments(tuple(self.frequencies_hz), self.periods, self.lead_in_s))
+            raise ProfileError(f"periods must be >= 1, got {self.periods}")
+        if not (self.lead_in_s >= 0.0):
+            raise ProfileError(f"lead_in_s must be >= 0 s, got {self.lead_in_s}")
+        segments = _segments(tuple(self.frequencies_hz), self.periods, self.lead_in_s)
+        object.__setattr__(self, "segments", segments)
         object.__setattr__(self, "_starts", [s.start_s for s in self.segments])
 
     @property
@@ -120,17 +134,42 @@ class SineSweep:
         return self.segments[i]
 
     def value(self, t_s: float) -> float:
+        """The profile at ``t_s`` [unit of offset]."""
         seg = self._segment(t_s)
         if seg is None:
             return self.offset
-        return self.offset + self.amplitude * math.sin(2.0 * math.pi * seg.frequency_hz * (t_s - seg.start_s))
+        w = 2.0 * math.pi * seg.frequency_hz
+        return self.offset + self.amplitude * math.sin(w * (t_s - seg.start_s))
 
     def rate(self, t_s: float) -> float:
+        """First time derivative [unit/s]; 0 outside the segments."""
         seg = self._segment(t_s)
         if seg is None:
             return 0.0
         w = 2.0 * math.pi * seg.frequency_hz
         return self.amplitude * w * math.cos(w * (t_s - seg.start_s))
+
+    def accel(self, t_s: float) -> float:
+        """Second time derivative [unit/s^2]; 0 outside the segments.
+
+        Every segment starts and ends at phase zero, where the sine's second derivative is zero,
+        so the acceleration is continuous at every change of frequency (the rate is not).
+        """
+        seg = self._segment(t_s)
+        if seg is None:
+            return 0.0
+        w = 2.0 * math.pi * seg.frequency_hz
+        return -self.amplitude * w * w * math.sin(w * (t_s - seg.start_s))
+
+    def kinematics(self, t_s: float) -> tuple[float, float, float]:
+        """(value, rate, accel) at ``t_s`` in one segment look-up, for per-tick callers."""
+        seg = self._segment(t_s)
+        if seg is None:
+            return self.offset, 0.0, 0.0
+        w = 2.0 * math.pi * seg.frequency_hz
+        phase = w * (t_s - seg.start_s)
+        s = self.amplitude * math.sin(phase)
+        return self.offset + s, self.amplitude * w * math.cos(phase), -w * w * s
 
 
 def force_sine_sweep(frequencies_hz: tuple[float, ...], periods: int = 5) -> SineSweep:
@@ -138,7 +177,9 @@ def force_sine_sweep(frequencies_hz: tuple[float, ...], periods: int = 5) -> Sin
     return SineSweep(frequencies_hz, offset=75.0, amplitude=75.0, periods=periods)
 
 
-def elevation_sweep(frequencies_hz: tuple[float, ...], periods: int = 5, lead_in_s: float = 3.0) -> SineSweep:
+def elevation_sweep(
+    frequencies_hz: tuple[float, ...], periods: int = 5, lead_in_s: float = 3.0
+) -> SineSweep:
     """Eq. 18: 50 deg + 40 deg sin(2 pi f t) [rad]."""
     return SineSweep(
         frequencies_hz,

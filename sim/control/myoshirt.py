@@ -3,7 +3,10 @@
 All three take the error of eq. 7, e = F_ga - F_a, with the 3 N deadband within which the
 controller is deactivated (paper Fig. 5 caption), through the PI law of eq. 8. DF and DFF
 command a force at the spool (the drive turns it into motor current); IF commands a spool
-velocity to the drive's speed loop. Pure: plain numbers in, a command out.
+velocity to the drive's speed loop. Pure: plain numbers in (``ForceInput``), a ``DriveRequest``
+out; nothing here reads the simulator.
+
+How the default gains follow from the plant is in ``sim.devices.myoshirt_model.design_gains``.
 """
 
 from __future__ import annotations
@@ -13,6 +16,16 @@ from dataclasses import dataclass
 from typing import Literal
 
 DEADBAND_N = 3.0
+"""Force error below which the controllers are inactive [N] (paper Fig. 5 caption)."""
+
+STICTION_FEEDFORWARD_N = 20.0
+"""Eq. 11, static branch [N]."""
+STICTION_SPEED_RAD_S = 0.59
+"""Eq. 11, speed below which the static branch applies [rad/s]."""
+VISCOUS_FEEDFORWARD_N_S = 0.93
+"""Eq. 11, viscous slope [N s/rad]."""
+COULOMB_FEEDFORWARD_N = 10.6
+"""Eq. 11, kinetic offset [N]."""
 
 ControllerName = Literal["DF", "DFF", "IF", "unpowered"]
 CONTROLLERS: tuple[ControllerName, ...] = ("unpowered", "DF", "DFF", "IF")
@@ -20,6 +33,13 @@ CONTROLLERS: tuple[ControllerName, ...] = ("unpowered", "DF", "DFF", "IF")
 
 class GainError(ValueError):
     """A controller gain outside its valid range."""
+
+
+def _check_gain(name: str, value: float) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise GainError(f"{name} must be a number, got {type(value).__name__}")
+    if not (math.isfinite(value) and value >= 0.0):
+        raise GainError(f"{name} must be a finite number >= 0, got {value}")
 
 
 def deadband(error_n: float, width_n: float = DEADBAND_N) -> float:
@@ -39,13 +59,16 @@ def deadband(error_n: float, width_n: float = DEADBAND_N) -> float:
 def friction_feedforward(spool_velocity_rad_s: float) -> float:
     """Identified Bowden-cable friction, eq. 11 [N], applied as printed in the paper.
 
-    The paper's omega_m is read as the spool (gearbox output) speed in rad/s: the identified
-    slope 0.93 N s and threshold 0.59 1/s only give forces of the size the paper reports for
-    spool speeds, not for motor-shaft speeds of thousands of rpm.
+    20 N if omega_m <= 0.59 1/s, else 0.93 N s * omega_m + 10.6 N. The paper's omega_m is read
+    as the spool (gearbox output) speed in rad/s: the identified slope and threshold only give
+    forces of the size the paper reports for spool speeds, not for motor-shaft speeds of
+    thousands of rpm. As printed, the static branch also covers unwinding (omega_m < 0), where
+    friction actually opposes the cable running out; the model was identified lifting a weight
+    and is used here exactly as identified.
     """
-    if spool_velocity_rad_s <= 0.59:
-        return 20.0
-    return 0.93 * spool_velocity_rad_s + 10.6
+    if spool_velocity_rad_s <= STICTION_SPEED_RAD_S:
+        return STICTION_FEEDFORWARD_N
+    return VISCOUS_FEEDFORWARD_N_S * spool_velocity_rad_s + COULOMB_FEEDFORWARD_N
 
 
 class PI:
@@ -60,20 +83,24 @@ class PI:
 
     def __init__(self, kp: float, ki: float, output_limit: float) -> None:
         for name, value in (("kp", kp), ("ki", ki), ("output_limit", output_limit)):
-            if not (math.isfinite(value) and value >= 0.0):
-                raise GainError(f"{name} must be a finite number >= 0, got {value}")
-        self.kp, self.ki, self.output_limit = kp, ki, output_limit
+            _check_gain(name, value)
+        self.kp, self.ki, self.output_limit = float(kp), float(ki), float(output_limit)
         self.integral = 0.0
 
     def reset(self) -> None:
+        """Clear the integrator (controller deactivated or re-engaged)."""
         self.integral = 0.0
 
     def step(self, error: float, dt_s: float, offset: float = 0.0) -> float:
-        """u_fb for ``error``; ``offset`` is the feed-forward the output is added to (for the limit)."""
+        """u_fb for ``error`` over ``dt_s`` [s].
+
+        ``offset`` is the feed-forward the output is added to: the anti-windup test is on the
+        total the drive receives, not on u_fb alone.
+        """
         candidate = self.integral + self.ki * error * dt_s
-        u = self.kp * error + candidate
-        total = u + offset
-        saturating = (total > self.output_limit and error > 0.0) or (total < -self.output_limit and error < 0.0)
+        total = self.kp * error + candidate + offset
+        limit = self.output_limit
+        saturating = (total > limit and error > 0.0) or (total < -limit and error < 0.0)
         if not saturating:
             self.integral = candidate
         return self.kp * error + self.integral
@@ -91,6 +118,10 @@ class ForceGains:
     kp: float
     ki: float
 
+    def __post_init__(self) -> None:
+        _check_gain("kp", self.kp)
+        _check_gain("ki", self.ki)
+
 
 @dataclass(frozen=True)
 class ForceInput:
@@ -99,7 +130,7 @@ class ForceInput:
     Attributes:
         reference_n: F_ga, the reference force [N] (GA estimator or a testbench profile).
         measured_n: F_a, load-cell force near the arm anchor [N].
-        spool_velocity_rad_s: omega_m from the motor encoder [rad/s].
+        spool_velocity_rad_s: omega_m from the motor encoder, at the spool [rad/s].
         elevation_rate_rad_s: d(theta_a)/dt from the IMU [rad/s].
         lever_arm_m: c sin(rho), the tendon's moment arm at the measured elevation [m].
     """
@@ -138,26 +169,44 @@ class DirectForce:
     def __init__(self, gains: ForceGains, force_limit_n: float) -> None:
         self.pi = PI(gains.kp, gains.ki, force_limit_n)
 
+    def set_gains(self, gains: ForceGains) -> None:
+        """New P_DF, I_DF; the integrator keeps its value so the output does not jump."""
+        self.pi.kp, self.pi.ki = gains.kp, gains.ki
+
     def reset(self) -> None:
         self.pi.reset()
 
     def step(self, x: ForceInput, dt_s: float) -> DriveRequest:
+        """Spool force for this tick [N]."""
         error = deadband(x.reference_n - x.measured_n)
         return DriveRequest("effort", self.pi.step(error, dt_s, x.reference_n) + x.reference_n)
 
 
 class DirectForceFriction:
-    """DFF, eq. 10-11: F_DFF = F_fb + F_ff(omega_m), current-controlled."""
+    """DFF, eq. 10-11: F_DFF = F_fb + F_ff(omega_m), current-controlled.
+
+    Eq. 10 is implemented as printed: the friction model replaces, rather than adds to, DF's
+    F_ga feed-forward, so the force itself comes from the PI and F_ff.
+
+    Args:
+        gains: P_DFF, I_DFF.
+        force_limit_n: largest spool force the drive delivers [N] (anti-windup bound).
+    """
 
     name = "DFF"
 
     def __init__(self, gains: ForceGains, force_limit_n: float) -> None:
         self.pi = PI(gains.kp, gains.ki, force_limit_n)
 
+    def set_gains(self, gains: ForceGains) -> None:
+        """New P_DFF, I_DFF; the integrator keeps its value."""
+        self.pi.kp, self.pi.ki = gains.kp, gains.ki
+
     def reset(self) -> None:
         self.pi.reset()
 
     def step(self, x: ForceInput, dt_s: float) -> DriveRequest:
+        """Spool force for this tick [N]."""
         error = deadband(x.reference_n - x.measured_n)
         feedforward = friction_feedforward(x.spool_velocity_rad_s)
         return DriveRequest("effort", self.pi.step(error, dt_s, feedforward) + feedforward)
@@ -166,7 +215,7 @@ class DirectForceFriction:
 class IndirectForce:
     """IF, eq. 12-14: admittance on the torque error, plus velocity feed-forward K_s.
 
-    omega_IF = PI(c sin(rho) e) + K_s d(theta_a)/dt, sent to the drive's speed loop.
+    omega_IF = PI(c sin(rho) e) + K_s d(theta_a)/dt (eq. 13-14), sent to the drive's speed loop.
 
     Args:
         gains: P_IF, I_IF on the torque error.
@@ -176,16 +225,25 @@ class IndirectForce:
 
     name = "IF"
 
-    def __init__(self, gains: ForceGains, feedforward_gain: float, speed_limit_rad_s: float) -> None:
+    def __init__(
+        self, gains: ForceGains, feedforward_gain: float, speed_limit_rad_s: float
+    ) -> None:
         self.pi = PI(gains.kp, gains.ki, speed_limit_rad_s)
-        if not (math.isfinite(feedforward_gain) and feedforward_gain >= 0.0):
-            raise GainError(f"feedforward_gain must be a finite number >= 0, got {feedforward_gain}")
+        _check_gain("feedforward_gain", feedforward_gain)
+        self.feedforward_gain = float(feedforward_gain)
+
+    def set_gains(self, gains: ForceGains, feedforward_gain: float) -> None:
+        """New P_IF, I_IF and K_s; the integrator keeps its value."""
+        _check_gain("feedforward_gain", feedforward_gain)
+        self.pi.kp, self.pi.ki = gains.kp, gains.ki
         self.feedforward_gain = feedforward_gain
 
     def reset(self) -> None:
         self.pi.reset()
 
     def step(self, x: ForceInput, dt_s: float) -> DriveRequest:
+        """Spool speed set point for this tick [rad/s]."""
         torque_error = x.lever_arm_m * deadband(x.reference_n - x.measured_n)
         feedforward = self.feedforward_gain * x.elevation_rate_rad_s
-        return DriveRequest("velocity", self.pi.step(torque_error, dt_s, feedforward) + feedforward)
+        omega = self.pi.step(torque_error, dt_s, feedforward) + feedforward
+        return DriveRequest("velocity", omega)

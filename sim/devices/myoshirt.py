@@ -2,8 +2,16 @@
 
 Variants: ``wearable`` (the suit on a simulated person following an elevation reference, the
 force reference from the GA estimator) and ``testbench`` (anchors on a rigid frame, the force
-reference a profile of eq. 15-17). Controllers see only the measurements: the load cell (1 kHz),
-the IMU elevation (400 Hz) and the motor encoder.
+reference a profile of eq. 15-17). Controllers see only the measurements: the load cell (every
+1 kHz tick), the IMU elevation (every 2.5 ms, 400 Hz) and the motor encoder.
+
+Each tick the device applies the tendon's viscous part (tension-only Kelvin-Voigt: the
+damping force acts only while the tendon is taut and never makes the total tension negative)
+through the tendon Jacobian, between MuJoCo's position/velocity stage and its force/integration
+stage, so it uses the same kinematics as the elastic part MuJoCo computes itself.
+
+Start-up: at reset the spool is wound until the tendon is just taut, without force, at the
+start posture; a run never begins with slack cable to take up.
 """
 
 from __future__ import annotations
@@ -17,7 +25,13 @@ import numpy as np
 
 from sim.anthropometry import Arm, arm_of, scaled_arm
 from sim.control.filters import LowPass, RateEstimator
-from sim.control.ga_estimator import AnchorGeometry, GaEstimator, gravity_torque, lever_arm, tendon_length
+from sim.control.ga_estimator import (
+    AnchorGeometry,
+    GaEstimator,
+    gravity_torque,
+    lever_arm,
+    tendon_length,
+)
 from sim.control.myoshirt import (
     DirectForce,
     DirectForceFriction,
@@ -33,44 +47,54 @@ from sim.patient import PatientError, PatientProfile, VolitionalTorque
 from sim.references import RampProfile, SineSweep, StepProfile, elevation_sweep, force_sine_sweep
 from sim.safety import ActuatorCommand, SafetyLimits, SafetyReading
 
-HARNESS = AnchorGeometry(h_m=0.2526, k_m=0.0772, phi_rad=math.radians(15.0))
+HARNESS: AnchorGeometry = mdl.sizing_geometry()
 """Anchor geometry sized for the 95th-percentile US male (assets/myoshirt/README.md): h is his
-upper-arm length minus 5 cm, phi a 15 deg lateral tilt of the acromion anchor, and k solved so
-that 100 % support at 90 deg needs 259.5 N (paper II-C). The harness (k, phi) is one size for
-every wearer; h follows each wearer's upper arm (the cuff sits 5 cm above the epicondyle)."""
+upper-arm length minus 5 cm, phi a 15 deg lean of the acromion anchor, and k solved so that
+100 % support at 90 deg needs 259.5 N (paper II-C). The harness (k, phi) is one size for every
+wearer; h follows each wearer's upper arm (the cuff sits 5 cm above the epicondyle). The
+testbench uses this geometry as built."""
 
-CUFF_ABOVE_ELBOW_M = 0.05
+CUFF_ABOVE_ELBOW_M = mdl.CUFF_ABOVE_ELBOW_M
+
+GAINS: mdl.DesignedGains = mdl.design_gains(mdl.Plant(), HARNESS, arm_of(PatientProfile().person))
+"""Default gains from the plant for the default wearer (rules in ``myoshirt_model.design_gains``
+and the README); the same gains serve the testbench and every wearer, as in the paper."""
 
 LOAD_CELL_NOISE_N = 0.2
 """Futek LSB200 445 N with A100 amplifier: about 0.05 % of full scale RMS."""
-IMU_NOISE_RAD = math.radians(0.3)
+IMU_NOISE_RAD = math.radians(0.05)
 """FSM300 orientation noise (stated estimate, a fraction of its ~1 deg static accuracy)."""
 IMU_PERIOD_S = 1.0 / 400.0
-ENCODER_COUNTS_PER_MOTOR_REV = 2048  # 512 CPT quadrature
+ENCODER_COUNTS_PER_MOTOR_REV = 2048
+"""512-line encoder, quadrature (stated estimate for the EC-i 40 with an MILE/ENX encoder)."""
 RATE_FILTER_HZ = 10.0
 """IMU-derived elevation rate low-pass, the paper's 10 Hz analysis corner."""
 SPOOL_SPEED_FILTER_HZ = 100.0
-SPEED_LOOP_INTEGRAL_TIME_S = 0.02
-"""ESCON speed-loop integral time (stated estimate), run at 1 kHz beside the P part in MuJoCo."""
+"""Low-pass on the encoder's 1 ms difference quotient (for eq. 11 and the signals)."""
 TENDON_FORCE_LIMIT_N = 300.0
 """Default trip level: above the drive's 259 N, below the load cell's 445 N capacity."""
 
-STICTION_SPEED_RAD_S = 0.59
-STICTION_N = 20.0
-COULOMB_N = 10.6
+_GAIN_NAMES = ("df_kp", "df_ki", "dff_kp", "dff_ki", "if_kp", "if_ki", "if_ks")
 
 
 def _gains_specs() -> list[ParamSpec]:
+    g = GAINS
+    df_rule = "PI zero a decade below the wearer resonance, P for 45 deg phase margin"
+    if_rule = "outer crossover a decade below the 40 Hz speed loop on the testbench"
     return [
-        ParamSpec("support_pct", 70.0, 0.0, 100.0, "%", "share of the gravity torque tau_g the suit supplies", 2.0),
-        ParamSpec("df_kp", 0.5, 0.0, 5.0, "N/N", "DF proportional gain P_DF (eq. 8-9)"),
-        ParamSpec("df_ki", 5.0, 0.0, 50.0, "1/s", "DF integral gain I_DF (eq. 8-9)"),
-        ParamSpec("dff_kp", 0.5, 0.0, 5.0, "N/N", "DFF proportional gain P_DFF (eq. 8, 10)"),
-        ParamSpec("dff_ki", 5.0, 0.0, 50.0, "1/s", "DFF integral gain I_DFF (eq. 8, 10)"),
-        ParamSpec("if_kp", 1.7, 0.0, 10.0, "rad/s/(N m)", "IF admittance gain P_IF (eq. 12-13)"),
-        ParamSpec("if_ki", 12.0, 0.0, 100.0, "rad/s/(N m s)", "IF admittance integral gain I_IF (eq. 12-13)"),
-        ParamSpec("if_ks", 3.5, 0.0, 10.0, "-", "IF velocity feed-forward K_s (eq. 14)"),
-        ParamSpec("tendon_force_limit_n", TENDON_FORCE_LIMIT_N, 5.0, 445.0, "N", "tendon force that trips the supervisor", 0.0),
+        ParamSpec("support_pct", 70.0, 0.0, 100.0, "%", "share of gravity torque tau_g supplied", 2.0),
+        ParamSpec("df_kp", g.df_kp, 0.0, 5.0, "N/N", f"DF P_DF (eq. 8-9); {df_rule}"),
+        ParamSpec("df_ki", g.df_ki, 0.0, 50.0, "1/s", f"DF I_DF (eq. 8-9); {df_rule}"),
+        ParamSpec("dff_kp", g.df_kp, 0.0, 5.0, "N/N", "DFF P_DFF (eq. 8, 10); DF's loop, DF's rule"),
+        ParamSpec("dff_ki", g.df_ki, 0.0, 50.0, "1/s", "DFF I_DFF (eq. 8, 10); DF's loop, DF's rule"),
+        ParamSpec("if_kp", g.if_kp, 0.0, 10.0, "rad/s/(N m)", f"IF P_IF (eq. 12-13); {if_rule}"),
+        ParamSpec(
+            "if_ki", g.if_ki, 0.0, 100.0, "rad/s/(N m s)", "IF I_IF (eq. 12-13); zero a decade below"
+        ),
+        ParamSpec("if_ks", g.if_ks, 0.0, 10.0, "-", "IF K_s (eq. 14); holds F_ga as the arm moves"),
+        ParamSpec(
+            "tendon_force_limit_n", TENDON_FORCE_LIMIT_N, 5.0, 445.0, "N", "trip level", 0.0
+        ),
     ]
 
 
@@ -80,14 +104,16 @@ class Myoshirt(Device):
     Args:
         variant: "wearable" or "testbench".
         patient: wearer profile (ignored on the testbench).
-        mode: initial controller.
+        mode: initial controller, one of ``modes``.
     """
 
     name: ClassVar[str] = "myoshirt"
     modes: ClassVar[tuple[str, ...]] = ("unpowered", "DF", "DFF", "IF")
     variants = ("wearable", "testbench")
 
-    def __init__(self, variant: str = "wearable", patient: PatientProfile | None = None, mode: str = "IF") -> None:
+    def __init__(
+        self, variant: str = "wearable", patient: PatientProfile | None = None, mode: str = "IF"
+    ) -> None:
         super().__init__()
         if variant not in self.variants:
             raise DeviceError(f"variant must be one of {list(self.variants)}, got {variant!r}")
@@ -101,9 +127,15 @@ class Myoshirt(Device):
             deadline_s=0.010,
         )
         self.patient = patient or PatientProfile()
-        self._exercise: dict[str, Any] = {"kind": "sine", "frequency_hz": 0.25, "amplitude_deg": 40.0, "offset_deg": 50.0}
+        self._exercise: dict[str, Any] = {
+            "kind": "sine",
+            "frequency_hz": 0.25,
+            "amplitude_deg": 40.0,
+            "offset_deg": 50.0,
+        }
         if variant == "testbench":
             self._exercise = {"kind": "ramp"}
+        self._hooked = True
         self._build()
         self.set_mode(mode)
 
@@ -111,37 +143,53 @@ class Myoshirt(Device):
     def _build(self) -> None:
         estimate = arm_of(self.patient.person)
         self.estimated_arm: Arm = estimate
-        factor = 1.0 + self.patient.body_error
-        self.true_arm: Arm = scaled_arm(estimate, factor, 1.0)
-        h = max(0.12, estimate.upper_arm.length_m - CUFF_ABOVE_ELBOW_M)
-        self.geometry = AnchorGeometry(h, HARNESS.k_m, HARNESS.phi_rad)
+        self.true_arm: Arm = scaled_arm(estimate, 1.0 + self.patient.body_error, 1.0)
         if self.variant == "wearable":
+            self.geometry = mdl.wearer_geometry(estimate, HARNESS)
             self._xml = mdl.wearable_xml(self.true_arm, self.geometry, self.plant)
         else:
+            self.geometry = HARNESS
             self._xml = mdl.testbench_xml(self.geometry, self.plant)
         self.model = mujoco.MjModel.from_xml_string(self._xml)
         self.data = mujoco.MjData(self.model)
         m = self.model
-        self._spool_dof = m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, mdl.SPOOL_JOINT)]
-        self._spool_qpos = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, mdl.SPOOL_JOINT)]
+
+        def joint(name: str) -> int:
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+
+        def actuator(name: str) -> int:
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+
+        spool = joint(mdl.SPOOL_JOINT)
+        self._spool_dof = int(m.jnt_dofadr[spool])
+        self._spool_qpos = int(m.jnt_qposadr[spool])
         self._tendon = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, mdl.TENDON)
-        self._act_current = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, mdl.DRIVE_CURRENT)
-        self._act_speed = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, mdl.DRIVE_SPEED)
+        self._act_current = actuator(mdl.DRIVE_CURRENT)
+        self._act_speed = actuator(mdl.DRIVE_SPEED)
+        self._act_integral = actuator(mdl.DRIVE_SPEED_INTEGRAL)
+        self._current_state = int(m.actuator_actadr[self._act_current])
+        self._integral_state = int(m.actuator_actadr[self._act_integral])
+        damping_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, mdl.TENDON_DAMPING)
+        self._damping = float(m.numeric_data[m.numeric_adr[damping_id]])
         self._stiffness = float(m.tendon_stiffness[self._tendon])
         self._rest_m = float(m.tendon_lengthspring[self._tendon, 1])
+        # Integral state may lead the spool angle by at most the torque the drive can give.
+        self._integral_band = self.plant.force_limit_n * self.plant.spool_radius_m / float(
+            m.actuator_gainprm[self._act_integral, 0]
+        )
         self._substeps = max(1, round(self.control_dt_s / m.opt.timestep))
+        self._disabled_all = (1 << mdl.CURRENT_GROUP) | (1 << mdl.SPEED_GROUP)
+        r = self.plant.spool_radius_m
+        self._counts_per_m = ENCODER_COUNTS_PER_MOTOR_REV * self.plant.gear_ratio / (2 * math.pi * r)
         if self.variant == "wearable":
-            self._shoulder_qpos = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, mdl.SHOULDER_JOINT)]
-            self._shoulder_dof = m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, mdl.SHOULDER_JOINT)]
-            self._act_human = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, mdl.HUMAN_SHOULDER)
-        # Capstan: friction grows with the tension on the sheath, T (e^(mu wrap) - 1); eq. 11
-        # was identified at a 0.5 kg load, so its constants minus that load's capstan share
-        # are the tension-independent part (sheath preload, liner drag).
-        wrap = self.plant.wrap_wearable_rad if self.variant == "wearable" else self.plant.wrap_testbench_rad
-        self._capstan = math.exp(self.plant.friction_coefficient * wrap) - 1.0
-        ident = self.plant.identification_load_n * self._capstan
-        self._stiction_base = STICTION_N - ident
-        self._coulomb_base = COULOMB_N - ident
+            shoulder = joint(mdl.SHOULDER_JOINT)
+            self._shoulder_qpos = int(m.jnt_qposadr[shoulder])
+            self._shoulder_dof = int(m.jnt_dofadr[shoulder])
+            self._act_human = actuator(mdl.HUMAN_SHOULDER)
+        self._capstan = self.plant.capstan_factor(self.variant)
+        self._stiction_base, self._coulomb_base = self.plant.friction_base_n(self.variant)
+        self._stiction_speed = self.plant.stiction_speed_rad_s
+        self._estimator: GaEstimator | None = None
 
     @property
     def model_xml(self) -> str:
@@ -160,14 +208,14 @@ class Myoshirt(Device):
         except PatientError as exc:
             raise DeviceError(str(exc)) from None
         self._build()
+        self.set_mode(self.mode)
 
     def validate_exercise(self, exercise: Mapping[str, Any]) -> None:
         self._reference_of(exercise)
 
     def select_exercise(self, exercise: Mapping[str, Any]) -> None:
-        self._reference_of(exercise)
+        self._reference = self._reference_of(exercise)
         self._exercise = dict(exercise)
-        self._reference = self._reference_of(self._exercise)
 
     def _reference_of(self, ex: Mapping[str, Any]) -> Any:
         kind = ex.get("kind")
@@ -175,11 +223,14 @@ class Myoshirt(Device):
         wearable_kinds = ("sine", "sweep")
         valid = testbench_kinds if self.variant == "testbench" else wearable_kinds
         if kind not in valid:
-            raise DeviceError(f"exercise.kind must be one of {list(valid)} on the {self.variant}, got {kind!r}")
+            raise DeviceError(
+                f"exercise.kind must be one of {list(valid)} on the {self.variant}, got {kind!r}"
+            )
 
         def number(name: str, default: float, lo: float, hi: float) -> float:
             value = ex.get(name, default)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (lo <= value <= hi):
+            bad = isinstance(value, bool) or not isinstance(value, (int, float))
+            if bad or not (lo <= value <= hi):
                 raise DeviceError(f"exercise.{name} must be a number within {lo}..{hi}, got {value!r}")
             return float(value)
 
@@ -189,7 +240,9 @@ class Myoshirt(Device):
                 raise DeviceError("exercise.frequencies_hz must be a list of 1..100 frequencies")
             for f in values:
                 if isinstance(f, bool) or not isinstance(f, (int, float)) or not (0.01 <= f <= 5.0):
-                    raise DeviceError(f"exercise.frequencies_hz entries must be within 0.01..5 Hz, got {f!r}")
+                    raise DeviceError(
+                        f"exercise.frequencies_hz entries must be within 0.01..5 Hz, got {f!r}"
+                    )
             return tuple(float(f) for f in values)
 
         periods = int(number("periods", 5, 1, 100))
@@ -204,9 +257,13 @@ class Myoshirt(Device):
         freq = number("frequency_hz", 0.25, 0.01, 2.0)
         amp = number("amplitude_deg", 40.0, 0.0, 80.0)
         offset = number("offset_deg", 50.0, 0.0, 120.0)
+        lead_in = number("lead_in_s", 0.0, 0.0, 30.0)
         if offset + amp > 160.0 or offset - amp < -5.0:
             raise DeviceError("exercise: offset_deg +- amplitude_deg must stay within -5..160 deg")
-        return SineSweep((freq,), math.radians(offset), math.radians(amp), periods=10**6 // max(1, round(1 / freq)), lead_in_s=0.0)
+        periods_forever = 10**6 // max(1, round(1 / freq))
+        return SineSweep(
+            (freq,), math.radians(offset), math.radians(amp), periods_forever, lead_in_s=lead_in
+        )
 
     @property
     def reference(self) -> Any:
@@ -217,25 +274,42 @@ class Myoshirt(Device):
         return self.mode
 
     def status_extra(self) -> dict[str, Any]:
-        return {"variant": self.variant, "exercise": self._exercise, "patient_profile": self.patient.to_dict()}
+        return {
+            "variant": self.variant,
+            "exercise": self._exercise,
+            "patient_profile": self.patient.to_dict(),
+        }
 
     # -- lifecycle --------------------------------------------------------------------------------
     def reset(self, seed: int) -> None:
+        m, d = self.model, self.data
         seeds = np.random.SeedSequence(seed).spawn(2)
         self._sensor_rng = np.random.default_rng(seeds[0])
         self._reference = self._reference_of(self._exercise)
-        mujoco.mj_resetData(self.model, self.data)
+        mujoco.mj_resetData(m, d)
         theta0 = 0.0
         if self.variant == "wearable":
             theta0 = float(self._reference.value(0.0))
-            self.data.qpos[self._shoulder_qpos] = theta0
-            inertia = np.array([self.true_arm.extended_inertia_about_shoulder_kgm2])
-            self.wearer = VolitionalTorque(inertia, self.patient.impairment, self.control_dt_s, np.random.default_rng(seeds[1]))
-            self.wearer.reset(np.array([theta0]))
-        # Pre-wind the cable to the reference force's start so a run does not begin with slack.
-        mujoco.mj_forward(self.model, self.data)
-        self.model.opt.disableactuator = (1 << mdl.CURRENT_GROUP) | (1 << mdl.SPEED_GROUP)
-        self._exercise_t0: float | None = None
+            d.qpos[self._shoulder_qpos] = theta0
+            arm = self.true_arm
+            self.wearer = VolitionalTorque(
+                (arm.extended_inertia_about_shoulder_kgm2,),
+                self.patient.impairment,
+                self.control_dt_s,
+                np.random.default_rng(seeds[1]),
+                gravity_scale_nm=(gravity_torque(math.pi / 2, arm.mass_kg, arm.extended_com_m),),
+            )
+            hold = gravity_torque(theta0, arm.mass_kg, arm.extended_com_m)
+            self.wearer.reset((theta0,), (hold,))
+            self._tau_b = self.wearer.torque[0]
+            d.ctrl[self._act_human] = self._tau_b
+        else:
+            self._tau_b = 0.0
+        # Wind the spool until the tendon is just taut at the start posture (no slack, no force).
+        mujoco.mj_forward(m, d)
+        d.qpos[self._spool_qpos] += self._rest_m - float(d.ten_length[self._tendon])
+        mujoco.mj_forward(m, d)
+        m.opt.disableactuator = self._disabled_all
         self._exercise_time = 0.0
         self._running = False
         self._imu_next_s = 0.0
@@ -249,20 +323,22 @@ class Myoshirt(Device):
         self._rate_meas = 0.0
         self._force_ref = 0.0
         self._theta_ref = theta0
-        self._tau_b = 0.0
-        self._speed_integral = 0.0
+        self._speed_engaged = False
+        self._applied_damping = 0.0
+        self._tension = self._tension_now()
+        self._last_tension = self._tension
         self._request = DriveRequest("effort", 0.0)
         self._enabled = False
-        self._controllers: dict[str, Any] = {}
         self._make_controllers()
 
     def _make_controllers(self) -> None:
         p, f_max, v_max = self.params, self.plant.force_limit_n, self.plant.max_spool_speed_rad_s
-        self._controllers = {
+        self._controllers: dict[str, Any] = {
             "DF": DirectForce(ForceGains(p["df_kp"], p["df_ki"]), f_max),
             "DFF": DirectForceFriction(ForceGains(p["dff_kp"], p["dff_ki"]), f_max),
             "IF": IndirectForce(ForceGains(p["if_kp"], p["if_ki"]), p["if_ks"], v_max),
         }
+        self._gains_in_use = tuple(p[n] for n in _GAIN_NAMES)
 
     def activate(self) -> None:
         self._running = True
@@ -273,67 +349,72 @@ class Myoshirt(Device):
         self._running = False
         for controller in self._controllers.values():
             controller.reset()
-        self._speed_integral = 0.0
 
     def set_mode(self, mode: str) -> None:
         super().set_mode(mode)
-        if self.variant == "wearable":
-            # Unpowered means wearing cuffs and sensors without the tendon (paper II-F): the
-            # tendon is unhooked, so a limp drive does not drag on the arm.
-            self.model.tendon_stiffness[self._tendon] = 0.0 if mode == "unpowered" else self._stiffness
+        # Unpowered means wearing cuffs and sensors without the tendon (paper II-F): the
+        # tendon is unhooked, so a limp drive does not drag on the arm. On the testbench the
+        # tendon stays tethered.
+        self._hooked = not (self.variant == "wearable" and mode == "unpowered")
+        self.model.tendon_stiffness[self._tendon] = self._stiffness if self._hooked else 0.0
+
+    # -- the tendon -------------------------------------------------------------------------------
+    def _tension_now(self) -> float:
+        """Tendon tension from the present kinematics [N]: k s + c ds/dt, never negative.
+
+        Also sets the damping force to apply in the coming step (0 while slack or unhooked).
+        """
+        d = self.data
+        stretch = d.ten_length[self._tendon] - self._rest_m
+        if stretch <= 0.0 or not self._hooked:
+            self._damping_force = 0.0
+            return 0.0
+        elastic = self._stiffness * stretch
+        self._damping_force = max(self._damping * d.ten_velocity[self._tendon], -elastic)
+        return elastic + self._damping_force
 
     # -- the tick -----------------------------------------------------------------------------------
-    def _tension_true(self) -> float:
-        stretch = self.data.ten_length[self._tendon] - self._rest_m
-        return self.model.tendon_stiffness[self._tendon] * stretch if stretch > 0.0 else 0.0
-
     def sense(self, t_s: float) -> None:
         d, rng = self.data, self._sensor_rng
-        self._force_meas = self._tension_true() + LOAD_CELL_NOISE_N * rng.standard_normal()
-        counts_per_m = ENCODER_COUNTS_PER_MOTOR_REV * self.plant.gear_ratio / (2 * math.pi * self.plant.spool_radius_m)
-        counts = int(math.floor(d.qpos[self._spool_qpos] * counts_per_m))
+        self._force_meas = self._tension + LOAD_CELL_NOISE_N * rng.standard_normal()
+        counts = math.floor(d.qpos[self._spool_qpos] * self._counts_per_m)
         if self._encoder_last is None:
             self._encoder_last = counts
-        spool_rate = (counts - self._encoder_last) / counts_per_m / self.control_dt_s / self.plant.spool_radius_m
+        cable_rate = (counts - self._encoder_last) / self._counts_per_m / self.control_dt_s
         self._encoder_last = counts
-        self._spool_velocity_meas = self._spool_speed.step(spool_rate)
+        self._spool_velocity_meas = self._spool_speed.step(cable_rate / self.plant.spool_radius_m)
         if self.variant == "wearable":
             if t_s + 1e-9 >= self._imu_next_s:
-                self._theta_meas = float(d.qpos[self._shoulder_qpos]) + IMU_NOISE_RAD * rng.standard_normal()
+                noise = IMU_NOISE_RAD * rng.standard_normal()
+                self._theta_meas = float(d.qpos[self._shoulder_qpos]) + noise
                 self._imu_sample_s = t_s
                 self._imu_next_s += IMU_PERIOD_S
             self._rate_meas = self._rate.step(self._theta_meas, self._imu_sample_s)
-
-    def _exercise_clock(self) -> float:
-        return self._exercise_time
 
     def drive_wearer(self, t_s: float) -> None:
         if self._running:
             self._exercise_time += self.control_dt_s
         if self.variant != "wearable":
             return
-        d = self.data
-        lag = self.wearer.params.anticipation_error_s
-        t_ex = max(0.0, self._exercise_time - lag)
+        d, arm = self.data, self.true_arm
         self._theta_ref = self._reference.value(self._exercise_time)
-        theta = float(d.qpos[self._shoulder_qpos])
-        gravity = gravity_torque(theta, self.true_arm.mass_kg, self.true_arm.extended_com_m)
-        tau = self.wearer.step(
-            np.array([theta]),
-            np.array([d.qvel[self._shoulder_dof]]),
-            np.array([self._reference.value(t_ex)]),
-            np.array([self._reference.rate(t_ex)]),
-            np.array([gravity]),
-        )
-        self._tau_b = float(tau[0])
+        # The person's plan: the reference as anticipated, a residual lag behind it.
+        t_plan = max(0.0, self._exercise_time - self.wearer.params.anticipation_error_s)
+        target, rate, accel = self._reference.kinematics(t_plan)
+        gravity = gravity_torque(target, arm.mass_kg, arm.extended_com_m)
+        theta, dtheta = d.qpos[self._shoulder_qpos], d.qvel[self._shoulder_dof]
+        self._tau_b = self.wearer.step((theta,), (dtheta,), (target,), (rate,), (accel,), (gravity,))[0]
         d.ctrl[self._act_human] = self._tau_b
 
     def _reference_force(self) -> float:
         if self.variant == "testbench":
             return self._reference.value(self._exercise_time) if self._running else 0.0
         support = self.params["support_pct"] / 100.0
-        arm = self.estimated_arm
-        estimator = GaEstimator(arm.mass_kg, arm.extended_com_m, self.geometry, support)
+        estimator = self._estimator
+        if estimator is None or estimator.support_fraction != support:
+            arm = self.estimated_arm
+            estimator = GaEstimator(arm.mass_kg, arm.extended_com_m, self.geometry, support)
+            self._estimator = estimator
         return estimator.reference_force(self._theta_meas)
 
     def control(self, t_s: float, running: bool) -> ActuatorCommand:
@@ -355,65 +436,86 @@ class Myoshirt(Device):
         return ActuatorCommand((self._request.value,), (self._request.kind,), enabled=True)
 
     def _update_gains(self) -> None:
-        p, c = self.params, self._controllers
-        c["DF"].pi.kp, c["DF"].pi.ki = p["df_kp"], p["df_ki"]
-        c["DFF"].pi.kp, c["DFF"].pi.ki = p["dff_kp"], p["dff_ki"]
-        c["IF"].pi.kp, c["IF"].pi.ki = p["if_kp"], p["if_ki"]
-        c["IF"].feedforward_gain = p["if_ks"]
+        p = self.params
+        values = tuple(p[n] for n in _GAIN_NAMES)
+        if values == self._gains_in_use:
+            return
+        df_kp, df_ki, dff_kp, dff_ki, if_kp, if_ki, if_ks = values
+        c = self._controllers
+        c["DF"].set_gains(ForceGains(df_kp, df_ki))
+        c["DFF"].set_gains(ForceGains(dff_kp, dff_ki))
+        c["IF"].set_gains(ForceGains(if_kp, if_ki), if_ks)
+        self._gains_in_use = values
 
     def safety_readings(self) -> tuple[SafetyReading, ...]:
-        return (SafetyReading("tendon force", self._force_meas, self.params["tendon_force_limit_n"], "N"),)
+        limit = self.params["tendon_force_limit_n"]
+        return (SafetyReading("tendon force", self._force_meas, limit, "N"),)
 
     def actuate(self, command: ActuatorCommand) -> None:
         m, d = self.model, self.data
         self._enabled = command.enabled
         if not command.enabled:
-            m.opt.disableactuator = (1 << mdl.CURRENT_GROUP) | (1 << mdl.SPEED_GROUP)
+            m.opt.disableactuator = self._disabled_all
             d.ctrl[self._act_current] = 0.0
             d.ctrl[self._act_speed] = 0.0
-            d.act[:] = 0.0
-            self._speed_integral = 0.0
+            d.ctrl[self._act_integral] = 0.0
+            d.act[self._current_state] = 0.0
+            self._speed_engaged = False
             return
         value = command.values[0]
         if command.kinds[0] == "effort":
             m.opt.disableactuator = 1 << mdl.SPEED_GROUP
             d.ctrl[self._act_current] = value
-            self._speed_integral = 0.0
+            self._speed_engaged = False
+            return
+        m.opt.disableactuator = 1 << mdl.CURRENT_GROUP
+        d.act[self._current_state] = 0.0
+        d.ctrl[self._act_speed] = value
+        d.ctrl[self._act_integral] = value
+        # The speed integral is the drive's spool-angle set point; engaging starts it at the
+        # spool (no bump), and clamping it within the torque limit's reach is the anti-windup.
+        angle = d.actuator_length[self._act_integral]
+        if not self._speed_engaged:
+            d.act[self._integral_state] = angle
+            self._speed_engaged = True
         else:
-            m.opt.disableactuator = 1 << mdl.CURRENT_GROUP
-            # PI speed loop: P inside MuJoCo's implicit step, I here at 1 kHz, bounded so the
-            # speed set point stays within the drive's range.
-            self._speed_integral += (value - self._spool_velocity_meas) * self.control_dt_s / SPEED_LOOP_INTEGRAL_TIME_S
-            v_max = self.plant.max_spool_speed_rad_s
-            self._speed_integral = max(-v_max, min(v_max, self._speed_integral))
-            d.ctrl[self._act_speed] = max(-v_max, min(v_max, value + self._speed_integral))
+            band = self._integral_band
+            d.act[self._integral_state] = max(angle - band, min(angle + band, d.act[self._integral_state]))
 
     def advance(self) -> None:
         m, d = self.model, self.data
-        tension = self._tension_true()
-        speed = abs(d.qvel[self._spool_dof]) / self.plant.spool_radius_m
-        base = self._stiction_base if speed <= STICTION_SPEED_RAD_S else self._coulomb_base
-        m.dof_frictionloss[self._spool_dof] = base + tension * self._capstan
+        qfrc = d.qfrc_applied
         for _ in range(self._substeps):
-            mujoco.mj_step(m, d)
+            force = self._damping_force
+            if force != 0.0 or self._applied_damping != 0.0:
+                # Tension pulls the path shorter: generalized force -J^T f.
+                np.multiply(d.ten_J[self._tendon], -force, out=qfrc)
+                self._applied_damping = force
+            mujoco.mj_step2(m, d)
+            # Stribeck and capstan friction of the sheath for the next step, from the tension
+            # of the step just taken (the constraint is assembled in mj_step1).
+            speed = abs(d.qvel[self._spool_dof]) / self.plant.spool_radius_m
+            base = self._stiction_base if speed <= self._stiction_speed else self._coulomb_base
+            m.dof_frictionloss[self._spool_dof] = base + self._tension * self._capstan
+            mujoco.mj_step1(m, d)
+            self._tension = self._tension_now()
 
     def applied_efforts(self) -> tuple[float, ...]:
         """Drive force at the cable [N] (0 when disabled)."""
         if not self._enabled:
             return (0.0,)
-        d = self.data
-        if self.model.opt.disableactuator & (1 << mdl.SPEED_GROUP):
-            return (float(d.actuator_force[self._act_current]),)
-        return (float(d.actuator_force[self._act_speed]) / self.plant.spool_radius_m,)
+        return (float(self.data.qfrc_actuator[self._spool_dof]),)
 
     def signals(self) -> dict[str, float]:
-        d = self.data
+        d, plant = self.data, self.plant
         effort = self.applied_efforts()[0]
-        current = effort * self.plant.spool_radius_m / (self.plant.torque_constant_nm_a * self.plant.gear_ratio * self.plant.gear_efficiency)
+        current = effort * plant.spool_radius_m / (
+            plant.torque_constant_nm_a * plant.gear_ratio * plant.gear_efficiency
+        )
         out = {
             "force_ref_n": self._force_ref,
             "force_meas_n": self._force_meas,
-            "force_true_n": self._tension_true(),
+            "force_true_n": self._tension,
             "spool_velocity_rad_s": self._spool_velocity_meas,
             "motor_current_a": current,
             "drive_request": self._request.value,
@@ -421,13 +523,14 @@ class Myoshirt(Device):
         }
         if self.variant == "wearable":
             theta = float(d.qpos[self._shoulder_qpos])
+            arm = self.true_arm
             out.update(
                 theta_rad=theta,
                 theta_meas_rad=self._theta_meas,
                 theta_ref_rad=self._theta_ref,
                 theta_rate_meas_rad_s=self._rate_meas,
                 tau_b_nm=self._tau_b,
-                tau_g_nm=gravity_torque(theta, self.true_arm.mass_kg, self.true_arm.extended_com_m),
+                tau_g_nm=gravity_torque(theta, arm.mass_kg, arm.extended_com_m),
                 tendon_length_m=tendon_length(theta, self.geometry),
             )
         return out

@@ -1,0 +1,230 @@
+"""``rehab serve``: the engine paced to real time, the therapist console, the Zenoh bus.
+
+Starts, in this order: the profile store and session recorder in the data directory, the
+engine (1 kHz, paced to the wall clock), the bus station if ``console.bus.station`` is part
+of the build, and the browser console unless ``--no-ui``. Prints the console's URL and runs
+until Ctrl-C or SIGTERM, then stops the device, closes the open session and its recording,
+closes the bus and frees the port.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from console.profiles import ProfileStore
+from console.ui.session import SessionManager
+from sim.devices import DEVICE_NAMES, make_device
+from sim.engine import Engine
+
+log = logging.getLogger(__name__)
+
+DEFAULT_STATION = "station1"
+GIL_SWITCH_INTERVAL_S = 0.0005
+"""The engine shares the interpreter with the console's threads; Python's default 5 ms
+switch interval would let a console thread hold the GIL for a whole 5 ms deadline. 0.5 ms
+keeps a tick's wait for the GIL well below the supervisor's deadline."""
+ENGINE_NICE = -10
+"""OS priority of the engine thread where the process may raise it (root or CAP_SYS_NICE):
+the loop is paced to the wall clock, and a busy machine (a browser on the same cores) would
+otherwise preempt it for longer than the supervisor's deadline. Without the right it runs
+at normal priority."""
+
+
+def default_data_dir() -> Path:
+    """``$REHAB_DATA_DIR``, else ``$XDG_DATA_HOME/rehab``, else ``~/.local/share/rehab``."""
+    if os.environ.get("REHAB_DATA_DIR"):
+        return Path(os.environ["REHAB_DATA_DIR"])
+    base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return Path(base) / "rehab"
+
+
+def _rate(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--state-rate must be a number of Hz, got {text!r}") from None
+    if not (0.0 < value <= 1000.0):
+        raise argparse.ArgumentTypeError(f"--state-rate must be within 0..1000 Hz, got {value:g}")
+    return value
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--port must be an integer, got {text!r}") from None
+    if not (0 <= value <= 65535):
+        raise argparse.ArgumentTypeError(f"--port must be within 0..65535, got {value}")
+    return value
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "serve", help="run a device in real time with the browser console and the Zenoh bus"
+    )
+    parser.add_argument("--device", choices=DEVICE_NAMES, default="myoshirt", help="device to run (default myoshirt)")
+    parser.add_argument("--host", default="127.0.0.1", help="address to serve the console on (default 127.0.0.1, loopback)")
+    parser.add_argument("--port", type=_port, default=8080, help="console port (default 8080; 0 picks a free one)")
+    parser.add_argument("--station", default=DEFAULT_STATION, help=f"station name for the bus and sessions (default {DEFAULT_STATION})")
+    parser.add_argument("--data-dir", type=Path, default=None, help="profiles, sessions and recordings (default ~/.local/share/rehab)")
+    parser.add_argument("--no-ui", action="store_true", help="run only the engine and the bus")
+    parser.add_argument("--zenoh-config", type=Path, default=None, help="Zenoh configuration file for the bus")
+    parser.add_argument("--bus-commands", action="store_true", help="accept commands from the bus (off by default)")
+    parser.add_argument("--state-rate", type=_rate, default=200.0, help="bus state publication rate [Hz] (default 200)")
+    parser.set_defaults(handler=_serve)
+
+
+@dataclass
+class Services:
+    """Everything ``rehab serve`` runs, for an orderly shutdown (and for tests)."""
+
+    engine: Engine
+    store: ProfileStore
+    sessions: SessionManager
+    app: Any = None
+    bus: Any = None
+
+    @property
+    def url(self) -> str | None:
+        return None if self.app is None else self.app.url
+
+    def close(self) -> None:
+        """Stop motion, close the session and its recording, the bus, the console, the loop."""
+        self.sessions.end_reason = "shutdown"
+        self.engine.submit({"op": "stop"}, source="serve")
+        deadline = time.monotonic() + 1.0
+        while self.engine.run_state != "idle" and time.monotonic() < deadline:
+            time.sleep(0.005)
+        if self.app is not None:
+            try:
+                self.app.close()
+            except Exception:
+                log.exception("closing the console failed")
+        if self.bus is not None:
+            try:
+                self.bus.close()
+            except Exception:
+                log.exception("closing the bus failed")
+        self.sessions.flush(timeout_s=2.0)
+        self.engine.stop_loop()
+        self.sessions.close("shutdown")
+        self.store.close()
+
+
+def start_services(
+    *,
+    device: str = "myoshirt",
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    station: str = DEFAULT_STATION,
+    data_dir: Path | None = None,
+    ui: bool = True,
+    zenoh_config: Path | None = None,
+    bus_commands: bool = False,
+    state_rate_hz: float = 200.0,
+    realtime: bool = True,
+    bus: bool = True,
+) -> Services:
+    """Start what ``rehab serve`` runs and return it (the caller calls ``close``)."""
+    data_dir = data_dir or default_data_dir()
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    engine = Engine(make_device(device), seed=0, device_factory=make_device)
+    store = ProfileStore(data_dir)
+    sessions = SessionManager(engine, store, data_dir, station)
+    sessions.start()
+    services = Services(engine, store, sessions)
+    try:
+        if ui:
+            from console.ui.app import ConsoleApp
+
+            services.app = ConsoleApp(engine, store, sessions, host=host, port=port, station=station)
+        engine.start_thread(realtime=realtime)
+        if realtime:
+            _raise_priority("engine", ENGINE_NICE)
+        if ui:
+            services.app.start()
+        if bus:
+            services.bus = _start_bus(engine, station, zenoh_config, state_rate_hz, bus_commands)
+    except BaseException:
+        services.close()
+        raise
+    return services
+
+
+def _raise_priority(thread_name: str, nice: int) -> bool:
+    """Give the thread called ``thread_name`` the nice value ``nice``; False if not allowed."""
+    for thread in threading.enumerate():
+        if thread.name == thread_name and thread.native_id is not None:
+            try:
+                os.setpriority(os.PRIO_PROCESS, thread.native_id, nice)
+            except OSError:
+                return False
+            return True
+    return False
+
+
+def _start_bus(
+    engine: Engine, station: str, zenoh_config: Path | None, state_rate_hz: float, commands: bool
+) -> Any:
+    try:
+        from console.bus.station import BusStation  # type: ignore[import-not-found]
+    except ImportError:
+        log.info("no Zenoh bus in this build")
+        return None
+    bus = BusStation(
+        engine,
+        station,
+        zenoh_config=None if zenoh_config is None else str(zenoh_config),
+        state_rate_hz=state_rate_hz,
+        commands_enabled=commands,
+    )
+    bus.start()
+    return bus
+
+
+def _serve(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    if args.zenoh_config is not None and not args.zenoh_config.is_file():
+        print(f"error: --zenoh-config {args.zenoh_config} is not a file", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
+    try:
+        services = start_services(
+            device=args.device,
+            host=args.host,
+            port=args.port,
+            station=args.station,
+            data_dir=args.data_dir,
+            ui=not args.no_ui,
+            zenoh_config=args.zenoh_config,
+            bus_commands=args.bus_commands,
+            state_rate_hz=args.state_rate,
+        )
+    except OSError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    try:
+        if services.url is not None:
+            print(f"console: {services.url}", flush=True)
+        else:
+            print("console: disabled (--no-ui)", flush=True)
+        print(f"data: {services.store.data_dir}", flush=True)
+        while not stop.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+    finally:
+        print("stopping...", flush=True)
+        services.close()
+        signal.signal(signal.SIGTERM, previous)
+    return 0

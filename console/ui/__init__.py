@@ -1,0 +1,1 @@
+"""The therapist console in the browser (viser): panels, live plots, 3D scene, sessions."""

@@ -1,0 +1,326 @@
+"""The console: one viser server showing one engine to every connected browser.
+
+Threads:
+- the engine thread calls ``_on_snapshot`` / ``_on_event``, which only append references to
+  bounded deques (never block a control tick);
+- the console thread (``_run``) drains them and updates the shared views: the 3D scene at
+  ``SCENE_HZ``, the plots at ``PLOT_HZ``, the banner and each browser's readouts at
+  ``PANEL_HZ``, and rebuilds everything device-specific when the device or patient changes;
+- viser's callback threads run the widgets' callbacks (``console.ui.panels``), which check
+  values and submit commands through ``submit``.
+
+Shared by every browser (server scope): the safety banner, the plots, the scene. Per browser
+(client scope): every control, so observers' controls can be locked (``console.ui.control``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import html
+import logging
+import threading
+import time
+from collections import deque
+from typing import Any
+
+import viser
+
+from console.profiles import ProfileStore, SessionRecord
+from console.ui.control import ControlArbiter
+from console.ui.panels import ClientPanel, session_summary, status_line
+from console.ui.plots import SAMPLE_PERIOD_S, PlotBoard, charts_for
+from console.ui.scene import SceneView
+from console.ui.server import ConsoleServer
+from console.ui.session import SessionManager
+from sim.engine import CommandResult, Engine, Event, Snapshot
+
+log = logging.getLogger(__name__)
+
+SCENE_HZ = 40.0
+"""3D view update rate [Hz] (>= 30 Hz for smooth motion; the snapshot rate is 1 kHz)."""
+PLOT_HZ = 10.0
+PANEL_HZ = 5.0
+LOOP_HZ = 80.0
+
+
+
+
+def banner_html(snapshot: Snapshot | None) -> str:
+    """The safety banner: green while ok, red with the reason once anything tripped."""
+    if snapshot is None:
+        state, color, text = "waiting", "#616161", "Waiting for the engine"
+    else:
+        safety = snapshot.safety
+        if safety.ok:
+            state, color = "ok", "#2e7d32"
+            text = f"SAFETY OK · {snapshot.run_state}"
+            if safety.clamped:
+                text += f" · at drive limit: {', '.join(safety.clamped)}"
+        elif safety.state == "estop":
+            state, color = "estop", "#c62828"
+            text = f"STOPPED: EMERGENCY STOP — {safety.reason}. Drives off; Reset to clear."
+        else:
+            state, color = "tripped", "#c62828"
+            text = f"STOPPED: {safety.reason}. Drives off; Reset to clear."
+    return (
+        f'<div id="safety-banner" data-state="{state}" style="background:{color};color:white;'
+        f'padding:8px 10px;font-weight:700;border-radius:4px">{html.escape(text)}</div>'
+    )
+
+
+class ConsoleApp:
+    """The therapist console of one engine.
+
+    Args:
+        engine: the engine (its loop is started and stopped by the caller).
+        store: patient profiles and sessions.
+        sessions: the session manager of ``engine`` (started by the caller).
+        host, port: where to serve; port 0 picks a free one.
+        station: shown in the title.
+    """
+
+    def __init__(
+        self,
+        engine: Engine,
+        store: ProfileStore,
+        sessions: SessionManager,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        station: str = "station1",
+    ) -> None:
+        self.engine = engine
+        self.store = store
+        self.sessions = sessions
+        self.station = station
+        self.server = ConsoleServer(host=host, port=port, label=f"Rehab console · {station}", verbose=False)
+        self.arbiter = ControlArbiter()
+        self.arbiter.add_listener(self._roles_changed)
+        self.panels: dict[int, ClientPanel] = {}
+        self._lock = threading.RLock()
+        self._samples: deque[Snapshot] = deque(maxlen=4000)
+        self._events: deque[tuple[str, Any, bool]] = deque(maxlen=4000)
+        self._every = max(1, round(SAMPLE_PERIOD_S / engine.dt_s))
+        self.last_estop: tuple[int, int] | None = None
+        """(engine.seq just before, just after) the last console emergency stop was submitted."""
+        self.banner = self.server.gui.add_html(banner_html(None), order=0.0)
+        self._banner_text = ""
+        self._plot_panel = self.server.gui.add_panel()
+        self._plot_tab = self._plot_panel.add_tab("Live plots", viser.Icon.CHART_LINE)
+        self._plot_panel.dock_left()
+        self._plot_panel.set_width(460)
+        self.board: PlotBoard | None = None
+        self.scene_view: SceneView | None = None
+        self._device: str | None = None
+        self._device_stale = True
+        self._scene_stale = True
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.server.on_client_connect(self._client_connected)
+        self.server.on_client_disconnect(self._client_disconnected)
+        engine.add_observer(self._on_snapshot)
+        engine.add_listener(self._on_event)
+        sessions.add_listener(lambda record: self._events.append(("session_closed", record, False)))
+        sessions.add_open_listener(lambda sid: self._events.append(("session_opened", sid, False)))
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+
+    # -- engine side (engine thread) -----------------------------------------------------------
+    def _on_snapshot(self, snapshot: Snapshot) -> None:
+        if snapshot.seq % self._every == 0:
+            self._samples.append(snapshot)
+
+    def _on_event(self, event: Event) -> None:
+        self._events.append(("engine", event, threading.current_thread().name == "engine"))
+
+    # -- lifecycle -----------------------------------------------------------------------------
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="console", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop updating, detach from the engine and free the port."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+            self._thread = None
+        self.engine.remove_observer(self._on_snapshot)
+        self.engine.remove_listener(self._on_event)
+        self.server.stop()
+
+    # -- clients and roles ---------------------------------------------------------------------
+    def _client_connected(self, client: viser.ClientHandle) -> None:
+        self.arbiter.connect(int(client.client_id))
+        with self._lock:
+            panel = ClientPanel(self, client)
+            self.panels[panel.id] = panel
+            panel.set_role(self.arbiter.is_operator(panel.id))
+        if self.scene_view is not None:
+            position, look_at = self.scene_view.camera_pose()
+            with contextlib.suppress(Exception):
+                client.camera.position = position
+                client.camera.look_at = look_at
+
+    def _client_disconnected(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            self.panels.pop(int(client.client_id), None)
+        self.arbiter.disconnect(int(client.client_id))
+
+    def _roles_changed(self, previous: int | None, new: int | None) -> None:
+        with self._lock:
+            old_panel = self.panels.get(previous) if previous is not None else None
+            new_panel = self.panels.get(new) if new is not None else None
+            if old_panel is not None:
+                old_panel.set_role(False)
+                old_panel.notify("Control handed over", "Another browser is now the operator.", "yellow")
+            if new_panel is not None:
+                new_panel.set_role(True)
+                if previous is not None:
+                    new_panel.notify("You are the operator", "This browser now controls the device.", "green", 4.0)
+
+    def take_control(self, panel: ClientPanel) -> None:
+        self.arbiter.take_control(panel.id)
+
+    # -- commands ------------------------------------------------------------------------------
+    def submit(self, panel: ClientPanel, command: dict[str, Any]) -> CommandResult:
+        """Submit a command already checked by the panel; only the operator's, but an e-stop."""
+        if command.get("op") != "estop" and not self.arbiter.is_operator(panel.id):
+            return CommandResult(False, "this browser observes; press 'Take control' first")
+        return self.engine.submit(command, source=f"ui:{panel.id}")
+
+    def emergency_stop(self, panel: ClientPanel) -> None:
+        before = self.engine.seq
+        result = self.engine.submit(
+            {"op": "estop", "reason": f"emergency stop pressed in the console (browser {panel.id})"},
+            source=f"ui:{panel.id}",
+        )
+        self.last_estop = (before, self.engine.seq)
+        if not result.ok:
+            panel.notify("Emergency stop refused", result.error or "", "red")
+
+    def profiles_changed(self) -> None:
+        with self._lock:
+            panels = list(self.panels.values())
+        for panel in panels:
+            with contextlib.suppress(Exception):
+                panel.refresh_profiles()
+
+    # -- console thread ------------------------------------------------------------------------
+    def _run(self) -> None:
+        due = {"scene": 0.0, "plot": 0.0, "panel": 0.0}
+        while not self._stop.is_set():
+            try:
+                self._step(time.monotonic(), due)
+            except Exception:
+                log.exception("console update failed")
+            self._stop.wait(1.0 / LOOP_HZ)
+
+    def _step(self, now: float, due: dict[str, float]) -> None:
+        self._handle_events()
+        snapshot = self.engine.last_snapshot
+        if snapshot is None:
+            return
+        if self._device_stale or snapshot.device != self._device:
+            if snapshot.device != self.engine.device.name:
+                return  # the first snapshot of the new device is not out yet
+            self._rebuild(snapshot, device=True)
+        elif self._scene_stale:
+            self._rebuild(snapshot, device=False)
+        board, scene_view = self.board, self.scene_view
+        while self._samples:
+            sample = self._samples.popleft()
+            if board is not None and sample.device == self._device:
+                board.add_sample(sample.t_s, sample.signals)
+        if scene_view is not None and now >= due["scene"]:
+            due["scene"] = now + 1.0 / SCENE_HZ
+            scene_view.update(snapshot.qpos, snapshot.signals)
+        if board is not None and now >= due["plot"]:
+            due["plot"] = now + 1.0 / PLOT_HZ
+            board.redraw()
+        if now >= due["panel"]:
+            due["panel"] = now + 1.0 / PANEL_HZ
+            text = banner_html(snapshot)
+            if text != self._banner_text:
+                self._banner_text = text
+                self.banner.content = text
+            status = status_line(snapshot, self.engine.patient, self.sessions.open_session_id)
+            with self._lock:
+                panels = list(self.panels.values())
+            for panel in panels:
+                with contextlib.suppress(Exception):
+                    panel.refresh(snapshot, status)
+
+    def _rebuild(self, snapshot: Snapshot, device: bool) -> None:
+        """New scene (model may have changed); with ``device`` also new plots and panels."""
+        self._scene_stale = False
+        self.server.scene.reset()
+        self.scene_view = SceneView(self.server, self.engine.device.model_xml, snapshot.device, list(snapshot.signals))
+        position, look_at = self.scene_view.camera_pose()
+        self.server.initial_camera.position = position
+        self.server.initial_camera.look_at = look_at
+        if not device:
+            return
+        first = self._device is None
+        self._device_stale = False
+        self._device = snapshot.device
+        if self.board is not None:
+            self.board.remove()
+        with self._plot_tab:
+            self.board = PlotBoard(self.server.gui, charts_for(snapshot.device, list(snapshot.signals)))
+        self._samples.clear()
+        with self._lock:
+            panels = list(self.panels.values())
+        for panel in panels:
+            with contextlib.suppress(Exception):
+                if not first:
+                    panel.build_device()
+                with contextlib.suppress(Exception):
+                    panel.client.camera.position = position
+                    panel.client.camera.look_at = look_at
+
+    def _handle_events(self) -> None:
+        while self._events:
+            kind, item, from_engine_thread = self._events.popleft()
+            if kind == "session_closed":
+                self._session_closed(item)
+            elif kind == "session_opened":
+                self._notify_all("Session started", f"Session #{item} is being recorded.", "blue", 4.0)
+            elif kind == "engine":
+                self._engine_event(item, from_engine_thread)
+
+    def _engine_event(self, event: Event, from_engine_thread: bool) -> None:
+        if event.kind == "device_changed":
+            self._device_stale = True
+        elif event.kind == "patient_changed":
+            self._scene_stale = True
+            with self._lock:
+                panels = list(self.panels.values())
+            for panel in panels:
+                with contextlib.suppress(Exception):
+                    panel.refresh_patient()
+        elif event.kind == "safety_trip":
+            title = "EMERGENCY STOP" if event.data.get("state") == "estop" else "Safety trip"
+            self._notify_all(title, f"{event.data.get('reason')}. Drives off; Reset to clear.", "red", 10.0)
+        elif event.kind == "command_rejected" and from_engine_thread:
+            # Refused when applied (the state changed since it was queued): tell its sender.
+            source = str(event.data.get("source", ""))
+            if source.startswith("ui:"):
+                panel = self.panels.get(int(source[3:]))
+                if panel is not None:
+                    panel.notify("Refused", str(event.data.get("reason")))
+
+    def _session_closed(self, record: SessionRecord) -> None:
+        self._notify_all("Session stored", session_summary(record), "green", 10.0)
+        with self._lock:
+            panels = list(self.panels.values())
+        for panel in panels:
+            with contextlib.suppress(Exception):
+                panel.refresh_history(keep_metric=True)
+
+    def _notify_all(self, title: str, body: str, color: str, seconds: float) -> None:
+        with self._lock:
+            panels = list(self.panels.values())
+        for panel in panels:
+            panel.notify(title, body, color, seconds)

@@ -1,0 +1,177 @@
+"""Exercise editors, one per device, each producing the object ``select_exercise`` takes.
+
+Every editor only turns what was typed or clicked into an exercise object; the device's own
+``validate_exercise`` decides whether it is valid (and says why not), so ranges live in one
+place. A device without an editor here gets the generic one: the exercise as JSON text.
+"""
+
+from __future__ import annotations
+
+import json
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import viser
+
+from console.ui.inputs import InputError, format_number, parse_number
+
+Submit = Callable[[dict[str, Any]], None]
+"""Called with a candidate exercise (not yet validated by the device)."""
+Wire = Callable[[Any, Callable[[], None], Callable[[], None] | None], None]
+"""wire(handle, action, revert): run ``action`` on the operator's use of ``handle``; on an
+InputError or an observer's use, notify and call ``revert``."""
+
+_ANY = 1e9  # a typed number's own range is the device's to check; this only refuses garbage
+
+
+class ExerciseEditor(ABC):
+    """Widgets for one device's exercise.
+
+    Args:
+        gui: the client's GUI API, inside the folder the editor fills.
+        current: the exercise in force (from the engine's status), may be empty.
+        submit: called with the candidate exercise when the operator applies it.
+        wire: registers guarded callbacks (see ``Wire``).
+    """
+
+    def __init__(self, gui: viser.GuiApi, current: Mapping[str, Any], submit: Submit, wire: Wire) -> None:
+        self.gui = gui
+        self.submit = submit
+        self.wire = wire
+        self.controls: list[Any] = []
+        self.build(dict(current))
+
+    @abstractmethod
+    def build(self, current: dict[str, Any]) -> None:
+        """Add the widgets (to ``self.controls`` those an observer may not use)."""
+
+    @abstractmethod
+    def show(self, exercise: Mapping[str, Any]) -> None:
+        """Display ``exercise`` (the one in force) without submitting it."""
+
+
+class SineEditor(ExerciseEditor):
+    """Myoshirt: a sinusoidal elevation reference (paper II-F: frequency, amplitude, offset)."""
+
+    FIELDS = (
+        ("frequency_hz", "Frequency [Hz]", 0.25),
+        ("amplitude_deg", "Amplitude [deg]", 40.0),
+        ("offset_deg", "Offset [deg]", 50.0),
+    )
+
+    def build(self, current: dict[str, Any]) -> None:
+        self.texts: dict[str, viser.GuiTextHandle] = {}
+        self.accepted: dict[str, float] = {}
+        self.typed: dict[str, float] = {}
+        for key, label, default in self.FIELDS:
+            value = float(current.get(key, default)) if current.get("kind", "sine") == "sine" else default
+            self.accepted[key] = self.typed[key] = value
+            text = self.gui.add_text(label, format_number(value), hint=f"exercise.{key}")
+            self.texts[key] = text
+            self.controls.append(text)
+        self.apply = self.gui.add_button("Apply exercise", icon=viser.Icon.CHECK)
+        self.controls.append(self.apply)
+        for key, text in self.texts.items():
+            self.wire(text, lambda k=key: self._check(k), lambda k=key: self._revert_field(k))
+        self.wire(self.apply, lambda: self.submit(self.candidate()), self.revert)
+
+    def _label(self, key: str) -> str:
+        return next(label for k, label, _ in self.FIELDS if k == key)
+
+    def _check(self, key: str) -> None:
+        """Refuse garbage as soon as it is typed (the device checks ranges on apply)."""
+        self.typed[key] = parse_number(self.texts[key].value, self._label(key), -_ANY, _ANY)
+
+    def _revert_field(self, key: str) -> None:
+        self.texts[key].value = format_number(self.typed[key])
+
+    def candidate(self) -> dict[str, Any]:
+        """The typed values as an exercise; InputError names a field that is not a number."""
+        out: dict[str, Any] = {"kind": "sine"}
+        for key, _, _ in self.FIELDS:
+            out[key] = parse_number(self.texts[key].value, self._label(key), -_ANY, _ANY)
+        return out
+
+    def revert(self) -> None:
+        """Back to the exercise in force."""
+        for key, text in self.texts.items():
+            self.typed[key] = self.accepted[key]
+            text.value = format_number(self.accepted[key])
+
+    def show(self, exercise: Mapping[str, Any]) -> None:
+        if exercise.get("kind") != "sine":
+            return
+        for key, text in self.texts.items():
+            if key in exercise:
+                self.accepted[key] = self.typed[key] = float(exercise[key])
+                text.value = format_number(float(exercise[key]))
+
+
+class GridEditor(ExerciseEditor):
+    """RAUPEX: the Ex_ij grid, i = complexity 1-5 (rows), j = speed 1-3 (columns) (sec. 3.3).
+
+    The exercise object is ``{"kind": "Ex", "complexity": i, "speed": j}``.
+    """
+
+    ROWS = 5
+    COLUMNS = 3
+
+    def build(self, current: dict[str, Any]) -> None:
+        self.selected = self.gui.add_markdown(self._text(current))
+        self.groups = []
+        for i in range(1, self.ROWS + 1):
+            group = self.gui.add_button_group(
+                f"complexity {i}", tuple(f"Ex_{i}{j}" for j in range(1, self.COLUMNS + 1))
+            )
+            self.groups.append(group)
+            self.controls.append(group)
+            self.wire(group, lambda g=group: self.submit(self.exercise_of(g.value)), None)
+
+    @staticmethod
+    def exercise_of(label: str) -> dict[str, Any]:
+        """``"Ex_32"`` -> ``{"kind": "Ex", "complexity": 3, "speed": 2}``."""
+        return {"kind": "Ex", "complexity": int(label[3]), "speed": int(label[4])}
+
+    @staticmethod
+    def _text(exercise: Mapping[str, Any]) -> str:
+        if "complexity" in exercise and "speed" in exercise:
+            return f"In force: **Ex_{exercise['complexity']}{exercise['speed']}**"
+        return "In force: (none)"
+
+    def show(self, exercise: Mapping[str, Any]) -> None:
+        self.selected.content = self._text(exercise)
+
+
+class JsonEditor(ExerciseEditor):
+    """Any other device: the exercise object as JSON text."""
+
+    def build(self, current: dict[str, Any]) -> None:
+        self.text = self.gui.add_text("Exercise (JSON)", json.dumps(current), multiline=True)
+        self.accepted = json.dumps(current)
+        self.apply = self.gui.add_button("Apply exercise", icon=viser.Icon.CHECK)
+        self.controls += [self.text, self.apply]
+        self.wire(self.apply, lambda: self.submit(self.candidate()), self.revert)
+
+    def candidate(self) -> dict[str, Any]:
+        try:
+            value = json.loads(self.text.value)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"exercise is not valid JSON: {exc}") from None
+        if not isinstance(value, dict):
+            raise InputError("exercise must be a JSON object")
+        return value
+
+    def revert(self) -> None:
+        self.text.value = self.accepted
+
+    def show(self, exercise: Mapping[str, Any]) -> None:
+        self.accepted = json.dumps(dict(exercise))
+        self.text.value = self.accepted
+
+
+EDITORS: dict[str, type[ExerciseEditor]] = {"myoshirt": SineEditor, "raupex": GridEditor}
+
+
+def editor_for(device: str) -> type[ExerciseEditor]:
+    return EDITORS.get(device, JsonEditor)

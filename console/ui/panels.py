@@ -1,0 +1,541 @@
+"""One browser's control panel: role, emergency stop, run buttons, session/patient/history tabs.
+
+Every browser gets its own widgets (viser client scope), so an observer's widgets can be
+disabled while the operator's are not, and a value an observer's page sends anyway is refused
+on the server and put back. The emergency stop is never disabled. Device-specific widgets
+(modes, exercise, parameter sliders with the value in force beside each) are built from what
+the device declares (``modes``, ``params.specs``) and rebuilt when the device changes.
+
+Widgets never command the engine directly: values are checked first (``console.ui.inputs``,
+``ParamSpec.validate``, ``PatientProfile``, the device's ``validate_exercise``) and only a valid
+command is submitted; the engine's refusal (a command that does not fit the state) is shown.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime
+import math
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import viser
+from viser import uplot
+
+from console.profiles import SessionRecord
+from console.ui.exercises import ExerciseEditor, editor_for
+from console.ui.inputs import InputError, format_number, parse_number
+from console.ui.presets import PRESETS, preset
+from sim.anthropometry import SEXES
+from sim.devices import available_devices
+from sim.devices.base import DeviceError
+from sim.params import ParamError, ParamSpec
+from sim.patient import PatientError, PatientProfile
+
+if TYPE_CHECKING:
+    from console.ui.app import ConsoleApp
+    from sim.engine import Snapshot
+
+SUPPORT_PARAM = "support_pct"
+NEW_PROFILE = "(new profile)"
+NO_PRESET = "(choose a preset)"
+
+# Patient form: profile field -> (label, kind); kind "number" fields are typed text.
+_PATIENT_FIELDS: tuple[tuple[str, str, str], ...] = (
+    ("pseudonym", "Pseudonym", "text"),
+    ("sex", "Sex", "choice"),
+    ("height_m", "Height [m]", "number"),
+    ("mass_kg", "Weight [kg]", "number"),
+    ("impairment", "Impairment [0-1]", "number"),
+    ("side", "Side", "choice"),
+    ("upper_arm_m", "Upper arm [m]", "optional"),
+    ("forearm_m", "Forearm [m]", "optional"),
+)
+_CHOICES = {"sex": tuple(SEXES), "side": ("right", "left")}
+
+
+def element_id(handle: Any) -> str:
+    """The DOM id viser gives a widget (its handle's uuid), for styling and browser tests."""
+    return str(handle._impl.uuid)
+
+
+ESTOP_STYLE = (
+    "<style>[id='{id}'] {{ height: 4.5rem !important; font-size: 1.4rem !important; "
+    "font-weight: 800 !important; letter-spacing: 0.05em; }}</style>"
+)
+"""The emergency stop is the largest control on the page (viser has no button sizes)."""
+
+
+def slider_step(spec: ParamSpec) -> float:
+    """A round slider step giving about 200 positions over the parameter's range."""
+    span = spec.maximum - spec.minimum
+    if span <= 0:
+        return 1.0
+    raw = span / 200.0
+    magnitude = 10 ** math.floor(math.log10(raw))
+    for factor in (1, 2, 5, 10):
+        if raw <= factor * magnitude:
+            return factor * magnitude
+    return 10 * magnitude
+
+
+class ClientPanel:
+    """The widgets of one connected browser.
+
+    Args:
+        app: the console (engine, store, roles, notifications).
+        client: the viser client this panel belongs to.
+    """
+
+    def __init__(self, app: ConsoleApp, client: viser.ClientHandle) -> None:
+        self.app = app
+        self.client = client
+        self.id = int(client.client_id)
+        self.gui = client.gui
+        self.controls: list[Any] = []
+        self._device_controls: list[Any] = []
+        self._device_containers: list[Any] = []
+        self.sliders: dict[str, tuple[viser.GuiSliderHandle, viser.GuiTextHandle]] = {}
+        self.editor: ExerciseEditor | None = None
+        self.mode_dd: viser.GuiDropdownHandle | None = None
+        self._is_operator = False
+        self._build()
+
+    # -- helpers -------------------------------------------------------------------------------
+    def notify(self, title: str, body: str, color: str = "red", seconds: float = 6.0) -> None:
+        with contextlib.suppress(Exception):  # the browser may be gone
+            self.client.add_notification(title, body, auto_close_seconds=seconds, color=color)
+
+    def wire(
+        self,
+        handle: Any,
+        action: Callable[[], None],
+        revert: Callable[[], None] | None = None,
+        operator_only: bool = True,
+    ) -> None:
+        """Run ``action`` when this browser's person uses ``handle``.
+
+        Programmatic changes (``event.client is None``) are ignored. An observer's use, an
+        ``InputError`` (a value refused) and a refused command all notify and call ``revert``.
+        """
+
+        def callback(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            if operator_only and not self.app.arbiter.is_operator(self.id):
+                self.notify("Observer", "This browser observes. Press 'Take control' first.", "yellow")
+                if revert is not None:
+                    revert()
+                return
+            try:
+                action()
+            except InputError as exc:
+                self.notify("Refused", str(exc))
+                if revert is not None:
+                    revert()
+
+        if isinstance(handle, viser.GuiButtonHandle | viser.GuiButtonGroupHandle):
+            handle.on_click(callback)
+        else:
+            handle.on_update(callback)
+
+    def command(self, command: dict[str, Any]) -> None:
+        """Submit a checked command; a refusal raises InputError with the engine's reason."""
+        result = self.app.submit(self, command)
+        if not result.ok:
+            raise InputError(result.error or "refused")
+
+    # -- layout --------------------------------------------------------------------------------
+    def _build(self) -> None:
+        gui = self.gui
+        self.role_md = gui.add_markdown("", order=1.0)
+        self.take_button = gui.add_button("Take control", icon=viser.Icon.HAND_GRAB, color="blue", order=1.1)
+        self.wire(self.take_button, lambda: self.app.take_control(self), operator_only=False)
+        self.estop_button = gui.add_button(
+            "EMERGENCY STOP",
+            color="red",
+            icon=viser.Icon.HAND_STOP,
+            order=2.0,
+            hint="Latched: drives off from the next control tick. Reset to clear.",
+        )
+        self.wire(self.estop_button, lambda: self.app.emergency_stop(self), operator_only=False)
+        gui.add_html(ESTOP_STYLE.format(id=element_id(self.estop_button)), order=2.01)
+        self.start_button = gui.add_button("Start", color="green", icon=viser.Icon.PLAYER_PLAY, order=3.0)
+        self.pause_button = gui.add_button("Pause", color="yellow", icon=viser.Icon.PLAYER_PAUSE, order=3.1)
+        self.stop_button = gui.add_button("Stop", color="gray", icon=viser.Icon.PLAYER_STOP, order=3.2)
+        self.reset_button = gui.add_button("Reset", icon=viser.Icon.REFRESH, order=3.3)
+        self.wire(self.start_button, lambda: self.command({"op": "start"}))
+        self.wire(self.pause_button, lambda: self.command({"op": "pause"}))
+        self.wire(self.stop_button, lambda: self.command({"op": "stop"}))
+        self.wire(self.reset_button, self._ask_reset)
+        self.controls += [self.start_button, self.pause_button, self.stop_button, self.reset_button]
+        self.status_md = gui.add_markdown("", order=4.0)
+
+        tabs = gui.add_tab_group(order=5.0)
+        self.session_tab = tabs.add_tab("Session", viser.Icon.ACTIVITY)
+        self.patient_tab = tabs.add_tab("Patient", viser.Icon.USER)
+        self.history_tab = tabs.add_tab("History", viser.Icon.CHART_LINE)
+        with self.session_tab:
+            devices = available_devices()
+            current = self.app.engine.device.name
+            self.device_dd = gui.add_dropdown(
+                "Device", devices if current in devices else (current, *devices), initial_value=current, order=0.0
+            )
+            self.wire(self.device_dd, self._select_device, self._sync_device)
+            self.controls.append(self.device_dd)
+        self.build_device()
+        with self.patient_tab:
+            self._build_patient()
+        with self.history_tab:
+            self._build_history()
+        self.set_role(self.app.arbiter.is_operator(self.id))
+
+    def build_device(self) -> None:
+        """(Re)build the widgets that depend on the device."""
+        for handle in self._device_containers:
+            with contextlib.suppress(Exception):
+                handle.remove()
+        self._device_containers.clear()
+        self._device_controls.clear()
+        self.sliders.clear()
+        device = self.app.engine.device
+        status = self.app.engine.status()
+        gui = self.gui
+        with self.session_tab:
+            mode_folder = gui.add_folder("Mode", order=1.0)
+            self._device_containers.append(mode_folder)
+            with mode_folder:
+                self.mode_dd = gui.add_dropdown("Mode", tuple(device.modes), initial_value=device.mode)
+                self.wire(self.mode_dd, self._set_mode, self._sync_mode)
+                self._device_controls.append(self.mode_dd)
+                if SUPPORT_PARAM in device.params.specs:
+                    self._add_param_slider(device.params.specs[SUPPORT_PARAM], "Support [% of τg]")
+            exercise_folder = gui.add_folder("Exercise", order=2.0)
+            self._device_containers.append(exercise_folder)
+            with exercise_folder:
+                self.editor = editor_for(device.name)(
+                    gui, status.get("exercise") or {}, self._select_exercise, self.wire
+                )
+                self._device_controls += self.editor.controls
+            params_folder = gui.add_folder("Parameters", order=3.0)
+            self._device_containers.append(params_folder)
+            with params_folder:
+                for name, spec in device.params.specs.items():
+                    if name != SUPPORT_PARAM:
+                        self._add_param_slider(spec, name)
+        self.device_dd.value = device.name
+        self.set_role(self._is_operator)
+
+    def _add_param_slider(self, spec: ParamSpec, label: str) -> None:
+        targets = self.app.engine.device.params.targets()
+        in_force = self.app.engine.device.params.in_force()
+        slider = self.gui.add_slider(
+            label,
+            min=float(spec.minimum),
+            max=float(spec.maximum),
+            step=slider_step(spec),
+            initial_value=float(targets[spec.name]),
+            hint=f"{spec.description} [{spec.unit}]",
+        )
+        shown = self.gui.add_text(
+            "in force", f"{format_number(in_force[spec.name], 4)} {spec.unit}", disabled=True,
+            hint=f"value of {spec.name} in force (ramps to the requested value)",
+        )
+        self.sliders[spec.name] = (slider, shown)
+        self._device_controls.append(slider)
+        self.wire(slider, lambda n=spec.name: self._set_param(n), lambda n=spec.name: self._sync_param(n))
+
+    # -- roles ---------------------------------------------------------------------------------
+    def set_role(self, is_operator: bool) -> None:
+        self._is_operator = is_operator
+        for handle in self.controls + self._device_controls:
+            with contextlib.suppress(Exception):
+                handle.disabled = not is_operator
+        self.take_button.visible = not is_operator
+        self.role_md.content = (
+            "**Operator** — this browser controls the device."
+            if is_operator
+            else "**Observer** — controls are locked. The emergency stop works from every browser."
+        )
+        if not is_operator:
+            self.sync_controls()
+
+    # -- actions -------------------------------------------------------------------------------
+    def _ask_reset(self) -> None:
+        modal = self.gui.add_modal("Reset the device?")
+        with modal:
+            self.gui.add_markdown(
+                "Clears a latched emergency stop or trip and returns to **idle**. "
+                "Motion does not restart: press Start afterwards."
+            )
+            confirm = self.gui.add_button("Confirm reset", color="red")
+            cancel = self.gui.add_button("Cancel")
+
+        def do_reset() -> None:
+            modal.close()
+            self.command({"op": "reset", "confirm": True})
+
+        self.wire(confirm, do_reset, modal.close)
+        cancel.on_click(lambda _: modal.close())
+
+    def _select_device(self) -> None:
+        name = self.device_dd.value
+        if name == self.app.engine.device.name:
+            return
+        if name not in available_devices():
+            raise InputError(f"device {name!r} is not part of this build")
+        self.command({"op": "select_device", "device": name})
+
+    def _sync_device(self) -> None:
+        self.device_dd.value = self.app.engine.device.name
+
+    def _set_mode(self) -> None:
+        assert self.mode_dd is not None
+        mode = self.mode_dd.value
+        if mode not in self.app.engine.device.modes:
+            raise InputError(f"mode must be one of {list(self.app.engine.device.modes)}")
+        if mode != self.app.engine.device.mode:
+            self.command({"op": "set_mode", "mode": mode})
+
+    def _sync_mode(self) -> None:
+        if self.mode_dd is not None:
+            self.mode_dd.value = self.app.engine.device.mode
+
+    def _set_param(self, name: str) -> None:
+        slider, _ = self.sliders[name]
+        spec = self.app.engine.device.params.specs.get(name)
+        if spec is None:
+            raise InputError(f"parameter {name} is not declared by {self.app.engine.device.name}")
+        try:
+            value = spec.validate(slider.value)
+        except ParamError as exc:
+            raise InputError(str(exc)) from None
+        if value != self.app.engine.device.params.targets().get(name):
+            self.command({"op": "set_params", "params": {name: value}})
+
+    def _sync_param(self, name: str) -> None:
+        slider, _ = self.sliders[name]
+        target = self.app.engine.device.params.targets().get(name)
+        if target is not None:
+            slider.value = float(target)
+
+    def _select_exercise(self, exercise: dict[str, Any]) -> None:
+        try:
+            self.app.engine.device.validate_exercise(exercise)
+        except DeviceError as exc:
+            raise InputError(str(exc)) from None
+        self.command({"op": "select_exercise", "exercise": exercise})
+
+    # -- patient tab ---------------------------------------------------------------------------
+    def _build_patient(self) -> None:
+        gui = self.gui
+        self.current_patient_md = gui.add_markdown("")
+        self.profile_dd = gui.add_dropdown("Stored profile", self._profile_options())
+        self.wire(self.profile_dd, self._load_profile)
+        self.preset_dd = gui.add_dropdown("Preset", (NO_PRESET, *(p.label for p in PRESETS)))
+        self.wire(self.preset_dd, self._load_preset)
+        self.controls += [self.profile_dd, self.preset_dd]
+        base = self.app.engine.patient or {}
+        self.form: dict[str, Any] = PatientProfile.from_mapping(base).to_dict() if base else PatientProfile().to_dict()
+        self.form_handles: dict[str, Any] = {}
+        for key, label, kind in _PATIENT_FIELDS:
+            if kind == "choice":
+                handle = gui.add_dropdown(label, _CHOICES[key], initial_value=str(self.form[key]))
+            else:
+                handle = gui.add_text(label, self._field_text(key), hint=f"patient.{key}")
+            self.form_handles[key] = handle
+            self.controls.append(handle)
+            self.wire(handle, lambda k=key: self._form_changed(k), lambda k=key: self._revert_field(k))
+        self.save_button = gui.add_button("Save profile", icon=viser.Icon.DEVICE_FLOPPY)
+        self.apply_patient_button = gui.add_button("Apply to device", icon=viser.Icon.USER_CHECK, color="green")
+        self.wire(self.save_button, self._save_profile)
+        self.wire(self.apply_patient_button, self._apply_patient)
+        self.controls += [self.save_button, self.apply_patient_button]
+        self.refresh_patient()
+
+    def _field_text(self, key: str) -> str:
+        value = self.form.get(key)
+        if value is None:
+            return ""
+        return format_number(value, 4) if isinstance(value, float) else str(value)
+
+    def _profile_options(self) -> tuple[str, ...]:
+        return (NEW_PROFILE, *(p.profile.pseudonym for p in self.app.store.patients()))
+
+    def _revert_field(self, key: str) -> None:
+        handle = self.form_handles[key]
+        handle.value = str(self.form[key]) if key in _CHOICES else self._field_text(key)
+
+    def _form_changed(self, key: str) -> None:
+        """Accept one typed field if it is a valid value of a valid profile, else refuse it."""
+        label = next(lbl for k, lbl, _ in _PATIENT_FIELDS if k == key)
+        kind = next(kd for k, _, kd in _PATIENT_FIELDS if k == key)
+        raw = self.form_handles[key].value
+        value: Any = raw
+        if kind == "number" or (kind == "optional" and str(raw).strip()):
+            value = parse_number(raw, label, -1e6, 1e6)
+        elif kind == "optional":
+            value = None
+        elif kind == "text":
+            value = str(raw).strip()
+        candidate = {**self.form, key: value}
+        try:
+            PatientProfile.from_mapping(candidate)
+        except PatientError as exc:
+            raise InputError(str(exc)) from None
+        self.form = candidate
+
+    def _fill_form(self, profile: PatientProfile) -> None:
+        self.form = profile.to_dict()
+        for key in self.form_handles:
+            self._revert_field(key)
+
+    def _load_profile(self) -> None:
+        name = self.profile_dd.value
+        if name == NEW_PROFILE:
+            return
+        stored = self.app.store.find_patient(name)
+        if stored is None:
+            raise InputError(f"profile {name!r} is no longer stored")
+        self._fill_form(stored.profile)
+
+    def _load_preset(self) -> None:
+        label = self.preset_dd.value
+        if label == NO_PRESET:
+            return
+        self._fill_form(preset(label).profile)
+
+    def _profile(self) -> PatientProfile:
+        try:
+            return PatientProfile.from_mapping(self.form)
+        except PatientError as exc:
+            raise InputError(str(exc)) from None
+
+    def _save_profile(self) -> None:
+        stored = self.app.store.save_patient(self._profile())
+        self.app.profiles_changed()
+        self.profile_dd.value = stored.profile.pseudonym
+        self.notify("Saved", f"profile {stored.profile.pseudonym} (id {stored.id})", "green", 3.0)
+
+    def _apply_patient(self) -> None:
+        profile = self._profile()
+        try:
+            self.app.engine.device.validate_patient(profile.to_dict())
+        except DeviceError as exc:
+            raise InputError(str(exc)) from None
+        self.command({"op": "set_patient", "patient": profile.to_dict()})
+        self.app.store.save_patient(profile)
+        self.app.profiles_changed()
+        self.profile_dd.value = profile.pseudonym
+
+    def refresh_patient(self) -> None:
+        patient = self.app.engine.patient
+        who = patient.get("pseudonym") if patient else None
+        self.current_patient_md.content = f"Patient on the device: **{who}**" if who else "Patient on the device: (default profile)"
+
+    def refresh_profiles(self) -> None:
+        options = self._profile_options()
+        self.profile_dd.options = options
+        self.history_patient_dd.options = options[1:] or ("(no profiles)",)
+        self.refresh_history()
+
+    # -- history tab ---------------------------------------------------------------------------
+    def _build_history(self) -> None:
+        gui = self.gui
+        names = self._profile_options()[1:] or ("(no profiles)",)
+        self.history_patient_dd = gui.add_dropdown("Patient", names)
+        self.history_metric_dd = gui.add_dropdown("Metric", ("(no sessions)",))
+        self.history_md = gui.add_markdown("")
+        self.history_plot = gui.add_uplot(
+            (np.array([1.0, 2.0]), np.array([np.nan, np.nan])),
+            (uplot.Series(label="session"), uplot.Series(label="metric", stroke="#1f77b4", width=2)),
+            title="Metric across sessions",
+            scales={"x": uplot.Scale(time=False)},
+            aspect=2.0,
+        )
+        self.history_patient_dd.on_update(lambda e: e.client is not None and self.refresh_history())
+        self.history_metric_dd.on_update(
+            lambda e: e.client is not None and self.refresh_history(keep_metric=True)
+        )
+        refresh = gui.add_button("Refresh history", icon=viser.Icon.REFRESH)
+        refresh.on_click(lambda _: self.refresh_history(keep_metric=True))
+        self.refresh_history()
+
+    def refresh_history(self, keep_metric: bool = False) -> None:
+        stored = self.app.store.find_patient(self.history_patient_dd.value)
+        sessions: list[SessionRecord] = [] if stored is None else self.app.store.sessions(stored.id)
+        closed = [s for s in sessions if s.stopped_s is not None]
+        metrics = sorted({m for s in closed for m in s.metrics})
+        options = tuple(metrics) or ("(no sessions)",)
+        chosen = self.history_metric_dd.value if keep_metric and self.history_metric_dd.value in options else options[0]
+        self.history_metric_dd.options = options
+        self.history_metric_dd.value = chosen
+        self.history_md.content = history_table(closed)
+        points = [(i + 1, s.metrics[chosen]) for i, s in enumerate(closed) if chosen in s.metrics]
+        if points:
+            x = np.array([p[0] for p in points], dtype=float)
+            y = np.array([p[1] for p in points], dtype=float)
+            if len(x) == 1:
+                x, y = np.append(x, x + 1e-3), np.append(y, y)
+            self.history_plot.data = (x, y)
+        else:
+            self.history_plot.data = (np.array([1.0, 2.0]), np.array([np.nan, np.nan]))
+
+    # -- periodic refresh (console thread) -----------------------------------------------------
+    def refresh(self, snapshot: Snapshot | None, status_text: str) -> None:
+        """Show the values in force; an observer's widgets follow the engine's settings."""
+        self.status_md.content = status_text
+        if snapshot is None:
+            return
+        specs = self.app.engine.device.params.specs
+        for name, (_, shown) in self.sliders.items():
+            value = snapshot.params.get(name)
+            if value is not None and name in specs:
+                shown.value = f"{format_number(value, 4)} {specs[name].unit}"
+        if not self._is_operator:
+            self.sync_controls()
+
+    def sync_controls(self) -> None:
+        """Put every setting widget to the engine's present value."""
+        engine = self.app.engine
+        with contextlib.suppress(Exception):
+            self._sync_device()
+            self._sync_mode()
+            for name in self.sliders:
+                self._sync_param(name)
+            if self.editor is not None:
+                self.editor.show(engine.status().get("exercise") or {})
+
+
+def history_table(sessions: list[SessionRecord]) -> str:
+    """Markdown table of closed sessions (newest last) with their summary metrics."""
+    if not sessions:
+        return "No finished sessions for this patient yet."
+    lines = ["| # | date | device | mode | duration [s] | metrics | ended |", "|---|---|---|---|---|---|---|"]
+    for i, s in enumerate(sessions, start=1):
+        date = datetime.datetime.fromtimestamp(s.started_s).strftime("%Y-%m-%d %H:%M")
+        metrics = ", ".join(f"{k} {v:.3g}" for k, v in sorted(s.metrics.items())) or "-"
+        duration = "-" if s.duration_s is None else f"{s.duration_s:.1f}"
+        lines.append(f"| {i} | {date} | {s.device} | {s.mode} | {duration} | {metrics} | {s.end_reason or '-'} |")
+    return "\n".join(lines)
+
+
+def session_summary(record: SessionRecord) -> str:
+    """One-line summary of a closed session for a notification."""
+    metrics = ", ".join(f"{k} = {v:.3g}" for k, v in sorted(record.metrics.items()))
+    duration = 0.0 if record.duration_s is None else record.duration_s
+    return f"Session #{record.id} ({record.device}, {record.mode}) ended ({record.end_reason}): {duration:.1f} s running" + (
+        f"; {metrics}" if metrics else ""
+    )
+
+
+def status_line(snapshot: Snapshot | None, patient: Mapping[str, Any], session_id: int | None) -> str:
+    if snapshot is None:
+        return "waiting for the engine..."
+    who = patient.get("pseudonym", "default profile") if patient else "default profile"
+    session = f"session #{session_id}" if session_id is not None else "no session"
+    return (
+        f"**{snapshot.run_state}** · {snapshot.device} · mode {snapshot.mode} · "
+        f"t = {snapshot.t_s:.1f} s · {who} · {session}"
+    )

@@ -1,0 +1,239 @@
+"""Therapy sessions: open on Start from idle, close when the device is idle again.
+
+A session is opened by the engine's ``session_started`` event and closed by
+``session_stopped`` (Stop) or ``safety_reset`` (Reset after a trip), whichever command source
+caused them (console, bus, script). While open, snapshots at ``RECORD_PERIOD_S`` and every
+event are written to an MCAP recording (``protocols.recording.McapRecorder``), and the
+signals the summary needs are kept while the device runs. On close the summary (running
+duration and the device's metrics, ``console.ui.metrics``) is stored with the recording's
+path in the profile store.
+
+The engine thread only puts references into a queue; a worker thread does the writing, so
+a slow disk never delays a control tick.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import re
+import threading
+import time
+from array import array
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from console.profiles import ProfileStore, ProfileStoreError, SessionRecord
+from console.ui.metrics import needed_signals, session_metrics
+from sim.engine import Engine, Event, Snapshot
+
+try:
+    from protocols.recording import McapRecorder
+except ImportError:  # recording not part of this build: sessions are stored without one
+    McapRecorder = None  # type: ignore[assignment,misc]
+
+log = logging.getLogger(__name__)
+
+RECORD_PERIOD_S = 0.005
+"""Snapshot period of recordings and metrics [s]: 200 Hz, the Myoshirt paper's logging rate (II-G)."""
+
+SessionListener = Callable[[SessionRecord], None]
+
+
+@dataclass
+class _Open:
+    id: int
+    started_wall_s: float
+    recorder: Any
+    keep: tuple[str, ...] | None = None
+    samples: dict[str, array] = field(default_factory=dict)
+    running_samples: int = 0
+    trip: str | None = None
+
+
+class SessionManager:
+    """Opens, records and closes sessions of one engine.
+
+    Args:
+        engine: the engine whose events drive sessions.
+        store: where sessions are stored.
+        data_dir: recordings go to ``<data_dir>/recordings/``.
+        station: station name stored with each session.
+        record: False stores sessions without recordings.
+    """
+
+    def __init__(
+        self,
+        engine: Engine,
+        store: ProfileStore,
+        data_dir: str | Path,
+        station: str,
+        record: bool = True,
+    ) -> None:
+        self.engine = engine
+        self.store = store
+        self.recordings_dir = Path(data_dir) / "recordings"
+        self.station = station
+        self.record = record and McapRecorder is not None
+        self._queue: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self._every = max(1, round(RECORD_PERIOD_S / engine.dt_s))
+        self._open: _Open | None = None
+        self._listeners: list[SessionListener] = []
+        self._open_listeners: list[Callable[[int], None]] = []
+        self._thread: threading.Thread | None = None
+        self.last_closed: SessionRecord | None = None
+        self.end_reason: str | None = None
+        """Overrides the reason a Stop closes a session with (e.g. "shutdown")."""
+
+    @property
+    def open_session_id(self) -> int | None:
+        current = self._open
+        return None if current is None else current.id
+
+    def add_listener(self, listener: SessionListener) -> None:
+        """Called on the worker thread with each closed session's record."""
+        self._listeners.append(listener)
+
+    def add_open_listener(self, listener: Callable[[int], None]) -> None:
+        """Called on the worker thread with each new session's id."""
+        self._open_listeners.append(listener)
+
+    # -- engine side (engine thread: never block) -----------------------------------------------
+    def _on_snapshot(self, snapshot: Snapshot) -> None:
+        if snapshot.seq % self._every == 0:
+            self._queue.put(("snapshot", snapshot))
+
+    def _on_event(self, event: Event) -> None:
+        self._queue.put(("event", event))
+
+    # -- lifecycle -----------------------------------------------------------------------------
+    def start(self) -> None:
+        self.engine.add_observer(self._on_snapshot)
+        self.engine.add_listener(self._on_event)
+        self._thread = threading.Thread(target=self._work, name="sessions", daemon=True)
+        self._thread.start()
+
+    def close(self, reason: str = "shutdown") -> None:
+        """Close any open session (stored with ``reason``) and stop the worker."""
+        self.engine.remove_observer(self._on_snapshot)
+        self.engine.remove_listener(self._on_event)
+        self._queue.put(("close", reason))
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+            self._thread = None
+
+    def flush(self, timeout_s: float = 5.0) -> bool:
+        """Wait until everything queued so far is processed (for tests and shutdown)."""
+        done = threading.Event()
+        self._queue.put(("flush", done))
+        return done.wait(timeout_s)
+
+    # -- worker --------------------------------------------------------------------------------
+    def _work(self) -> None:
+        while True:
+            kind, item = self._queue.get()
+            try:
+                if kind == "snapshot":
+                    self._snapshot(item)
+                elif kind == "event":
+                    self._event(item)
+                elif kind == "flush":
+                    item.set()
+                elif kind == "close":
+                    if self._open is not None:
+                        self._close(str(item))
+                    return
+            except Exception:  # a failing disk must not end session bookkeeping
+                log.exception("session worker: %s failed", kind)
+
+    def _event(self, event: Event) -> None:
+        current = self._open
+        if event.kind == "session_started" and current is None:
+            self._begin()
+            current = self._open
+        if current is not None and current.recorder is not None:
+            current.recorder.write_event(event)
+        if current is None:
+            return
+        if event.kind == "safety_trip" and current.trip is None:
+            current.trip = str(event.data.get("reason"))
+        elif event.kind == "session_stopped":
+            self._close(self.end_reason or "stop")
+        elif event.kind == "safety_reset":
+            self._close("reset" if current.trip is None else f"reset after trip: {current.trip}")
+
+    def _snapshot(self, snapshot: Snapshot) -> None:
+        current = self._open
+        if current is None:
+            return
+        if current.recorder is not None:
+            current.recorder.write_snapshot(snapshot)
+        if snapshot.run_state != "running":
+            return
+        if current.keep is None:
+            current.keep = needed_signals(list(snapshot.signals))
+            current.samples = {name: array("d") for name in current.keep}
+        signals = snapshot.signals
+        for name in current.keep:
+            current.samples[name].append(float(signals.get(name, float("nan"))))
+        current.running_samples += 1
+
+    def _begin(self) -> None:
+        engine = self.engine
+        status = engine.status()
+        patient_id = None
+        pseudonym = engine.patient.get("pseudonym") if engine.patient else None
+        if pseudonym:
+            try:
+                stored = self.store.find_patient(str(pseudonym)) or self.store.save_patient(engine.patient)
+                patient_id = stored.id
+            except ProfileStoreError as exc:
+                log.warning("session without patient: %s", exc)
+        recorder = None
+        path: Path | None = None
+        if self.record:
+            path = self._recording_path(status["device"], pseudonym)
+            recorder = McapRecorder(path)
+        session_id = self.store.open_session(
+            patient_id=patient_id,
+            device=status["device"],
+            mode=status["mode"],
+            station=self.station,
+            exercise=status.get("exercise", {}),
+            mcap_path=None if path is None else str(path),
+        )
+        self._open = _Open(session_id, time.time(), recorder)
+        for listener in list(self._open_listeners):
+            listener(session_id)
+
+    def _recording_path(self, device: str, pseudonym: object) -> Path:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        who = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(pseudonym or "anonymous"))[:40]
+        base = self.recordings_dir / f"{stamp}-{self.station}-{device}-{who}"
+        path = base.with_suffix(".mcap")
+        n = 1
+        while path.exists():
+            n += 1
+            path = base.parent / f"{base.name}-{n}.mcap"
+        return path
+
+    def _close(self, reason: str) -> None:
+        current = self._open
+        if current is None:
+            return
+        self._open = None
+        if current.recorder is not None:
+            current.recorder.close()
+        duration_s = current.running_samples * self._every * self.engine.dt_s
+        samples = {k: np.frombuffer(v, dtype=np.float64) for k, v in current.samples.items()}
+        metrics = session_metrics(samples) if current.running_samples >= 2 else {}
+        record = self.store.close_session(
+            current.id, duration_s=duration_s, metrics=metrics, end_reason=reason
+        )
+        self.last_closed = record
+        for listener in list(self._listeners):
+            listener(record)

@@ -1,0 +1,407 @@
+"""Cable routing, cable lengths, the cable Jacobian and force closure (paper 002, eq. 5-6).
+
+The paper routes four cables from the shoulder cuff (fixed to the base frame) through Bowden
+tubes to the upper-arm cuff (3-DOF shoulder module) and two cables, in Bowden tubes from the
+base to the upper-arm cuff, on to the forearm cuff (1-DOF elbow module), but gives no anchor
+coordinates. The routing here is a design of this project (assets/cable4/README.md, with a
+figure); every cable is the straight free span between a Bowden-tube exit and a cuff anchor.
+
+Lengths are free spans [m]: the sheath of each Bowden tube has fixed length and both ends
+fixed, so the motor-side length differs from the free span by a constant. For the elbow cables
+that is what decouples the modules: their exits ride on the upper arm, so their lengths depend
+on q4 only.
+
+Sign convention (be explicit, eq. 5-6): ``J = dl/dq`` (6, 4), so ``ldot = J qdot``. A cable
+pulls its distal anchor towards its exit, so tensions f >= 0 [N] put the joint torque
+``tau_cables = -J^T f`` on the arm. With tau the torque the cables must deliver, eq. 5-6 read
+``J_s^T f_s + tau_s = 0`` and ``J_e^T f_e + tau_e = 0``, exactly as printed. The paper's
+``[u_i; r_i x u_i]`` is the wrench one unit of tension puts on the cuff, with u_i the unit vector
+from the cuff anchor towards the exit and r_i the anchor relative to the module's centre of
+rotation; ``moment_structure_matrix`` returns its moment rows, and ``tau = -J^T f`` is that
+moment mapped through the joint axes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from sim.control.cable4_kinematics import (
+    N_JOINTS,
+    ArmDynamics,
+    DHParameters,
+    forward_kinematics,
+    gravity_torque,
+    joint_axes,
+)
+from sim.control.cable4_tension import F_MAX_N, F_MIN_N, TensionSolver
+
+BodyName = Literal["base", "upper_arm", "forearm"]
+BODIES: tuple[BodyName, ...] = ("base", "upper_arm", "forearm")
+_BODY_FRAME: dict[str, int | None] = {"base": None, "upper_arm": 3, "forearm": 4}
+"""DH frame each body's coordinates are given in (None: frame 0)."""
+
+N_CABLES = 6
+SHOULDER_CABLES = slice(0, 4)
+ELBOW_CABLES = slice(4, 6)
+SHOULDER_JOINTS = slice(0, 3)
+ELBOW_JOINTS = slice(3, 4)
+
+CABLE_NAMES: tuple[str, ...] = (
+    "shoulder_1",
+    "shoulder_2",
+    "shoulder_3",
+    "shoulder_4",
+    "elbow_flexor",
+    "elbow_extensor",
+)
+"""Cable order everywhere (tensions, lengths, Jacobian rows, actuators)."""
+
+
+class RoutingError(ValueError):
+    """A cable routing that the model cannot describe."""
+
+
+@dataclass(frozen=True)
+class Cable:
+    """One cable's free span.
+
+    Attributes:
+        name: identifier, one of CABLE_NAMES.
+        exit_body: body carrying the Bowden-tube exit, "base" or "upper_arm".
+        exit_m: exit point in that body's frame [m], (3,).
+        anchor_body: body carrying the cuff anchor, "upper_arm" or "forearm".
+        anchor_m: anchor point in that body's frame [m], (3,).
+    """
+
+    name: str
+    exit_body: BodyName
+    exit_m: tuple[float, float, float]
+    anchor_body: BodyName
+    anchor_m: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        for fld in ("exit_body", "anchor_body"):
+            if getattr(self, fld) not in BODIES:
+                raise RoutingError(f"{fld} must be one of {BODIES}, got {getattr(self, fld)!r}")
+        for fld in ("exit_m", "anchor_m"):
+            v = getattr(self, fld)
+            if len(v) != 3 or not all(math.isfinite(x) and abs(x) < 1.0 for x in v):
+                raise RoutingError(f"{fld} must be 3 finite coordinates within 1 m, got {v}")
+
+
+@dataclass(frozen=True)
+class RoutingDesign:
+    """Geometric parameters of the routing (sources and reasoning in assets/cable4/README.md).
+
+    Frame 0: x down, y forward, z lateral (sim/control/cable4_kinematics.py). Exits of the
+    shoulder cables are points on the shoulder cuff given in spherical form around the
+    gleno-humeral centre; the upper-arm cuff anchors lie on a ring around x_3.
+
+    Attributes:
+        exit_radius_m: distance of the four shoulder exits from the shoulder centre [m].
+        exit_polar_deg: angle of each exit from the upward vertical (-x_0) [deg], (4,).
+        exit_azimuth_deg: azimuth of each exit about x_0 from +y_0 (forward) towards +z_0
+            (lateral) [deg], (4,).
+        cuff_fraction: upper-arm cuff position along the upper arm as a fraction of l_1.
+        cuff_radius_m: radius of the upper-arm cuff anchor ring [m].
+        cuff_azimuth_deg: azimuth of each anchor about x_3 from +y_3 towards +z_3 [deg], (4,).
+        elbow_exit_back_m: distance of the elbow cables' exits proximal of the elbow [m].
+        elbow_exit_standoff_m: their offset from the upper-arm axis (flexor on -z_3, extensor
+            on +z_3) [m].
+        forearm_anchor_m: distance of the forearm cuff anchors distal of the elbow [m].
+        forearm_standoff_m: their offset from the forearm axis [m].
+    """
+
+    exit_radius_m: float = 0.35
+    exit_polar_deg: tuple[float, float, float, float] = (50.0, 50.0, 45.0, 45.0)
+    exit_azimuth_deg: tuple[float, float, float, float] = (35.0, 45.0, 215.0, 235.0)
+    cuff_fraction: float = 0.45
+    cuff_radius_m: float = 0.10
+    cuff_azimuth_deg: tuple[float, float, float, float] = (130.0, 310.0, 160.0, 290.0)
+    elbow_exit_back_m: float = 0.05
+    elbow_exit_standoff_m: float = 0.06
+    forearm_anchor_m: float = 0.07
+    forearm_standoff_m: float = 0.06
+
+    def __post_init__(self) -> None:
+        checks = (
+            ("exit_radius_m", self.exit_radius_m, 0.05, 0.5),
+            ("cuff_fraction", self.cuff_fraction, 0.2, 0.95),
+            ("cuff_radius_m", self.cuff_radius_m, 0.02, 0.15),
+            ("elbow_exit_back_m", self.elbow_exit_back_m, 0.01, 0.2),
+            ("elbow_exit_standoff_m", self.elbow_exit_standoff_m, 0.02, 0.15),
+            ("forearm_anchor_m", self.forearm_anchor_m, 0.02, 0.2),
+            ("forearm_standoff_m", self.forearm_standoff_m, 0.02, 0.15),
+        )
+        for name, v, lo, hi in checks:
+            if not (math.isfinite(v) and lo <= v <= hi):
+                raise RoutingError(f"{name} must be within {lo}..{hi}, got {v}")
+        for name in ("exit_polar_deg", "exit_azimuth_deg", "cuff_azimuth_deg"):
+            v = getattr(self, name)
+            if len(v) != 4 or not all(math.isfinite(x) for x in v):
+                raise RoutingError(f"{name} must be 4 finite angles, got {v}")
+        if not all(0.0 <= p <= 180.0 for p in self.exit_polar_deg):
+            raise RoutingError(f"exit_polar_deg must be within 0..180 deg, got {self.exit_polar_deg}")
+
+
+@dataclass(frozen=True)
+class CableRouting:
+    """The six cables of one exoskeleton fitted to one wearer.
+
+    Attributes:
+        dh: Table I of the wearer (the anchors ride on its frames).
+        cables: six cables in CABLE_NAMES order: four base -> upper arm, two upper arm -> forearm.
+    """
+
+    dh: DHParameters
+    cables: tuple[Cable, ...]
+
+    def __post_init__(self) -> None:
+        names = tuple(c.name for c in self.cables)
+        if names != CABLE_NAMES:
+            raise RoutingError(f"cables must be named {CABLE_NAMES} in order, got {names}")
+        for c in self.cables[SHOULDER_CABLES]:
+            if (c.exit_body, c.anchor_body) != ("base", "upper_arm"):
+                raise RoutingError(f"cable {c.name} must run base -> upper_arm")
+        for c in self.cables[ELBOW_CABLES]:
+            if (c.exit_body, c.anchor_body) != ("upper_arm", "forearm"):
+                raise RoutingError(f"cable {c.name} must run upper_arm -> forearm")
+
+    def exits_m(self) -> np.ndarray:
+        """Exit points in their bodies' frames [m], (6, 3)."""
+        return np.array([c.exit_m for c in self.cables])
+
+    def anchors_m(self) -> np.ndarray:
+        """Anchor points in their bodies' frames [m], (6, 3)."""
+        return np.array([c.anchor_m for c in self.cables])
+
+
+def default_routing(dh: DHParameters, design: RoutingDesign | None = None) -> CableRouting:
+    """The project's routing for a wearer with Table I lengths ``dh``.
+
+    Shoulder exits: points at ``exit_radius_m`` from the shoulder centre (the shoulder cuff is a
+    rigid shell around the shoulder, fixed to the base). Upper-arm anchors: a ring of radius
+    ``cuff_radius_m`` at ``cuff_fraction * l_1``. Elbow: the exits sit on a bracket of the
+    upper-arm cuff ``elbow_exit_back_m`` proximal of the elbow, standing off the arm so that
+    the extensor's free span stays behind the elbow over Table II's 0..70 deg; the forearm cuff
+    anchors stand off the forearm by ``forearm_standoff_m``.
+    """
+    d = design or RoutingDesign()
+    cables: list[Cable] = []
+    cuff_x = d.cuff_fraction * dh.l1_m
+    for k in range(4):
+        pol = math.radians(d.exit_polar_deg[k])
+        az = math.radians(d.exit_azimuth_deg[k])
+        exit_m = (
+            -d.exit_radius_m * math.cos(pol),
+            d.exit_radius_m * math.sin(pol) * math.cos(az),
+            d.exit_radius_m * math.sin(pol) * math.sin(az),
+        )
+        phi = math.radians(d.cuff_azimuth_deg[k])
+        anchor_m = (cuff_x, d.cuff_radius_m * math.cos(phi), d.cuff_radius_m * math.sin(phi))
+        cables.append(Cable(CABLE_NAMES[k], "base", _round(exit_m), "upper_arm", _round(anchor_m)))
+    exit_x = dh.l1_m - d.elbow_exit_back_m
+    # Flexion (q4 > 0) swings x_4 towards -z_3; in frame 4 the flexion side is +y_4.
+    cables.append(
+        Cable(
+            CABLE_NAMES[4],
+            "upper_arm",
+            (exit_x, 0.0, -d.elbow_exit_standoff_m),
+            "forearm",
+            (d.forearm_anchor_m, d.forearm_standoff_m, 0.0),
+        )
+    )
+    cables.append(
+        Cable(
+            CABLE_NAMES[5],
+            "upper_arm",
+            (exit_x, 0.0, d.elbow_exit_standoff_m),
+            "forearm",
+            (d.forearm_anchor_m, -d.forearm_standoff_m, 0.0),
+        )
+    )
+    return CableRouting(dh=dh, cables=tuple(cables))
+
+
+def _round(v: tuple[float, float, float]) -> tuple[float, float, float]:
+    # Rounded to 0.01 mm so that the MJCF text and this table hold the same numbers.
+    return (round(v[0], 5) + 0.0, round(v[1], 5) + 0.0, round(v[2], 5) + 0.0)
+
+
+# -- geometry -----------------------------------------------------------------------------------
+
+
+def _to_base(points: np.ndarray, bodies: Sequence[str], frames: list[np.ndarray]) -> np.ndarray:
+    out = np.empty_like(points)
+    for i, (p, b) in enumerate(zip(points, bodies, strict=True)):
+        k = _BODY_FRAME[b]
+        out[i] = p if k is None else frames[k - 1][:3, :3] @ p + frames[k - 1][:3, 3]
+    return out
+
+
+def cable_points(
+    q: Sequence[float] | np.ndarray, routing: CableRouting
+) -> tuple[np.ndarray, np.ndarray]:
+    """Exit and anchor points in frame 0 [m], each (6, 3), at joint angles ``q`` [rad]."""
+    frames = forward_kinematics(q, routing.dh)
+    exits = _to_base(routing.exits_m(), [c.exit_body for c in routing.cables], frames)
+    anchors = _to_base(routing.anchors_m(), [c.anchor_body for c in routing.cables], frames)
+    return exits, anchors
+
+
+def cable_lengths(q: Sequence[float] | np.ndarray, routing: CableRouting) -> np.ndarray:
+    """Free-span length of each cable [m], (6,), at joint angles ``q`` [rad] (4,)."""
+    exits, anchors = cable_points(q, routing)
+    return np.linalg.norm(anchors - exits, axis=1)
+
+
+def cable_jacobian(q: Sequence[float] | np.ndarray, routing: CableRouting) -> np.ndarray:
+    """``J = dl/dq`` [m/rad], (6, 4), analytic (eq. 5-6 use J^T; tau_cables = -J^T f).
+
+    With u_i the unit vector from exit to anchor, ``dl_i/dt = u_i . (v_anchor - v_exit)`` and a
+    point p of a body moved by joint j has ``dp/dq_j = z_j x (p - o_j)``. Joints that move both
+    ends of a cable (q1..q3 for the elbow cables) cancel exactly: the span does not turn about
+    its own direction's normal, ``u . (z x (a - e)) = 0``.
+    """
+    z, o, frames = joint_axes(q, routing.dh)
+    exits = _to_base(routing.exits_m(), [c.exit_body for c in routing.cables], frames)
+    anchors = _to_base(routing.anchors_m(), [c.anchor_body for c in routing.cables], frames)
+    span = anchors - exits
+    u = span / np.linalg.norm(span, axis=1, keepdims=True)
+    jac = np.zeros((N_CABLES, N_JOINTS))
+    for i, c in enumerate(routing.cables):
+        n_exit = _moving_joints(c.exit_body)
+        n_anchor = _moving_joints(c.anchor_body)
+        for j in range(N_JOINTS):
+            if j < n_anchor and j < n_exit:
+                # Both ends on the same chain up to j: only their difference turns.
+                jac[i, j] = u[i] @ np.cross(z[j], span[i])
+            elif j < n_anchor:
+                jac[i, j] = u[i] @ np.cross(z[j], anchors[i] - o[j])
+    return jac
+
+
+def _moving_joints(body: str) -> int:
+    """Number of leading joints that move ``body``."""
+    k = _BODY_FRAME[body]
+    return 0 if k is None else k
+
+
+def moment_structure_matrix(q: Sequence[float] | np.ndarray, routing: CableRouting) -> np.ndarray:
+    """Moment on the upper-arm cuff about the shoulder centre per unit tension, in frame 0.
+
+    The lower block ``r_i x u_i`` of the paper's J^T (eq. 5-6) for the shoulder cables, with
+    u_i from anchor towards exit (the pull) and r_i the anchor relative to the shoulder centre.
+    Shape (3, 4) [m]. Independent of how the orientation is parametrised, so it is the matrix
+    whose force closure is the mechanism's.
+    """
+    exits, anchors = cable_points(q, routing)
+    pull = exits[SHOULDER_CABLES] - anchors[SHOULDER_CABLES]
+    u = pull / np.linalg.norm(pull, axis=1, keepdims=True)
+    return np.cross(anchors[SHOULDER_CABLES], u).T
+
+
+# -- force closure ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ClosureResult:
+    """Positive spanning test of a structure matrix A (n, m), m = n + 1.
+
+    Attributes:
+        closed: True if A has rank n and a strictly positive null-space vector.
+        rank: numerical rank of A.
+        null_vector: unit null-space vector with positive sum (m,), None if rank < n.
+        balance: min/max of the null vector's entries (> 0 iff closed), in [-1, 1].
+    """
+
+    closed: bool
+    rank: int
+    null_vector: np.ndarray | None
+    balance: float
+
+
+def positive_spanning(a: np.ndarray, rtol: float = 1e-9) -> ClosureResult:
+    """Force closure of m = n + 1 cables: A's columns positively span R^n.
+
+    For a full-rank (n, n+1) matrix that holds iff its one-dimensional null space contains a
+    strictly positive vector (then every torque direction is a positive combination, and the
+    null vector is the pretension that leaves the torque unchanged).
+    """
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    n, m = a.shape
+    if m != n + 1:
+        raise RoutingError(f"structure matrix must be (n, n+1), got {a.shape}")
+    s_full = np.linalg.svd(a, compute_uv=False)
+    rank = int(np.sum(s_full > rtol * max(s_full[0], 1e-300)))
+    if rank < n:
+        return ClosureResult(False, rank, None, -1.0)
+    _, _, vt = np.linalg.svd(a)
+    v = vt[-1]
+    if v.sum() < 0.0:
+        v = -v
+    balance = float(v.min() / v.max())
+    return ClosureResult(bool(v.min() > 0.0), rank, v, balance)
+
+
+def shoulder_structure_matrix(q: Sequence[float] | np.ndarray, routing: CableRouting) -> np.ndarray:
+    """Joint-space structure matrix of the shoulder: ``tau_s = A f_s``, A = -J_s^T, (3, 4) [m].
+
+    Rank 2 at q2 = 0 (Table I's z_1 = z_3), where no actuator could produce tau1 != tau3.
+    """
+    return -cable_jacobian(q, routing)[SHOULDER_CABLES, SHOULDER_JOINTS].T
+
+
+def elbow_structure_matrix(q: Sequence[float] | np.ndarray, routing: CableRouting) -> np.ndarray:
+    """Joint-space structure matrix of the elbow: ``tau_e = A f_e``, A = -J_e^T, (1, 2) [m]."""
+    return -cable_jacobian(q, routing)[ELBOW_CABLES, ELBOW_JOINTS].T
+
+
+class ForceClosureWorkspace:
+    """The force-closure ("controlled", paper sec. III) workspace of one fitted exoskeleton.
+
+    A pose belongs to it if (1) the shoulder cables' moments on the upper-arm cuff positively
+    span R^3 (``moment_structure_matrix``; the joint-space matrix loses rank at q2 = 0 by
+    Table I's parametrisation, not by the cables), (2) the two elbow cables pull in opposite
+    senses about the elbow axis, and (3) eq. 7-8's QP is feasible for the gravity torques of
+    ``arm`` with f_min <= f <= f_max. Implements ``cable4_kinematics.WorkspaceCheck``.
+    """
+
+    def __init__(
+        self,
+        routing: CableRouting,
+        arm: ArmDynamics,
+        f_min_n: float = F_MIN_N,
+        f_max_n: float = F_MAX_N,
+    ) -> None:
+        self.routing = routing
+        self.arm = arm
+        self._shoulder = TensionSolver(4, 3, f_min_n, f_max_n)
+        self._elbow = TensionSolver(2, 1, f_min_n, f_max_n)
+
+    def refusal(self, q: np.ndarray) -> str | None:
+        """None if ``q`` [rad] (4,) is in the workspace, else which condition fails."""
+        closure = positive_spanning(moment_structure_matrix(q, self.routing))
+        if not closure.closed:
+            return (
+                "shoulder cables lose force closure (moment rank "
+                f"{closure.rank}, null-vector balance {closure.balance:.3f})"
+            )
+        elbow = elbow_structure_matrix(q, self.routing)[0]
+        if not elbow[0] * elbow[1] < 0.0:
+            return "elbow cables do not pull in opposite senses"
+        jac = cable_jacobian(q, self.routing)
+        g = gravity_torque(q, self.arm)
+        for label, solver, rows, cols in (
+            ("shoulder", self._shoulder, SHOULDER_CABLES, SHOULDER_JOINTS),
+            ("elbow", self._elbow, ELBOW_CABLES, ELBOW_JOINTS),
+        ):
+            result = solver.solve(jac[rows, cols], g[cols])
+            if not result.feasible:
+                return f"{label} gravity torques not reachable within the tension limits: {result.fault}"
+        return None

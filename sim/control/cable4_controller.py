@@ -1,0 +1,287 @@
+"""PD + feedforward control in cable-length coordinates, paper 002 eq. 9 (Fig. 4).
+
+    u = f_d + K_p (l - l_d) + K_d (ldot - ldot_d),  clamped to [f_min, f_max] per cable
+
+u are the commanded cable tensions [N] (the paper's "motor torque" divided by the spool
+radius, which is the device's business). l and ldot are the measured free-span lengths and
+velocities (from the motor encoders), l_d = cable_lengths(q_d) and ldot_d = J(q_d) qdot_d from
+the planned joint trajectory ("inverse kinematics" in the paper, the length map of the cable
+routing), and f_d is eq. 7-8's tension distribution of the feedforward torque.
+
+Sign: eq. 9 prints ``K_p (l_d - l)``. In free-span coordinates a cable longer than planned
+must pull harder, so the stabilising feedback is ``K_p (l - l_d)``: with tau = -J^T f the
+closed loop has the joint stiffness ``J^T K_p J`` (positive definite), whereas the printed sign
+would give ``-J^T K_p J``. The printed form is the same law written in motor coordinates,
+where the encoder counts cable wound onto the spool, lambda = L_0 - l, and
+lambda_d - lambda = l - l_d.
+
+Feedforward torque (selectable): "inverse_dynamics" is eq. 4's M(q_d) qddot_d + C(q_d, qdot_d)
++ G(q_d) of the passive arm (tau_a = tau_d = 0), the paper's "inverse dynamic feedforward";
+"gravity" is G(q_d) alone; "none" distributes zero torque, i.e. only the minimum-norm
+pretension that eq. 7-8 needs to keep every cable at f_min or above.
+
+Gains (``DEFAULT_GAINS``), from the loop linearised at the hanging pose with the reference
+wearer (1.741 m, 73 kg): K_p = 2000 N/m per cable gives shoulder stiffnesses J_s^T K_p J_s of
+about 15-60 N m/rad and an elbow stiffness of about 14 N m/rad; against the arm's inertia about
+the shoulder (about 0.3 kg m^2 extended) and the forearm's about the elbow (about 0.07 kg m^2)
+that is a 1.1-2.3 Hz loop, well above the 0.17 Hz content of the 3 s cubic strokes and below
+what Bowden friction and cable compliance in the device leave usable. K_d = 150 N s/m gives a
+damping ratio of roughly 0.5-0.8 on those modes. A 1 cm length error adds 20 N, a third of the
+tension range.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from sim.control.cable4_cables import (
+    ELBOW_CABLES,
+    ELBOW_JOINTS,
+    N_CABLES,
+    SHOULDER_CABLES,
+    SHOULDER_JOINTS,
+    CableRouting,
+    cable_jacobian,
+    cable_lengths,
+)
+from sim.control.cable4_kinematics import (
+    N_JOINTS,
+    ArmDynamics,
+    gravity_torque,
+    inverse_dynamics,
+)
+from sim.control.cable4_tension import F_MAX_N, F_MIN_N, TensionSolver
+
+FeedforwardMode = Literal["inverse_dynamics", "gravity", "none"]
+FEEDFORWARD_MODES: tuple[FeedforwardMode, ...] = ("inverse_dynamics", "gravity", "none")
+
+
+class Cable4ControlError(ValueError):
+    """A controller parameter or input outside its valid range."""
+
+
+def _six(name: str, v: Sequence[float], hi: float) -> tuple[float, ...]:
+    if len(v) != N_CABLES or not all(math.isfinite(x) and 0.0 <= x <= hi for x in v):
+        raise Cable4ControlError(f"{name} must be {N_CABLES} values within 0..{hi:g}, got {v}")
+    return tuple(float(x) for x in v)
+
+
+@dataclass(frozen=True)
+class Cable4Gains:
+    """Diagonal K_p and K_d of eq. 9, one entry per cable.
+
+    Attributes:
+        kp_n_m: length gains [N/m], each 0..50000.
+        kd_ns_m: velocity gains [N s/m], each 0..5000.
+    """
+
+    kp_n_m: tuple[float, ...]
+    kd_ns_m: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kp_n_m", _six("kp_n_m", self.kp_n_m, 50000.0))
+        object.__setattr__(self, "kd_ns_m", _six("kd_ns_m", self.kd_ns_m, 5000.0))
+
+    @staticmethod
+    def uniform(kp_n_m: float, kd_ns_m: float) -> Cable4Gains:
+        """The same gains on every cable."""
+        return Cable4Gains((kp_n_m,) * N_CABLES, (kd_ns_m,) * N_CABLES)
+
+
+DEFAULT_GAINS = Cable4Gains.uniform(2000.0, 150.0)
+"""Gains of eq. 9 (reasoning in the module docstring)."""
+
+
+@dataclass(frozen=True)
+class Cable4ControllerConfig:
+    """Controller parameters.
+
+    Attributes:
+        gains: K_p, K_d of eq. 9.
+        feedforward: one of FEEDFORWARD_MODES.
+        f_min_n: lower tension limit [N] (paper: 2 N).
+        f_max_n: upper tension limit [N] (paper: 60 N).
+    """
+
+    gains: Cable4Gains = field(default=DEFAULT_GAINS)
+    feedforward: FeedforwardMode = "inverse_dynamics"
+    f_min_n: float = F_MIN_N
+    f_max_n: float = F_MAX_N
+
+    def __post_init__(self) -> None:
+        if self.feedforward not in FEEDFORWARD_MODES:
+            raise Cable4ControlError(
+                f"feedforward must be one of {FEEDFORWARD_MODES}, got {self.feedforward!r}"
+            )
+        if not (math.isfinite(self.f_min_n) and 0.0 <= self.f_min_n < 20.0):
+            raise Cable4ControlError(f"f_min_n must be within 0..20 N, got {self.f_min_n}")
+        if not (math.isfinite(self.f_max_n) and self.f_min_n < self.f_max_n <= 200.0):
+            raise Cable4ControlError(
+                f"f_max_n must be within ({self.f_min_n}, 200] N, got {self.f_max_n}"
+            )
+
+
+def _vec(name: str, v: Sequence[float] | np.ndarray, n: int) -> np.ndarray:
+    a = np.array(v, dtype=float)
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise Cable4ControlError(f"{name} must be {n} finite values, got shape {a.shape}")
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class JointReference:
+    """Planned joint state at this tick.
+
+    Attributes:
+        q_rad: [rad] (4,). qd_rad_s: [rad/s] (4,). qdd_rad_s2: [rad/s^2] (4,).
+    """
+
+    q_rad: np.ndarray
+    qd_rad_s: np.ndarray
+    qdd_rad_s2: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "q_rad", _vec("q_rad", self.q_rad, N_JOINTS))
+        object.__setattr__(self, "qd_rad_s", _vec("qd_rad_s", self.qd_rad_s, N_JOINTS))
+        object.__setattr__(self, "qdd_rad_s2", _vec("qdd_rad_s2", self.qdd_rad_s2, N_JOINTS))
+
+    @staticmethod
+    def at_rest(q_rad: Sequence[float] | np.ndarray) -> JointReference:
+        """Hold ``q_rad`` still."""
+        return JointReference(np.asarray(q_rad, float), np.zeros(N_JOINTS), np.zeros(N_JOINTS))
+
+
+@dataclass(frozen=True, eq=False)
+class CableMeasurement:
+    """Measured cable state (motor encoders mapped to free spans by the device).
+
+    Attributes:
+        length_m: free-span lengths l [m] (6,).
+        velocity_m_s: dl/dt [m/s] (6,).
+    """
+
+    length_m: np.ndarray
+    velocity_m_s: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "length_m", _vec("length_m", self.length_m, N_CABLES))
+        object.__setattr__(self, "velocity_m_s", _vec("velocity_m_s", self.velocity_m_s, N_CABLES))
+
+
+@dataclass(frozen=True, eq=False)
+class Feedforward:
+    """The reference side of eq. 9 at one tick.
+
+    Attributes:
+        length_m: l_d [m] (6,).
+        velocity_m_s: ldot_d [m/s] (6,).
+        torque_Nm: feedforward joint torque [N m] (4,).
+        tensions_N: f_d from eq. 7-8 [N] (6,).
+        shoulder_fault, elbow_fault: the QP's fault per module, None if feasible.
+    """
+
+    length_m: np.ndarray
+    velocity_m_s: np.ndarray
+    torque_Nm: np.ndarray
+    tensions_N: np.ndarray
+    shoulder_fault: str | None
+    elbow_fault: str | None
+
+    @property
+    def feasible(self) -> bool:
+        """True if both modules' QPs were feasible."""
+        return self.shoulder_fault is None and self.elbow_fault is None
+
+
+@dataclass(frozen=True, eq=False)
+class Cable4Command:
+    """Controller output for one tick.
+
+    Attributes:
+        tensions_N: commanded tensions u [N] (6,), within [f_min, f_max].
+        clamped: True where eq. 9's value lay outside [f_min, f_max] (6,).
+        unclamped_N: eq. 9's value before clamping [N] (6,).
+        feedforward: the reference side (l_d, ldot_d, torque, f_d, QP faults).
+    """
+
+    tensions_N: np.ndarray
+    clamped: np.ndarray
+    unclamped_N: np.ndarray
+    feedforward: Feedforward
+
+    @property
+    def any_clamped(self) -> bool:
+        """True if any cable's command was clamped."""
+        return bool(self.clamped.any())
+
+
+class Cable4Controller:
+    """Eq. 9 for the six cables; holds only the QP warm starts.
+
+    Args:
+        routing: cable routing of the fitted exoskeleton (its model of the device).
+        arm: the controller's model of the worn arm (anthropometric estimate).
+        config: gains, feedforward mode and tension limits.
+    """
+
+    def __init__(
+        self,
+        routing: CableRouting,
+        arm: ArmDynamics,
+        config: Cable4ControllerConfig | None = None,
+    ) -> None:
+        self.routing = routing
+        self.arm = arm
+        self.config = config or Cable4ControllerConfig()
+        c = self.config
+        self._kp = np.asarray(c.gains.kp_n_m)
+        self._kd = np.asarray(c.gains.kd_ns_m)
+        self._shoulder = TensionSolver(4, 3, c.f_min_n, c.f_max_n)
+        self._elbow = TensionSolver(2, 1, c.f_min_n, c.f_max_n)
+
+    def reset(self) -> None:
+        """Drop the QP warm starts (call when the controller is (re)activated)."""
+        self._shoulder.reset()
+        self._elbow.reset()
+
+    def feedforward(self, reference: JointReference) -> Feedforward:
+        """l_d, ldot_d and f_d for the planned state (eq. 4, 7-8)."""
+        q, qd = reference.q_rad, reference.qd_rad_s
+        jac = cable_jacobian(q, self.routing)
+        mode = self.config.feedforward
+        if mode == "inverse_dynamics":
+            torque = inverse_dynamics(q, qd, reference.qdd_rad_s2, self.arm)
+        elif mode == "gravity":
+            torque = gravity_torque(q, self.arm)
+        else:
+            torque = np.zeros(N_JOINTS)
+        shoulder = self._shoulder.solve(jac[SHOULDER_CABLES, SHOULDER_JOINTS], torque[SHOULDER_JOINTS])
+        elbow = self._elbow.solve(jac[ELBOW_CABLES, ELBOW_JOINTS], torque[ELBOW_JOINTS])
+        return Feedforward(
+            length_m=cable_lengths(q, self.routing),
+            velocity_m_s=jac @ qd,
+            torque_Nm=torque,
+            tensions_N=np.concatenate([shoulder.tensions_N, elbow.tensions_N]),
+            shoulder_fault=shoulder.fault,
+            elbow_fault=elbow.fault,
+        )
+
+    def compute(self, reference: JointReference, measurement: CableMeasurement) -> Cable4Command:
+        """Commanded tensions for this tick (eq. 9, clamped to [f_min, f_max])."""
+        ff = self.feedforward(reference)
+        u = (
+            ff.tensions_N
+            + self._kp * (measurement.length_m - ff.length_m)
+            + self._kd * (measurement.velocity_m_s - ff.velocity_m_s)
+        )
+        lo, hi = self.config.f_min_n, self.config.f_max_n
+        clamped = (u < lo) | (u > hi)
+        return Cable4Command(
+            tensions_N=np.clip(u, lo, hi), clamped=clamped, unclamped_N=u, feedforward=ff
+        )

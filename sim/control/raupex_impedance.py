@@ -1,0 +1,437 @@
+"""RAUPEX passive mode: force-based variable impedance control (Tran & Tran, sec. 3.3, eq. 6, Fig. 5).
+
+Structure, as Fig. 5 and sec. 3.3 describe it, per joint k (1 shoulder, 2 elbow):
+
+1. Impedance (eq. 6) on the operator-robot deviation Delta theta = theta_O - theta_R (operator
+   from the inclinometers, robot from the encoders)::
+
+       tau_I,k = J_k Delta ddtheta_k + D_k Delta dtheta_k + K_k Delta theta_k
+
+2. "The impedance control calculates the desired impedance compared with the quasi-interaction
+   force for the inner PD force controller": the quasi-interaction torque tau_O = J_c^T f_q (the
+   TIFS cuff forces with the wearer's static arm load removed,
+   :func:`~sim.control.raupex_dynamics.quasi_interaction_force`, mapped through the cuff Jacobian
+   :func:`~sim.control.raupex_dynamics.cuff_interaction_torque`) is subtracted and the error
+   drives a PD law::
+
+       e = tau_I - tau_O,      tau_PD = k_p e + k_d de/dt
+
+3. "The output joint torque tau of RAUPEX equals the sum of an inner PD controlled torque and a
+   compensation of gravity and friction"::
+
+       tau = tau_PD + G(theta_R) + tau_F(dtheta_R)        (eq. 4 and eq. 5, combined chain)
+
+The paper does not give the sign convention of the force error nor the gains; the choices and
+their consequences (perfect compensation, quasi-interaction tau_q = tau_O,phys + L_O where L_O =
+M_O ddtheta + C_O dtheta + G_O is the passive load of the wearer's arm, the operator's share of
+eq. 1; cuff torque tau_O,phys = k_c Delta theta):
+
+* Robot closed loop: (M_R + k_p M_O) ddtheta_R + (C_R + k_p C_O) dtheta_R = k_p tau_I +
+  (1 - k_p) (tau_O,phys + G_O): the robot (carrying k_p of the arm's inertia) is pulled towards
+  the operator by k_p times the virtual impedance and by (1 - k_p) times the physical cuff torque
+  plus the arm's weight support. For 0 <= k_p <= 1 every term pulls robot and operator together,
+  so the coupling is stable whatever the (unknown) cuff stiffness; that is why k_p stops at 1.
+  The other sign (e = tau_O - tau_I, "regulate the felt force") pushes the robot away when the
+  wearer sags in the cuffs under their own weight and drifts to the end stop.
+* Effort: holding a posture the wearer supplies the fraction
+  k_p K / (k_p K + (1 - k_p) k_c) of their arm's gravity torque. k_p = 1 is a pure virtual
+  coupling (the robot follows but carries none of the arm); k_p = 0 is transparent with full
+  weight support and no impedance. Default 0.5: with K = 30 N m/rad and this model's cuffs
+  (k_c about 400 N m/rad at the shoulder, 40 N m/rad at the elbow) the wearer carries about 7 %
+  (shoulder) and 40 % (elbow) of the arm while K, D, J still shape the following.
+* A completely relaxed arm sags in the cuffs, reads as Delta theta < 0 and is slowly lowered
+  towards the hanging rest posture (the safe direction); the active mode is the one for such
+  patients.
+
+Delta ddtheta and de/dt are first-order-filtered finite differences (cut-off 10 Hz by default: ten
+times the 1 Hz maximum operating frequency of Table 2, 6 deg phase lag at 1 Hz), initialised to
+zero at :meth:`ImpedanceController.start` so activation causes no derivative kick.
+
+Live parameter changes (the therapist tunes J, D, K on the HMI) pass through a first-order lag
+with time constant 0.25 s by default: the value in force moves by at most dt / tau of the
+remaining change per tick (0.4 % at 1 kHz), so the commanded torque has no step, and it is within
+1 % of the new value after 5 tau = 1.25 s. The value in force is :attr:`ImpedanceController.params_in_force`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from sim.control.raupex_dynamics import (
+    ChainParams,
+    CuffGeometry,
+    FrictionParams,
+    cuff_interaction_torque,
+    friction_torque,
+    gravity_torque,
+)
+
+FloatArray = NDArray[np.float64]
+
+
+class ParamError(ValueError):
+    """A controller parameter is missing, of the wrong type or outside its declared range."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Declaration of one tunable parameter.
+
+    Attributes:
+        name: field name.
+        type: Python type of the value (float for all RAUPEX parameters).
+        default: value used when none is given.
+        min: lowest valid value (inclusive), in ``unit``.
+        max: highest valid value (inclusive), in ``unit``.
+        unit: SI unit, e.g. "N m/rad".
+        description: what it is and where its range comes from.
+    """
+
+    name: str
+    type: type
+    default: float
+    min: float
+    max: float
+    unit: str
+    description: str
+
+    def validate(self, value: Any) -> float:
+        """``value`` as ``type`` or :class:`ParamError` naming the field and the valid range."""
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ParamError(f"{self.name} must be a number [{self.unit}], got {value!r}")
+        v = self.type(value)
+        if not (math.isfinite(v) and self.min <= v <= self.max):
+            raise ParamError(
+                f"{self.name} must be within {self.min:g}..{self.max:g} {self.unit}, got {value!r}"
+            )
+        return v
+
+
+def validate_against(obj: Any, specs: tuple[ParamSpec, ...]) -> None:
+    """Validate every field of the dataclass ``obj`` against its spec (for ``__post_init__``)."""
+    for spec in specs:
+        spec.validate(getattr(obj, spec.name))
+
+
+_J_DESC = "impedance inertia J_k of eq. 6; the paper fixes it within 0.05..0.25 kg m^2 (sec. 4.1)"
+_K_DESC = "impedance stiffness K_k of eq. 6; the paper fixes it within 20..40 N m/rad (sec. 4.1)"
+_D_DESC = (
+    "impedance damping D_k of eq. 6, tuned by the therapist (sec. 4.1, no range given). With the "
+    "estimated chain inertia (0.5..0.9 kg m^2 shoulder, about 0.2 kg m^2 elbow incl. reflected "
+    "rotor inertia and a wearer's arm, plus J) and K = 20..40 N m/rad, 0.5..15 N m s/rad spans "
+    "damping ratios from about 0.05 (barely damped) to above 1 (overdamped)"
+)
+
+IMPEDANCE_PARAM_SPECS: tuple[ParamSpec, ...] = (
+    ParamSpec("inertia_shoulder_kgm2", float, 0.10, 0.05, 0.25, "kg m^2", _J_DESC + " (shoulder)"),
+    ParamSpec("inertia_elbow_kgm2", float, 0.10, 0.05, 0.25, "kg m^2", _J_DESC + " (elbow)"),
+    ParamSpec("damping_shoulder_nms", float, 5.0, 0.5, 15.0, "N m s/rad", _D_DESC + " (shoulder)"),
+    ParamSpec("damping_elbow_nms", float, 3.0, 0.5, 15.0, "N m s/rad", _D_DESC + " (elbow)"),
+    ParamSpec("stiffness_shoulder_nm", float, 30.0, 20.0, 40.0, "N m/rad", _K_DESC + " (shoulder)"),
+    ParamSpec("stiffness_elbow_nm", float, 30.0, 20.0, 40.0, "N m/rad", _K_DESC + " (elbow)"),
+    ParamSpec(
+        "force_kp",
+        float,
+        0.5,
+        0.0,
+        1.0,
+        "1",
+        "proportional gain of the inner PD force loop on e = tau_I - tau_O; 1 = pure virtual "
+        "coupling (the wearer carries their arm), 0 = transparent with full weight support; "
+        "values above 1 would push against the operator's own cuff force",
+    ),
+    ParamSpec(
+        "force_kd_s",
+        float,
+        0.005,
+        0.0,
+        0.05,
+        "s",
+        "derivative gain of the inner PD force loop; small because de/dt contains the third "
+        "derivative of the measured deviation",
+    ),
+)
+
+
+@dataclass(frozen=True)
+class ImpedanceParams:
+    """Therapist-tunable parameters of the passive mode; ranges in :data:`IMPEDANCE_PARAM_SPECS`."""
+
+    inertia_shoulder_kgm2: float = 0.10
+    inertia_elbow_kgm2: float = 0.10
+    damping_shoulder_nms: float = 5.0
+    damping_elbow_nms: float = 3.0
+    stiffness_shoulder_nm: float = 30.0
+    stiffness_elbow_nm: float = 30.0
+    force_kp: float = 0.5
+    force_kd_s: float = 0.005
+
+    def __post_init__(self) -> None:
+        validate_against(self, IMPEDANCE_PARAM_SPECS)
+
+    @property
+    def inertia_kgm2(self) -> FloatArray:
+        """(J_1, J_2) [kg m^2]."""
+        return np.array([self.inertia_shoulder_kgm2, self.inertia_elbow_kgm2])
+
+    @property
+    def damping_nms(self) -> FloatArray:
+        """(D_1, D_2) [N m s/rad]."""
+        return np.array([self.damping_shoulder_nms, self.damping_elbow_nms])
+
+    @property
+    def stiffness_nm(self) -> FloatArray:
+        """(K_1, K_2) [N m/rad]."""
+        return np.array([self.stiffness_shoulder_nm, self.stiffness_elbow_nm])
+
+    def as_array(self) -> FloatArray:
+        """All values in field order, shape (8,)."""
+        return np.array([getattr(self, f.name) for f in fields(self)])
+
+    @classmethod
+    def from_array(cls, values: ArrayLike) -> ImpedanceParams:
+        """Inverse of :meth:`as_array` (validated)."""
+        v = np.asarray(values, dtype=np.float64)
+        names = [f.name for f in fields(cls)]
+        if v.shape != (len(names),):
+            raise ParamError(f"expected {len(names)} values {names}, got shape {v.shape}")
+        return cls(**{n: float(x) for n, x in zip(names, v, strict=True)})
+
+
+# Spec and dataclass must declare the same fields with the same defaults (one source of truth
+# checked at import, so they cannot drift apart silently).
+assert tuple(s.name for s in IMPEDANCE_PARAM_SPECS) == tuple(
+    f.name for f in fields(ImpedanceParams)
+)
+assert all(
+    s.default == f.default
+    for s, f in zip(IMPEDANCE_PARAM_SPECS, fields(ImpedanceParams), strict=True)
+)
+
+
+def _vec(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
+    arr = np.array(value, dtype=np.float64)
+    if arr.shape != shape or not np.all(np.isfinite(arr)):
+        raise ParamError(f"{name} must be finite with shape {shape}, got {arr!r}")
+    return arr
+
+
+@dataclass(frozen=True)
+class RaupexMeasurement:
+    """What the RAUPEX controllers see each tick (after sensor noise and filtering).
+
+    Attributes:
+        theta_robot_rad: encoder joint angles theta_R (shoulder, elbow) [rad], shape (2,).
+        dtheta_robot_rad_s: robot joint velocities [rad/s], shape (2,).
+        theta_operator_rad: operator joint angles theta_O from the inclinometers [rad], shape (2,)
+            (see :func:`~sim.control.raupex_dynamics.joint_angles_from_segments`).
+        dtheta_operator_rad_s: operator joint velocities [rad/s], shape (2,).
+        cuff_force_n: TIFS forces of the operator on the robot [N], shape (2, 2): rows
+            (upper-arm cuff, forearm cuff), columns (normal, axial) in the link frame, as in
+            :func:`~sim.control.raupex_dynamics.cuff_interaction_torque`. The impedance
+            controller and the mode selector expect quasi-interaction forces (static arm load
+            removed); :class:`~sim.control.raupex_mode.PatientOrientedController` removes it
+            from the raw reading when given the robot-only chain.
+    """
+
+    theta_robot_rad: FloatArray
+    dtheta_robot_rad_s: FloatArray
+    theta_operator_rad: FloatArray
+    dtheta_operator_rad_s: FloatArray
+    cuff_force_n: FloatArray
+
+    def __post_init__(self) -> None:
+        for name in (
+            "theta_robot_rad",
+            "dtheta_robot_rad_s",
+            "theta_operator_rad",
+            "dtheta_operator_rad_s",
+        ):
+            object.__setattr__(self, name, _vec(name, getattr(self, name), (2,)))
+        object.__setattr__(self, "cuff_force_n", _vec("cuff_force_n", self.cuff_force_n, (2, 2)))
+
+
+class FirstOrderRamp:
+    """First-order lag of a parameter vector towards a target: x += (1 - exp(-dt/tau)) (x* - x)."""
+
+    def __init__(self, initial: ArrayLike, time_constant_s: float) -> None:
+        if not (math.isfinite(time_constant_s) and time_constant_s > 0.0):
+            raise ParamError(f"time_constant_s must be > 0, got {time_constant_s}")
+        self._tau = time_constant_s
+        self._x = np.array(initial, dtype=np.float64)
+        self._target = self._x.copy()
+
+    @property
+    def value(self) -> FloatArray:
+        return self._x.copy()
+
+    @property
+    def target(self) -> FloatArray:
+        return self._target.copy()
+
+    def set_target(self, target: ArrayLike) -> None:
+        t = np.array(target, dtype=np.float64)
+        if t.shape != self._x.shape:
+            raise ParamError(f"target must have shape {self._x.shape}, got {t.shape}")
+        self._target = t
+
+    def jump_to_target(self) -> None:
+        self._x = self._target.copy()
+
+    def step(self, dt_s: float) -> FloatArray:
+        self._x = self._x + (1.0 - math.exp(-dt_s / self._tau)) * (self._target - self._x)
+        return self._x.copy()
+
+
+class FilteredDerivative:
+    """d/dt of a vector signal through a first-order low-pass with cut-off ``cutoff_hz``."""
+
+    def __init__(self, cutoff_hz: float) -> None:
+        if not (math.isfinite(cutoff_hz) and cutoff_hz > 0.0):
+            raise ParamError(f"cutoff_hz must be > 0, got {cutoff_hz}")
+        self._wc = 2.0 * math.pi * cutoff_hz
+        self._prev: FloatArray | None = None
+        self._y = np.zeros(0)
+
+    def reset(self, u: ArrayLike | None = None) -> None:
+        """Forget history; with ``u`` the next derivative starts from zero at that value."""
+        self._prev = None if u is None else np.array(u, dtype=np.float64)
+        self._y = np.zeros(0) if u is None else np.zeros_like(self._prev)
+
+    def step(self, u: ArrayLike, dt_s: float) -> FloatArray:
+        x = np.array(u, dtype=np.float64)
+        if self._prev is None:
+            self._prev = x
+            self._y = np.zeros_like(x)
+            return self._y.copy()
+        a = math.exp(-self._wc * dt_s)
+        self._y = a * self._y + (1.0 - a) * (x - self._prev) / dt_s
+        self._prev = x
+        return self._y.copy()
+
+
+@dataclass(frozen=True)
+class ImpedanceOutput:
+    """One tick of :class:`ImpedanceController` (all [N m], shape (2,)).
+
+    Attributes:
+        torque_nm: commanded joint torque tau = tau_PD + compensation.
+        impedance_torque_nm: tau_I of eq. 6.
+        interaction_torque_nm: measured tau_O from the cuff forces.
+        force_error_nm: e = tau_I - tau_O.
+        compensation_nm: G(theta_R) + tau_F(dtheta_R) (eq. 4, eq. 5).
+    """
+
+    torque_nm: FloatArray
+    impedance_torque_nm: FloatArray
+    interaction_torque_nm: FloatArray
+    force_error_nm: FloatArray
+    compensation_nm: FloatArray
+
+
+class ImpedanceController:
+    """Variable impedance control of the passive mode (see module docstring).
+
+    Args:
+        chain: combined operator + robot chain used for the gravity compensation (eq. 4).
+        friction: friction model used for the compensation (eq. 5).
+        cuff: cuff positions on the robot links, for tau_O = J_c^T f_O.
+        params: initial therapist parameters (in force immediately).
+        ramp_time_constant_s: time constant of the parameter ramp [s], > 0.
+        derivative_cutoff_hz: cut-off of the filtered derivatives [Hz], > 0.
+    """
+
+    def __init__(
+        self,
+        chain: ChainParams,
+        friction: FrictionParams,
+        cuff: CuffGeometry,
+        params: ImpedanceParams | None = None,
+        ramp_time_constant_s: float = 0.25,
+        derivative_cutoff_hz: float = 10.0,
+    ) -> None:
+        self._chain = chain
+        self._friction = friction
+        self._cuff = cuff
+        p = params if params is not None else ImpedanceParams()
+        self._ramp = FirstOrderRamp(p.as_array(), ramp_time_constant_s)
+        self._d_dev = FilteredDerivative(derivative_cutoff_hz)
+        self._d_err = FilteredDerivative(derivative_cutoff_hz)
+        self._started = False
+
+    @property
+    def params_target(self) -> ImpedanceParams:
+        """The parameters last set (what the value in force ramps towards)."""
+        return ImpedanceParams.from_array(self._ramp.target)
+
+    @property
+    def params_in_force(self) -> ImpedanceParams:
+        """The parameters the last tick used."""
+        return ImpedanceParams.from_array(self._ramp.value)
+
+    def set_params(self, params: ImpedanceParams) -> None:
+        """New therapist parameters; they take effect through the ramp."""
+        if not isinstance(params, ImpedanceParams):
+            raise ParamError(f"params must be ImpedanceParams, got {type(params).__name__}")
+        self._ramp.set_target(params.as_array())
+
+    def reset(self) -> None:
+        """Fresh start: no derivative history, parameters in force = target."""
+        self._ramp.jump_to_target()
+        self._d_dev.reset()
+        self._d_err.reset()
+        self._started = False
+
+    def start(self, meas: RaupexMeasurement) -> None:
+        """Activate from the current measurement: derivatives start at zero (no kick).
+
+        Parameters keep their ramp state, so activation never steps a parameter.
+        """
+        dev_rate = meas.dtheta_operator_rad_s - meas.dtheta_robot_rad_s
+        self._d_dev.reset(dev_rate)
+        self._d_err.reset(self._force_error(meas, self.params_in_force, np.zeros(2)))
+        self._started = True
+
+    def _force_error(
+        self, meas: RaupexMeasurement, p: ImpedanceParams, dev_acc: FloatArray
+    ) -> FloatArray:
+        return self._impedance_torque(meas, p, dev_acc) - cuff_interaction_torque(
+            meas.theta_robot_rad, meas.cuff_force_n, self._cuff
+        )
+
+    @staticmethod
+    def _impedance_torque(
+        meas: RaupexMeasurement, p: ImpedanceParams, dev_acc: FloatArray
+    ) -> FloatArray:
+        dev = meas.theta_operator_rad - meas.theta_robot_rad
+        dev_rate = meas.dtheta_operator_rad_s - meas.dtheta_robot_rad_s
+        return p.inertia_kgm2 * dev_acc + p.damping_nms * dev_rate + p.stiffness_nm * dev
+
+    def step(self, meas: RaupexMeasurement, dt_s: float) -> ImpedanceOutput:
+        """One control tick of length ``dt_s`` [s]."""
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise ParamError(f"dt_s must be finite and > 0, got {dt_s}")
+        if not self._started:
+            self.start(meas)
+        p = ImpedanceParams.from_array(self._ramp.step(dt_s))
+        dev_acc = self._d_dev.step(meas.dtheta_operator_rad_s - meas.dtheta_robot_rad_s, dt_s)
+        tau_i = self._impedance_torque(meas, p, dev_acc)
+        tau_o = cuff_interaction_torque(meas.theta_robot_rad, meas.cuff_force_n, self._cuff)
+        err = tau_i - tau_o
+        derr = self._d_err.step(err, dt_s)
+        comp = gravity_torque(meas.theta_robot_rad, self._chain) + friction_torque(
+            meas.dtheta_robot_rad_s, self._friction
+        )
+        tau = p.force_kp * err + p.force_kd_s * derr + comp
+        return ImpedanceOutput(
+            torque_nm=tau,
+            impedance_torque_nm=tau_i,
+            interaction_torque_nm=tau_o,
+            force_error_nm=err,
+            compensation_nm=comp,
+        )

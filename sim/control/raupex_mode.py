@@ -1,0 +1,493 @@
+"""RAUPEX patient-oriented control: mode selection and bumpless switching (Tran & Tran, sec. 3.3, Fig. 5).
+
+Two modes:
+
+* active: the exercise state machine (:mod:`sim.control.raupex_exercises`) produces a ramped set
+  point that a joint PD law with gravity and friction feed-forward tracks (for complete motor
+  injury: the robot moves the arm);
+* passive: the variable impedance controller (:mod:`sim.control.raupex_impedance`) follows the
+  operator (for incomplete injury: the operator leads).
+
+Both modes carry the arm with the combined gravity compensation (eq. 4), so the cuff forces are
+first reduced to quasi-interaction forces (the modelled load of a relaxed arm moving with the
+robot removed, see :func:`~sim.control.raupex_dynamics.quasi_interaction_force`; the robot's
+acceleration for it is a filtered derivative of its measured rate, cut-off 10 Hz); otherwise the
+weight and inertia of a relaxed patient's arm (tens of N at the cuffs) would read as effort and
+select passive mode.
+
+Selection ("the average value of the distributed forces is compared to a pre-defined threshold"):
+per cuff, the 2-D quasi force is averaged (signed) over a sliding window of 1 s; the signal is the
+magnitude of that mean, averaged over the two cuffs. Signed, because the load of carrying an arm
+reverses between accelerating and braking and the arm's ringing on the soft cuffs alternates, so
+both cancel in the mean, whereas a patient's own effort along a movement does not (with a relaxed
+simulated arm the signed mean is 3-5 times smaller than the mean of |f|, with voluntary movement
+nearly the same). 1 s is one period of the 1 Hz maximum operating frequency (Table 2), so the
+window holds a complete accelerate-brake pair of a move, and it is short against an exercise
+(tens of seconds). Chattering is prevented twice: hysteresis (enter passive above 3 N, return to
+active below 1 N by default, set from the paper's force levels: +-0.45 N in active mode outside
+transitions, up to 4.75 N in passive mode) and a minimum dwell of 2 s in a mode before the
+automatic selection may switch again. The threshold is the therapist's ("pre-defined"): the
+fastest full-range exercises load the cuffs more (about 6 N for Ex_53 with a relaxed arm in
+simulation), so for them the mode is best fixed or the threshold raised. The therapist can fix the
+mode ("active" | "passive") or leave it "automatic".
+
+Bumpless switching: the torque is blended, tau = (1 - s(w)) tau_active + s(w) tau_passive, with w
+moving towards 1 (passive) or 0 (active) at 1 / blend_time (default 0.5 s) and s the smoothstep
+3w^2 - 2w^3, so the command and its slope are continuous; a reversal mid-blend simply turns w
+round. A controller that starts contributing is first initialised from the measurement: the state
+machine's ramp restarts at the measured angles (tracking error zero, progress kept), the impedance
+controller's derivative filters start at zero.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Literal, get_args
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from sim.control.raupex_dynamics import (
+    ChainParams,
+    CuffGeometry,
+    FrictionParams,
+    friction_torque,
+    gravity_torque,
+    quasi_interaction_force,
+)
+from sim.control.raupex_exercises import Exercise, ExerciseSetpoint, ExerciseStateMachine
+from sim.control.raupex_impedance import (
+    ImpedanceController,
+    FilteredDerivative,
+    ImpedanceOutput,
+    ImpedanceParams,
+    ParamError,
+    ParamSpec,
+    RaupexMeasurement,
+    validate_against,
+)
+
+FloatArray = NDArray[np.float64]
+
+Mode = Literal["active", "passive"]
+ModeSetting = Literal["active", "passive", "automatic"]
+MODES: tuple[Mode, ...] = get_args(Mode)
+MODE_SETTINGS: tuple[ModeSetting, ...] = get_args(ModeSetting)
+
+
+class ModeError(ValueError):
+    """An invalid mode, mode setting or mode-selection parameter."""
+
+
+MODE_SELECTOR_SPECS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        "window_s",
+        float,
+        1.0,
+        0.05,
+        5.0,
+        "s",
+        "length of the sliding (signed) mean of the cuff forces",
+    ),
+    ParamSpec(
+        "enter_passive_force_n",
+        float,
+        3.0,
+        0.1,
+        50.0,
+        "N",
+        "windowed mean force above which automatic selection switches to passive mode",
+    ),
+    ParamSpec(
+        "exit_passive_force_n",
+        float,
+        1.0,
+        0.0,
+        50.0,
+        "N",
+        "windowed mean force below which automatic selection returns to active mode (< enter)",
+    ),
+    ParamSpec(
+        "min_dwell_s",
+        float,
+        2.0,
+        0.0,
+        30.0,
+        "s",
+        "minimum time in a mode before an automatic switch",
+    ),
+)
+
+
+@dataclass(frozen=True)
+class ModeSelectorParams:
+    """Thresholds of the automatic selection; ranges in :data:`MODE_SELECTOR_SPECS`."""
+
+    window_s: float = 1.0
+    enter_passive_force_n: float = 3.0
+    exit_passive_force_n: float = 1.0
+    min_dwell_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        validate_against(self, MODE_SELECTOR_SPECS)
+        if not self.exit_passive_force_n < self.enter_passive_force_n:
+            raise ModeError(
+                "exit_passive_force_n must be below enter_passive_force_n (hysteresis), got "
+                f"{self.exit_passive_force_n} >= {self.enter_passive_force_n}"
+            )
+
+
+def _check_setting(setting: str) -> ModeSetting:
+    if setting not in MODE_SETTINGS:
+        raise ModeError(f"mode setting must be one of {MODE_SETTINGS}, got {setting!r}")
+    return setting  # type: ignore[return-value]
+
+
+def cuff_force_signal(mean_cuff_force_n: ArrayLike) -> float:
+    """Selection signal from the windowed mean cuff forces [N], shape (2, 2) -> [N].
+
+    The mean over the two cuffs of the magnitude of each cuff's mean 2-D force.
+    """
+    f = np.asarray(mean_cuff_force_n, dtype=np.float64)
+    if f.shape != (2, 2):
+        raise ModeError(f"cuff forces must have shape (2, 2), got {f.shape}")
+    return float(np.mean(np.linalg.norm(f, axis=1)))
+
+
+class ModeSelector:
+    """Patient-oriented selection block of Fig. 5 (see module docstring)."""
+
+    def __init__(
+        self,
+        params: ModeSelectorParams | None = None,
+        setting: ModeSetting = "automatic",
+        initial_mode: Mode = "active",
+    ) -> None:
+        self._params = params if params is not None else ModeSelectorParams()
+        self._setting = _check_setting(setting)
+        if initial_mode not in MODES:
+            raise ModeError(f"initial_mode must be one of {MODES}, got {initial_mode!r}")
+        self._initial: Mode = initial_mode
+        self._samples: deque[tuple[float, FloatArray]] = deque()
+        self._sum_t = 0.0
+        self._sum_ft = np.zeros((2, 2))
+        self._mode: Mode = initial_mode
+        self._time_in_mode_s = 0.0
+        self.reset()
+
+    @property
+    def params(self) -> ModeSelectorParams:
+        return self._params
+
+    def set_params(self, params: ModeSelectorParams) -> None:
+        """New thresholds; they apply from the next tick (they gate, not scale, the torque)."""
+        self._params = params
+
+    @property
+    def setting(self) -> ModeSetting:
+        return self._setting
+
+    def set_setting(self, setting: ModeSetting) -> None:
+        """Therapist choice: "active", "passive" (fixed) or "automatic"."""
+        self._setting = _check_setting(setting)
+
+    @property
+    def mode(self) -> Mode:
+        return self._mode
+
+    @property
+    def mean_cuff_force_n(self) -> FloatArray:
+        """Windowed signed mean of the cuff forces [N], shape (2, 2) (zeros before a sample)."""
+        return self._sum_ft / self._sum_t if self._sum_t > 0.0 else np.zeros((2, 2))
+
+    @property
+    def mean_force_n(self) -> float:
+        """The selection signal [N]: :func:`cuff_force_signal` of :attr:`mean_cuff_force_n`."""
+        return cuff_force_signal(self.mean_cuff_force_n)
+
+    @property
+    def time_in_mode_s(self) -> float:
+        return self._time_in_mode_s
+
+    def reset(self, mode: Mode | None = None) -> None:
+        """Empty the window; start in ``mode`` (default: the initial mode or the fixed setting)."""
+        if mode is not None and mode not in MODES:
+            raise ModeError(f"mode must be one of {MODES}, got {mode!r}")
+        self._samples.clear()
+        self._sum_t = 0.0
+        self._sum_ft = np.zeros((2, 2))
+        if mode is None:
+            mode = self._initial if self._setting == "automatic" else self._setting  # type: ignore[assignment]
+        self._mode = mode  # type: ignore[assignment]
+        self._time_in_mode_s = 0.0
+
+    def _push(self, force: FloatArray, dt_s: float) -> None:
+        self._samples.append((dt_s, force))
+        self._sum_t += dt_s
+        self._sum_ft = self._sum_ft + dt_s * force
+        # Keep the newest samples covering at least the window.
+        while self._samples and self._sum_t - self._samples[0][0] >= self._params.window_s:
+            old_dt, old_f = self._samples.popleft()
+            self._sum_t -= old_dt
+            self._sum_ft = self._sum_ft - old_dt * old_f
+
+    def step(self, cuff_force_n: ArrayLike, dt_s: float) -> Mode:
+        """Add one tick of (quasi-interaction) cuff forces [N], shape (2, 2); return the mode."""
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise ModeError(f"dt_s must be finite and > 0, got {dt_s}")
+        f = np.array(cuff_force_n, dtype=np.float64)
+        if f.shape != (2, 2) or not np.all(np.isfinite(f)):
+            raise ModeError(f"cuff_force_n must be finite with shape (2, 2), got {f!r}")
+        self._push(f, dt_s)
+        self._time_in_mode_s += dt_s
+        if self._setting != "automatic":
+            wanted: Mode = self._setting  # type: ignore[assignment]
+        elif self._time_in_mode_s < self._params.min_dwell_s:
+            wanted = self._mode
+        elif self._mode == "active" and self.mean_force_n > self._params.enter_passive_force_n:
+            wanted = "passive"
+        elif self._mode == "passive" and self.mean_force_n < self._params.exit_passive_force_n:
+            wanted = "active"
+        else:
+            wanted = self._mode
+        if wanted != self._mode:
+            self._mode = wanted
+            self._time_in_mode_s = 0.0
+        return self._mode
+
+
+@dataclass(frozen=True)
+class TrackingGains:
+    """Joint PD gains of the active mode's set-point tracking.
+
+    Defaults (300, 150) N m/rad and (20, 8) N m s/rad are an estimate from pole placement on the
+    chain inertia with a wearer (0.5..0.9 kg m^2 at the shoulder depending on the elbow angle,
+    about 0.2 kg m^2 at the elbow, reflected rotor inertia included): natural frequencies of
+    18..28 rad/s (3-4.5 Hz, above the 1 Hz operating range of Table 2), damping ratios 0.6..0.8,
+    and a 10 deg error (the safety interrupt, sec. 3.2) demands 52 / 26 N m, about the joint
+    limits 44.8 / 32.5 N m.
+
+    Attributes:
+        kp_nm_rad: (shoulder, elbow) [N m/rad], > 0.
+        kd_nms_rad: (shoulder, elbow) [N m s/rad], >= 0.
+    """
+
+    kp_nm_rad: tuple[float, float] = (300.0, 150.0)
+    kd_nms_rad: tuple[float, float] = (20.0, 8.0)
+
+    def __post_init__(self) -> None:
+        for name, lo_strict in (("kp_nm_rad", True), ("kd_nms_rad", False)):
+            vals = getattr(self, name)
+            if len(vals) != 2:
+                raise ParamError(f"{name} must have 2 entries, got {len(vals)}")
+            for k, v in enumerate(vals):
+                ok = math.isfinite(v) and (v > 0.0 if lo_strict else v >= 0.0)
+                if not ok:
+                    raise ParamError(
+                        f"{name}[{k}] must be {'> 0' if lo_strict else '>= 0'}, got {v}"
+                    )
+
+
+def tracking_torque(
+    setpoint: ExerciseSetpoint,
+    meas: RaupexMeasurement,
+    gains: TrackingGains,
+    chain: ChainParams,
+    friction: FrictionParams,
+) -> FloatArray:
+    """Active-mode joint torque [N m], shape (2,).
+
+    tau = K_p (theta* - theta_R) + K_d (dtheta* - dtheta_R) + G(theta_R) + tau_F(dtheta*):
+    gravity (eq. 4) on the measured posture, friction (eq. 5) on the set-point rate so the
+    Coulomb feed-forward does not chatter with velocity noise while the arm is held.
+    """
+    return (
+        np.asarray(gains.kp_nm_rad) * (setpoint.theta_rad - meas.theta_robot_rad)
+        + np.asarray(gains.kd_nms_rad) * (setpoint.dtheta_rad_s - meas.dtheta_robot_rad_s)
+        + gravity_torque(meas.theta_robot_rad, chain)
+        + friction_torque(setpoint.dtheta_rad_s, friction)
+    )
+
+
+def smoothstep(w: float) -> float:
+    """3 w^2 - 2 w^3 on [0, 1]: zero slope at both ends."""
+    w = min(max(w, 0.0), 1.0)
+    return w * w * (3.0 - 2.0 * w)
+
+
+@dataclass(frozen=True)
+class RaupexCommand:
+    """Output of :meth:`PatientOrientedController.step`.
+
+    Attributes:
+        torque_nm: joint torque command (shoulder, elbow) [N m], shape (2,), before the safety
+            supervisor.
+        mode: the mode selected this tick.
+        passive_weight: s(w) in [0, 1]: 0 = pure active torque, 1 = pure passive torque.
+        mean_force_n: the selection signal [N].
+        quasi_force_n: cuff forces after removing the static arm load [N], shape (2, 2).
+        setpoint: the state machine's output if the active controller ran this tick, else None.
+        impedance: the impedance controller's output if it ran this tick, else None.
+    """
+
+    torque_nm: FloatArray
+    mode: Mode
+    passive_weight: float
+    mean_force_n: float
+    quasi_force_n: FloatArray
+    setpoint: ExerciseSetpoint | None
+    impedance: ImpedanceOutput | None
+
+
+class PatientOrientedController:
+    """Patient-oriented control (POC) of Fig. 5: selection, active FSM, passive impedance, blending.
+
+    Args:
+        chain: combined operator + robot chain (gravity compensation in both modes).
+        friction: friction model (compensation in both modes).
+        cuff: cuff geometry on the robot links.
+        exercise: the exercise the active mode runs.
+        robot_chain: the robot alone; with it the TIFS readings are reduced to quasi-interaction
+            forces (chain minus robot_chain is the wearer's arm). None: the readings are taken
+            as quasi-interaction forces already.
+        impedance_params: initial passive-mode parameters.
+        tracking: active-mode PD gains.
+        selector_params: automatic-selection thresholds.
+        setting: "active" | "passive" | "automatic".
+        blend_time_s: duration of a full mode blend [s], 0..2 (0 switches hard).
+        acceleration_cutoff_hz: cut-off of the robot acceleration estimate used for the
+            quasi-interaction forces [Hz], > 0.
+    """
+
+    def __init__(
+        self,
+        chain: ChainParams,
+        friction: FrictionParams,
+        cuff: CuffGeometry,
+        exercise: Exercise,
+        robot_chain: ChainParams | None = None,
+        impedance_params: ImpedanceParams | None = None,
+        tracking: TrackingGains | None = None,
+        selector_params: ModeSelectorParams | None = None,
+        setting: ModeSetting = "automatic",
+        blend_time_s: float = 0.5,
+        acceleration_cutoff_hz: float = 10.0,
+    ) -> None:
+        if not (math.isfinite(blend_time_s) and 0.0 <= blend_time_s <= 2.0):
+            raise ModeError(f"blend_time_s must be within 0..2 s, got {blend_time_s}")
+        self._chain = chain
+        self._robot_chain = robot_chain
+        self._cuff = cuff
+        self._friction = friction
+        self._tracking = tracking if tracking is not None else TrackingGains()
+        self._blend_time_s = blend_time_s
+        self._selector = ModeSelector(selector_params, setting=setting)
+        self._fsm = ExerciseStateMachine(exercise)
+        self._impedance = ImpedanceController(chain, friction, cuff, impedance_params)
+        self._accel = FilteredDerivative(acceleration_cutoff_hz)
+        self._w = 0.0
+        self._active_running = False
+        self._passive_running = False
+        self.reset()
+
+    @property
+    def selector(self) -> ModeSelector:
+        return self._selector
+
+    @property
+    def state_machine(self) -> ExerciseStateMachine:
+        return self._fsm
+
+    @property
+    def impedance(self) -> ImpedanceController:
+        return self._impedance
+
+    @property
+    def passive_weight(self) -> float:
+        return smoothstep(self._w)
+
+    def set_mode_setting(self, setting: ModeSetting) -> None:
+        """Therapist mode choice; the switch itself is blended."""
+        self._selector.set_setting(setting)
+
+    def set_impedance_params(self, params: ImpedanceParams) -> None:
+        """New passive-mode parameters (ramped, see :class:`ImpedanceController`)."""
+        self._impedance.set_params(params)
+
+    def set_exercise(self, exercise: Exercise) -> None:
+        """Run ``exercise`` from its first state; the ramp restarts at the next measured posture."""
+        self._fsm = ExerciseStateMachine(exercise)
+        self._active_running = False
+
+    def reset(self) -> None:
+        """Back to the selector's start mode with no controller history."""
+        self._selector.reset()
+        self._w = 1.0 if self._selector.mode == "passive" else 0.0
+        self._fsm.reset()
+        self._impedance.reset()
+        self._accel.reset()
+        self._active_running = False
+        self._passive_running = False
+
+    def step(self, meas_raw: RaupexMeasurement, dt_s: float) -> RaupexCommand:
+        """One control tick of length ``dt_s`` [s] on the raw TIFS readings."""
+        if self._robot_chain is None:
+            meas = meas_raw
+        else:
+            quasi = quasi_interaction_force(
+                meas_raw.cuff_force_n,
+                meas_raw.theta_robot_rad,
+                self._chain,
+                self._robot_chain,
+                self._cuff,
+                meas_raw.dtheta_robot_rad_s,
+                self._accel.step(meas_raw.dtheta_robot_rad_s, dt_s),
+            )
+            meas = dataclasses.replace(meas_raw, cuff_force_n=quasi)
+        mode = self._selector.step(meas.cuff_force_n, dt_s)
+        target = 1.0 if mode == "passive" else 0.0
+        if self._blend_time_s == 0.0:
+            self._w = target
+        else:
+            rate = dt_s / self._blend_time_s
+            self._w = (
+                min(self._w + rate, target) if target > self._w else max(self._w - rate, target)
+            )
+        s = smoothstep(self._w)
+
+        setpoint: ExerciseSetpoint | None = None
+        tau_active = np.zeros(2)
+        if s < 1.0:
+            if not self._active_running:
+                self._fsm.resync(meas.theta_robot_rad, meas.dtheta_robot_rad_s)
+                self._active_running = True
+            setpoint = self._fsm.step(meas.theta_robot_rad, dt_s)
+            tau_active = tracking_torque(
+                setpoint, meas, self._tracking, self._chain, self._friction
+            )
+        else:
+            self._active_running = False
+
+        imp: ImpedanceOutput | None = None
+        tau_passive = np.zeros(2)
+        if s > 0.0:
+            if not self._passive_running:
+                self._impedance.start(meas)
+                self._passive_running = True
+            imp = self._impedance.step(meas, dt_s)
+            tau_passive = imp.torque_nm
+        else:
+            self._passive_running = False
+
+        return RaupexCommand(
+            torque_nm=(1.0 - s) * tau_active + s * tau_passive,
+            mode=mode,
+            passive_weight=s,
+            mean_force_n=self._selector.mean_force_n,
+            quasi_force_n=meas.cuff_force_n,
+            setpoint=setpoint,
+            impedance=imp,
+        )

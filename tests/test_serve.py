@@ -1,0 +1,419 @@
+"""Tests of ``rehab serve`` and the console's parts that need no browser.
+
+A small fake device (one hinge, constant signals) keeps these tests independent of the
+real devices' physics; the browser tests (tests/test_ui_browser.py) use the real Myoshirt.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import types
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, ClassVar
+
+import msgspec
+import numpy as np
+import pytest
+import viser
+import websockets
+
+from console.cli import build_parser
+from console.profiles import ProfileStore
+from console.serve import Services, start_services
+from console.ui.app import banner_html
+from console.ui.control import ControlArbiter
+from console.ui.exercises import GridEditor
+from console.ui.inputs import InputError, format_number, parse_number
+from console.ui.metrics import reference_pairs, session_metrics
+from console.ui.panels import history_table, slider_step
+from console.ui.plots import RollingWindow, charts_for
+from console.ui.server import ConsoleServer
+from console.ui.session import SessionManager
+from protocols.recording import read_messages
+from sim.devices.base import Device, DeviceError
+from sim.engine import Engine
+from sim.params import ParamSpec, ParamTable
+from sim.patient import PatientProfile
+from sim.safety import ActuatorCommand, SafetyLimits, SafetyReading, SafetyStatus
+
+ROOT = Path(__file__).resolve().parents[1]
+
+FAKE_XML = """<mujoco><worldbody><body name="link" pos="0 0 1">
+<joint name="hinge" type="hinge" axis="0 1 0"/>
+<geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03"/></body></worldbody></mujoco>"""
+
+
+class FakeDevice(Device):
+    """One hinge; measured angle = reference + 0.1 rad, measured force = reference + 2 N."""
+
+    name: ClassVar[str] = "myoshirt"  # a name the command schema knows
+    modes: ClassVar[tuple[str, ...]] = ("passive", "active")
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.actuator_names = ("motor",)
+        self.params = ParamTable([ParamSpec("gain", 1.0, 0.0, 2.0, "-", "a gain")])
+        self.limits = SafetyLimits(effort_limits=(10.0,), velocity_limits=(1.0,))
+        self.reset(0)
+
+    def validate_exercise(self, exercise: Mapping[str, Any]) -> None:
+        if exercise.get("kind") != "hold":
+            raise DeviceError("exercise.kind must be 'hold'")
+
+    def select_exercise(self, exercise: Mapping[str, Any]) -> None:
+        self.validate_exercise(exercise)
+
+    def validate_patient(self, patient: Mapping[str, Any]) -> None:
+        PatientProfile.from_mapping(patient)
+
+    def set_patient(self, patient: Mapping[str, Any]) -> None:
+        self.validate_patient(patient)
+
+    def reset(self, seed: int) -> None:
+        self.t = 0.0
+        self.effort = 0.0
+
+    def sense(self, t_s: float) -> None:
+        self.t = t_s
+
+    def drive_wearer(self, t_s: float) -> None:
+        pass
+
+    def control(self, t_s: float, running: bool) -> ActuatorCommand:
+        return ActuatorCommand((1.0,), ("effort",), enabled=running)
+
+    def safety_readings(self) -> tuple[SafetyReading, ...]:
+        return ()
+
+    def actuate(self, command: ActuatorCommand) -> None:
+        self.effort = command.values[0] if command.enabled else 0.0
+
+    def advance(self) -> None:
+        pass
+
+    def applied_efforts(self) -> tuple[float, ...]:
+        return (self.effort,)
+
+    def signals(self) -> dict[str, float]:
+        ref = math.sin(self.t)
+        return {"hinge_ref_rad": ref, "hinge_meas_rad": ref + 0.1, "force_ref_n": 10.0, "force_meas_n": 12.0}
+
+    def qpos(self) -> np.ndarray:
+        return np.array([math.sin(self.t)])
+
+    @property
+    def model_xml(self) -> str:
+        return FAKE_XML
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _port_is_free(port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+        return True
+
+
+# -- command line ----------------------------------------------------------------------------
+
+
+def test_serve_is_registered_with_loopback_defaults():
+    args = build_parser().parse_args(["serve"])
+    assert args.command == "serve"
+    assert (args.device, args.host, args.port, args.state_rate) == ("myoshirt", "127.0.0.1", 8080, 200.0)
+    assert args.no_ui is False and args.bus_commands is False and args.zenoh_config is None
+    assert callable(args.handler)
+
+
+def test_serve_flags_parse():
+    args = build_parser().parse_args(
+        ["serve", "--device", "raupex", "--port", "0", "--station", "lab2", "--no-ui", "--bus-commands",
+         "--state-rate", "50", "--data-dir", "/tmp/x", "--zenoh-config", "z.json5"]
+    )
+    assert (args.device, args.port, args.station, args.no_ui, args.bus_commands, args.state_rate) == (
+        "raupex", 0, "lab2", True, True, 50.0,
+    )
+    assert args.data_dir == Path("/tmp/x") and args.zenoh_config == Path("z.json5")
+
+
+@pytest.mark.parametrize("argv", [["--state-rate", "abc"], ["--state-rate", "0"], ["--port", "70000"], ["--device", "robot"]])
+def test_serve_refuses_bad_flags(argv, capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["serve", *argv])
+
+
+# -- share URL -------------------------------------------------------------------------------
+
+
+def test_share_request_from_a_client_opens_no_tunnel(monkeypatch):
+    opened = []
+
+    class NoTunnel:
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            opened.append(args)
+            raise AssertionError("a share tunnel was opened")
+
+    monkeypatch.setattr("viser._viser.ViserTunnel", NoTunnel)
+    server = ConsoleServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        port = server.get_port()
+
+        async def request_share() -> None:
+            uri = f"ws://127.0.0.1:{port}"
+            async with websockets.connect(uri, subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+                await ws.send(msgspec.msgpack.encode({"type": "ShareUrlRequest"}))
+                for _ in range(200):
+                    if server.share_requests_refused:
+                        break
+                    await asyncio.sleep(0.01)
+
+        asyncio.run(request_share())
+        assert server.share_requests_refused == 1
+        assert server.request_share_url() is None
+        assert server.share_requests_refused == 2
+        assert opened == []
+        assert server._share_tunnel is None
+    finally:
+        server.stop()
+
+
+# -- pure helpers ----------------------------------------------------------------------------
+
+
+def test_parse_number_accepts_numbers_and_refuses_garbage():
+    assert parse_number("1,75", "height", 1.0, 2.0) == 1.75
+    assert parse_number(" 80 ", "weight", 30, 200) == 80.0
+    for bad in ("abc", "", "nan", "inf", "1e400", True, None, "1" * 40):
+        with pytest.raises(InputError):
+            parse_number(bad, "weight", 30, 200)
+    with pytest.raises(InputError, match=r"weight must be within 30\.\.200 kg, got 250"):
+        parse_number("250", "weight", 30, 200, "kg")
+    assert format_number(0.5000) == "0.5" and format_number(-0.0) == "0"
+
+
+def test_arbiter_hands_control_on_and_never_leaves_it_empty_while_someone_is_connected():
+    changes = []
+    arbiter = ControlArbiter()
+    arbiter.add_listener(lambda old, new: changes.append((old, new)))
+    assert arbiter.connect(1) is True
+    assert arbiter.connect(2) is False
+    assert arbiter.connect(3) is False
+    assert arbiter.take_control(3) == 1
+    assert arbiter.is_operator(3) and not arbiter.is_operator(1)
+    arbiter.disconnect(3)  # the operator's tab closes
+    assert arbiter.operator == 1  # longest connected remaining
+    arbiter.disconnect(1)
+    arbiter.disconnect(2)
+    assert arbiter.operator is None
+    assert arbiter.connect(4) is True
+    assert changes == [(None, 1), (1, 3), (3, 1), (1, 2), (2, None), (None, 4)]
+    with pytest.raises(ValueError, match="not connected"):
+        arbiter.take_control(99)
+
+
+def test_charts_are_chosen_from_signal_names():
+    myo = charts_for("myoshirt", ["force_ref_n", "force_meas_n", "theta_ref_rad", "theta_meas_rad", "x_n"])
+    assert [c.signals for c in myo] == [("force_ref_n", "force_meas_n"), ("theta_ref_rad", "theta_meas_rad")]
+    assert myo[1].scale == pytest.approx(180 / math.pi)
+    names = [f"tension_{i}_n" for i in range(1, 7)] + ["shoulder_rad", "elbow_torque_nm", "rate_rad_s"]
+    generic = charts_for("cable4", names)
+    assert [c.title for c in generic] == ["Joint angles [deg]", "Forces [N]", "Torques [N m]"]
+    assert generic[1].signals == tuple(f"tension_{i}_n" for i in range(1, 7))
+    assert "rate_rad_s" not in [s for c in generic for s in c.signals]
+
+
+def test_rolling_window_keeps_the_newest_samples_in_order():
+    window = RollingWindow(["a"], capacity=3)
+    for i in range(5):
+        window.append(float(i), {"a": 10.0 * i})
+    t, a = window.arrays()
+    assert t.tolist() == [2.0, 3.0, 4.0] and a.tolist() == [20.0, 30.0, 40.0]
+    window.append(5.0, {})
+    assert math.isnan(window.arrays()[1][-1])
+
+
+def test_session_metrics_pair_references_with_measurements():
+    assert reference_pairs(["f_ref_n", "f_meas_n", "f_n", "q_ref_rad", "q_rad"]) == [
+        ("f", "_n", "f_ref_n", "f_meas_n"),
+        ("q", "_rad", "q_ref_rad", "q_rad"),
+    ]
+    t = np.linspace(0, 1, 101)
+    metrics = session_metrics(
+        {"force_ref_n": np.full(101, 10.0), "force_meas_n": np.full(101, 13.0), "theta_ref_rad": t,
+         "theta_meas_rad": t + math.radians(2.0)}
+    )
+    assert metrics["force_rmse_n"] == pytest.approx(3.0)
+    assert metrics["theta_rmse_deg"] == pytest.approx(2.0)
+    assert "theta_ae" not in metrics  # AE/IF only where interaction forces are measured
+
+
+def test_banner_says_ok_or_stopped_with_the_reason():
+    assert 'data-state="waiting"' in banner_html(None)
+    snap = types.SimpleNamespace(run_state="running", safety=SafetyStatus())
+    assert "SAFETY OK · running" in banner_html(snap)
+    snap = types.SimpleNamespace(run_state="paused", safety=SafetyStatus("estop", "pressed <here>", "torque_off"))
+    text = banner_html(snap)
+    assert 'data-state="estop"' in text and "STOPPED" in text and "pressed &lt;here&gt;" in text
+    snap = types.SimpleNamespace(run_state="paused", safety=SafetyStatus("tripped", "tendon force 310 N", "torque_off"))
+    assert "STOPPED: tendon force 310 N" in banner_html(snap)
+
+
+def test_slider_steps_are_round_and_fine():
+    assert slider_step(ParamSpec("a", 1, 0, 100, "%", "")) == 0.5
+    assert slider_step(ParamSpec("b", 1, 0, 5, "-", "")) == 0.05
+    assert slider_step(ParamSpec("c", 1, 0, 445, "N", "")) == 5.0
+
+
+def test_grid_labels_map_to_exercises():
+    assert GridEditor.exercise_of("Ex_32") == {"kind": "Ex", "complexity": 3, "speed": 2}
+
+
+def test_history_table_lists_metrics():
+    assert "No finished sessions" in history_table([])
+
+
+# -- sessions (fake device, engine ticked by hand) -------------------------------------------
+
+
+def test_session_is_stored_with_metrics_and_a_readable_recording(tmp_path):
+    engine = Engine(FakeDevice())
+    store = ProfileStore(tmp_path)
+    sessions = SessionManager(engine, store, tmp_path, "bench")
+    sessions.start()
+    try:
+        assert engine.submit({"op": "set_patient", "patient": {"pseudonym": "p-7"}}).ok
+        engine.tick()
+        assert engine.submit({"op": "start"}).ok
+        for _ in range(1000):
+            engine.tick()
+        assert engine.submit({"op": "stop"}).ok
+        engine.tick()
+        assert sessions.flush()
+        record = sessions.last_closed
+        assert record is not None
+        assert record.end_reason == "stop"
+        assert record.duration_s == pytest.approx(1.0, abs=0.01)
+        assert record.metrics["force_rmse_n"] == pytest.approx(2.0)
+        assert record.metrics["hinge_rmse_deg"] == pytest.approx(math.degrees(0.1))
+        assert record.patient_id == store.find_patient("p-7").id
+        messages = list(read_messages(record.mcap_path))
+        states = [m for topic, m in messages if topic == "/state"]
+        events = [m["kind"] for topic, m in messages if topic == "/event"]
+        assert len(states) == pytest.approx(200, abs=2)  # 200 Hz over 1 s
+        assert "session_started" in events and "session_stopped" in events
+    finally:
+        sessions.close()
+        store.close()
+
+
+def test_reset_after_estop_closes_the_session_with_the_trip(tmp_path):
+    engine = Engine(FakeDevice())
+    store = ProfileStore(tmp_path)
+    sessions = SessionManager(engine, store, tmp_path, "bench", record=False)
+    sessions.start()
+    try:
+        engine.submit({"op": "start"})
+        for _ in range(50):
+            engine.tick()
+        engine.submit({"op": "estop", "reason": "pressed"})
+        engine.tick()
+        engine.submit({"op": "reset", "confirm": True})
+        engine.tick()
+        assert sessions.flush()
+        record = sessions.last_closed
+        assert record.end_reason == "reset after trip: pressed"
+        assert record.mcap_path is None
+        assert engine.run_state == "idle"
+    finally:
+        sessions.close()
+        store.close()
+
+
+# -- services --------------------------------------------------------------------------------
+
+
+def test_no_ui_runs_engine_and_passes_flags_to_the_bus(tmp_path, monkeypatch):
+    made = []
+
+    class FakeBus:
+        def __init__(self, engine, station, *, zenoh_config=None, state_rate_hz=200.0, commands_enabled=False):
+            made.append(self)
+            self.args = (station, zenoh_config, state_rate_hz, commands_enabled)
+            self.started = self.closed = False
+
+        def start(self) -> None:
+            self.started = True
+
+        def close(self) -> None:
+            self.closed = True
+
+    module = types.ModuleType("console.bus.station")
+    module.BusStation = FakeBus
+    monkeypatch.setitem(sys.modules, "console.bus.station", module)
+    monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
+    services = start_services(
+        data_dir=tmp_path, ui=False, station="lab", zenoh_config=Path("z.json5"), bus_commands=True,
+        state_rate_hz=50.0, realtime=False,
+    )
+    try:
+        assert services.app is None and services.url is None
+        time.sleep(0.05)
+        assert services.engine.seq > 0
+        assert made[0].args == ("lab", "z.json5", 50.0, True) and made[0].started
+    finally:
+        services.close()
+    assert made[0].closed
+
+
+def test_console_serves_and_frees_its_port_on_close(tmp_path, monkeypatch):
+    monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
+    port = _free_port()
+    services: Services = start_services(data_dir=tmp_path, port=port, bus=False, realtime=False)
+    try:
+        assert services.url == f"http://127.0.0.1:{port}"
+        assert not _port_is_free(port)
+    finally:
+        services.close()
+    assert _port_is_free(port)
+    assert services.engine.run_state == "idle"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_rehab_serve_stops_cleanly_on_a_signal(tmp_path, sig):
+    port = _free_port()
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "console.cli", "serve", "--port", str(port), "--data-dir", str(tmp_path)],
+        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    try:
+        lines = []
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith("console: "):
+                break
+        assert f"console: http://127.0.0.1:{port}\n" in lines, "".join(lines)
+        proc.send_signal(sig)
+        rest, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, "".join(lines) + rest
+    assert "stopping..." in rest
+    assert _port_is_free(port)
