@@ -46,7 +46,9 @@ def engine_tick_rate(device_name: str, seconds: float, **kwargs: object) -> tupl
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="all")
-    parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per measurement")
+    parser.add_argument(
+        "--seconds", type=float, default=10.0, help="simulated seconds per measurement"
+    )
     args = parser.parse_args()
     names = available_devices() if args.device == "all" else (args.device,)
     for name in names:
@@ -57,19 +59,26 @@ def main() -> None:
         sim_per_wall_engine = ticks * device.control_dt_s
         print(f"[{name}]")
         print(f"  bare mj_step:        {bare:10.0f} steps/s  = {sim_per_wall_bare:6.1f}x real time")
-        print(f"  full engine tick:    {ticks:10.0f} ticks/s  = {sim_per_wall_engine:6.1f}x real time ({substeps:.0f} substeps/tick)")
-        print(f"  engine / bare (sim time per wall second): {sim_per_wall_engine / sim_per_wall_bare:.3f}")
+        print(
+            f"  full engine tick:    {ticks:10.0f} ticks/s  = {sim_per_wall_engine:6.1f}x real time ({substeps:.0f} substeps/tick)"
+        )
+        print(
+            f"  engine / bare (sim time per wall second): {sim_per_wall_engine / sim_per_wall_bare:.3f}"
+        )
     if "myoshirt" in names:
-        from protocols.runner import run_protocol
         import tempfile
+
+        from protocols.runner import run_protocol
 
         with tempfile.TemporaryDirectory() as out:
             start = time.perf_counter()
             doc = run_protocol("protocols/myoshirt_testbench.toml", out, jobs=1)
             wall = time.perf_counter() - start
         sim_s = sum(_duration(c) for c in doc["conditions"])
-        print(f"[myoshirt testbench protocol] {len(doc['conditions'])} conditions, "
-              f"{sim_s:.0f} s simulated in {wall:.1f} s wall (one process) = {sim_s / wall:.1f}x real time")
+        print(
+            f"[myoshirt testbench protocol] {len(doc['conditions'])} conditions, "
+            f"{sim_s:.0f} s simulated in {wall:.1f} s wall (one process) = {sim_s / wall:.1f}x real time"
+        )
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak RSS: {peak_mib:.0f} MiB")
 

@@ -11,11 +11,24 @@ from protocols.schema import ProtocolError
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("run", help="run a protocol file headless (faster than real time)")
-    parser.add_argument("protocol", type=Path, help="protocol TOML file, e.g. protocols/myoshirt_testbench.toml")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default: runs/<protocol name>)")
-    parser.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="parallel processes")
-    parser.add_argument("--only", action="append", default=None, help="run only conditions whose id starts with this (repeatable)")
+    parser = subparsers.add_parser(
+        "run", help="run a protocol file headless (faster than real time)"
+    )
+    parser.add_argument(
+        "protocol", type=Path, help="protocol TOML file, e.g. protocols/myoshirt_testbench.toml"
+    )
+    parser.add_argument(
+        "--out", type=Path, default=None, help="output folder (default: runs/<protocol name>)"
+    )
+    parser.add_argument(
+        "--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="parallel processes"
+    )
+    parser.add_argument(
+        "--only",
+        action="append",
+        default=None,
+        help="run only conditions whose id starts with this (repeatable)",
+    )
     parser.set_defaults(handler=_run)
 
 

@@ -26,16 +26,42 @@ REQUIRED_BANDWIDTH_HZ = 0.67
 """Minimum movement bandwidth for daily-life assistance (paper II-A)."""
 
 PAPER_TABLE_I = {
-    "DF": {"overshoot_pct": None, "rise_time_s": 0.63, "settling_time_s": 1.59, "rmse_N": 27.61, "sd_N": 9.38},
-    "DFF": {"overshoot_pct": None, "rise_time_s": 0.71, "settling_time_s": 1.44, "rmse_N": 32.75, "sd_N": 10.95},
-    "IF": {"overshoot_pct": 18.6, "rise_time_s": 0.27, "settling_time_s": 0.68, "rmse_N": 17.12, "sd_N": 0.99},
+    "DF": {
+        "overshoot_pct": None,
+        "rise_time_s": 0.63,
+        "settling_time_s": 1.59,
+        "rmse_N": 27.61,
+        "sd_N": 9.38,
+    },
+    "DFF": {
+        "overshoot_pct": None,
+        "rise_time_s": 0.71,
+        "settling_time_s": 1.44,
+        "rmse_N": 32.75,
+        "sd_N": 10.95,
+    },
+    "IF": {
+        "overshoot_pct": 18.6,
+        "rise_time_s": 0.27,
+        "settling_time_s": 0.68,
+        "rmse_N": 17.12,
+        "sd_N": 0.99,
+    },
 }
 PAPER_TESTBENCH_CUTOFF_HZ = {"DF": None, "DFF": None, "IF": 2.35}
-PAPER_TRACKING_CUTOFF_HZ = {"DF": "0.63 (text) / 0.68 (Fig. 4)", "IF": "0.78 (text) / 0.82 (Fig. 4)"}
+PAPER_TRACKING_CUTOFF_HZ = {
+    "DF": "0.63 (text) / 0.68 (Fig. 4)",
+    "IF": "0.78 (text) / 0.82 (Fig. 4)",
+}
 PAPER_FIG5_MEDIANS = {
     "DF": {"pos_rmse_deg": 3.9, "pos_sparc": -4.3, "force_rmse_N": 10.4, "force_sparc": -6.6},
     "IF": {"pos_rmse_deg": 3.4, "pos_sparc": -4.1, "force_rmse_N": 3.4, "force_sparc": -4.5},
-    "unpowered": {"pos_rmse_deg": 3.7, "pos_sparc": -4.2, "force_rmse_N": None, "force_sparc": None},
+    "unpowered": {
+        "pos_rmse_deg": 3.7,
+        "pos_sparc": -4.2,
+        "force_rmse_N": None,
+        "force_sparc": None,
+    },
 }
 
 _METRIC_KEYS = {
@@ -45,7 +71,14 @@ _METRIC_KEYS = {
     "tracking": ("pos_rmse_deg", "pos_sparc", "force_rmse_N", "force_sparc"),
 }
 
-_LOGGED = ("force_ref_n", "force_meas_n", "theta_rad", "theta_ref_rad", "theta_meas_rad", "exercise_time_s")
+_LOGGED = (
+    "force_ref_n",
+    "force_meas_n",
+    "theta_rad",
+    "theta_ref_rad",
+    "theta_meas_rad",
+    "exercise_time_s",
+)
 
 
 class MyoshirtAnalysis:
@@ -57,9 +90,13 @@ class MyoshirtAnalysis:
         return Myoshirt(variant=variant, patient=patient, mode=condition.controller)
 
     def setup_commands(self, protocol: ProtocolFile, condition: Condition) -> list[dict[str, Any]]:
-        commands: list[dict[str, Any]] = [{"op": "select_exercise", "exercise": dict(condition.exercise)}]
+        commands: list[dict[str, Any]] = [
+            {"op": "select_exercise", "exercise": dict(condition.exercise)}
+        ]
         if "support_pct" in protocol.settings:
-            commands.append({"op": "set_params", "params": {"support_pct": protocol.settings["support_pct"]}})
+            commands.append(
+                {"op": "set_params", "params": {"support_pct": protocol.settings["support_pct"]}}
+            )
         return commands
 
     def logged_signals(self, condition: Condition) -> tuple[str, ...]:
@@ -69,7 +106,9 @@ class MyoshirtAnalysis:
         return float(device.reference.duration_s) + 0.5
 
     # -- metrics ------------------------------------------------------------------------------------
-    def metrics(self, condition: Condition, signals: dict[str, np.ndarray], device: Any) -> dict[str, Any]:
+    def metrics(
+        self, condition: Condition, signals: dict[str, np.ndarray], device: Any
+    ) -> dict[str, Any]:
         t = signals["exercise_time_s"]
         ref = signals["force_ref_n"]
         force = mx.butter_lowpass(signals["force_meas_n"], LOG_HZ, FILTER_HZ)
@@ -90,13 +129,17 @@ class MyoshirtAnalysis:
             return {"rmse_N": rmse_n, "sd_N": sd_n}
         if condition.test == "sine":
             points = self._bode(t, ref, force, device)
-            cutoff = mx.cutoff_hz([p.freq_hz for p in points], [p.gain_db for p in points], -3.0, "below")
+            cutoff = mx.cutoff_hz(
+                [p.freq_hz for p in points], [p.gain_db for p in points], -3.0, "below"
+            )
             return {"cutoff_hz": cutoff, "bode": [_point(p) for p in points]}
         if condition.test == "tracking":
             return self._tracking(t, signals, ref, force, device, condition)
         raise ValueError(f"myoshirt has no test {condition.test!r}")
 
-    def partial_metrics(self, condition: Condition, signals: dict[str, np.ndarray], device: Any) -> dict[str, Any]:
+    def partial_metrics(
+        self, condition: Condition, signals: dict[str, np.ndarray], device: Any
+    ) -> dict[str, Any]:
         """Metrics of a run cut short by a safety trip; null where the part is too short."""
         try:
             return self.metrics(condition, signals, device)
@@ -104,7 +147,9 @@ class MyoshirtAnalysis:
             return {**{key: None for key in _METRIC_KEYS[condition.test]}, "error": str(exc)}
 
     @staticmethod
-    def _bode(t: np.ndarray, ref: np.ndarray, measured: np.ndarray, device: Any) -> list[mx.BodePoint]:
+    def _bode(
+        t: np.ndarray, ref: np.ndarray, measured: np.ndarray, device: Any
+    ) -> list[mx.BodePoint]:
         # The first period after each change of frequency is a transient; it is left out
         # when the segment has at least three periods.
         segments = []
@@ -116,7 +161,13 @@ class MyoshirtAnalysis:
         return mx.sweep_gains(t, ref, measured, segments)
 
     def _tracking(
-        self, t: np.ndarray, signals: dict[str, np.ndarray], ref: np.ndarray, force: np.ndarray, device: Any, condition: Condition
+        self,
+        t: np.ndarray,
+        signals: dict[str, np.ndarray],
+        ref: np.ndarray,
+        force: np.ndarray,
+        device: Any,
+        condition: Condition,
     ) -> dict[str, Any]:
         segments = device.reference.segments
         window = (t >= segments[0].start_s) & (t <= segments[-1].end_s)
@@ -143,7 +194,9 @@ class MyoshirtAnalysis:
                 by_controller.setdefault(r.condition.controller, []).append(r.metrics["bode"])
         for controller, bodes in by_controller.items():
             freqs = [p["freq_hz"] for p in bodes[0]]
-            median_db = [float(np.median([b[i]["gain_db"] for b in bodes])) for i in range(len(freqs))]
+            median_db = [
+                float(np.median([b[i]["gain_db"] for b in bodes])) for i in range(len(freqs))
+            ]
             rows.append(
                 {
                     "id": f"tracking/{controller}",
@@ -152,30 +205,47 @@ class MyoshirtAnalysis:
                     "participant": None,
                     "metrics": {
                         "cutoff_hz": mx.cutoff_hz(freqs, median_db, 3.0, "above"),
-                        "bode_median": [{"freq_hz": f, "gain_db": g} for f, g in zip(freqs, median_db, strict=True)],
+                        "bode_median": [
+                            {"freq_hz": f, "gain_db": g}
+                            for f, g in zip(freqs, median_db, strict=True)
+                        ],
                     },
                 }
             )
         return rows
 
     # -- report -------------------------------------------------------------------------------------
-    def write_report(self, protocol: ProtocolFile, results: list[Any], document: dict[str, Any], out: Path) -> None:
+    def write_report(
+        self, protocol: ProtocolFile, results: list[Any], document: dict[str, Any], out: Path
+    ) -> None:
         lines = [f"# {protocol.name}", "", protocol.description, ""]
         tests = {r.condition.test for r in results}
         checks: list[tuple[str, bool | None]] = []
-        by = {(c["test"], c["controller"], c["participant"]): c["metrics"] for c in document["conditions"]}
+        by = {
+            (c["test"], c["controller"], c["participant"]): c["metrics"]
+            for c in document["conditions"]
+        }
         if tests & {"step", "ramp", "sine"}:
             lines += self._testbench_section(results, by, out, checks)
         if "tracking" in tests:
             lines += self._tracking_section(results, document, by, out, checks)
         lines += ["## What must hold", ""]
         lines += markdown_table(
-            ["check", "result"], [[name, "n/a" if ok is None else ("holds" if ok else "does NOT hold")] for name, ok in checks]
+            ["check", "result"],
+            [
+                [name, "n/a" if ok is None else ("holds" if ok else "does NOT hold")]
+                for name, ok in checks
+            ],
         )
-        lines += ["", "Metric definitions: docs/metrics.md. Recording: recording.mcap (one topic pair per condition)."]
+        lines += [
+            "",
+            "Metric definitions: docs/metrics.md. Recording: recording.mcap (one topic pair per condition).",
+        ]
         (out / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
 
-    def _testbench_section(self, results: list[Any], by: dict, out: Path, checks: list) -> list[str]:
+    def _testbench_section(
+        self, results: list[Any], by: dict, out: Path, checks: list
+    ) -> list[str]:
         lines = ["## Testbench: force tracking (paper Table I, Fig. 3)", ""]
         rows = []
         for controller in ("DF", "DFF", "IF"):
@@ -191,12 +261,28 @@ class MyoshirtAnalysis:
                     _pair(step.get("settling_time_s"), paper["settling_time_s"]),
                     _pair(ramp.get("rmse_N"), paper["rmse_N"]),
                     _pair(ramp.get("sd_N"), paper["sd_N"]),
-                    _pair(sine.get("cutoff_hz"), PAPER_TESTBENCH_CUTOFF_HZ[controller], none_text="not reached"),
+                    _pair(
+                        sine.get("cutoff_hz"),
+                        PAPER_TESTBENCH_CUTOFF_HZ[controller],
+                        none_text="not reached",
+                    ),
                 ]
             )
-        lines += ["Each cell: simulated / paper (mean over rising steps for the step response).", ""]
+        lines += [
+            "Each cell: simulated / paper (mean over rising steps for the step response).",
+            "",
+        ]
         lines += markdown_table(
-            ["controller", "overshoot %", "rise time s", "settling time s", "ramp RMSE N", "ramp SD N", "-3 dB cut-off Hz"], rows
+            [
+                "controller",
+                "overshoot %",
+                "rise time s",
+                "settling time s",
+                "ramp RMSE N",
+                "ramp SD N",
+                "-3 dB cut-off Hz",
+            ],
+            rows,
         )
         ramp = {c: by.get(("ramp", c, None), {}).get("rmse_N") for c in ("DF", "DFF", "IF")}
         if all(v is not None for v in ramp.values()):
@@ -212,7 +298,9 @@ class MyoshirtAnalysis:
                 if r.condition.test != test:
                     continue
                 s = r.signals
-                ax.plot(s["exercise_time_s"], s["force_meas_n"], lw=0.8, label=r.condition.controller)
+                ax.plot(
+                    s["exercise_time_s"], s["force_meas_n"], lw=0.8, label=r.condition.controller
+                )
                 ref_t, ref_f = s["exercise_time_s"], s["force_ref_n"]
             if any(r.condition.test == test for r in results):
                 ax.plot(ref_t, ref_f, "k--", lw=0.8, label="reference")
@@ -231,50 +319,126 @@ class MyoshirtAnalysis:
         ]
         return lines
 
-    def _tracking_section(self, results: list[Any], document: dict, by: dict, out: Path, checks: list) -> list[str]:
+    def _tracking_section(
+        self, results: list[Any], document: dict, by: dict, out: Path, checks: list
+    ) -> list[str]:
         lines = ["## Movement tracking (paper Fig. 4 and Fig. 5)", ""]
-        controllers = [c for c in ("DF", "IF", "unpowered") if any(r.condition.controller == c for r in results if r.condition.test == "tracking")]
+        controllers = [
+            c
+            for c in ("DF", "IF", "unpowered")
+            if any(r.condition.controller == c for r in results if r.condition.test == "tracking")
+        ]
         medians: dict[str, dict[str, float | None]] = {}
         for controller in controllers:
-            rows = [r.metrics for r in results if r.condition.test == "tracking" and r.condition.controller == controller]
+            rows = [
+                r.metrics
+                for r in results
+                if r.condition.test == "tracking" and r.condition.controller == controller
+            ]
             medians[controller] = {
-                key: (float(np.median([m[key] for m in rows])) if rows and rows[0].get(key) is not None else None)
+                key: (
+                    float(np.median([m[key] for m in rows]))
+                    if rows and rows[0].get(key) is not None
+                    else None
+                )
                 for key in ("pos_rmse_deg", "pos_sparc", "force_rmse_N", "force_sparc")
             }
         table = []
         for controller in controllers:
             paper = PAPER_FIG5_MEDIANS[controller]
-            table.append([controller] + [_pair(medians[controller][k], paper[k]) for k in ("pos_rmse_deg", "pos_sparc", "force_rmse_N", "force_sparc")])
+            table.append(
+                [controller]
+                + [
+                    _pair(medians[controller][k], paper[k])
+                    for k in ("pos_rmse_deg", "pos_sparc", "force_rmse_N", "force_sparc")
+                ]
+            )
         lines += ["Medians over participants, simulated / paper:", ""]
-        lines += markdown_table(["controller", "position RMSE deg", "position SPARC", "force RMSE N", "force SPARC"], table)
-        cut = {c["controller"]: c["metrics"]["cutoff_hz"] for c in document["conditions"] if c["test"] == "tracking" and c["participant"] is None}
-        lines += ["", "Inverted +3 dB cut-off of the force transfer over participants (paper III-B):", ""]
+        lines += markdown_table(
+            ["controller", "position RMSE deg", "position SPARC", "force RMSE N", "force SPARC"],
+            table,
+        )
+        cut = {
+            c["controller"]: c["metrics"]["cutoff_hz"]
+            for c in document["conditions"]
+            if c["test"] == "tracking" and c["participant"] is None
+        }
+        lines += [
+            "",
+            "Inverted +3 dB cut-off of the force transfer over participants (paper III-B):",
+            "",
+        ]
         lines += markdown_table(
             ["controller", "simulated Hz", "paper Hz", f"meets {REQUIRED_BANDWIDTH_HZ} Hz"],
-            [[c, _fmt(cut.get(c), "beyond sweep"), PAPER_TRACKING_CUTOFF_HZ.get(c, "-"), _meets(cut.get(c))] for c in ("DF", "IF") if c in cut],
+            [
+                [
+                    c,
+                    _fmt(cut.get(c), "beyond sweep"),
+                    PAPER_TRACKING_CUTOFF_HZ.get(c, "-"),
+                    _meets(cut.get(c)),
+                ]
+                for c in ("DF", "IF")
+                if c in cut
+            ],
         )
         if "IF" in cut:
-            checks.append((f"IF meets the {REQUIRED_BANDWIDTH_HZ} Hz bandwidth requirement", _meets_bool(cut["IF"])))
+            checks.append(
+                (
+                    f"IF meets the {REQUIRED_BANDWIDTH_HZ} Hz bandwidth requirement",
+                    _meets_bool(cut["IF"]),
+                )
+            )
         if "DF" in cut:
-            checks.append((f"DF does not meet the {REQUIRED_BANDWIDTH_HZ} Hz requirement", not _meets_bool(cut["DF"])))
-        if "DF" in medians and "IF" in medians and medians["DF"]["force_rmse_N"] and medians["IF"]["force_rmse_N"]:
-            checks.append(("IF force RMSE well below DF (< 0.7 x)", medians["IF"]["force_rmse_N"] < 0.7 * medians["DF"]["force_rmse_N"]))
+            checks.append(
+                (
+                    f"DF does not meet the {REQUIRED_BANDWIDTH_HZ} Hz requirement",
+                    not _meets_bool(cut["DF"]),
+                )
+            )
+        if (
+            "DF" in medians
+            and "IF" in medians
+            and medians["DF"]["force_rmse_N"]
+            and medians["IF"]["force_rmse_N"]
+        ):
+            checks.append(
+                (
+                    "IF force RMSE well below DF (< 0.7 x)",
+                    medians["IF"]["force_rmse_N"] < 0.7 * medians["DF"]["force_rmse_N"],
+                )
+            )
         if "unpowered" in medians:
             base = medians["unpowered"]["pos_rmse_deg"]
             for c in ("DF", "IF"):
                 if c in medians and base:
                     value = medians[c]["pos_rmse_deg"]
-                    checks.append((f"{c} position RMSE close to unpowered (within 1.5 deg or 40 %)", abs(value - base) <= max(1.5, 0.4 * base)))
+                    checks.append(
+                        (
+                            f"{c} position RMSE close to unpowered (within 1.5 deg or 40 %)",
+                            abs(value - base) <= max(1.5, 0.4 * base),
+                        )
+                    )
         fig, axes = figure(1, 1, (8, 5))
         ax = axes[0]
         for c in document["conditions"]:
             if c["test"] == "tracking" and c["participant"] is None:
                 pts = c["metrics"]["bode_median"]
-                ax.semilogx([p["freq_hz"] for p in pts], [p["gain_db"] for p in pts], "-o", label=f"{c['controller']} median")
+                ax.semilogx(
+                    [p["freq_hz"] for p in pts],
+                    [p["gain_db"] for p in pts],
+                    "-o",
+                    label=f"{c['controller']} median",
+                )
         for r in results:
             if r.condition.test == "tracking" and "bode" in r.metrics:
                 pts = r.metrics["bode"]
-                ax.semilogx([p["freq_hz"] for p in pts], [p["gain_db"] for p in pts], ".", alpha=0.4, color="C0" if r.condition.controller == "DF" else "C1")
+                ax.semilogx(
+                    [p["freq_hz"] for p in pts],
+                    [p["gain_db"] for p in pts],
+                    ".",
+                    alpha=0.4,
+                    color="C0" if r.condition.controller == "DF" else "C1",
+                )
         ax.axhline(3.0, color="k", ls="--", lw=0.8)
         ax.axvline(REQUIRED_BANDWIDTH_HZ, color="r", ls=":", lw=0.8)
         ax.set_xlabel("movement frequency [Hz]")
@@ -283,10 +447,21 @@ class MyoshirtAnalysis:
         ax.legend()
         save(fig, out / "tracking_bode.png")
         fig, axes = figure(1, 4, (14, 4))
-        for ax, key, label in zip(axes, ("pos_rmse_deg", "pos_sparc", "force_rmse_N", "force_sparc"), ("position RMSE [deg]", "position SPARC", "force RMSE [N]", "force SPARC"), strict=True):
+        for ax, key, label in zip(
+            axes,
+            ("pos_rmse_deg", "pos_sparc", "force_rmse_N", "force_sparc"),
+            ("position RMSE [deg]", "position SPARC", "force RMSE [N]", "force SPARC"),
+            strict=True,
+        ):
             data, names = [], []
             for controller in controllers:
-                values = [r.metrics[key] for r in results if r.condition.test == "tracking" and r.condition.controller == controller and r.metrics.get(key) is not None]
+                values = [
+                    r.metrics[key]
+                    for r in results
+                    if r.condition.test == "tracking"
+                    and r.condition.controller == controller
+                    and r.metrics.get(key) is not None
+                ]
                 if values:
                     data.append(values)
                     names.append(controller)
@@ -294,7 +469,13 @@ class MyoshirtAnalysis:
                 ax.boxplot(data, tick_labels=names)
             ax.set_title(label)
         save(fig, out / "tracking_metrics.png")
-        lines += ["", "![Bode](tracking_bode.png)", "", "![Fig. 5 metrics](tracking_metrics.png)", ""]
+        lines += [
+            "",
+            "![Bode](tracking_bode.png)",
+            "",
+            "![Fig. 5 metrics](tracking_metrics.png)",
+            "",
+        ]
         return lines
 
 

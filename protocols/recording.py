@@ -13,8 +13,8 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
 
-from mcap.stream_reader import StreamReader
 from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 STATE_TOPIC = "/state"
@@ -82,7 +82,9 @@ class McapRecorder:
         self._writer.start(profile="", library="rehab-console")
         self._channels: dict[str, int] = {}
         for topic, schema in ((STATE_TOPIC, STATE_SCHEMA), (EVENT_TOPIC, EVENT_SCHEMA)):
-            schema_id = self._writer.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+            schema_id = self._writer.register_schema(
+                schema["title"], "jsonschema", json.dumps(schema).encode()
+            )
             self._channels[topic] = self._writer.register_channel(topic, "json", schema_id)
         self._flush_interval_s = flush_interval_s
         self._last_flush = time.monotonic()
@@ -111,7 +113,11 @@ class McapRecorder:
         self.write(STATE_TOPIC, snapshot.t_s, snapshot_record(snapshot))
 
     def write_event(self, event: Any) -> None:
-        self.write(EVENT_TOPIC, event.t_s, {"kind": event.kind, "t": event.t_s, "data": _jsonable(event.data)})
+        self.write(
+            EVENT_TOPIC,
+            event.t_s,
+            {"kind": event.kind, "t": event.t_s, "data": _jsonable(event.data)},
+        )
 
     def close(self) -> None:
         """Write the summary and close the file."""
@@ -149,7 +155,7 @@ def read_messages(path: str | Path) -> Iterator[tuple[str, dict[str, Any]]]:
                     yield channels.get(record.channel_id, "?"), json.loads(record.data)
                 elif isinstance(record, Schema):
                     continue
-        except Exception:  # noqa: BLE001 - a torn last record ends the readable part
+        except Exception:
             return
 
 
@@ -164,7 +170,9 @@ def merge_recordings(parts: list[tuple[str, Path]], out: str | Path) -> None:
         writer = Writer(stream, compression=CompressionType.ZSTD)
         writer.start(profile="", library="rehab-console")
         schema_ids = {
-            topic: writer.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+            topic: writer.register_schema(
+                schema["title"], "jsonschema", json.dumps(schema).encode()
+            )
             for topic, schema in ((STATE_TOPIC, STATE_SCHEMA), (EVENT_TOPIC, EVENT_SCHEMA))
         }
         sequence = 0

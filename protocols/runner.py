@@ -86,7 +86,9 @@ def run_condition(protocol: Protocol, condition: Condition, parts_dir: Path) -> 
         result = engine.submit(command, source="protocol")
         if not result.ok:
             recorder.close()
-            raise RuntimeError(f"{condition.id}: protocol command {command} refused: {result.error}")
+            raise RuntimeError(
+                f"{condition.id}: protocol command {command} refused: {result.error}"
+            )
     engine.tick()
     every = max(1, round(1.0 / (LOG_RATE_HZ * engine.dt_s)))
     collector = _Collector(analysis.logged_signals(condition), every, recorder)
@@ -140,7 +142,9 @@ def run_protocol(
     parts_dir = out / "parts"
     parts_dir.mkdir(exist_ok=True)
     indices = [
-        i for i, c in enumerate(protocol.conditions) if not only or any(c.id.startswith(p) for p in only)
+        i
+        for i, c in enumerate(protocol.conditions)
+        if not only or any(c.id.startswith(p) for p in only)
     ]
     results: list[ConditionResult] = []
     total = len(indices)

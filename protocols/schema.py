@@ -128,13 +128,23 @@ class _Checker:
         self.path, self.text = path, text
 
     def fail(self, where: tuple[str | int, ...], expected: str, got: Any = None) -> ProtocolError:
-        dotted = "".join(f"[{p}]" if isinstance(p, int) else (f".{p}" if i else p) for i, p in enumerate(where))
+        dotted = "".join(
+            f"[{p}]" if isinstance(p, int) else (f".{p}" if i else p) for i, p in enumerate(where)
+        )
         line = _line_of(self.text, where)
         at = f"{self.path}:{line}" if line else str(self.path)
         got_text = "" if got is None else f", got {got!r}"
         return ProtocolError(f"{at}: field '{dotted}': expected {expected}{got_text}")
 
-    def get(self, table: Mapping[str, Any], where: tuple[str | int, ...], key: str, kind: type | tuple[type, ...], expected: str, default: Any = ...) -> Any:
+    def get(
+        self,
+        table: Mapping[str, Any],
+        where: tuple[str | int, ...],
+        key: str,
+        kind: type | tuple[type, ...],
+        expected: str,
+        default: Any = ...,
+    ) -> Any:
         if key not in table:
             if default is ...:
                 raise self.fail((*where, key), f"{expected} (missing)")
@@ -147,7 +157,9 @@ class _Checker:
             raise self.fail((*where, key), expected, value)
         return value
 
-    def allowed(self, table: Mapping[str, Any], where: tuple[str | int, ...], keys: set[str]) -> None:
+    def allowed(
+        self, table: Mapping[str, Any], where: tuple[str | int, ...], keys: set[str]
+    ) -> None:
         for key in table:
             if key not in keys:
                 raise self.fail((*where, key), f"one of the known fields {sorted(keys)}", key)
@@ -183,7 +195,9 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
     settings = c.get(data, (), "settings", dict, "a [settings] table", {})
 
     participants: list[Participant] = []
-    raw_participants = c.get(data, (), "participants", list, "an array of [[participants]] tables", [])
+    raw_participants = c.get(
+        data, (), "participants", list, "an array of [[participants]] tables", []
+    )
     for i, raw in enumerate(raw_participants):
         where = ("participants", i)
         if not isinstance(raw, dict):
@@ -193,7 +207,9 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
         if repetitions < 1:
             raise c.fail((*where, "repetitions"), "an integer >= 1", repetitions)
         exercises = c.get(raw, where, "exercises", list, "a list of exercise names", [])
-        profile_fields = {k: v for k, v in raw.items() if k not in ("id", "repetitions", "exercises")}
+        profile_fields = {
+            k: v for k, v in raw.items() if k not in ("id", "repetitions", "exercises")
+        }
         profile_fields.setdefault("pseudonym", pid)
         try:
             profile = PatientProfile.from_mapping(profile_fields)
@@ -201,7 +217,9 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
             field_name = str(exc).split(" ", 1)[0]
             key = field_name if field_name in raw else "id"
             raise c.fail((*where, key), str(exc)) from None
-        participants.append(Participant(pid, profile, repetitions, tuple(str(e) for e in exercises)))
+        participants.append(
+            Participant(pid, profile, repetitions, tuple(str(e) for e in exercises))
+        )
     ids = [p.id for p in participants]
     if len(set(ids)) != len(ids):
         raise c.fail(("participants",), "unique participant ids", ids)
@@ -219,16 +237,30 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
         test = c.get(raw, where, "test", str, f"one of {list(TESTS)}")
         if test not in TESTS:
             raise c.fail((*where, "test"), f"one of {list(TESTS)}", test)
-        controllers = c.get(raw, where, "controllers", list, f"a list of controllers from {list(controllers_valid)}")
+        controllers = c.get(
+            raw, where, "controllers", list, f"a list of controllers from {list(controllers_valid)}"
+        )
         if not controllers:
-            raise c.fail((*where, "controllers"), f"a non-empty list from {list(controllers_valid)}")
+            raise c.fail(
+                (*where, "controllers"), f"a non-empty list from {list(controllers_valid)}"
+            )
         for controller_name in controllers:
             if controller_name not in controllers_valid:
-                raise c.fail((*where, "controllers"), f"controllers from {list(controllers_valid)}", controller_name)
-        exercise = c.get(raw, where, "exercise", dict, "an exercise table, e.g. { kind = \"ramp\" }", {})
-        use_participants = c.get(raw, where, "participants", bool, "true or false", bool(participants))
+                raise c.fail(
+                    (*where, "controllers"),
+                    f"controllers from {list(controllers_valid)}",
+                    controller_name,
+                )
+        exercise = c.get(
+            raw, where, "exercise", dict, 'an exercise table, e.g. { kind = "ramp" }', {}
+        )
+        use_participants = c.get(
+            raw, where, "participants", bool, "true or false", bool(participants)
+        )
         if use_participants and not participants:
-            raise c.fail((*where, "participants"), "[[participants]] tables when a test uses participants")
+            raise c.fail(
+                (*where, "participants"), "[[participants]] tables when a test uses participants"
+            )
         for controller in controllers:
             for participant in participants if use_participants else [None]:
                 cid = f"{test}/{controller}" + (f"/{participant.id}" if participant else "")
@@ -243,4 +275,6 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
                         repetitions=participant.repetitions if participant else 1,
                     )
                 )
-    return Protocol(path, name, device, variant, seed, description, dict(settings), tuple(conditions))
+    return Protocol(
+        path, name, device, variant, seed, description, dict(settings), tuple(conditions)
+    )

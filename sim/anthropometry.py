@@ -126,7 +126,8 @@ class Arm:
         ua, fa, hd = self.upper_arm, self.forearm, self.hand
         offsets = (ua.com_m, ua.length_m + fa.com_m, ua.length_m + fa.length_m + hd.com_m)
         return sum(
-            s.mass_kg * d * d + s.inertia_kgm2[0] for s, d in zip((ua, fa, hd), offsets, strict=True)
+            s.mass_kg * d * d + s.inertia_kgm2[0]
+            for s, d in zip((ua, fa, hd), offsets, strict=True)
         )
 
 

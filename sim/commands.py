@@ -79,7 +79,9 @@ def parse_command(raw: object, source: str = "api") -> Command:
             raise CommandError(f"command is not UTF-8: {exc}") from None
     if isinstance(raw, str):
         if len(raw) > MAX_COMMAND_BYTES:
-            raise CommandError(f"command is {len(raw)} characters; the limit is {MAX_COMMAND_BYTES}")
+            raise CommandError(
+                f"command is {len(raw)} characters; the limit is {MAX_COMMAND_BYTES}"
+            )
         try:
             raw = json.loads(raw)
         except (json.JSONDecodeError, RecursionError) as exc:
@@ -94,7 +96,7 @@ def parse_command(raw: object, source: str = "api") -> Command:
     for name in raw:
         if name != "op" and name not in allowed:
             raise CommandError(f"{op}: unexpected field {name!r}; allowed: {sorted(allowed)}")
-    for name, types in required.items():
+    for name in required:
         if name not in raw:
             raise CommandError(f"{op}: missing field {name!r}")
     for name, types in allowed.items():
@@ -102,8 +104,12 @@ def parse_command(raw: object, source: str = "api") -> Command:
             not isinstance(raw[name], types) or (bool not in types and isinstance(raw[name], bool))
         ):
             names = "/".join(t.__name__ for t in types)
-            raise CommandError(f"{op}: field {name!r} must be {names}, got {type(raw[name]).__name__}")
+            raise CommandError(
+                f"{op}: field {name!r} must be {names}, got {type(raw[name]).__name__}"
+            )
     if op == "select_device" and raw["device"] not in DEVICES:
-        raise CommandError(f"select_device: device must be one of {list(DEVICES)}, got {raw['device']!r}")
+        raise CommandError(
+            f"select_device: device must be one of {list(DEVICES)}, got {raw['device']!r}"
+        )
     args = {k: v for k, v in raw.items() if k not in ("op", "source", "id")}
     return Command(op=op, args=args, source=str(raw.get("source", source)))

@@ -91,7 +91,9 @@ class Engine:
         device_factory: builds a device by name, for ``select_device``; None disables switching.
     """
 
-    def __init__(self, device: Device, seed: int = 0, device_factory: DeviceFactory | None = None) -> None:
+    def __init__(
+        self, device: Device, seed: int = 0, device_factory: DeviceFactory | None = None
+    ) -> None:
         self.seed = seed
         self._factory = device_factory
         self._lock = threading.Lock()
@@ -145,7 +147,12 @@ class Engine:
                     self.supervisor.estop(str(command.args.get("reason", "emergency stop pressed")))
                 self._pending.append(command)
         except (CommandError, DeviceError, ParamError) as exc:
-            self._emit("command_rejected", op=getattr(raw, "op", None) or _op_of(raw), reason=str(exc), source=source)
+            self._emit(
+                "command_rejected",
+                op=getattr(raw, "op", None) or _op_of(raw),
+                reason=str(exc),
+                source=source,
+            )
             return CommandResult(False, str(exc))
         return CommandResult(True)
 
@@ -155,7 +162,9 @@ class Engine:
         safety = self.supervisor.status
         if op == "start":
             if not safety.ok:
-                raise CommandError(f"start refused: safety {safety.state} ({safety.reason}); reset first")
+                raise CommandError(
+                    f"start refused: safety {safety.state} ({safety.reason}); reset first"
+                )
             if self.run_state == "running":
                 raise CommandError("start refused: already running")
         elif op == "pause" and self.run_state != "running":
@@ -174,7 +183,9 @@ class Engine:
             device.validate_patient(args["patient"])
         elif op == "set_mode":
             if args["mode"] not in device.modes:
-                raise CommandError(f"set_mode: mode must be one of {list(device.modes)}, got {args['mode']!r}")
+                raise CommandError(
+                    f"set_mode: mode must be one of {list(device.modes)}, got {args['mode']!r}"
+                )
         elif op == "set_params":
             device.params.validate(args["params"])
         elif op == "select_exercise":
@@ -192,9 +203,13 @@ class Engine:
                     self._check_state(command)
                 self._apply(command)
             except (CommandError, DeviceError, ParamError) as exc:
-                self._emit("command_rejected", op=command.op, reason=str(exc), source=command.source)
+                self._emit(
+                    "command_rejected", op=command.op, reason=str(exc), source=command.source
+                )
                 continue
-            self._emit("command_accepted", op=command.op, source=command.source, args=dict(command.args))
+            self._emit(
+                "command_accepted", op=command.op, source=command.source, args=dict(command.args)
+            )
 
     def _apply(self, command: Command) -> None:
         op, args, device = command.op, command.args, self.device
@@ -233,7 +248,9 @@ class Engine:
                 device.set_mode(args["mode"])
             self._emit("mode_changed", mode=device.mode)
         elif op == "set_params":
-            device.params.request(device.params.validate(args["params"]), immediately=self.run_state == "idle")
+            device.params.request(
+                device.params.validate(args["params"]), immediately=self.run_state == "idle"
+            )
         elif op == "select_exercise":
             device.select_exercise(args["exercise"])
         elif op == "set_patient":
@@ -263,7 +280,9 @@ class Engine:
             device.deactivate()
             if self.run_state == "running":
                 self.run_state = "paused"
-            self._emit("safety_trip", state=status.state, reason=status.reason, category=status.category)
+            self._emit(
+                "safety_trip", state=status.state, reason=status.reason, category=status.category
+            )
         device.actuate(gated)
         device.params.advance(self.dt_s)
         device.advance()
@@ -317,7 +336,9 @@ class Engine:
 
     def start_thread(self, realtime: bool = True) -> None:
         """Run the loop on a background thread."""
-        self._thread = threading.Thread(target=self.run, kwargs={"realtime": realtime}, daemon=True, name="engine")
+        self._thread = threading.Thread(
+            target=self.run, kwargs={"realtime": realtime}, daemon=True, name="engine"
+        )
         self._thread.start()
 
     def stop_loop(self) -> None:
@@ -341,7 +362,10 @@ class Engine:
             "params": dict(device.params.in_force()),
             "param_targets": device.params.targets(),
             "patient": self.patient,
-            "safety": {"state": self.supervisor.status.state, "reason": self.supervisor.status.reason},
+            "safety": {
+                "state": self.supervisor.status.state,
+                "reason": self.supervisor.status.reason,
+            },
             **device.status_extra(),
         }
 

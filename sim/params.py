@@ -42,7 +42,9 @@ class ParamSpec:
 
     def __post_init__(self) -> None:
         if not (self.minimum <= self.default <= self.maximum):
-            raise ParamError(f"{self.name}: default {self.default} outside {self.minimum}..{self.maximum}")
+            raise ParamError(
+                f"{self.name}: default {self.default} outside {self.minimum}..{self.maximum}"
+            )
 
     def validate(self, value: object) -> float:
         """``value`` as float, or ParamError naming the parameter and its range."""

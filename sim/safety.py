@@ -108,7 +108,9 @@ class SafetySupervisor:
         self.limits = limits
         self._status = OK
         self._zero = ActuatorCommand(
-            values=(0.0,) * len(actuator_names), kinds=("effort",) * len(actuator_names), enabled=False
+            values=(0.0,) * len(actuator_names),
+            kinds=("effort",) * len(actuator_names),
+            enabled=False,
         )
 
     @property
@@ -155,7 +157,9 @@ class SafetySupervisor:
             return self._zero, self._status
         return self._clamp(command)
 
-    def _check(self, command: ActuatorCommand, readings: tuple[SafetyReading, ...], late_s: float) -> None:
+    def _check(
+        self, command: ActuatorCommand, readings: tuple[SafetyReading, ...], late_s: float
+    ) -> None:
         for name, value in zip(self.actuator_names, command.values, strict=True):
             if not math.isfinite(value):
                 self.trip(f"non-finite command {value} for {name}")
@@ -181,7 +185,9 @@ class SafetySupervisor:
         clamped: list[str] = []
         values = list(command.values)
         for i, kind in enumerate(command.kinds):
-            limit = self.limits.effort_limits[i] if kind == "effort" else self.limits.velocity_limits[i]
+            limit = (
+                self.limits.effort_limits[i] if kind == "effort" else self.limits.velocity_limits[i]
+            )
             if values[i] > limit:
                 values[i] = limit
                 clamped.append(self.actuator_names[i])
@@ -190,8 +196,12 @@ class SafetySupervisor:
                 clamped.append(self.actuator_names[i])
         if not clamped:
             if self._status.clamped:
-                self._status = SafetyStatus(self._status.state, self._status.reason, self._status.category)
+                self._status = SafetyStatus(
+                    self._status.state, self._status.reason, self._status.category
+                )
             return command, self._status
-        status = SafetyStatus(self._status.state, self._status.reason, self._status.category, tuple(clamped))
+        status = SafetyStatus(
+            self._status.state, self._status.reason, self._status.category, tuple(clamped)
+        )
         self._status = status
         return ActuatorCommand(tuple(values), command.kinds, command.enabled), status

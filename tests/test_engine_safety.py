@@ -12,7 +12,9 @@ from sim.engine import Engine, Snapshot
 from sim.safety import ActuatorCommand, SafetyLimits, SafetyReading, SafetySupervisor
 
 
-def _running_engine(mode: str = "IF", variant: str = "wearable", seconds: float = 1.0) -> tuple[Engine, list[Snapshot]]:
+def _running_engine(
+    mode: str = "IF", variant: str = "wearable", seconds: float = 1.0
+) -> tuple[Engine, list[Snapshot]]:
     engine = Engine(Myoshirt(variant, mode=mode), seed=3)
     snapshots: list[Snapshot] = []
     engine.add_observer(snapshots.append)
@@ -52,7 +54,9 @@ def test_state_dependent_refusals_name_the_reason() -> None:
     assert not result.ok and "unknown parameter" in (result.error or "")
     assert engine.submit({"op": "start"}).ok
     engine.tick()
-    assert "stop first" in (engine.submit({"op": "select_device", "device": "myoshirt"}).error or "")
+    assert "stop first" in (
+        engine.submit({"op": "select_device", "device": "myoshirt"}).error or ""
+    )
     assert "already running" in (engine.submit({"op": "start"}).error or "")
 
 
@@ -67,7 +71,10 @@ def test_rejections_are_events_and_the_loop_keeps_running() -> None:
     engine.run(0.2)
     assert engine.seq == before + 200
     assert engine.run_state == "running"
-    assert any(e.kind == "command_rejected" and "if_kp must be a number" in e.data["reason"] for e in events)
+    assert any(
+        e.kind == "command_rejected" and "if_kp must be a number" in e.data["reason"]
+        for e in events
+    )
 
 
 # -- the loop ------------------------------------------------------------------------------------------
@@ -91,7 +98,9 @@ def test_motor_is_off_until_started() -> None:
 # -- emergency stop --------------------------------------------------------------------------------------
 def test_estop_zeroes_effort_from_the_next_tick_and_latches() -> None:
     engine, snaps = _running_engine(seconds=1.0)
-    assert any(abs(s.actuators["motor"]) > 1.0 for s in snaps[-200:]), "the drive should be working before the stop"
+    assert any(abs(s.actuators["motor"]) > 1.0 for s in snaps[-200:]), (
+        "the drive should be working before the stop"
+    )
     assert engine.submit({"op": "estop"}).ok
     next_tick = engine.tick()
     assert next_tick.actuators["motor"] == 0.0
@@ -157,7 +166,9 @@ def test_nan_reading_trips() -> None:
 
 def test_commands_beyond_the_drive_are_clamped_and_reported() -> None:
     supervisor = SafetySupervisor(("a", "b"), SafetyLimits((10.0, 10.0), (1.0, 1.0)))
-    out, status = supervisor.filter(ActuatorCommand((25.0, -3.0), ("effort", "velocity")), (), 0.0, None)
+    out, status = supervisor.filter(
+        ActuatorCommand((25.0, -3.0), ("effort", "velocity")), (), 0.0, None
+    )
     assert out.values == (10.0, -1.0)
     assert status.ok and status.clamped == ("a", "b")
 

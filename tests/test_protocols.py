@@ -52,29 +52,46 @@ def test_tracking_protocol_matches_the_paper() -> None:
     people = {c.participant.id: c.participant.profile for c in protocol.conditions if c.participant}
     assert len(people) == 5
     assert sum(p.sex == "female" for p in people.values()) == 1
-    assert min(p.mass_kg for p in people.values()) >= 53 and max(p.mass_kg for p in people.values()) <= 80
-    assert min(p.height_m for p in people.values()) >= 1.60 and max(p.height_m for p in people.values()) <= 1.90
+    assert (
+        min(p.mass_kg for p in people.values()) >= 53
+        and max(p.mass_kg for p in people.values()) <= 80
+    )
+    assert (
+        min(p.height_m for p in people.values()) >= 1.60
+        and max(p.height_m for p in people.values()) <= 1.90
+    )
     assert {c.controller for c in protocol.conditions} == {"DF", "IF", "unpowered"}
     freqs = protocol.conditions[0].exercise["frequencies_hz"]
-    assert min(freqs) == 0.1 and max(freqs) == 1.0 and protocol.conditions[0].exercise["periods"] >= 5
+    assert (
+        min(freqs) == 0.1 and max(freqs) == 1.0 and protocol.conditions[0].exercise["periods"] >= 5
+    )
     assert protocol.settings["support_pct"] == 70
 
 
 # -- bad files ------------------------------------------------------------------------------------------------
 BAD_FILES = {
     "missing_protocol": ("[[tests]]\ntest = 'ramp'\ncontrollers = ['DF']\n", "field 'protocol'"),
-    "bad_device": ("[protocol]\nname = 'x'\ndevice = 'toaster'\n[[tests]]\ntest='ramp'\ncontrollers=['DF']\n", ":3: field 'protocol.device'"),
+    "bad_device": (
+        "[protocol]\nname = 'x'\ndevice = 'toaster'\n[[tests]]\ntest='ramp'\ncontrollers=['DF']\n",
+        ":3: field 'protocol.device'",
+    ),
     "bad_controller": (
         "[protocol]\nname = 'x'\ndevice = 'myoshirt'\n\n[[tests]]\ntest = 'ramp'\ncontrollers = ['DF', 'PID']\n",
         ":7: field 'tests[0].controllers': expected controllers from",
     ),
-    "bad_type": ("[protocol]\nname = 'x'\ndevice = 'myoshirt'\nseed = 'one'\n[[tests]]\ntest='ramp'\ncontrollers=['DF']\n", ":4: field 'protocol.seed': expected an integer"),
+    "bad_type": (
+        "[protocol]\nname = 'x'\ndevice = 'myoshirt'\nseed = 'one'\n[[tests]]\ntest='ramp'\ncontrollers=['DF']\n",
+        ":4: field 'protocol.seed': expected an integer",
+    ),
     "bad_participant": (
         "[protocol]\nname='x'\ndevice='myoshirt'\n[[tests]]\ntest='tracking'\ncontrollers=['IF']\n"
         "[[participants]]\nid='P1'\nsex='male'\nheight_m=1.8\nmass_kg=500.0\n",
         ":11: field 'participants[0].mass_kg'",
     ),
-    "unknown_test": ("[protocol]\nname='x'\ndevice='myoshirt'\n[[tests]]\ntest='jump'\ncontrollers=['IF']\n", ":5: field 'tests[0].test'"),
+    "unknown_test": (
+        "[protocol]\nname='x'\ndevice='myoshirt'\n[[tests]]\ntest='jump'\ncontrollers=['IF']\n",
+        ":5: field 'tests[0].test'",
+    ),
     "syntax": ("[protocol\nname='x'\n", "not valid TOML"),
 }
 
@@ -96,7 +113,10 @@ def test_cli_reports_a_bad_file_and_exits_nonzero(tmp_path: Path) -> None:
     path.write_text(BAD_FILES["bad_controller"][0])
     proc = subprocess.run(
         [sys.executable, "-m", "console.cli", "run", str(path), "--out", str(tmp_path / "out")],
-        capture_output=True, text=True, cwd=ROOT, timeout=120,
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
     )
     assert proc.returncode == 2
     assert "tests[0].controllers" in proc.stderr
@@ -104,13 +124,17 @@ def test_cli_reports_a_bad_file_and_exits_nonzero(tmp_path: Path) -> None:
 
 
 # -- end to end -----------------------------------------------------------------------------------------------
-def test_results_follow_the_schema(bench_run: tuple[Path, dict], tracking_run: tuple[Path, dict]) -> None:
+def test_results_follow_the_schema(
+    bench_run: tuple[Path, dict], tracking_run: tuple[Path, dict]
+) -> None:
     for out, document in (bench_run, tracking_run):
         on_disk = json.loads((out / "results.json").read_text())
         assert on_disk == json.loads(json.dumps(document))
         jsonschema.validate(on_disk, RESULTS_SCHEMA)
     ids = [c["id"] for c in tracking_run[1]["conditions"]]
-    assert "tracking/IF" in ids and "tracking/DF" in ids, "per-controller cut-offs over all participants"
+    assert "tracking/IF" in ids and "tracking/DF" in ids, (
+        "per-controller cut-offs over all participants"
+    )
 
 
 def test_report_and_plots_are_written(bench_run: tuple[Path, dict]) -> None:
@@ -123,7 +147,7 @@ def test_report_and_plots_are_written(bench_run: tuple[Path, dict]) -> None:
 
 
 def test_recording_holds_every_condition_at_200_hz(bench_run: tuple[Path, dict]) -> None:
-    out, document = bench_run
+    out, _ = bench_run
     counts: dict[str, int] = {}
     for topic, _ in read_messages(out / "recording.mcap"):
         counts[topic] = counts.get(topic, 0) + 1
@@ -158,5 +182,7 @@ def test_tracking_orderings(tracking_run: tuple[Path, dict]) -> None:
         unpowered = _metrics(doc, "tracking", "unpowered", participant)
         assert if_["force_rmse_N"] < 0.7 * df["force_rmse_N"]
         for powered in (df, if_):
-            assert abs(powered["pos_rmse_deg"] - unpowered["pos_rmse_deg"]) <= max(1.5, 0.4 * unpowered["pos_rmse_deg"])
+            assert abs(powered["pos_rmse_deg"] - unpowered["pos_rmse_deg"]) <= max(
+                1.5, 0.4 * unpowered["pos_rmse_deg"]
+            )
         assert unpowered["force_rmse_N"] is None

@@ -42,7 +42,9 @@ class Device(ABC):
     def set_mode(self, mode: str) -> None:
         """Select an operating mode; DeviceError lists the valid ones."""
         if mode not in self.modes:
-            raise DeviceError(f"mode must be one of {list(self.modes)} for {self.name}, got {mode!r}")
+            raise DeviceError(
+                f"mode must be one of {list(self.modes)} for {self.name}, got {mode!r}"
+            )
         self.mode = mode
 
     @abstractmethod
