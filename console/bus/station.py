@@ -7,7 +7,7 @@ Key expressions (``console/bus/keys.py``): ``rehab/<station>/state`` (a JSON sam
 
 The engine calls the observer on its own thread every tick; the observer only decimates and
 hands the snapshot to a queue (no encoding, no I/O, never blocks). A publisher thread encodes and
-puts. State goes out with congestion control ``DROP`` and ``express`` (no batching delay): a
+puts, and skips the encoding while no subscriber matches the state key. State goes out with congestion control ``DROP`` and ``express`` (no batching delay): a
 slow subscriber loses samples, visible to it as ``seq`` gaps, and never stalls the station.
 Events go out reliably (``BLOCK``) at a higher priority. If the publisher thread falls more
 than ``MAX_BACKLOG`` samples behind, state samples are dropped at the queue (counted in the
@@ -46,6 +46,10 @@ MAX_BACKLOG = 2000
 _JSON = zenoh.Encoding.APPLICATION_JSON
 _STATE, _EVENT = 0, 1
 _STOP = object()
+
+
+class BusStartError(OSError):
+    """The station's Zenoh session could not be opened (an OSError, like a port in use)."""
 
 
 class BusStation:
@@ -97,7 +101,7 @@ class BusStation:
         self._outbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._state_seq = itertools.count(1)
         self._event_seq = itertools.count(1)
-        self._phase = 1.0  # the first tick after start publishes
+        self._phase = 1.0 - self.state_rate_hz * engine.dt_s  # the first tick after start publishes
         self.samples_published = 0
         self.samples_dropped = 0
         self._session: zenoh.Session | None = None
@@ -111,18 +115,31 @@ class BusStation:
     def running(self) -> bool:
         return self._session is not None
 
+    @property
+    def has_subscribers(self) -> bool:
+        """Whether some subscriber matches the state key; samples are encoded only then."""
+        publisher = self._state_pub
+        return publisher is not None and self._session is not None and publisher.matching_status
+
     def start(self) -> None:
-        """Open the session, declare every key, start publishing. Raises zenoh.ZError when the
-        session cannot open (e.g. the listen port is taken)."""
+        """Open the session, declare every key, start publishing.
+
+        Raises:
+            BusStartError: the session cannot open (e.g. the listen port is taken).
+        """
         if self._session is not None:
             raise RuntimeError(f"station {self.station!r} is already started")
-        session = zenoh.open(self.config)
+        endpoints = bus_config.describe(bus_config.listen_endpoints(self.config))
+        try:
+            session = zenoh.open(self.config)
+        except zenoh.ZError as exc:
+            reason = str(exc).split(" at ")[0]
+            raise BusStartError(f"station {self.station!r} cannot open its session on {endpoints}: {reason}") from None
         try:
             self._state_pub = session.declare_publisher(
                 self.keys.state,
                 encoding=_JSON,
                 congestion_control=zenoh.CongestionControl.DROP,
-                express=True,
             )
             self._event_pub = session.declare_publisher(
                 self.keys.event,
@@ -149,7 +166,7 @@ class BusStation:
         log.info(
             "station %s on the bus: listening on %s, state %g Hz, commands %s",
             self.station,
-            bus_config.describe(bus_config.listen_endpoints(self.config)),
+            endpoints,
             self.state_rate_hz,
             "on" if self.commands_enabled else "off",
         )
@@ -211,8 +228,9 @@ class BusStation:
             kind, seq, obj = item
             try:
                 if kind == _STATE:
-                    self._state_pub.put(encode(state_payload(obj, seq)))
-                    self.samples_published += 1
+                    if self._state_pub.matching_status:  # nobody listening: skip the encoding
+                        self._state_pub.put(encode(state_payload(obj, seq)))
+                        self.samples_published += 1
                 else:
                     self._event_pub.put(encode(event_payload(obj, seq, self.station)))
             except Exception:

@@ -63,40 +63,31 @@ class SineEditor(ExerciseEditor):
     def build(self, current: dict[str, Any]) -> None:
         self.texts: dict[str, viser.GuiTextHandle] = {}
         self.accepted: dict[str, float] = {}
-        self.typed: dict[str, float] = {}
         for key, label, default in self.FIELDS:
             value = float(current.get(key, default)) if current.get("kind", "sine") == "sine" else default
-            self.accepted[key] = self.typed[key] = value
+            self.accepted[key] = value
             text = self.gui.add_text(label, format_number(value), hint=f"exercise.{key}")
             self.texts[key] = text
             self.controls.append(text)
         self.apply = self.gui.add_button("Apply exercise", icon=viser.Icon.CHECK)
         self.controls.append(self.apply)
-        for key, text in self.texts.items():
-            self.wire(text, lambda k=key: self._check(k), lambda k=key: self._revert_field(k))
-        self.wire(self.apply, lambda: self.submit(self.candidate()), self.revert)
+        self.wire(self.apply, self._apply, self.revert)
 
-    def _label(self, key: str) -> str:
-        return next(label for k, label, _ in self.FIELDS if k == key)
-
-    def _check(self, key: str) -> None:
-        """Refuse garbage as soon as it is typed (the device checks ranges on apply)."""
-        self.typed[key] = parse_number(self.texts[key].value, self._label(key), -_ANY, _ANY)
-
-    def _revert_field(self, key: str) -> None:
-        self.texts[key].value = format_number(self.typed[key])
-
-    def candidate(self) -> dict[str, Any]:
-        """The typed values as an exercise; InputError names a field that is not a number."""
+    def _apply(self) -> None:
+        # Typed text is read on Apply, not per keystroke: a field being retyped is briefly
+        # empty or "-", which is not garbage yet.
         out: dict[str, Any] = {"kind": "sine"}
-        for key, _, _ in self.FIELDS:
-            out[key] = parse_number(self.texts[key].value, self._label(key), -_ANY, _ANY)
-        return out
+        for key, label, _ in self.FIELDS:
+            try:
+                out[key] = parse_number(self.texts[key].value, label, -_ANY, _ANY)
+            except InputError:
+                self.texts[key].value = format_number(self.accepted[key])
+                raise
+        self.submit(out)
 
     def revert(self) -> None:
         """Back to the exercise in force."""
         for key, text in self.texts.items():
-            self.typed[key] = self.accepted[key]
             text.value = format_number(self.accepted[key])
 
     def show(self, exercise: Mapping[str, Any]) -> None:
@@ -104,7 +95,7 @@ class SineEditor(ExerciseEditor):
             return
         for key, text in self.texts.items():
             if key in exercise:
-                self.accepted[key] = self.typed[key] = float(exercise[key])
+                self.accepted[key] = float(exercise[key])
                 text.value = format_number(float(exercise[key]))
 
 

@@ -342,11 +342,11 @@ class ClientPanel:
         for key, label, kind in _PATIENT_FIELDS:
             if kind == "choice":
                 handle = gui.add_dropdown(label, _CHOICES[key], initial_value=str(self.form[key]))
+                self.wire(handle, lambda k=key: self._choice_changed(k), lambda k=key: self._revert_field(k))
             else:
                 handle = gui.add_text(label, self._field_text(key), hint=f"patient.{key}")
             self.form_handles[key] = handle
             self.controls.append(handle)
-            self.wire(handle, lambda k=key: self._form_changed(k), lambda k=key: self._revert_field(k))
         self.save_button = gui.add_button("Save profile", icon=viser.Icon.DEVICE_FLOPPY)
         self.apply_patient_button = gui.add_button("Apply to device", icon=viser.Icon.USER_CHECK, color="green")
         self.wire(self.save_button, self._save_profile)
@@ -367,24 +367,38 @@ class ClientPanel:
         handle = self.form_handles[key]
         handle.value = str(self.form[key]) if key in _CHOICES else self._field_text(key)
 
-    def _form_changed(self, key: str) -> None:
-        """Accept one typed field if it is a valid value of a valid profile, else refuse it."""
-        label = next(lbl for k, lbl, _ in _PATIENT_FIELDS if k == key)
-        kind = next(kd for k, _, kd in _PATIENT_FIELDS if k == key)
-        raw = self.form_handles[key].value
-        value: Any = raw
-        if kind == "number" or (kind == "optional" and str(raw).strip()):
-            value = parse_number(raw, label, -1e6, 1e6)
-        elif kind == "optional":
-            value = None
-        elif kind == "text":
-            value = str(raw).strip()
-        candidate = {**self.form, key: value}
-        try:
-            PatientProfile.from_mapping(candidate)
-        except PatientError as exc:
-            raise InputError(str(exc)) from None
-        self.form = candidate
+    def _choice_changed(self, key: str) -> None:
+        value = self.form_handles[key].value
+        if value not in _CHOICES[key]:
+            raise InputError(f"{key} must be one of {list(_CHOICES[key])}, got {value!r}")
+        self.form = {**self.form, key: value}
+
+    def _read_form(self) -> PatientProfile:
+        """The typed profile; a field that is not valid is refused by name and put back.
+
+        Text is read when the profile is saved or applied, not per keystroke (a field being
+        retyped is briefly empty, which is not an error yet).
+        """
+        candidate = dict(self.form)
+        for key, label, kind in _PATIENT_FIELDS:
+            if kind == "choice":
+                continue
+            raw = str(self.form_handles[key].value).strip()
+            try:
+                if kind == "text":
+                    value: Any = raw
+                elif kind == "optional" and not raw:
+                    value = None
+                else:
+                    value = parse_number(raw, label, -1e6, 1e6)
+                candidate[key] = value
+                PatientProfile.from_mapping(candidate)
+            except (InputError, PatientError) as exc:
+                self._revert_field(key)
+                raise InputError(str(exc)) from None
+        profile = PatientProfile.from_mapping(candidate)
+        self.form = profile.to_dict()
+        return profile
 
     def _fill_form(self, profile: PatientProfile) -> None:
         self.form = profile.to_dict()
@@ -406,20 +420,14 @@ class ClientPanel:
             return
         self._fill_form(preset(label).profile)
 
-    def _profile(self) -> PatientProfile:
-        try:
-            return PatientProfile.from_mapping(self.form)
-        except PatientError as exc:
-            raise InputError(str(exc)) from None
-
     def _save_profile(self) -> None:
-        stored = self.app.store.save_patient(self._profile())
+        stored = self.app.store.save_patient(self._read_form())
         self.app.profiles_changed()
         self.profile_dd.value = stored.profile.pseudonym
         self.notify("Saved", f"profile {stored.profile.pseudonym} (id {stored.id})", "green", 3.0)
 
     def _apply_patient(self) -> None:
-        profile = self._profile()
+        profile = self._read_form()
         try:
             self.app.engine.device.validate_patient(profile.to_dict())
         except DeviceError as exc:

@@ -110,11 +110,15 @@ class RoutingDesign:
         cuff_fraction: upper-arm cuff position along the upper arm as a fraction of l_1.
         cuff_radius_m: radius of the upper-arm cuff anchor ring [m].
         cuff_azimuth_deg: azimuth of each anchor about x_3 from +y_3 towards +z_3 [deg], (4,).
-        elbow_exit_back_m: distance of the elbow cables' exits proximal of the elbow [m].
-        elbow_exit_standoff_m: their offset from the upper-arm axis (flexor on -z_3, extensor
-            on +z_3) [m].
-        forearm_anchor_m: distance of the forearm cuff anchors distal of the elbow [m].
-        forearm_standoff_m: their offset from the forearm axis [m].
+        flexor_exit_back_m: flexor exit, distance proximal of the elbow along -x_3 [m].
+        flexor_exit_standoff_m: its offset from the upper-arm axis, on the flexion side -z_3 [m].
+        flexor_anchor_m: flexor anchor, distance distal of the elbow along x_4 [m].
+        flexor_anchor_standoff_m: its offset from the forearm axis, flexion side +y_4 [m].
+        extensor_exit_back_m: extensor exit, distance proximal of the elbow [m] (0: a posterior
+            bracket level with the elbow, like an olecranon).
+        extensor_exit_standoff_m: its offset from the upper-arm axis, on +z_3 [m].
+        extensor_anchor_m: extensor anchor, distance distal of the elbow [m].
+        extensor_anchor_standoff_m: its offset from the forearm axis, on -y_4 [m].
     """
 
     exit_radius_m: float = 0.35
@@ -123,20 +127,28 @@ class RoutingDesign:
     cuff_fraction: float = 0.45
     cuff_radius_m: float = 0.10
     cuff_azimuth_deg: tuple[float, float, float, float] = (130.0, 310.0, 160.0, 290.0)
-    elbow_exit_back_m: float = 0.05
-    elbow_exit_standoff_m: float = 0.06
-    forearm_anchor_m: float = 0.07
-    forearm_standoff_m: float = 0.06
+    flexor_exit_back_m: float = 0.10
+    flexor_exit_standoff_m: float = 0.07
+    flexor_anchor_m: float = 0.10
+    flexor_anchor_standoff_m: float = 0.07
+    extensor_exit_back_m: float = 0.0
+    extensor_exit_standoff_m: float = 0.08
+    extensor_anchor_m: float = 0.04
+    extensor_anchor_standoff_m: float = 0.08
 
     def __post_init__(self) -> None:
         checks = (
             ("exit_radius_m", self.exit_radius_m, 0.05, 0.5),
             ("cuff_fraction", self.cuff_fraction, 0.2, 0.95),
             ("cuff_radius_m", self.cuff_radius_m, 0.02, 0.15),
-            ("elbow_exit_back_m", self.elbow_exit_back_m, 0.01, 0.2),
-            ("elbow_exit_standoff_m", self.elbow_exit_standoff_m, 0.02, 0.15),
-            ("forearm_anchor_m", self.forearm_anchor_m, 0.02, 0.2),
-            ("forearm_standoff_m", self.forearm_standoff_m, 0.02, 0.15),
+            ("flexor_exit_back_m", self.flexor_exit_back_m, 0.0, 0.2),
+            ("flexor_exit_standoff_m", self.flexor_exit_standoff_m, 0.02, 0.15),
+            ("flexor_anchor_m", self.flexor_anchor_m, 0.01, 0.2),
+            ("flexor_anchor_standoff_m", self.flexor_anchor_standoff_m, 0.02, 0.15),
+            ("extensor_exit_back_m", self.extensor_exit_back_m, 0.0, 0.2),
+            ("extensor_exit_standoff_m", self.extensor_exit_standoff_m, 0.02, 0.15),
+            ("extensor_anchor_m", self.extensor_anchor_m, 0.01, 0.2),
+            ("extensor_anchor_standoff_m", self.extensor_anchor_standoff_m, 0.02, 0.15),
         )
         for name, v, lo, hi in checks:
             if not (math.isfinite(v) and lo <= v <= hi):
@@ -186,10 +198,10 @@ def default_routing(dh: DHParameters, design: RoutingDesign | None = None) -> Ca
 
     Shoulder exits: points at ``exit_radius_m`` from the shoulder centre (the shoulder cuff is a
     rigid shell around the shoulder, fixed to the base). Upper-arm anchors: a ring of radius
-    ``cuff_radius_m`` at ``cuff_fraction * l_1``. Elbow: the exits sit on a bracket of the
-    upper-arm cuff ``elbow_exit_back_m`` proximal of the elbow, standing off the arm so that
-    the extensor's free span stays behind the elbow over Table II's 0..70 deg; the forearm cuff
-    anchors stand off the forearm by ``forearm_standoff_m``.
+    ``cuff_radius_m`` at ``cuff_fraction * l_1``. Elbow: the exits sit on brackets of the
+    upper-arm cuff standing off the arm, so that the extensor's free span stays behind the elbow over Table II's 0..70 deg (its exit is a
+    posterior bracket level with the elbow, its anchor a short lever on the forearm cuff); the
+    flexor runs from the cuff region 10 cm up the arm, so it keeps its moment arm in flexion.
     """
     d = design or RoutingDesign()
     cables: list[Cable] = []
@@ -205,24 +217,23 @@ def default_routing(dh: DHParameters, design: RoutingDesign | None = None) -> Ca
         phi = math.radians(d.cuff_azimuth_deg[k])
         anchor_m = (cuff_x, d.cuff_radius_m * math.cos(phi), d.cuff_radius_m * math.sin(phi))
         cables.append(Cable(CABLE_NAMES[k], "base", _round(exit_m), "upper_arm", _round(anchor_m)))
-    exit_x = dh.l1_m - d.elbow_exit_back_m
     # Flexion (q4 > 0) swings x_4 towards -z_3; in frame 4 the flexion side is +y_4.
     cables.append(
         Cable(
             CABLE_NAMES[4],
             "upper_arm",
-            (exit_x, 0.0, -d.elbow_exit_standoff_m),
+            _round((dh.l1_m - d.flexor_exit_back_m, 0.0, -d.flexor_exit_standoff_m)),
             "forearm",
-            (d.forearm_anchor_m, d.forearm_standoff_m, 0.0),
+            (d.flexor_anchor_m, d.flexor_anchor_standoff_m, 0.0),
         )
     )
     cables.append(
         Cable(
             CABLE_NAMES[5],
             "upper_arm",
-            (exit_x, 0.0, d.elbow_exit_standoff_m),
+            _round((dh.l1_m - d.extensor_exit_back_m, 0.0, d.extensor_exit_standoff_m)),
             "forearm",
-            (d.forearm_anchor_m, -d.forearm_standoff_m, 0.0),
+            (d.extensor_anchor_m, -d.extensor_anchor_standoff_m, 0.0),
         )
     )
     return CableRouting(dh=dh, cables=tuple(cables))

@@ -129,8 +129,11 @@ class TensionSolver:
             jacobian: the module's J = dl/dq [m/rad], (m, n).
             tau: torque the cables must deliver [N m], (n,).
         """
-        jac = np.asarray(jacobian, dtype=float).reshape(self.n_cables, -1)
-        t = np.asarray(tau, dtype=float).reshape(-1)
+        jac = np.asarray(jacobian, dtype=float)
+        t = np.asarray(tau, dtype=float)
+        if jac.ndim == 1 and self.n_joints == 1:
+            jac = jac[:, None]
+        t = t.reshape(-1) if t.ndim <= 1 else t
         if jac.shape != (self.n_cables, self.n_joints) or t.shape != (self.n_joints,):
             raise TensionError(
                 f"jacobian must be ({self.n_cables}, {self.n_joints}) and tau ({self.n_joints},), "

@@ -66,15 +66,21 @@ def lever_arm(theta_rad: float, geometry: AnchorGeometry) -> float:
     return geometry.h_m * math.sin(tendon_angle(theta_rad, geometry))
 
 
-def assistive_force(theta_rad: float, tau_g_nm: float, tau_b_nm: float, geometry: AnchorGeometry) -> float:
+MIN_MOMENT_ARM_M = 1e-3
+"""Floor of the moment arm in eq. 6 [m], so the estimate stays finite where it vanishes."""
+
+
+def assistive_force(
+    theta_rad: float, tau_g_nm: float, tau_b_nm: float, geometry: AnchorGeometry
+) -> float:
     """Tendon force that supplies tau_g - tau_b about R, eq. 6 [N].
 
-    Written as (tau_g - tau_b) / (h sin rho), which is eq. 6 with eq. 4 substituted. Near
-    theta = 0 the moment arm vanishes; a force is only ever asked for a positive torque, and the
-    moment arm is floored at 1 mm so the estimate stays finite (the controller's force limit and
-    the safety supervisor bound it further).
+    Written as (tau_g - tau_b) / (h sin rho), which is eq. 6 with eq. 4 substituted. Where the
+    moment arm vanishes a force is only ever asked for a positive torque, and the moment arm is
+    floored at 1 mm so the estimate stays finite (the controller's force limit and the safety
+    supervisor bound it further).
     """
-    moment_arm = max(lever_arm(theta_rad, geometry), 1e-3)
+    moment_arm = max(lever_arm(theta_rad, geometry), MIN_MOMENT_ARM_M)
     return max(0.0, tau_g_nm - tau_b_nm) / moment_arm
 
 
@@ -100,9 +106,17 @@ class GaEstimator:
 
     def reference_force(self, theta_rad: float) -> float:
         """F_ga for measured elevation ``theta_rad`` [N]; the wearer supplies the rest."""
+        return self.reference(theta_rad)[0]
+
+    def reference(self, theta_rad: float) -> tuple[float, float]:
+        """(F_ga [N], moment arm h sin(rho) [m]) at ``theta_rad``, eq. 1-6 in one pass.
+
+        tau_b = (1 - support) tau_g, so tau_g - tau_b = support * tau_g (eq. 2, 6).
+        """
         tau_g = gravity_torque(theta_rad, self.arm_mass_kg, self.arm_com_m)
-        tau_b = (1.0 - self.support_fraction) * tau_g
-        return assistive_force(theta_rad, tau_g, tau_b, self.geometry)
+        moment_arm = lever_arm(theta_rad, self.geometry)
+        force = max(0.0, self.support_fraction * tau_g) / max(moment_arm, MIN_MOMENT_ARM_M)
+        return force, moment_arm
 
 
 def solve_k_for_force(

@@ -10,10 +10,11 @@ motion model "constant rate driven by white angular acceleration"::
     z = angle (+ optionally the gyroscope rate),  R = diag(sigma_angle^2, sigma_rate^2)
 
 Default noise parameters (stated estimates, see :class:`KalmanConfig`): sigma_angle = 0.5 deg,
-sigma_rate = 0.5 deg/s, q = 10 rad^2/s^3. With angle-only updates the steady-state filter then
-has a position bandwidth of roughly (q / (sigma_angle^2 dt))^(1/4): about 17 Hz at 1 kHz and
-10 Hz at 100 Hz sampling, well above the 1 Hz maximum operating frequency of Table 2, so the
-filter lag stays small while the white angle noise is reduced about threefold (1 kHz).
+sigma_rate = 0.5 deg/s, q = 10 rad^2/s^3. With angle-only updates the steady-state filter's natural
+frequency is about (q / (sigma_angle^2 dt))^(1/4): at 1 kHz sampling 17 Hz (-3 dB at 34 Hz),
+angle noise reduced to 0.33 of the raw sigma, 0.4 deg phase lag at 1 Hz; at 100 Hz sampling
+10 Hz (-3 dB at 17 Hz), noise 0.69 of raw, 3.7 deg lag at 1 Hz. Both are well above the 1 Hz
+maximum operating frequency of Table 2, so the filter lag stays small.
 """
 
 from __future__ import annotations

@@ -77,14 +77,22 @@ class PI:
     Args:
         kp: proportional gain P_i [output/input].
         ki: integral gain I_i [output/(input s)].
-        output_limit: |u| bound the drive can deliver [output unit]; the integrator stops
-            growing while the output would exceed it in the direction of the error.
+        output_limit: upper bound of what the drive can deliver [output unit].
+        output_floor: lower bound [output unit]; None means -output_limit. The integrator
+            stops growing while the total output lies beyond a bound in the direction of the
+            error.
     """
 
-    def __init__(self, kp: float, ki: float, output_limit: float) -> None:
+    def __init__(
+        self, kp: float, ki: float, output_limit: float, output_floor: float | None = None
+    ) -> None:
         for name, value in (("kp", kp), ("ki", ki), ("output_limit", output_limit)):
             _check_gain(name, value)
-        self.kp, self.ki, self.output_limit = float(kp), float(ki), float(output_limit)
+        floor = -output_limit if output_floor is None else output_floor
+        if not (math.isfinite(floor) and floor <= output_limit):
+            raise GainError(f"output_floor must be finite and <= output_limit, got {floor}")
+        self.kp, self.ki = float(kp), float(ki)
+        self.output_limit, self.output_floor = float(output_limit), float(floor)
         self.integral = 0.0
 
     def reset(self) -> None:
@@ -99,8 +107,9 @@ class PI:
         """
         candidate = self.integral + self.ki * error * dt_s
         total = self.kp * error + candidate + offset
-        limit = self.output_limit
-        saturating = (total > limit and error > 0.0) or (total < -limit and error < 0.0)
+        saturating = (total > self.output_limit and error > 0.0) or (
+            total < self.output_floor and error < 0.0
+        )
         if not saturating:
             self.integral = candidate
         return self.kp * error + self.integral
@@ -156,8 +165,19 @@ class DriveRequest:
     value: float
 
 
+def _tension_command(force_n: float, limit_n: float) -> float:
+    """A tension command within 0..limit [N].
+
+    The paper leaves the sign open. A tendon only pulls: a negative drive force cannot reach
+    the arm, it only winds the cable off the spool into slack, which the next rise in the
+    reference then has to take up at speed and slams into the tendon. So DF and DFF command
+    tensions, and their integrators stop at both bounds.
+    """
+    return max(0.0, min(limit_n, force_n))
+
+
 class DirectForce:
-    """DF, eq. 9: F_DF = F_fb + F_ga, current-controlled.
+    """DF, eq. 9: F_DF = F_fb + F_ga, current-controlled, bounded to 0..force_limit_n.
 
     Args:
         gains: P_DF, I_DF.
@@ -167,7 +187,7 @@ class DirectForce:
     name = "DF"
 
     def __init__(self, gains: ForceGains, force_limit_n: float) -> None:
-        self.pi = PI(gains.kp, gains.ki, force_limit_n)
+        self.pi = PI(gains.kp, gains.ki, force_limit_n, output_floor=0.0)
 
     def set_gains(self, gains: ForceGains) -> None:
         """New P_DF, I_DF; the integrator keeps its value so the output does not jump."""
@@ -179,14 +199,16 @@ class DirectForce:
     def step(self, x: ForceInput, dt_s: float) -> DriveRequest:
         """Spool force for this tick [N]."""
         error = deadband(x.reference_n - x.measured_n)
-        return DriveRequest("effort", self.pi.step(error, dt_s, x.reference_n) + x.reference_n)
+        force = self.pi.step(error, dt_s, x.reference_n) + x.reference_n
+        return DriveRequest("effort", _tension_command(force, self.pi.output_limit))
 
 
 class DirectForceFriction:
     """DFF, eq. 10-11: F_DFF = F_fb + F_ff(omega_m), current-controlled.
 
     Eq. 10 is implemented as printed: the friction model replaces, rather than adds to, DF's
-    F_ga feed-forward, so the force itself comes from the PI and F_ff.
+    F_ga feed-forward, so the force itself comes from the PI and F_ff. Bounded to
+    0..force_limit_n like DF.
 
     Args:
         gains: P_DFF, I_DFF.
@@ -196,7 +218,7 @@ class DirectForceFriction:
     name = "DFF"
 
     def __init__(self, gains: ForceGains, force_limit_n: float) -> None:
-        self.pi = PI(gains.kp, gains.ki, force_limit_n)
+        self.pi = PI(gains.kp, gains.ki, force_limit_n, output_floor=0.0)
 
     def set_gains(self, gains: ForceGains) -> None:
         """New P_DFF, I_DFF; the integrator keeps its value."""
@@ -209,7 +231,8 @@ class DirectForceFriction:
         """Spool force for this tick [N]."""
         error = deadband(x.reference_n - x.measured_n)
         feedforward = friction_feedforward(x.spool_velocity_rad_s)
-        return DriveRequest("effort", self.pi.step(error, dt_s, feedforward) + feedforward)
+        force = self.pi.step(error, dt_s, feedforward) + feedforward
+        return DriveRequest("effort", _tension_command(force, self.pi.output_limit))
 
 
 class IndirectForce:
@@ -242,7 +265,15 @@ class IndirectForce:
         self.pi.reset()
 
     def step(self, x: ForceInput, dt_s: float) -> DriveRequest:
-        """Spool speed set point for this tick [rad/s]."""
+        """Spool speed set point for this tick [rad/s].
+
+        Anti-windup on the tendon's own bound: tension cannot fall below zero, so while the
+        load cell reads less than the deadband an unwinding integral is cleared. Otherwise
+        the integrator, frozen inside the deadband, would keep paying out slack cable at its
+        last speed for as long as the reference stays at zero.
+        """
+        if x.measured_n < DEADBAND_N and self.pi.integral < 0.0:
+            self.pi.integral = 0.0
         torque_error = x.lever_arm_m * deadband(x.reference_n - x.measured_n)
         feedforward = self.feedforward_gain * x.elevation_rate_rad_s
         omega = self.pi.step(torque_error, dt_s, feedforward) + feedforward

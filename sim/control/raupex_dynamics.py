@@ -1,4 +1,4 @@
-"""Rigid-body dynamics of the RAUPEX shoulder/elbow chain (Tran & Tran, eq. 1-5) and plant constants.
+"""RAUPEX shoulder/elbow chain dynamics (Tran & Tran, eq. 1-5) and plant constants.
 
 The chain is planar: joint 1 is shoulder flexion/extension, joint 2 elbow flexion/extension, both
 about parallel axes normal to the sagittal plane. Angles are zero with the arm hanging straight
@@ -72,6 +72,8 @@ def _finite_nonneg(name: str, value: float) -> None:
 
 
 def _vec2(name: str, value: ArrayLike) -> FloatArray:
+    if isinstance(value, np.ndarray) and value.shape == (2,) and value.dtype == np.float64:
+        return value  # hot path: called several times per control tick
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape != (2,):
         raise RaupexDynamicsError(f"{name} must have shape (2,), got {arr.shape}")

@@ -1,4 +1,4 @@
-"""RAUPEX active-mode exercises Ex_ij and their finite-state machine (Tran & Tran, sec. 3.3, Fig. 6).
+"""RAUPEX active-mode exercises Ex_ij and their state machine (Tran & Tran, sec. 3.3, Fig. 6).
 
 An exercise Ex_ij has complexity i (1..5) and speed level j (1..3). Complexity selects a sequence
 of states; each state is a limit point (shoulder, elbow target) of the desired trajectory. Speed

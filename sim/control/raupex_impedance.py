@@ -1,4 +1,4 @@
-"""RAUPEX passive mode: force-based variable impedance control (Tran & Tran, sec. 3.3, eq. 6, Fig. 5).
+"""RAUPEX passive mode: force-based variable impedance control (Tran & Tran, sec. 3.3, eq. 6).
 
 Structure, as Fig. 5 and sec. 3.3 describe it, per joint k (1 shoulder, 2 elbow):
 
@@ -42,6 +42,11 @@ eq. 1; cuff torque tau_O,phys = k_c Delta theta):
 * A completely relaxed arm sags in the cuffs, reads as Delta theta < 0 and is slowly lowered
   towards the hanging rest posture (the safe direction); the active mode is the one for such
   patients.
+* Eq. 6 acts on the operator-robot deviation only. With gravity and the viscous terms of eq. 5
+  compensated there is no damping to ground, so robot and arm keep their common momentum when
+  the patient relaxes mid-movement (in simulation a 1.3 rad/s movement coasted into the -30 deg
+  end stop). Passing a friction estimate with smaller viscous terms leaves some natural damping;
+  a speed limit belongs to the safety layer.
 
 Delta ddtheta and de/dt are first-order-filtered finite differences (cut-off 10 Hz by default: ten
 times the 1 Hz maximum operating frequency of Table 2, 6 deg phase lag at 1 Hz), initialised to
@@ -50,7 +55,8 @@ zero at :meth:`ImpedanceController.start` so activation causes no derivative kic
 Live parameter changes (the therapist tunes J, D, K on the HMI) pass through a first-order lag
 with time constant 0.25 s by default: the value in force moves by at most dt / tau of the
 remaining change per tick (0.4 % at 1 kHz), so the commanded torque has no step, and it is within
-1 % of the new value after 5 tau = 1.25 s. The value in force is :attr:`ImpedanceController.params_in_force`.
+1 % of the new value after 5 tau = 1.25 s. The value in force is
+:attr:`ImpedanceController.params_in_force`.
 """
 
 from __future__ import annotations
@@ -203,6 +209,13 @@ class ImpedanceParams:
         return cls(**{n: float(x) for n, x in zip(names, v, strict=True)})
 
 
+# Positions in ImpedanceParams.as_array() (the per-tick code works on the ramped vector).
+_J = slice(0, 2)
+_D = slice(2, 4)
+_K = slice(4, 6)
+_KP = 6
+_KD = 7
+
 # Spec and dataclass must declare the same fields with the same defaults (one source of truth
 # checked at import, so they cannot drift apart silently).
 assert tuple(s.name for s in IMPEDANCE_PARAM_SPECS) == tuple(
@@ -216,7 +229,8 @@ assert all(
 
 def _vec(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
     arr = np.array(value, dtype=np.float64)
-    if arr.shape != shape or not np.all(np.isfinite(arr)):
+    # A sum is finite only if every element is (cheaper than isfinite + all at 1 kHz).
+    if arr.shape != shape or not math.isfinite(float(arr.sum())):
         raise ParamError(f"{name} must be finite with shape {shape}, got {arr!r}")
     return arr
 
@@ -255,6 +269,16 @@ class RaupexMeasurement:
             object.__setattr__(self, name, _vec(name, getattr(self, name), (2,)))
         object.__setattr__(self, "cuff_force_n", _vec("cuff_force_n", self.cuff_force_n, (2, 2)))
 
+    def with_cuff_force(self, cuff_force_n: ArrayLike) -> RaupexMeasurement:
+        """A copy with other cuff forces [N], shape (2, 2) (validated)."""
+        return RaupexMeasurement(
+            self.theta_robot_rad,
+            self.dtheta_robot_rad_s,
+            self.theta_operator_rad,
+            self.dtheta_operator_rad_s,
+            cuff_force_n,
+        )
+
 
 class FirstOrderRamp:
     """First-order lag of a parameter vector towards a target: x += (1 - exp(-dt/tau)) (x* - x)."""
@@ -284,7 +308,10 @@ class FirstOrderRamp:
         self._x = self._target.copy()
 
     def step(self, dt_s: float) -> FloatArray:
-        self._x = self._x + (1.0 - math.exp(-dt_s / self._tau)) * (self._target - self._x)
+        x = self._x + (1.0 - math.exp(-dt_s / self._tau)) * (self._target - self._x)
+        # Clamped between old value and target so rounding never leaves a declared range.
+        lo, hi = np.minimum(self._x, self._target), np.maximum(self._x, self._target)
+        self._x = np.clip(x, lo, hi)
         return self._x.copy()
 
 
@@ -322,7 +349,7 @@ class ImpedanceOutput:
     Attributes:
         torque_nm: commanded joint torque tau = tau_PD + compensation.
         impedance_torque_nm: tau_I of eq. 6.
-        interaction_torque_nm: measured tau_O from the cuff forces.
+        interaction_torque_nm: tau_O = J_c^T f from the (quasi-interaction) cuff forces.
         force_error_nm: e = tau_I - tau_O.
         compensation_nm: G(theta_R) + tau_F(dtheta_R) (eq. 4, eq. 5).
     """
@@ -394,11 +421,11 @@ class ImpedanceController:
         """
         dev_rate = meas.dtheta_operator_rad_s - meas.dtheta_robot_rad_s
         self._d_dev.reset(dev_rate)
-        self._d_err.reset(self._force_error(meas, self.params_in_force, np.zeros(2)))
+        self._d_err.reset(self._force_error(meas, self._ramp.value, np.zeros(2)))
         self._started = True
 
     def _force_error(
-        self, meas: RaupexMeasurement, p: ImpedanceParams, dev_acc: FloatArray
+        self, meas: RaupexMeasurement, p: FloatArray, dev_acc: FloatArray
     ) -> FloatArray:
         return self._impedance_torque(meas, p, dev_acc) - cuff_interaction_torque(
             meas.theta_robot_rad, meas.cuff_force_n, self._cuff
@@ -406,11 +433,12 @@ class ImpedanceController:
 
     @staticmethod
     def _impedance_torque(
-        meas: RaupexMeasurement, p: ImpedanceParams, dev_acc: FloatArray
+        meas: RaupexMeasurement, p: FloatArray, dev_acc: FloatArray
     ) -> FloatArray:
+        """Eq. 6 with ``p`` in :meth:`ImpedanceParams.as_array` order."""
         dev = meas.theta_operator_rad - meas.theta_robot_rad
         dev_rate = meas.dtheta_operator_rad_s - meas.dtheta_robot_rad_s
-        return p.inertia_kgm2 * dev_acc + p.damping_nms * dev_rate + p.stiffness_nm * dev
+        return p[_J] * dev_acc + p[_D] * dev_rate + p[_K] * dev
 
     def step(self, meas: RaupexMeasurement, dt_s: float) -> ImpedanceOutput:
         """One control tick of length ``dt_s`` [s]."""
@@ -418,7 +446,7 @@ class ImpedanceController:
             raise ParamError(f"dt_s must be finite and > 0, got {dt_s}")
         if not self._started:
             self.start(meas)
-        p = ImpedanceParams.from_array(self._ramp.step(dt_s))
+        p = self._ramp.step(dt_s)
         dev_acc = self._d_dev.step(meas.dtheta_operator_rad_s - meas.dtheta_robot_rad_s, dt_s)
         tau_i = self._impedance_torque(meas, p, dev_acc)
         tau_o = cuff_interaction_torque(meas.theta_robot_rad, meas.cuff_force_n, self._cuff)
@@ -427,7 +455,7 @@ class ImpedanceController:
         comp = gravity_torque(meas.theta_robot_rad, self._chain) + friction_torque(
             meas.dtheta_robot_rad_s, self._friction
         )
-        tau = p.force_kp * err + p.force_kd_s * derr + comp
+        tau = p[_KP] * err + p[_KD] * derr + comp
         return ImpedanceOutput(
             torque_nm=tau,
             impedance_torque_nm=tau_i,

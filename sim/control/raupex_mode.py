@@ -1,4 +1,4 @@
-"""RAUPEX patient-oriented control: mode selection and bumpless switching (Tran & Tran, sec. 3.3, Fig. 5).
+"""RAUPEX patient-oriented control: mode selection, bumpless switching (Tran & Tran, sec. 3.3).
 
 Two modes:
 
@@ -23,10 +23,12 @@ both cancel in the mean, whereas a patient's own effort along a movement does no
 simulated arm the signed mean is 3-5 times smaller than the mean of |f|, with voluntary movement
 nearly the same). 1 s is one period of the 1 Hz maximum operating frequency (Table 2), so the
 window holds a complete accelerate-brake pair of a move, and it is short against an exercise
-(tens of seconds). Chattering is prevented twice: hysteresis (enter passive above 3 N, return to
-active below 1 N by default, set from the paper's force levels: +-0.45 N in active mode outside
-transitions, up to 4.75 N in passive mode) and a minimum dwell of 2 s in a mode before the
-automatic selection may switch again. The threshold is the therapist's ("pre-defined"): the
+(tens of seconds). Chattering is prevented three ways: hysteresis (enter passive above 3 N,
+return to active below 1 N by default, set from the paper's force levels: +-0.45 N in active mode
+outside transitions, up to 4.75 N in passive mode); an exit delay: the force must stay below the
+exit threshold for 2 s before passive mode is left, because a patient moving on their own is
+followed closely in passive mode and the signed mean passes through zero at every reversal of
+the movement; and a minimum dwell of 2 s in a mode before any automatic switch. The threshold is the therapist's ("pre-defined"): the
 fastest full-range exercises load the cuffs more (about 6 N for Ex_53 with a relaxed arm in
 simulation), so for them the mode is best fixed or the threshold raised. The therapist can fix the
 mode ("active" | "passive") or leave it "automatic".
@@ -41,7 +43,6 @@ controller's derivative filters start at zero.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -60,8 +61,8 @@ from sim.control.raupex_dynamics import (
 )
 from sim.control.raupex_exercises import Exercise, ExerciseSetpoint, ExerciseStateMachine
 from sim.control.raupex_impedance import (
-    ImpedanceController,
     FilteredDerivative,
+    ImpedanceController,
     ImpedanceOutput,
     ImpedanceParams,
     ParamError,
@@ -111,6 +112,15 @@ MODE_SELECTOR_SPECS: tuple[ParamSpec, ...] = (
         "windowed mean force below which automatic selection returns to active mode (< enter)",
     ),
     ParamSpec(
+        "exit_delay_s",
+        float,
+        2.0,
+        0.0,
+        30.0,
+        "s",
+        "time the mean force must stay below the exit threshold before passive mode is left",
+    ),
+    ParamSpec(
         "min_dwell_s",
         float,
         2.0,
@@ -129,6 +139,7 @@ class ModeSelectorParams:
     window_s: float = 1.0
     enter_passive_force_n: float = 3.0
     exit_passive_force_n: float = 1.0
+    exit_delay_s: float = 2.0
     min_dwell_s: float = 2.0
 
     def __post_init__(self) -> None:
@@ -154,7 +165,7 @@ def cuff_force_signal(mean_cuff_force_n: ArrayLike) -> float:
     f = np.asarray(mean_cuff_force_n, dtype=np.float64)
     if f.shape != (2, 2):
         raise ModeError(f"cuff forces must have shape (2, 2), got {f.shape}")
-    return float(np.mean(np.linalg.norm(f, axis=1)))
+    return 0.5 * (math.hypot(f[0, 0], f[0, 1]) + math.hypot(f[1, 0], f[1, 1]))
 
 
 class ModeSelector:
@@ -176,6 +187,7 @@ class ModeSelector:
         self._sum_ft = np.zeros((2, 2))
         self._mode: Mode = initial_mode
         self._time_in_mode_s = 0.0
+        self._quiet_s = 0.0
         self.reset()
 
     @property
@@ -223,6 +235,7 @@ class ModeSelector:
             mode = self._initial if self._setting == "automatic" else self._setting  # type: ignore[assignment]
         self._mode = mode  # type: ignore[assignment]
         self._time_in_mode_s = 0.0
+        self._quiet_s = 0.0
 
     def _push(self, force: FloatArray, dt_s: float) -> None:
         self._samples.append((dt_s, force))
@@ -239,17 +252,19 @@ class ModeSelector:
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise ModeError(f"dt_s must be finite and > 0, got {dt_s}")
         f = np.array(cuff_force_n, dtype=np.float64)
-        if f.shape != (2, 2) or not np.all(np.isfinite(f)):
+        if f.shape != (2, 2) or not math.isfinite(float(f.sum())):
             raise ModeError(f"cuff_force_n must be finite with shape (2, 2), got {f!r}")
         self._push(f, dt_s)
         self._time_in_mode_s += dt_s
+        mean = self.mean_force_n
+        self._quiet_s = self._quiet_s + dt_s if mean < self._params.exit_passive_force_n else 0.0
         if self._setting != "automatic":
             wanted: Mode = self._setting  # type: ignore[assignment]
         elif self._time_in_mode_s < self._params.min_dwell_s:
             wanted = self._mode
-        elif self._mode == "active" and self.mean_force_n > self._params.enter_passive_force_n:
+        elif self._mode == "active" and mean > self._params.enter_passive_force_n:
             wanted = "passive"
-        elif self._mode == "passive" and self.mean_force_n < self._params.exit_passive_force_n:
+        elif self._mode == "passive" and self._quiet_s >= self._params.exit_delay_s:
             wanted = "active"
         else:
             wanted = self._mode
@@ -328,7 +343,7 @@ class RaupexCommand:
         mode: the mode selected this tick.
         passive_weight: s(w) in [0, 1]: 0 = pure active torque, 1 = pure passive torque.
         mean_force_n: the selection signal [N].
-        quasi_force_n: cuff forces after removing the static arm load [N], shape (2, 2).
+        quasi_force_n: cuff forces without the relaxed arm's load [N], shape (2, 2).
         setpoint: the state machine's output if the active controller ran this tick, else None.
         impedance: the impedance controller's output if it ran this tick, else None.
     """
@@ -446,7 +461,7 @@ class PatientOrientedController:
                 meas_raw.dtheta_robot_rad_s,
                 self._accel.step(meas_raw.dtheta_robot_rad_s, dt_s),
             )
-            meas = dataclasses.replace(meas_raw, cuff_force_n=quasi)
+            meas = meas_raw.with_cuff_force(quasi)
         mode = self._selector.step(meas.cuff_force_n, dt_s)
         target = 1.0 if mode == "passive" else 0.0
         if self._blend_time_s == 0.0:

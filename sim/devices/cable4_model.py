@@ -10,7 +10,8 @@ R_3 = Rz(q1) Ry(q2) Rz(q3), which is Table I's rows 1-3, without massless bodies
 The wearer is passive (the paper's experiment drove a humanoid robotic arm): segment masses,
 CoMs and inertias are de Leva's for ``person`` (sim/anthropometry.py), mapped to the frames as
 in ``ArmDynamics.of_arm``. Joints carry a little viscous damping standing in for the humanoid
-arm's joint friction, ``JOINT_DAMPING_NMS_RAD``, and are limited to Table II.
+arm's joint friction, ``JOINT_DAMPING_NMS_RAD``, and a small armature, ``JOINT_ARMATURE_KGM2``
+(see there why it is needed), and are limited to Table II.
 
 Cables: one spatial tendon per cable, straight from its Bowden exit site to its cuff anchor
 site (the routing of sim/control/cable4_cables.py, numbers written with full precision so
@@ -76,7 +77,17 @@ FRAME0_IN_WORLD = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]]
 JOINT_DAMPING_NMS_RAD = 0.1
 """Viscous damping of each humanoid-arm joint [N m s/rad], a small passive-joint friction."""
 
+JOINT_ARMATURE_KGM2 = 0.005
+"""Reflected rotor inertia of each humanoid-arm joint [kg m^2]. Needed, not decorative: Table I's
+shoulder is a Z-Y-Z gimbal whose q1 and q3 axes align at q2 = 0, where the segments alone give a
+singular joint-space inertia (MuJoCo's mjWARN_INERTIA). 0.005 kg m^2 is under 2 % of the arm's
+inertia about the shoulder; the controller's arm model leaves it out."""
+
 TIMESTEP_S = 0.001
+
+
+class Cable4ModelError(ValueError):
+    """A model-building parameter outside its valid range."""
 
 
 @dataclass(frozen=True)
@@ -151,6 +162,7 @@ def build_mjcf(
     fitted: Cable4Fit | None = None,
     shoulder_pos_m: tuple[float, float, float] = SHOULDER_POS_M,
     joint_damping_nms_rad: float = JOINT_DAMPING_NMS_RAD,
+    joint_armature_kgm2: float = JOINT_ARMATURE_KGM2,
 ) -> str:
     """The MJCF text of the exoskeleton on ``fitted`` (default: ``fit()`` of DEFAULT_WEARER).
 
@@ -158,11 +170,17 @@ def build_mjcf(
         fitted: body and routing; build it with ``fit``.
         shoulder_pos_m: world position of the shoulder centre [m].
         joint_damping_nms_rad: passive damping of the humanoid arm's joints [N m s/rad], 0..5.
+        joint_armature_kgm2: armature of each joint [kg m^2], 1e-4..0.1 (must be > 0, see
+            JOINT_ARMATURE_KGM2).
     """
     ft = fitted if fitted is not None else fit()
     if not (math.isfinite(joint_damping_nms_rad) and 0.0 <= joint_damping_nms_rad <= 5.0):
-        raise ValueError(
+        raise Cable4ModelError(
             f"joint_damping_nms_rad must be within 0..5 N m s/rad, got {joint_damping_nms_rad}"
+        )
+    if not (math.isfinite(joint_armature_kgm2) and 1e-4 <= joint_armature_kgm2 <= 0.1):
+        raise Cable4ModelError(
+            f"joint_armature_kgm2 must be within 1e-4..0.1 kg m^2, got {joint_armature_kgm2}"
         )
     dh, arm, routing = ft.dh, ft.arm, ft.routing
     rows = dh.rows
@@ -201,7 +219,8 @@ def build_mjcf(
         '  <compiler angle="degree" autolimits="true"/>',
         f'  <option timestep="{_f(TIMESTEP_S)}" integrator="implicitfast"/>',
         "  <default>",
-        f'    <joint type="hinge" axis="0 0 1" limited="true" damping="{_f(joint_damping_nms_rad)}"/>',
+        f'    <joint type="hinge" axis="0 0 1" limited="true" damping="{_f(joint_damping_nms_rad)}" '
+        f'armature="{_f(joint_armature_kgm2)}"/>',
         '    <tendon width="0.0025" rgba="0.95 0.85 0.2 1"/>',
         "  </default>",
         "  <worldbody>",
@@ -293,6 +312,18 @@ def _hand_inertial(dynamics: ArmDynamics, frame5_x: float, indent: str) -> list[
 def compile_model(fitted: Cable4Fit | None = None, **kwargs: object) -> mujoco.MjModel:
     """``build_mjcf`` compiled into an MjModel (same keyword arguments)."""
     return mujoco.MjModel.from_xml_string(build_mjcf(fitted, **kwargs))  # type: ignore[arg-type]
+
+
+def tendon_jacobian(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """Dense tendon Jacobian dL/dqvel (ntendon, nv) [m/rad] of the last mj_forward/mj_step.
+
+    MuJoCo keeps ``ten_J`` in compressed-row form (``ten_J_rownnz`` etc.).
+    """
+    out = np.zeros((model.ntendon, model.nv))
+    mujoco.mju_sparse2dense(
+        out, data.ten_J, model.ten_J_rownnz, model.ten_J_rowadr, model.ten_J_colind
+    )
+    return out
 
 
 @dataclass(frozen=True)

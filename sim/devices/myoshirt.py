@@ -17,6 +17,7 @@ start posture; a run never begins with slack cable to take up.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -74,7 +75,11 @@ SPOOL_SPEED_FILTER_HZ = 100.0
 TENDON_FORCE_LIMIT_N = 300.0
 """Default trip level: above the drive's 259 N, below the load cell's 445 N capacity."""
 
+_IDLE_REQUEST = DriveRequest("effort", 0.0)
+_IDLE_COMMAND = ActuatorCommand((0.0,), ("effort",), enabled=False)
+
 _GAIN_NAMES = ("df_kp", "df_ki", "dff_kp", "dff_ki", "if_kp", "if_ki", "if_ks")
+_gains_of = operator.itemgetter(*_GAIN_NAMES)
 
 
 def _gains_specs() -> list[ParamSpec]:
@@ -144,6 +149,9 @@ class Myoshirt(Device):
         estimate = arm_of(self.patient.person)
         self.estimated_arm: Arm = estimate
         self.true_arm: Arm = scaled_arm(estimate, 1.0 + self.patient.body_error, 1.0)
+        # The arm's aggregate properties are sums over segments; evaluate them once.
+        self._arm_mass_kg = self.true_arm.mass_kg
+        self._arm_com_m = self.true_arm.extended_com_m
         if self.variant == "wearable":
             self.geometry = mdl.wearer_geometry(estimate, HARNESS)
             self._xml = mdl.wearable_xml(self.true_arm, self.geometry, self.plant)
@@ -190,6 +198,7 @@ class Myoshirt(Device):
         self._stiction_base, self._coulomb_base = self.plant.friction_base_n(self.variant)
         self._stiction_speed = self.plant.stiction_speed_rad_s
         self._estimator: GaEstimator | None = None
+        self._bench_lever_arm_m = lever_arm(math.pi / 2, self.geometry)
 
     @property
     def model_xml(self) -> str:
@@ -299,8 +308,9 @@ class Myoshirt(Device):
                 np.random.default_rng(seeds[1]),
                 gravity_scale_nm=(gravity_torque(math.pi / 2, arm.mass_kg, arm.extended_com_m),),
             )
-            hold = gravity_torque(theta0, arm.mass_kg, arm.extended_com_m)
+            hold = gravity_torque(theta0, self._arm_mass_kg, self._arm_com_m)
             self.wearer.reset((theta0,), (hold,))
+            self._anticipation_s = self.wearer.params.anticipation_error_s
             self._tau_b = self.wearer.torque[0]
             d.ctrl[self._act_human] = self._tau_b
         else:
@@ -327,7 +337,7 @@ class Myoshirt(Device):
         self._applied_damping = 0.0
         self._tension = self._tension_now()
         self._last_tension = self._tension
-        self._request = DriveRequest("effort", 0.0)
+        self._request = _IDLE_REQUEST
         self._enabled = False
         self._make_controllers()
 
@@ -338,7 +348,7 @@ class Myoshirt(Device):
             "DFF": DirectForceFriction(ForceGains(p["dff_kp"], p["dff_ki"]), f_max),
             "IF": IndirectForce(ForceGains(p["if_kp"], p["if_ki"]), p["if_ks"], v_max),
         }
-        self._gains_in_use = tuple(p[n] for n in _GAIN_NAMES)
+        self._gains_in_use = _gains_of(p.in_force())
 
     def activate(self) -> None:
         self._running = True
@@ -396,48 +406,49 @@ class Myoshirt(Device):
             self._exercise_time += self.control_dt_s
         if self.variant != "wearable":
             return
-        d, arm = self.data, self.true_arm
+        d = self.data
         self._theta_ref = self._reference.value(self._exercise_time)
         # The person's plan: the reference as anticipated, a residual lag behind it.
-        t_plan = max(0.0, self._exercise_time - self.wearer.params.anticipation_error_s)
+        t_plan = max(0.0, self._exercise_time - self._anticipation_s)
         target, rate, accel = self._reference.kinematics(t_plan)
-        gravity = gravity_torque(target, arm.mass_kg, arm.extended_com_m)
+        gravity = gravity_torque(target, self._arm_mass_kg, self._arm_com_m)
         theta, dtheta = d.qpos[self._shoulder_qpos], d.qvel[self._shoulder_dof]
-        self._tau_b = self.wearer.step((theta,), (dtheta,), (target,), (rate,), (accel,), (gravity,))[0]
+        tau = self.wearer.step((theta,), (dtheta,), (target,), (rate,), (accel,), (gravity,))
+        self._tau_b = tau[0]
         d.ctrl[self._act_human] = self._tau_b
 
-    def _reference_force(self) -> float:
+    def _reference_force(self) -> tuple[float, float]:
+        """(F_ga or the testbench profile [N], moment arm at the measured elevation [m])."""
         if self.variant == "testbench":
-            return self._reference.value(self._exercise_time) if self._running else 0.0
+            force = self._reference.value(self._exercise_time) if self._running else 0.0
+            return force, self._bench_lever_arm_m
         support = self.params["support_pct"] / 100.0
         estimator = self._estimator
         if estimator is None or estimator.support_fraction != support:
             arm = self.estimated_arm
             estimator = GaEstimator(arm.mass_kg, arm.extended_com_m, self.geometry, support)
             self._estimator = estimator
-        return estimator.reference_force(self._theta_meas)
+        return estimator.reference(self._theta_meas)
 
     def control(self, t_s: float, running: bool) -> ActuatorCommand:
-        self._force_ref = self._reference_force()
+        self._force_ref, moment_arm = self._reference_force()
         controller = self._controllers.get(self.mode)
         if not running or controller is None:
-            self._request = DriveRequest("effort", 0.0)
-            return ActuatorCommand((0.0,), ("effort",), enabled=False)
+            self._request = _IDLE_REQUEST
+            return _IDLE_COMMAND
         self._update_gains()
-        theta = self._theta_meas if self.variant == "wearable" else math.pi / 2
         x = ForceInput(
             reference_n=self._force_ref,
             measured_n=self._force_meas,
             spool_velocity_rad_s=self._spool_velocity_meas,
             elevation_rate_rad_s=self._rate_meas,
-            lever_arm_m=lever_arm(theta, self.geometry),
+            lever_arm_m=moment_arm,
         )
         self._request = controller.step(x, self.control_dt_s)
         return ActuatorCommand((self._request.value,), (self._request.kind,), enabled=True)
 
     def _update_gains(self) -> None:
-        p = self.params
-        values = tuple(p[n] for n in _GAIN_NAMES)
+        values = _gains_of(self.params.in_force())
         if values == self._gains_in_use:
             return
         df_kp, df_ki, dff_kp, dff_ki, if_kp, if_ki, if_ks = values
@@ -523,16 +534,13 @@ class Myoshirt(Device):
         }
         if self.variant == "wearable":
             theta = float(d.qpos[self._shoulder_qpos])
-            arm = self.true_arm
-            out.update(
-                theta_rad=theta,
-                theta_meas_rad=self._theta_meas,
-                theta_ref_rad=self._theta_ref,
-                theta_rate_meas_rad_s=self._rate_meas,
-                tau_b_nm=self._tau_b,
-                tau_g_nm=gravity_torque(theta, arm.mass_kg, arm.extended_com_m),
-                tendon_length_m=tendon_length(theta, self.geometry),
-            )
+            out["theta_rad"] = theta
+            out["theta_meas_rad"] = self._theta_meas
+            out["theta_ref_rad"] = self._theta_ref
+            out["theta_rate_meas_rad_s"] = self._rate_meas
+            out["tau_b_nm"] = self._tau_b
+            out["tau_g_nm"] = gravity_torque(theta, self._arm_mass_kg, self._arm_com_m)
+            out["tendon_length_m"] = tendon_length(theta, self.geometry)
         return out
 
     def qpos(self) -> np.ndarray:

@@ -113,7 +113,7 @@ SHOULDER_LINK_MASS_KG = 1.50
 UPPER_ARM_LINK_MASS_KG = 2.00
 FOREARM_LINK_MASS_KG = 1.50
 HANDLE_MASS_KG = 0.25
-LINK_COM_FRACTION = 0.45  # uniform bars plus the passive pulley at the proximal joint
+LINK_COM_FRACTION = 0.45  # uniform bars plus the driven pulley at the proximal joint axis
 HANDLE_COM_BEYOND_WRIST_M = 0.06
 HANDLE_GRIP_LENGTH_M = 0.12
 HANDLE_GRIP_RADIUS_M = 0.015
@@ -301,7 +301,7 @@ def combined_chain_params(spec: RaupexModelSpec, arm: Arm) -> ChainParams:
 
 
 def cuff_geometry(spec: RaupexModelSpec) -> CuffGeometry:
-    """Cuff positions on the robot links, for :func:`~sim.control.raupex_dynamics.cuff_interaction_torque`."""
+    """Cuff positions on the robot links (for the cuff Jacobian of the controllers)."""
     return CuffGeometry(
         l1_m=spec.upper_arm_link_m, upper_cuff_m=spec.upper_cuff_m, fore_cuff_m=spec.fore_cuff_m
     )
@@ -339,7 +339,7 @@ _DARK = "0.4 0.45 0.5 1"
 
 
 def _f(x: float) -> str:
-    return f"{x:.9g}"
+    return f"{x:.12g}"
 
 
 def _v(*xs: float) -> str:

@@ -1,0 +1,348 @@
+"""``rehab sub | record | cmd | router``: the bus from the command line.
+
+- ``rehab sub [KEYEXPR]``: a compact table of the latest values per station with the sample rate
+  and the samples lost (from ``seq`` gaps), or ``--json`` lines, one per sample.
+- ``rehab record OUT.mcap``: state and events of every station into MCAP (JSON + JSON schemas).
+- ``rehab cmd '<json>'``: one command; prints the reply; exit 1 when rejected, 2 when unanswered.
+- ``rehab router``: a Zenoh router that stations and clients of several hosts meet at.
+
+Every client takes ``--connect ENDPOINT`` (default tcp/127.0.0.1:7447) and ``--zenoh-config
+FILE`` (e.g. docs/zenoh/viewer.json5 with the viewer's credentials).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import queue
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Mapping
+from typing import Any, TextIO
+
+import zenoh
+
+from console.bus import config as bus_config
+from console.bus.client import (
+    BusConnectError,
+    StreamStats,
+    alive_stations,
+    decode,
+    open_session,
+    send_command,
+)
+from console.bus.keys import ALL_ALIVE, ALL_EVENT, ALL_STATE, BusConfigError, StationKeys, station_of
+from console.bus.recorder import BusRecorder, RecorderError
+
+_HEADER = ("seq", "tick", "t", "wall_ns", "device", "mode", "controller", "run_state", "safety", "actuators")
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``sub``, ``record``, ``cmd`` and ``router``."""
+
+    def client_options(parser: argparse.ArgumentParser) -> None:
+        parser.add_argument(
+            "--connect",
+            action="append",
+            metavar="ENDPOINT",
+            help=f"endpoint of a station or router (repeatable; default {bus_config.DEFAULT_ENDPOINT})",
+        )
+        parser.add_argument(
+            "--zenoh-config", metavar="FILE", help="Zenoh JSON5 client configuration (credentials, TLS)"
+        )
+
+    sub = subparsers.add_parser("sub", help="show the latest state of every station on the bus")
+    sub.add_argument("keyexpr", nargs="?", default=ALL_STATE, metavar="KEYEXPR", help=f"default {ALL_STATE}")
+    client_options(sub)
+    sub.add_argument("--json", action="store_true", help="print each sample as a JSON line instead")
+    sub.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    sub.add_argument("--count", type=int, metavar="N", help="stop after N samples")
+    sub.add_argument("--interval", type=float, default=0.5, metavar="S", help="table refresh period (default 0.5)")
+    sub.set_defaults(handler=run_sub)
+
+    record = subparsers.add_parser("record", help="record state and events of the bus to MCAP")
+    record.add_argument("out", metavar="OUT.mcap")
+    client_options(record)
+    record.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until killed)")
+    record.add_argument("--station", metavar="NAME", help="record only this station")
+    record.add_argument(
+        "--flush-interval", type=float, default=0.5, metavar="S", help="longest time a sample stays off the disk"
+    )
+    record.set_defaults(handler=run_record)
+
+    cmd = subparsers.add_parser("cmd", help="send one command to a station")
+    cmd.add_argument("command", metavar="JSON", help='e.g. \'{"op": "estop"}\'')
+    cmd.add_argument("--station", metavar="NAME", help="default: the only station alive")
+    client_options(cmd)
+    cmd.add_argument("--timeout", type=float, default=2.0, metavar="S", help="reply timeout (default 2)")
+    cmd.set_defaults(handler=run_cmd)
+
+    router = subparsers.add_parser("router", help="run a Zenoh router for several stations")
+    router.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"endpoint to listen on (repeatable; default {bus_config.DEFAULT_ENDPOINT})",
+    )
+    router.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 router configuration")
+    router.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until killed)")
+    router.set_defaults(handler=run_router)
+
+
+# -- shared ---------------------------------------------------------------------------------------
+def _fail(message: str, code: int = 2) -> int:
+    print(f"rehab: {message}", file=sys.stderr)
+    return code
+
+
+def _positive(name: str, value: float | None) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise BusConfigError(f"--{name} must be a positive number, got {value}")
+
+
+class _Stopper:
+    """SIGINT/SIGTERM end the loop cleanly (the recorder writes its summary)."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> threading.Event:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, lambda *_: self.event.set())
+        return self.event
+
+    def __exit__(self, *_exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+def _deadline(duration_s: float | None) -> float:
+    return math.inf if duration_s is None else time.monotonic() + duration_s
+
+
+# -- sub ------------------------------------------------------------------------------------------
+def _fmt(value: Any) -> str:
+    if isinstance(value, bool) or value is None:
+        return str(value).lower()
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, Mapping):
+        return " ".join(f"{k}={_fmt(v)}" for k, v in value.items())
+    return str(value)
+
+
+def render_table(stats: Mapping[str, StreamStats], now_s: float, alive: set[str] | None = None) -> str:
+    """Rows of fields, one column per station: rate, drops, then the latest sample's values."""
+    stations = sorted(stats)
+    if not stations:
+        return "(no samples yet)"
+    rows: list[tuple[str, list[str]]] = [
+        ("rate_hz", [f"{stats[s].rate_hz(now_s):.1f}" for s in stations]),
+        ("drops", [str(stats[s].drops) for s in stations]),
+    ]
+    if alive is not None:
+        rows.append(("alive", ["yes" if s in alive else "no" for s in stations]))
+    names: list[str] = []
+    for s in stations:
+        for name in stats[s].latest:
+            if name not in names and name not in ("actuators", "safety"):
+                names.append(name)
+    for s in stations:
+        for name in stats[s].latest.get("actuators", {}) or {}:
+            if f"actuators.{name}" not in names:
+                names.append(f"actuators.{name}")
+    names.insert(names.index("run_state") + 1 if "run_state" in names else 0, "safety")
+    for name in names:
+        cells = []
+        for s in stations:
+            latest = stats[s].latest
+            if name == "safety":
+                safety = latest.get("safety") or {}
+                reason = safety.get("reason")
+                cells.append(f"{safety.get('state', '')}" + (f" ({reason})" if reason else ""))
+            elif name.startswith("actuators."):
+                cells.append(_fmt((latest.get("actuators") or {}).get(name.split(".", 1)[1], "")))
+            else:
+                cells.append(_fmt(latest.get(name, "")))
+        rows.append((name, cells))
+    width0 = max(len("station"), *(len(name) for name, _ in rows))
+    widths = [max(len(s), *(len(cells[i]) for _, cells in rows)) for i, s in enumerate(stations)]
+    lines = ["station".ljust(width0) + "  " + "  ".join(s.rjust(w) for s, w in zip(stations, widths, strict=True))]
+    for name, cells in rows:
+        lines.append(name.ljust(width0) + "  " + "  ".join(c.rjust(w) for c, w in zip(cells, widths, strict=True)))
+    return "\n".join(lines)
+
+
+def run_sub(args: argparse.Namespace, out: TextIO | None = None) -> int:
+    out = out or sys.stdout
+    try:
+        _positive("duration", args.duration)
+        _positive("interval", args.interval)
+        zenoh.KeyExpr(args.keyexpr)
+        session = open_session(args.connect, args.zenoh_config)
+    except (BusConfigError, BusConnectError) as exc:
+        return _fail(str(exc))
+    except zenoh.ZError as exc:
+        return _fail(f"KEYEXPR {args.keyexpr!r} is not a key expression: {exc}")
+    inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+    alive: set[str] = set()
+
+    def on_alive(sample: zenoh.Sample) -> None:
+        name = station_of(str(sample.key_expr))
+        if sample.kind == zenoh.SampleKind.PUT:
+            alive.add(name)
+        else:
+            alive.discard(name)
+
+    stats: dict[str, StreamStats] = {}
+    received = 0
+    deadline = _deadline(args.duration)
+    tty = out.isatty()
+    try:
+        with _Stopper() as stop:
+            subscriber = session.declare_subscriber(
+                args.keyexpr, lambda s: inbox.put((str(s.key_expr), s.payload.to_bytes()))
+            )
+            liveliness = session.liveliness().declare_subscriber(ALL_ALIVE, on_alive, history=True)
+            next_draw = time.monotonic() + args.interval
+            while not stop.is_set() and time.monotonic() < deadline:
+                if args.count is not None and received >= args.count:
+                    break
+                try:
+                    key, payload = inbox.get(timeout=0.05)
+                except queue.Empty:
+                    key = ""
+                if key:
+                    received += 1
+                    value = decode(payload)
+                    if args.json:
+                        out.write(json.dumps({"key": key, "sample": value}, separators=(",", ":")) + "\n")
+                        out.flush()
+                    elif isinstance(value, dict) and key.endswith("/state"):
+                        stats.setdefault(station_of(key) or key, StreamStats()).update(value, time.monotonic())
+                now = time.monotonic()
+                if not args.json and now >= next_draw:
+                    next_draw = now + args.interval
+                    table = render_table(stats, now, alive)
+                    out.write(("\x1b[H\x1b[2J" if tty else "") + table + "\n" + ("" if tty else "\n"))
+                    out.flush()
+            if not args.json:
+                out.write(render_table(stats, time.monotonic(), alive) + "\n")
+            subscriber.undeclare()
+            liveliness.undeclare()
+    finally:
+        session.close()
+    return 0
+
+
+# -- record ---------------------------------------------------------------------------------------
+def run_record(args: argparse.Namespace) -> int:
+    try:
+        _positive("duration", args.duration)
+        keys = (
+            (StationKeys(args.station).state, StationKeys(args.station).event)
+            if args.station
+            else (ALL_STATE, ALL_EVENT)
+        )
+        recorder = BusRecorder(args.out, flush_interval_s=args.flush_interval)
+    except (BusConfigError, RecorderError, OSError) as exc:
+        return _fail(str(exc))
+    try:
+        session = open_session(args.connect, args.zenoh_config)
+    except (BusConfigError, BusConnectError) as exc:
+        recorder.close()
+        return _fail(str(exc))
+    inbox: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        inbox.put((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+
+    def on_status(reply: zenoh.Reply) -> None:
+        if reply.ok is not None:
+            inbox.put((str(reply.ok.key_expr), reply.ok.payload.to_bytes(), time.time_ns()))
+
+    seen: set[str] = set()
+    deadline = _deadline(args.duration)
+    try:
+        with _Stopper() as stop:
+            subscribers = [session.declare_subscriber(k, on_sample) for k in keys]
+            print(f"recording {', '.join(keys)} to {args.out}", file=sys.stderr, flush=True)
+            while not stop.is_set() and time.monotonic() < deadline:
+                try:
+                    key, payload, stamp = inbox.get(timeout=min(0.1, recorder.flush_interval_s / 2))
+                except queue.Empty:
+                    recorder.maybe_flush()
+                    continue
+                station = station_of(key)
+                if station and station not in seen:
+                    seen.add(station)  # each station's parameters and profile at the start
+                    session.get(StationKeys(station).status, on_status, timeout=2.0)
+                recorder.write(key, payload, stamp)
+            for subscriber in subscribers:
+                subscriber.undeclare()
+    finally:
+        session.close()
+        recorder.close()
+    print(f"recorded {recorder.messages} messages to {args.out}", file=sys.stderr)
+    return 0
+
+
+# -- cmd ------------------------------------------------------------------------------------------
+def run_cmd(args: argparse.Namespace, out: TextIO | None = None) -> int:
+    out = out or sys.stdout
+    try:
+        if args.station is not None:
+            StationKeys(args.station)
+        _positive("timeout", args.timeout)
+        session = open_session(args.connect, args.zenoh_config)
+    except (BusConfigError, BusConnectError) as exc:
+        return _fail(str(exc))
+    try:
+        station = args.station
+        if station is None:
+            names = alive_stations(session)
+            if len(names) != 1:
+                found = ", ".join(names) if names else "none"
+                return _fail(f"pick a station with --station (stations alive: {found})")
+            station = names[0]
+        reply = send_command(session, station, args.command, args.timeout)
+    finally:
+        session.close()
+    out.write(json.dumps(reply) + "\n")
+    if reply.get("ok") is True:
+        return 0
+    return 2 if str(reply.get("error", "")).startswith("no reply") else 1
+
+
+# -- router ---------------------------------------------------------------------------------------
+def open_router(listen: list[str] | None = None, zenoh_config: str | None = None) -> zenoh.Session:
+    """A Zenoh session in router mode (secure defaults: tcp/127.0.0.1:7447, no multicast)."""
+    return zenoh.open(bus_config.router_config(zenoh_config, listen))
+
+
+def run_router(args: argparse.Namespace, ready: Callable[[zenoh.Session], None] | None = None) -> int:
+    try:
+        _positive("duration", args.duration)
+        config = bus_config.router_config(args.zenoh_config, args.listen)
+        session = zenoh.open(config)
+    except BusConfigError as exc:
+        return _fail(str(exc))
+    except zenoh.ZError as exc:
+        return _fail(f"cannot start the router: {str(exc).split(' at ')[0]}")
+    endpoints = bus_config.describe(bus_config.listen_endpoints(config))
+    print(f"router {session.zid()} listening on {endpoints}", flush=True)
+    if ready is not None:
+        ready(session)
+    deadline = _deadline(args.duration)
+    try:
+        with _Stopper() as stop:
+            while not stop.is_set() and time.monotonic() < deadline:
+                stop.wait(min(0.2, max(0.0, deadline - time.monotonic())))
+    finally:
+        session.close()
+    return 0

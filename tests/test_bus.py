@@ -1,0 +1,331 @@
+"""The bus station on real Zenoh sessions over loopback TCP: state, events, status, commands,
+the emergency stop and liveliness.
+
+Most tests tick the engine by hand (``engine.tick()``), so what each sample must contain is
+known exactly and no test depends on the machine's speed; the gap test paces the loop to the
+wall clock as ``rehab serve`` does.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import shutil
+import socket
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import pytest
+import zenoh
+
+from console.bus import BusConfigError, BusSecurityError, BusStation
+from console.bus import config as bus_config
+from console.bus.client import get_status, send_command
+from console.bus.schemas import load_schema
+from console.bus.station import BusStartError
+from sim.devices import make_device
+from sim.engine import Engine, Snapshot
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "docs" / "zenoh"
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def wait_for(condition: Callable[[], bool], timeout_s: float = 5.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.01)
+    return condition()
+
+
+def plain_config(tmp_path: Path, port: int) -> Path:
+    path = tmp_path / "station.json5"
+    path.write_text(json.dumps({"listen": {"endpoints": [f"tcp/127.0.0.1:{port}"]}}))
+    return path
+
+
+def secure_config(tmp_path: Path, port: int) -> Path:
+    """The shipped station example on a free port (credentials copied beside it)."""
+    text = (EXAMPLES / "station.json5").read_text().replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}")
+    path = tmp_path / "station.json5"
+    path.write_text(text)
+    shutil.copy(EXAMPLES / "credentials.txt", tmp_path / "credentials.txt")
+    return path
+
+
+def client(port: int, role: str | None = None) -> zenoh.Session:
+    path = None if role is None else EXAMPLES / f"{role}.json5"
+    return zenoh.open(bus_config.client_config(path, [f"tcp/127.0.0.1:{port}"]))
+
+
+class Collector:
+    """Subscriber that keeps every JSON sample of a key expression."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self.samples: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
+        self.subscriber = session.declare_subscriber(key, lambda s: self.samples.put(json.loads(s.payload.to_bytes())))
+
+    def take(self, n: int, timeout_s: float = 5.0) -> list[dict[str, Any]]:
+        out = []
+        deadline = time.monotonic() + timeout_s
+        while len(out) < n and time.monotonic() < deadline:
+            try:
+                out.append(self.samples.get(timeout=0.05))
+            except queue.Empty:
+                pass
+        return out
+
+    def drain(self, settle_s: float = 0.3) -> list[dict[str, Any]]:
+        out = []
+        while True:
+            try:
+                out.append(self.samples.get(timeout=settle_s))
+            except queue.Empty:
+                return out
+
+
+def validator(name: str) -> jsonschema.Draft202012Validator:
+    schema = load_schema(name)
+    jsonschema.Draft202012Validator.check_schema(schema)
+    return jsonschema.Draft202012Validator(schema)
+
+
+@pytest.fixture
+def engine() -> Engine:
+    return Engine(make_device("myoshirt"), seed=0)
+
+
+@pytest.fixture
+def snapshots(engine: Engine) -> dict[int, Snapshot]:
+    seen: dict[int, Snapshot] = {}
+    engine.add_observer(lambda s: seen.__setitem__(s.seq, s))
+    return seen
+
+
+@pytest.fixture
+def station(engine: Engine, tmp_path: Path) -> Iterator[tuple[BusStation, int]]:
+    port = free_port()
+    bus = BusStation(engine, "bench1", zenoh_config=str(plain_config(tmp_path, port)))
+    bus.start()
+    yield bus, port
+    bus.close()
+
+
+@pytest.fixture
+def secure_station(engine: Engine, tmp_path: Path) -> Iterator[tuple[BusStation, int]]:
+    port = free_port()
+    bus = BusStation(engine, "bench1", zenoh_config=str(secure_config(tmp_path, port)), commands_enabled=True)
+    bus.start()
+    yield bus, port
+    bus.close()
+
+
+def test_state_samples_follow_the_schema_and_carry_each_published_tick(engine, snapshots, station):
+    bus, port = station
+    with client(port) as session:
+        states = Collector(session, "rehab/*/state")
+        assert wait_for(lambda: bus.has_subscribers)
+        for _ in range(50):
+            engine.tick()
+        samples = states.take(10)
+    check = validator("state")
+    assert len(samples) == 10  # 200 Hz of a 1 kHz loop: every 5th of 50 ticks
+    for sample in samples:
+        check.validate(sample)
+        snap = snapshots[sample["tick"]]
+        assert sample["device"] == "myoshirt" and sample["mode"] == snap.mode == "IF"
+        assert sample["t"] == pytest.approx(snap.t_s)
+        assert sample["wall_ns"] == snap.wall_ns
+        assert sample["safety"] == {"state": "ok", "reason": None}
+        assert sample["actuators"] == dict(snap.actuators)
+        assert sample["force_meas_n"] == pytest.approx(snap.signals["force_meas_n"])
+    seqs = [s["seq"] for s in samples]
+    assert seqs == list(range(seqs[0], seqs[0] + 10))
+    assert [b["tick"] - a["tick"] for a, b in zip(samples, samples[1:], strict=False)] == [5] * 9
+
+
+def test_seq_has_no_gaps_at_the_default_rate_in_real_time(engine, station):
+    bus, port = station
+    with client(port) as session:
+        states = Collector(session, "rehab/bench1/state")
+        assert wait_for(lambda: bus.has_subscribers)
+        engine.run(duration_s=1.0, realtime=True)
+        samples = states.drain()
+    assert len(samples) == 200  # 1 s at 200 Hz
+    assert [s["seq"] for s in samples] == list(range(samples[0]["seq"], samples[0]["seq"] + 200))
+    assert bus.samples_dropped == 0
+
+
+def test_every_tick_at_the_full_rate(engine, tmp_path):
+    port = free_port()
+    with BusStation(engine, "fast", zenoh_config=str(plain_config(tmp_path, port)), state_rate_hz=1000.0) as bus:
+        with client(port) as session:
+            states = Collector(session, "rehab/fast/state")
+            assert wait_for(lambda: bus.has_subscribers)
+            for _ in range(100):
+                engine.tick()
+            samples = states.take(100)
+    assert [s["tick"] for s in samples] == list(range(samples[0]["tick"], samples[0]["tick"] + 100))
+
+
+def test_status_answers_with_the_parameters_in_force(engine, station):
+    bus, port = station
+    engine.tick()
+    with client(port) as session:
+        status = get_status(session, "bench1")
+    assert status is not None
+    validator("status").validate(status)
+    assert status["station"] == "bench1" and status["device"] == "myoshirt"
+    assert status["mode"] == "IF" and status["controller"] == "IF"
+    assert status["params"] == engine.device.params.in_force()
+    assert status["patient_profile_id"] == "participant"
+    assert status["safety"] == {"state": "ok", "reason": None}
+    assert status["bus"]["state_rate_hz"] == 200.0 and status["bus"]["commands_enabled"] is False
+
+
+def test_commands_are_validated_like_the_console_and_answered(engine, secure_station):
+    bus, port = secure_station
+    check = validator("command_reply")
+    with client(port, "therapist") as session:
+        events = Collector(session, "rehab/bench1/event")
+        accepted = send_command(session, "bench1", {"op": "set_mode", "mode": "DF", "id": 7, "source": "ui"})
+        rejected = {
+            "unknown op": send_command(session, "bench1", {"op": "fly"}),
+            "malformed": send_command(session, "bench1", b'{"op": "start"'),
+            "oversized": send_command(session, "bench1", json.dumps({"op": "estop", "reason": "x" * 20_000})),
+            "wrong type": send_command(session, "bench1", {"op": "set_mode", "mode": 3}),
+            "out of range": send_command(session, "bench1", {"op": "set_params", "params": {"support_pct": 500}}),
+            "unknown mode": send_command(session, "bench1", {"op": "set_mode", "mode": "turbo"}),
+            "not an object": send_command(session, "bench1", b"[1, 2]"),
+            "empty": send_command(session, "bench1", b""),
+        }
+        engine.tick()
+        received = events.take(10)
+    assert accepted == {"ok": True, "id": 7}
+    check.validate(accepted)
+    for name, reply in rejected.items():
+        check.validate(reply)
+        assert reply["ok"] is False, name
+    assert "'op' must be one of" in rejected["unknown op"]["error"]
+    assert "not valid JSON" in rejected["malformed"]["error"]
+    assert "limit is 16384" in rejected["oversized"]["error"]
+    assert "must be str" in rejected["wrong type"]["error"]
+    assert "support_pct must be within 0.0..100.0" in rejected["out of range"]["error"]
+    assert "turbo" in rejected["unknown mode"]["error"]
+    assert engine.device.mode == "DF"
+    check_event = validator("event")
+    for event in received:
+        check_event.validate(event)
+    kinds = [e["kind"] for e in received]
+    assert kinds.count("command_rejected") == 8
+    assert kinds[-2:] == ["command_accepted", "mode_changed"]
+    accepted_event = received[-2]
+    assert accepted_event["data"] == {"op": "set_mode", "source": "bus", "args": {"mode": "DF"}}
+    assert [e["seq"] for e in received] == list(range(1, 11))
+    assert received[-1]["data"] == {"mode": "DF"}
+
+
+def test_session_start_and_stop_are_events(engine, secure_station):
+    bus, port = secure_station
+    with client(port, "therapist") as session:
+        events = Collector(session, "rehab/bench1/event")
+        assert send_command(session, "bench1", {"op": "start"}) == {"ok": True}
+        engine.tick()
+        assert send_command(session, "bench1", {"op": "stop"}) == {"ok": True}
+        engine.tick()
+        kinds = [e["kind"] for e in events.take(4)]
+    assert kinds == ["command_accepted", "session_started", "command_accepted", "session_stopped"]
+
+
+def test_estop_over_the_bus_zeroes_effort_from_the_next_tick(engine, snapshots, secure_station):
+    bus, port = secure_station
+    with client(port, "therapist") as session:
+        assert send_command(session, "bench1", {"op": "start"}) == {"ok": True}
+        for _ in range(300):
+            engine.tick()
+        assert abs(engine.last_snapshot.actuators["motor"]) > 1.0  # the suit is pulling
+        stopped_after = engine.seq
+        assert send_command(session, "bench1", {"op": "estop", "reason": "bus test"}) == {"ok": True}
+        for _ in range(20):
+            engine.tick()
+        status = get_status(session, "bench1")
+    after = [snapshots[seq] for seq in range(stopped_after + 1, engine.seq + 1)]
+    assert all(s.actuators["motor"] == 0.0 for s in after)
+    assert all(s.safety.state == "estop" and s.safety.reason == "bus test" for s in after)
+    assert after[-1].run_state == "paused"
+    assert status is not None and status["safety"] == {"state": "estop", "reason": "bus test"}
+
+
+def test_liveliness_token_appears_and_disappears_with_the_station(engine, tmp_path):
+    port = free_port()
+    path = plain_config(tmp_path, port)
+    router = zenoh.open(bus_config.router_config(None, [f"tcp/127.0.0.1:{port}"]))
+    changes: queue.SimpleQueue[tuple[str, zenoh.SampleKind]] = queue.SimpleQueue()
+    try:
+        station_config = tmp_path / "behind.json5"
+        station_config.write_text(
+            json.dumps({"listen": {"endpoints": []}, "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]}})
+        )
+        watcher = client(port)
+        watcher.liveliness().declare_subscriber(
+            "rehab/*/alive", lambda s: changes.put((str(s.key_expr), s.kind)), history=True
+        )
+        bus = BusStation(engine, "bench7", zenoh_config=str(station_config))
+        bus.start()
+        assert changes.get(timeout=5) == ("rehab/bench7/alive", zenoh.SampleKind.PUT)
+        bus.close()
+        assert changes.get(timeout=5) == ("rehab/bench7/alive", zenoh.SampleKind.DELETE)
+        bus.close()  # idempotent
+        watcher.close()
+    finally:
+        router.close()
+    assert path.exists()
+
+
+def test_a_station_that_cannot_listen_says_where(engine, station, tmp_path):
+    _, port = station
+    (tmp_path / "other").mkdir()
+    other = BusStation(engine, "bench2", zenoh_config=str(plain_config(tmp_path / "other", port)))
+    with pytest.raises(BusStartError, match=f"tcp/127.0.0.1:{port}"):
+        other.start()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"station": "a/b"}, "station must be"),
+        ({"station": "*"}, "station must be"),
+        ({"station": ""}, "station must be"),
+        ({"state_rate_hz": 0.0}, "state_rate_hz must be within"),
+        ({"state_rate_hz": 1000.5}, "state_rate_hz must be within"),
+        ({"state_rate_hz": float("nan")}, "state_rate_hz must be within"),
+        ({"zenoh_config": "/nonexistent/zenoh.json5"}, "no such file"),
+    ],
+)
+def test_bad_settings_are_refused_with_the_valid_range(engine, kwargs, message):
+    args = {"station": "s1", **kwargs}
+    with pytest.raises(BusConfigError, match=message):
+        BusStation(engine, args.pop("station"), **args)
+
+
+def test_the_command_channel_is_refused_on_the_default_configuration(engine):
+    with pytest.raises(BusSecurityError, match="clients are not authenticated.*access_control.enabled"):
+        BusStation(engine, "s1", commands_enabled=True)
+
+
+def test_the_command_queryable_is_absent_unless_enabled(engine, station):
+    bus, port = station
+    with client(port) as session:
+        reply = send_command(session, "bench1", {"op": "estop"}, timeout_s=0.5)
+    assert reply["ok"] is False and reply["error"].startswith("no reply")
+    assert engine.supervisor.status.ok

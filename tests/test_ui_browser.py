@@ -1,0 +1,407 @@
+"""The therapist console driven in a real Chromium (Playwright), against an in-process server.
+
+One server (real engine, real Myoshirt, paced to real time) and one browser serve the whole
+module; each test continues from the state the previous one left, in file order, as a
+therapist would: choose patient, mode and exercise, Start, tune, emergency stop, Reset; then a
+second browser observes, takes control, and the operator's tab closes.
+
+The test machine has two cores shared by Chromium's software WebGL and the 1 kHz engine, so
+the browser runs at the lowest OS priority and the supervisor's tick deadline is widened to
+1 s: a deadline trip caused by the test's own browser would latch and is not what these tests
+are about (the deadline itself is tested with the engine). Every other safety path is live.
+Waits poll for a condition with a generous bound; nothing asserts on wall-clock durations.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import dataclasses
+import os
+import socket
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import psutil
+import pytest
+
+pytest.importorskip("playwright.sync_api")
+from playwright.sync_api import Browser, Locator, Page, expect, sync_playwright  # noqa: E402
+
+from console.serve import Services, start_services  # noqa: E402
+from console.ui.panels import ClientPanel, element_id  # noqa: E402
+from sim.devices import available_devices  # noqa: E402
+
+pytestmark = pytest.mark.browser
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--no-first-run",
+    "--disable-sync",
+]
+SCREENSHOTS = Path(__file__).resolve().parents[1] / "docs" / "screenshots"
+VIEWPORT = {"width": 1500, "height": 950}
+TIMEOUT_MS = 30_000
+
+if not Path(CHROMIUM).exists():
+    pytest.skip("Debian's chromium is not installed", allow_module_level=True)
+
+
+def wait_until(condition: Callable[[], object], timeout_s: float = 20.0, what: str = "condition") -> object:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.02)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _widen_deadline(services: Services) -> None:
+    supervisor = services.engine.supervisor
+    supervisor.limits = dataclasses.replace(supervisor.limits, deadline_s=1.0)
+
+
+class Recorder:
+    """The engine's last 30 s of snapshots, every tick (engine-thread observer; appends only)."""
+
+    def __init__(self) -> None:
+        self.snapshots: collections.deque = collections.deque(maxlen=30_000)
+
+    def __call__(self, snapshot) -> None:
+        self.snapshots.append(snapshot)
+
+    def since(self, seq: int) -> list:
+        return [s for s in list(self.snapshots) if s.seq > seq]
+
+    @property
+    def seq(self) -> int:
+        return self.snapshots[-1].seq
+
+
+@pytest.fixture(scope="module")
+def services(tmp_path_factory):
+    data = tmp_path_factory.mktemp("console-data")
+    svc = start_services(port=_free_port(), data_dir=data, bus=False)
+
+    def widen_on_switch(event) -> None:
+        if event.kind == "device_changed":
+            _widen_deadline(svc)
+
+    svc.engine.add_listener(widen_on_switch)
+    _widen_deadline(svc)
+    svc.engine.submit({"op": "reset", "confirm": True})  # clear a trip from start-up, if any
+    recorder = Recorder()
+    svc.engine.add_observer(recorder)
+    svc.recorder = recorder  # type: ignore[attr-defined]
+    yield svc
+    svc.close()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        for child in psutil.Process().children(recursive=True):
+            with contextlib.suppress(psutil.Error, OSError):
+                os.setpriority(os.PRIO_PROCESS, child.pid, 15)
+        yield b
+        b.close()
+
+
+def open_console(browser: Browser, services: Services) -> tuple[Page, ClientPanel]:
+    known = set(services.app.panels)
+    page = browser.new_page(viewport=VIEWPORT)
+    page.set_default_timeout(TIMEOUT_MS)
+    page.goto(services.url)
+    page.get_by_role("button", name="EMERGENCY STOP").wait_for()
+    new = wait_until(lambda: set(services.app.panels) - known, what="the page's panel")
+    panel = services.app.panels[next(iter(new))]
+    # Renice again: the page's renderer processes were started by the page just opened.
+    for child in psutil.Process().children(recursive=True):
+        with contextlib.suppress(psutil.Error, OSError):
+            os.setpriority(os.PRIO_PROCESS, child.pid, 15)
+    return page, panel
+
+
+def row(page: Page, handle) -> Locator:
+    """The label + input row of a viser widget (the label's ``for`` is the widget's uuid)."""
+    return page.locator(f"label[for='{element_id(handle)}']").locator(
+        "xpath=ancestor::div[contains(@class,'mantine-Flex-root')][1]"
+    )
+
+
+def choose(page: Page, handle, option: str) -> None:
+    page.locator(f"[id='{element_id(handle)}']").click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def button(page: Page, handle) -> Locator:
+    return page.locator(f"button[id='{element_id(handle)}']")
+
+
+def expect_notification(page: Page, text: str) -> None:
+    expect(page.locator(".mantine-Notification-root").filter(has_text=text).first).to_be_visible()
+
+
+def send_as_page(services: Services, panel: ClientPanel, handle, value) -> None:
+    """Deliver a widget update exactly as viser receives one from that browser's page."""
+    from viser._messages import GuiUpdateMessage
+
+    api = panel.gui
+    future = asyncio.run_coroutine_threadsafe(
+        api._handle_gui_updates(panel.client.client_id, GuiUpdateMessage(element_id(handle), {"value": value})),
+        services.app.server._event_loop,
+    )
+    future.result(timeout=5)
+
+
+def pixels(locator: Locator) -> bytes:
+    return locator.screenshot(animations="disabled")
+
+
+@pytest.fixture(scope="module")
+def operator(browser, services):
+    page, panel = open_console(browser, services)
+    yield page, panel
+    with contextlib.suppress(Exception):
+        page.close()
+
+
+# -- the operator's session ------------------------------------------------------------------
+
+
+def test_page_opens_as_operator_with_banner_and_estop(operator, services):
+    page, panel = operator
+    assert services.app.arbiter.is_operator(panel.id)
+    expect(page.get_by_text("Operator", exact=True)).to_be_visible()
+    expect(page.locator("#safety-banner")).to_have_attribute("data-state", "ok")
+    estop = page.get_by_role("button", name="EMERGENCY STOP")
+    expect(estop).to_be_enabled()
+    assert estop.bounding_box()["height"] > 2 * page.get_by_role("button", name="Start").bounding_box()["height"]
+    assert services.app.server.share_requests_refused == 0
+
+
+def test_choose_patient_from_a_preset(operator, services):
+    page, panel = operator
+    page.get_by_role("tab", name="Patient").click()
+    choose(page, panel.preset_dd, "Myoshirt participant, heavy end (1.90 m, 80 kg)")
+    expect(row(page, panel.form_handles["mass_kg"]).locator("input")).to_have_value("80")
+    button(page, panel.apply_patient_button).click()
+    wait_until(lambda: services.engine.patient.get("pseudonym") == "myoshirt-heavy", what="set_patient")
+    assert services.engine.patient["height_m"] == 1.90
+    assert services.store.find_patient("myoshirt-heavy") is not None
+
+
+def test_typed_garbage_is_refused_and_the_previous_value_kept(operator, services):
+    page, panel = operator
+    height = row(page, panel.form_handles["height_m"]).locator("input")
+    height.fill("tall")
+    button(page, panel.save_button).click()
+    expect_notification(page, "Height [m] must be a number")
+    expect(height).to_have_value("1.9")
+    height.fill("3.5")  # a number, but no one is 3.5 m tall
+    button(page, panel.save_button).click()
+    expect_notification(page, "height_m must be within")
+    expect(height).to_have_value("1.9")
+    assert services.store.find_patient("myoshirt-heavy").profile.height_m == 1.90
+
+    page.get_by_role("tab", name="Session").click()
+    amplitude = row(page, panel.editor.texts["amplitude_deg"]).locator("input")
+    amplitude.fill("forty")
+    button(page, panel.editor.apply).click()
+    expect_notification(page, "Amplitude [deg] must be a number")
+    expect(amplitude).to_have_value("40")
+    amplitude.fill("95")  # beyond the device's range
+    button(page, panel.editor.apply).click()
+    expect_notification(page, "exercise.amplitude_deg must be a number within")
+    expect(amplitude).to_have_value("40")
+    assert services.engine.status()["exercise"]["amplitude_deg"] == 40.0
+
+
+def test_choose_mode_and_exercise(operator, services):
+    page, panel = operator
+    choose(page, panel.mode_dd, "DF")
+    wait_until(lambda: services.engine.device.mode == "DF", what="mode DF")
+    choose(page, panel.mode_dd, "IF")
+    wait_until(lambda: services.engine.device.mode == "IF", what="mode IF")
+    row(page, panel.editor.texts["frequency_hz"]).locator("input").fill("0.5")
+    row(page, panel.editor.texts["amplitude_deg"]).locator("input").fill("35")
+    button(page, panel.editor.apply).click()
+    wait_until(lambda: services.engine.status()["exercise"].get("frequency_hz") == 0.5, what="exercise")
+    assert services.engine.status()["exercise"]["amplitude_deg"] == 35.0
+
+
+def test_start_updates_plots_and_scene(operator, services):
+    page, panel = operator
+    page.get_by_role("button", name="Start").click()
+    wait_until(lambda: services.engine.run_state == "running", what="running")
+    expect(page.locator("#safety-banner")).to_contain_text("SAFETY OK · running")
+    frames = services.app.scene_view.frames
+    chart = page.locator(".uplot").first
+    expect(chart).to_be_visible()
+    before_chart, before_scene = pixels(chart), pixels(page.locator("canvas").first)
+    time.sleep(1.0)
+    wait_until(lambda: pixels(chart) != before_chart, what="the chart to change")
+    wait_until(lambda: pixels(page.locator("canvas").first) != before_scene, what="the 3D view to change")
+    assert services.app.scene_view.frames > frames
+    assert services.sessions.open_session_id is not None
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(SCREENSHOTS / "myoshirt.png"))
+
+
+def test_parameter_change_ramps_the_value_in_force(operator, services):
+    page, panel = operator
+    slider, shown = panel.sliders["support_pct"]
+    start = services.recorder.seq
+    box = row(page, slider).locator("input").last
+    box.fill("30")
+    box.press("Enter")
+    wait_until(lambda: services.engine.device.params.in_force()["support_pct"] == 30.0, what="support 30 %")
+    seen = [s.params["support_pct"] for s in services.recorder.since(start)]
+    assert any(30.0 < v < 70.0 for v in seen), "the value in force jumped instead of ramping"
+    assert seen == sorted(seen, reverse=True)
+    expect(row(page, shown).locator("input")).to_have_value("30 %")
+
+    box.fill("250")  # beyond the slider's range: refused on the server, value kept
+    box.press("Enter")
+    expect_notification(page, "support_pct must be within 0.0..100.0")
+    assert services.engine.device.params.targets()["support_pct"] == 30.0
+
+
+def test_emergency_stop_zeroes_effort_from_the_next_tick(operator, services):
+    page, panel = operator
+    wait_until(lambda: any(abs(v) > 1.0 for v in services.engine.last_snapshot.actuators.values()), what="effort")
+    page.get_by_role("button", name="EMERGENCY STOP").click()
+    wait_until(lambda: services.app.last_estop is not None, what="e-stop")
+    _, after = services.app.last_estop
+    wait_until(lambda: services.recorder.seq > after + 50, what="ticks after the e-stop")
+    snaps = {s.seq: s for s in services.recorder.since(after - 10)}
+    # Tick after+1 may have been computing when the button was pressed; every tick that began
+    # after the press has zero effort and the latched e-stop.
+    for seq in range(after + 2, after + 50):
+        assert all(v == 0.0 for v in snaps[seq].actuators.values()), seq
+        assert snaps[seq].safety.state == "estop"
+    if snaps[after + 1].safety.state == "estop":
+        assert all(v == 0.0 for v in snaps[after + 1].actuators.values())
+    expect(page.locator("#safety-banner")).to_have_attribute("data-state", "estop")
+    expect(page.locator("#safety-banner")).to_contain_text("STOPPED")
+    page.get_by_role("button", name="Start").click()
+    expect_notification(page, "start refused: safety estop")
+
+
+def test_reset_asks_for_confirmation_and_returns_to_idle(operator, services):
+    page, panel = operator
+    page.get_by_role("button", name="Reset", exact=True).click()
+    page.get_by_role("button", name="Cancel").click()
+    time.sleep(0.3)
+    assert services.engine.supervisor.status.state == "estop"
+    page.get_by_role("button", name="Reset", exact=True).click()
+    page.get_by_role("button", name="Confirm reset").click()
+    wait_until(lambda: services.engine.supervisor.status.ok, what="reset")
+    assert services.engine.run_state == "idle"
+    expect(page.locator("#safety-banner")).to_have_attribute("data-state", "ok")
+    mark = services.recorder.seq
+    wait_until(lambda: services.recorder.seq > mark + 100, what="ticks after reset")
+    after = services.recorder.since(mark)
+    assert all(s.run_state == "idle" for s in after)
+    assert all(v == 0.0 for s in after for v in s.actuators.values())
+
+
+def test_the_session_is_stored_and_listed_in_history(operator, services):
+    page, panel = operator
+    wait_until(lambda: services.sessions.last_closed is not None, what="the session to close")
+    record = services.sessions.last_closed
+    assert record.end_reason.startswith("reset after trip: emergency stop")
+    assert record.duration_s > 0.5 and "force_rmse_n" in record.metrics
+    assert Path(record.mcap_path).is_file()
+    page.get_by_role("tab", name="History").click()
+    choose(page, panel.history_patient_dd, "myoshirt-heavy")
+    expect(page.get_by_text("reset after trip", exact=False).first).to_be_visible()
+    page.screenshot(path=str(SCREENSHOTS / "history.png"))
+    page.get_by_role("tab", name="Session").click()
+
+
+# -- a second browser --------------------------------------------------------------------------
+
+
+def test_second_browser_observes_and_can_only_press_the_estop(browser, operator, services):
+    page, panel = operator
+    page.get_by_role("button", name="Start").click()
+    wait_until(lambda: services.engine.run_state == "running", what="running again")
+    other, other_panel = open_console(browser, services)
+    try:
+        assert not services.app.arbiter.is_operator(other_panel.id)
+        expect(other.get_by_text("Observer", exact=True)).to_be_visible()
+        expect(other.get_by_role("button", name="Stop", exact=True)).to_be_disabled()
+        slider, _ = other_panel.sliders["support_pct"]
+        expect(row(other, slider).get_by_role("slider")).to_have_attribute("aria-disabled", "true")
+        send_as_page(services, other_panel, slider, 55.0)  # as if the page sent it anyway
+        expect_notification(other, "Take control")
+        assert services.engine.device.params.targets()["support_pct"] == 30.0
+        assert slider.value == 30.0
+        expect(other.get_by_role("button", name="EMERGENCY STOP")).to_be_enabled()
+        other.get_by_role("button", name="EMERGENCY STOP").click()
+        wait_until(lambda: services.engine.supervisor.status.state == "estop", what="observer e-stop")
+        expect(page.locator("#safety-banner")).to_have_attribute("data-state", "estop")
+        other.screenshot(path=str(SCREENSHOTS / "observer.png"))
+
+        # Reset by the operator, restart, then the observer takes control.
+        page.get_by_role("button", name="Reset", exact=True).click()
+        page.get_by_role("button", name="Confirm reset").click()
+        wait_until(lambda: services.engine.supervisor.status.ok, what="reset")
+        page.get_by_role("button", name="Start").click()
+        wait_until(lambda: services.engine.run_state == "running", what="running")
+        other.get_by_role("button", name="Take control").click()
+        wait_until(lambda: services.app.arbiter.is_operator(other_panel.id), what="take control")
+        expect(page.get_by_text("Observer", exact=True)).to_be_visible()
+        expect(other.get_by_role("button", name="Stop", exact=True)).to_be_enabled()
+        expect(page.get_by_role("button", name="Stop", exact=True)).to_be_disabled()
+    finally:
+        other.close()
+    # The operator's tab closed: the session runs on and the first browser is operator again.
+    wait_until(lambda: services.app.arbiter.is_operator(panel.id), what="hand-over")
+    assert services.engine.run_state == "running"
+    expect(page.get_by_text("Operator", exact=True)).to_be_visible()
+    page.get_by_role("button", name="Stop", exact=True).click()
+    wait_until(lambda: services.engine.run_state == "idle", what="stopped")
+
+
+# -- the other devices ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("device", ["raupex", "cable4"])
+def test_other_device_runs_and_is_shown(operator, services, device):
+    if device not in available_devices():
+        pytest.skip(f"{device} is not part of this build")
+    page, panel = operator
+    page.get_by_role("button", name="Start").click()
+    wait_until(lambda: services.engine.run_state == "running", what="running")
+    choose(page, panel.device_dd, device)  # refused while running
+    expect_notification(page, "select_device refused")
+    page.get_by_role("button", name="Stop", exact=True).click()
+    wait_until(lambda: services.engine.run_state == "idle", what="stopped")
+    choose(page, panel.device_dd, device)
+    wait_until(lambda: services.app.scene_view is not None and services.app.board is not None
+               and services.app._device == device, what=f"{device} built")
+    expect(page.locator(f"[id='{element_id(panel.mode_dd)}']")).to_have_value(services.engine.device.mode)
+    page.get_by_role("button", name="Start").click()
+    wait_until(lambda: services.engine.run_state == "running", what=f"{device} running")
+    time.sleep(2.0)
+    page.screenshot(path=str(SCREENSHOTS / f"{device}.png"))
+    page.get_by_role("button", name="Stop", exact=True).click()
+    wait_until(lambda: services.engine.run_state == "idle", what="stopped")
