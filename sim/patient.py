@@ -9,9 +9,10 @@ participant predicts a periodic reference instead of reacting to it, with a shor
 Further: limited strength, a little motor noise, and an impairment level from 0 (healthy) to 1
 (no voluntary torque). The internal model is a few percent off, and an assisting device is
 learned, not known: the model adapts from the tracking error, as a participant does during a
-familiarisation period, through an integral (a constant load) and a gain on the limb's own
-weight (a load that varies with posture like gravity, such as gravity assistance; motor
-adaptation learns loads as functions of limb state, Shadmehr and Mussa-Ivaldi 1994).
+familiarisation period. Motor adaptation learns loads as functions of limb state (Shadmehr and
+Mussa-Ivaldi 1994), so where a joint carries the limb's weight the person learns a gain on
+that weight (which also covers gravity assistance, a load shaped like the weight); a joint
+without a weight to scale learns a constant load through an integral.
 
 All numbers are stated estimates from the motor-control literature, chosen once for every device
 and every controller (see ``MotorControl``); none is tuned to a result.
@@ -127,9 +128,9 @@ class MotorControl:
             movement (Gomi and Kawato 1996), well inside what the 40 ms loop can stabilise.
         damping_ratio: of the feedback loop [-].
         activation_time_constant_s: first-order muscle activation dynamics [s] (30-40 ms).
-        adaptation_time_s: time constant of learning unmodelled loads [s]: the integral's
-            gain is k_p / adaptation_time_s, and the gravity gain learns at the same torque
-            rate where the limb's weight is at its largest.
+        adaptation_time_s: time constant of learning unmodelled loads [s]: k_i is
+            k_p / adaptation_time_s, the integral's gain, and the gravity gain learns at that
+            torque rate where the limb's weight is at its largest.
         strength_nm: largest voluntary torque of a healthy joint [N m] (shoulder abductors
             40-60 N m in healthy adults; elbow flexors similar).
         noise_nm: standard deviation of motor noise (white, then activation-filtered) [N m].
@@ -177,9 +178,11 @@ class VolitionalTorque:
         tau_ff = (1 + eps) (I * target_accel + gravity) + lam * gravity   internal model
         u_ff   = tau_ff + tau_act * d(tau_ff)/dt            issued ahead of activation
         e      = target(t - d) - theta(t - d)               sensed with delay d
-        u      = capacity (u_ff + k_p e + k_d de/dt + k_i int e) + noise, clipped to strength
+        u      = capacity (u_ff + k_p e + k_d de/dt + a) + noise, clipped to strength
         tau_b  = activation low-pass of u
-        d(lam)/dt = k_i e gravity(t - d) / G_s^2            gravity-gain adaptation
+
+    and the adaptation, per joint: with a gravity scale G_s, d(lam)/dt = k_i e gravity(t - d)
+    / G_s^2 and a = 0; without one, lam = 0 and a = k_i int e dt (a constant load).
 
     Comparing the delayed sense with the equally delayed plan is what the nervous system can
     do (an efference copy of the plan); comparing it with the present plan would read the
@@ -194,7 +197,7 @@ class VolitionalTorque:
         rng: random generator (seeded by the caller).
         params: motor-control parameters.
         gravity_scale_nm: (n,) each limb's largest gravity torque G_s [N m] (limb
-            horizontal); None or 0 for a joint turns its gravity-gain adaptation off.
+            horizontal); None, or 0 for a joint, makes that joint adapt through the integral.
     """
 
     def __init__(
@@ -300,7 +303,11 @@ class VolitionalTorque:
         p = self.params
         old_theta, old_dtheta, old_target, old_dtarget, old_gravity = self._ring[self._index]
         self._ring[self._index] = (
-            tuple(theta), tuple(dtheta), tuple(target), tuple(dtarget), tuple(gravity_nm)
+            tuple(theta),
+            tuple(dtheta),
+            tuple(target),
+            tuple(dtarget),
+            tuple(gravity_nm),
         )
         self._index = (self._index + 1) % self._delay
         if self.capacity <= 0.0:
@@ -311,13 +318,17 @@ class VolitionalTorque:
         dt = self.dt_s
         for i in range(self.n):
             error = old_target[i] - old_theta[i]
-            integral = self._integral[i] + self.ki[i] * error * dt
-            integral = max(-limit, min(limit, integral))
-            self._integral[i] = integral
-            # The error sensed now belongs to the posture planned one delay ago.
-            gain = self._gravity_gain[i] + self._gravity_rate[i] * error * old_gravity[i] * dt
-            gain = max(-2.0, min(2.0, gain))
-            self._gravity_gain[i] = gain
+            rate = self._gravity_rate[i]
+            if rate > 0.0:
+                # The error sensed now belongs to the posture planned one delay ago.
+                gain = self._gravity_gain[i] + rate * error * old_gravity[i] * dt
+                self._gravity_gain[i] = max(-2.0, min(2.0, gain))
+                integral = 0.0
+            else:
+                integral = self._integral[i] + self.ki[i] * error * dt
+                integral = max(-limit, min(limit, integral))
+                self._integral[i] = integral
+            gain = self._gravity_gain[i]
             weight = (self._model_gain + gain) * gravity_nm[i]
             feedforward = self._model_gain * self.inertia[i] * ddtarget[i] + weight
             issued = feedforward + self._lead * (feedforward - self._ff_last[i])

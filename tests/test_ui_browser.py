@@ -6,9 +6,9 @@ therapist would: choose patient, mode and exercise, Start, tune, emergency stop,
 second browser observes, takes control, and the operator's tab closes.
 
 The test machine has two cores shared by Chromium's software WebGL and the 1 kHz engine, so
-the browser runs at the lowest OS priority and the supervisor's tick deadline is widened to
-1 s: a deadline trip caused by the test's own browser would latch and is not what these tests
-are about (the deadline itself is tested with the engine). Every other safety path is live.
+the supervisor's tick deadline is widened to 1 s: a deadline trip caused by the test's own
+browser would latch and is not what these tests are about (the deadline itself is tested with
+the engine). Every other safety path is live.
 Waits poll for a condition with a generous bound; nothing asserts on wall-clock durations.
 """
 
@@ -18,13 +18,11 @@ import asyncio
 import collections
 import contextlib
 import dataclasses
-import os
 import socket
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-import psutil
 import pytest
 
 pytest.importorskip("playwright.sync_api")
@@ -116,9 +114,6 @@ def services(tmp_path_factory):
 def browser():
     with sync_playwright() as pw:
         b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        for child in psutil.Process().children(recursive=True):
-            with contextlib.suppress(psutil.Error, OSError):
-                os.setpriority(os.PRIO_PROCESS, child.pid, 15)
         yield b
         b.close()
 
@@ -131,10 +126,6 @@ def open_console(browser: Browser, services: Services) -> tuple[Page, ClientPane
     page.get_by_role("button", name="EMERGENCY STOP").wait_for()
     new = wait_until(lambda: set(services.app.panels) - known, what="the page's panel")
     panel = services.app.panels[next(iter(new))]
-    # Renice again: the page's renderer processes were started by the page just opened.
-    for child in psutil.Process().children(recursive=True):
-        with contextlib.suppress(psutil.Error, OSError):
-            os.setpriority(os.PRIO_PROCESS, child.pid, 15)
     return page, panel
 
 
@@ -349,7 +340,7 @@ def test_second_browser_observes_and_can_only_press_the_estop(browser, operator,
         expect(other.get_by_text("Observer", exact=True)).to_be_visible()
         expect(other.get_by_role("button", name="Stop", exact=True)).to_be_disabled()
         slider, _ = other_panel.sliders["support_pct"]
-        expect(row(other, slider).get_by_role("slider")).to_have_attribute("aria-disabled", "true")
+        expect(row(other, slider).locator(".mantine-Slider-thumb")).to_have_attribute("aria-disabled", "true")
         send_as_page(services, other_panel, slider, 55.0)  # as if the page sent it anyway
         expect_notification(other, "Take control")
         assert services.engine.device.params.targets()["support_pct"] == 30.0

@@ -106,11 +106,23 @@ class SceneView:
         self.frames = 0
 
     def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """(camera position, look-at point) [m] framing the model from the front-right."""
-        center = np.asarray(self.model.stat.center, dtype=float)
-        extent = float(self.model.stat.extent)
-        position = center + extent * np.array([1.6, -1.6, 0.6])
-        return position, center
+        """(camera position, look-at point) [m] framing the moving bodies from the front-right.
+
+        The model's own extent includes floors and frames; the therapist wants the limb, so
+        the view centres on the bodies that move, at a distance that shows their spread.
+        """
+        data = mujoco.MjData(self.model)
+        mujoco.mj_kinematics(self.model, data)
+        moving = [b for b in range(1, self.model.nbody) if self.model.body_weldid[b] != 0]
+        if not moving:
+            center = np.asarray(self.model.stat.center, dtype=float)
+            return center + float(self.model.stat.extent) * np.array([1.6, -1.6, 0.6]), center
+        points = data.xpos[moving]
+        center = points.mean(axis=0)
+        spread = float(np.max(np.linalg.norm(points - center, axis=1)))
+        distance = max(0.9, 3.0 * spread + 0.5)
+        direction = np.array([0.75, -0.6, 0.3])
+        return center + distance * direction / np.linalg.norm(direction), center
 
     def update(self, qpos: Sequence[float], signals: Mapping[str, float]) -> None:
         """Pose the model from a snapshot's qpos and the ghost from its references."""

@@ -122,11 +122,11 @@ class RoutingDesign:
     """
 
     exit_radius_m: float = 0.35
-    exit_polar_deg: tuple[float, float, float, float] = (50.0, 50.0, 45.0, 45.0)
-    exit_azimuth_deg: tuple[float, float, float, float] = (35.0, 45.0, 215.0, 235.0)
-    cuff_fraction: float = 0.45
+    exit_polar_deg: tuple[float, float, float, float] = (50.0, 95.0, 110.0, 50.0)
+    exit_azimuth_deg: tuple[float, float, float, float] = (5.0, 130.0, 170.0, 290.0)
+    cuff_fraction: float = 0.90
     cuff_radius_m: float = 0.10
-    cuff_azimuth_deg: tuple[float, float, float, float] = (130.0, 310.0, 160.0, 290.0)
+    cuff_azimuth_deg: tuple[float, float, float, float] = (40.0, 40.0, 255.0, 265.0)
     flexor_exit_back_m: float = 0.10
     flexor_exit_standoff_m: float = 0.07
     flexor_anchor_m: float = 0.10

@@ -102,7 +102,9 @@ class GaEstimator:
 
     def __post_init__(self) -> None:
         if not (0.0 <= self.support_fraction <= 1.0):
-            raise GeometryError(f"support_fraction must be within 0..1, got {self.support_fraction}")
+            raise GeometryError(
+                f"support_fraction must be within 0..1, got {self.support_fraction}"
+            )
 
     def reference_force(self, theta_rad: float) -> float:
         """F_ga for measured elevation ``theta_rad`` [N]; the wearer supplies the rest."""

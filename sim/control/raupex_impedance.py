@@ -281,11 +281,16 @@ class RaupexMeasurement:
 
 
 class FirstOrderRamp:
-    """First-order lag of a parameter vector towards a target: x += (1 - exp(-dt/tau)) (x* - x)."""
+    """First-order lag of a parameter vector towards a target: x += (1 - exp(-dt/tau)) (x* - x).
+
+    ``time_constant_s = 0`` applies a new target at the next step (no lag), for callers that
+    ramp the parameters upstream (a device's declared-parameter table), so the values are not
+    ramped twice.
+    """
 
     def __init__(self, initial: ArrayLike, time_constant_s: float) -> None:
-        if not (math.isfinite(time_constant_s) and time_constant_s > 0.0):
-            raise ParamError(f"time_constant_s must be > 0, got {time_constant_s}")
+        if not (math.isfinite(time_constant_s) and time_constant_s >= 0.0):
+            raise ParamError(f"time_constant_s must be >= 0, got {time_constant_s}")
         self._tau = time_constant_s
         self._x = np.array(initial, dtype=np.float64)
         self._target = self._x.copy()
@@ -308,6 +313,9 @@ class FirstOrderRamp:
         self._x = self._target.copy()
 
     def step(self, dt_s: float) -> FloatArray:
+        if self._tau == 0.0:
+            self._x = self._target.copy()
+            return self._x.copy()
         x = self._x + (1.0 - math.exp(-dt_s / self._tau)) * (self._target - self._x)
         # Clamped between old value and target so rounding never leaves a declared range.
         lo, hi = np.minimum(self._x, self._target), np.maximum(self._x, self._target)
@@ -369,7 +377,8 @@ class ImpedanceController:
         friction: friction model used for the compensation (eq. 5).
         cuff: cuff positions on the robot links, for tau_O = J_c^T f_O.
         params: initial therapist parameters (in force immediately).
-        ramp_time_constant_s: time constant of the parameter ramp [s], > 0.
+        ramp_time_constant_s: time constant of the parameter ramp [s], >= 0; 0 applies new
+            parameters at the next tick (the caller ramps them, see :class:`FirstOrderRamp`).
         derivative_cutoff_hz: cut-off of the filtered derivatives [Hz], > 0.
     """
 

@@ -375,6 +375,9 @@ class PatientOrientedController:
         blend_time_s: duration of a full mode blend [s], 0..2 (0 switches hard).
         acceleration_cutoff_hz: cut-off of the robot acceleration estimate used for the
             quasi-interaction forces [Hz], > 0.
+        impedance_ramp_time_constant_s: time constant of the impedance parameters' own ramp
+            [s], >= 0; 0 when the caller ramps them already (see
+            :class:`~sim.control.raupex_impedance.ImpedanceController`).
     """
 
     def __init__(
@@ -390,6 +393,7 @@ class PatientOrientedController:
         setting: ModeSetting = "automatic",
         blend_time_s: float = 0.5,
         acceleration_cutoff_hz: float = 10.0,
+        impedance_ramp_time_constant_s: float = 0.25,
     ) -> None:
         if not (math.isfinite(blend_time_s) and 0.0 <= blend_time_s <= 2.0):
             raise ModeError(f"blend_time_s must be within 0..2 s, got {blend_time_s}")
@@ -401,7 +405,9 @@ class PatientOrientedController:
         self._blend_time_s = blend_time_s
         self._selector = ModeSelector(selector_params, setting=setting)
         self._fsm = ExerciseStateMachine(exercise)
-        self._impedance = ImpedanceController(chain, friction, cuff, impedance_params)
+        self._impedance = ImpedanceController(
+            chain, friction, cuff, impedance_params, impedance_ramp_time_constant_s
+        )
         self._accel = FilteredDerivative(acceleration_cutoff_hz)
         self._w = 0.0
         self._active_running = False

@@ -64,7 +64,9 @@ and the README); the same gains serve the testbench and every wearer, as in the 
 LOAD_CELL_NOISE_N = 0.2
 """Futek LSB200 445 N with A100 amplifier: about 0.05 % of full scale RMS."""
 IMU_NOISE_RAD = math.radians(0.05)
-"""FSM300 orientation noise (stated estimate, a fraction of its ~1 deg static accuracy)."""
+"""FSM300 sample-to-sample elevation noise (stated estimate): the fused orientation is
+gyro-integrated between gravity corrections, so its short-term noise is far below its ~1 deg
+absolute accuracy."""
 IMU_PERIOD_S = 1.0 / 400.0
 ENCODER_COUNTS_PER_MOTOR_REV = 2048
 """512-line encoder, quadrature (stated estimate for the EC-i 40 with an MILE/ENX encoder)."""
@@ -87,18 +89,35 @@ def _gains_specs() -> list[ParamSpec]:
     df_rule = "PI zero a decade below the wearer resonance, P for 45 deg phase margin"
     if_rule = "outer crossover a decade below the 40 Hz speed loop on the testbench"
     return [
-        ParamSpec("support_pct", 70.0, 0.0, 100.0, "%", "share of gravity torque tau_g supplied", 2.0),
+        ParamSpec(
+            "support_pct", 70.0, 0.0, 100.0, "%", "share of gravity torque tau_g supplied", 2.0
+        ),
         ParamSpec("df_kp", g.df_kp, 0.0, 5.0, "N/N", f"DF P_DF (eq. 8-9); {df_rule}"),
         ParamSpec("df_ki", g.df_ki, 0.0, 50.0, "1/s", f"DF I_DF (eq. 8-9); {df_rule}"),
-        ParamSpec("dff_kp", g.df_kp, 0.0, 5.0, "N/N", "DFF P_DFF (eq. 8, 10); DF's loop, DF's rule"),
-        ParamSpec("dff_ki", g.df_ki, 0.0, 50.0, "1/s", "DFF I_DFF (eq. 8, 10); DF's loop, DF's rule"),
+        ParamSpec(
+            "dff_kp", g.df_kp, 0.0, 5.0, "N/N", "DFF P_DFF (eq. 8, 10); DF's loop, DF's rule"
+        ),
+        ParamSpec(
+            "dff_ki", g.df_ki, 0.0, 50.0, "1/s", "DFF I_DFF (eq. 8, 10); DF's loop, DF's rule"
+        ),
         ParamSpec("if_kp", g.if_kp, 0.0, 10.0, "rad/s/(N m)", f"IF P_IF (eq. 12-13); {if_rule}"),
         ParamSpec(
-            "if_ki", g.if_ki, 0.0, 100.0, "rad/s/(N m s)", "IF I_IF (eq. 12-13); zero a decade below"
+            "if_ki",
+            g.if_ki,
+            0.0,
+            100.0,
+            "rad/s/(N m s)",
+            "IF I_IF (eq. 12-13); zero a decade below",
         ),
         ParamSpec("if_ks", g.if_ks, 0.0, 10.0, "-", "IF K_s (eq. 14); holds F_ga as the arm moves"),
         ParamSpec(
-            "tendon_force_limit_n", TENDON_FORCE_LIMIT_N, 5.0, 445.0, "N", "trip level", 0.0
+            "tendon_force_limit_n",
+            TENDON_FORCE_LIMIT_N,
+            5.0,
+            445.0,
+            "N",
+            "tendon force that trips the supervisor",
+            0.0,
         ),
     ]
 
@@ -141,6 +160,7 @@ class Myoshirt(Device):
         if variant == "testbench":
             self._exercise = {"kind": "ramp"}
         self._hooked = True
+        self._ready = False
         self._build()
         self.set_mode(mode)
 
@@ -182,13 +202,17 @@ class Myoshirt(Device):
         self._stiffness = float(m.tendon_stiffness[self._tendon])
         self._rest_m = float(m.tendon_lengthspring[self._tendon, 1])
         # Integral state may lead the spool angle by at most the torque the drive can give.
-        self._integral_band = self.plant.force_limit_n * self.plant.spool_radius_m / float(
-            m.actuator_gainprm[self._act_integral, 0]
+        self._integral_band = (
+            self.plant.force_limit_n
+            * self.plant.spool_radius_m
+            / float(m.actuator_gainprm[self._act_integral, 0])
         )
         self._substeps = max(1, round(self.control_dt_s / m.opt.timestep))
         self._disabled_all = (1 << mdl.CURRENT_GROUP) | (1 << mdl.SPEED_GROUP)
         r = self.plant.spool_radius_m
-        self._counts_per_m = ENCODER_COUNTS_PER_MOTOR_REV * self.plant.gear_ratio / (2 * math.pi * r)
+        self._counts_per_m = (
+            ENCODER_COUNTS_PER_MOTOR_REV * self.plant.gear_ratio / (2 * math.pi * r)
+        )
         if self.variant == "wearable":
             shoulder = joint(mdl.SHOULDER_JOINT)
             self._shoulder_qpos = int(m.jnt_qposadr[shoulder])
@@ -240,7 +264,9 @@ class Myoshirt(Device):
             value = ex.get(name, default)
             bad = isinstance(value, bool) or not isinstance(value, (int, float))
             if bad or not (lo <= value <= hi):
-                raise DeviceError(f"exercise.{name} must be a number within {lo}..{hi}, got {value!r}")
+                raise DeviceError(
+                    f"exercise.{name} must be a number within {lo}..{hi}, got {value!r}"
+                )
             return float(value)
 
         def frequencies() -> tuple[float, ...]:
@@ -336,7 +362,7 @@ class Myoshirt(Device):
         self._speed_engaged = False
         self._applied_damping = 0.0
         self._tension = self._tension_now()
-        self._last_tension = self._tension
+        self._ready = True
         self._request = _IDLE_REQUEST
         self._enabled = False
         self._make_controllers()
@@ -365,8 +391,25 @@ class Myoshirt(Device):
         # Unpowered means wearing cuffs and sensors without the tendon (paper II-F): the
         # tendon is unhooked, so a limp drive does not drag on the arm. On the testbench the
         # tendon stays tethered.
+        was_hooked = self._hooked
         self._hooked = not (self.variant == "wearable" and mode == "unpowered")
         self.model.tendon_stiffness[self._tendon] = self._stiffness if self._hooked else 0.0
+        if self._hooked and not was_hooked and self._ready:
+            self._hook_just_taut()
+
+    def _hook_just_taut(self) -> None:
+        """Hook the tendon at the present posture without tension or slack.
+
+        The spool is turned by the difference (the cable is hooked at its length); the
+        encoder reference moves with it so the measured speed does not jump.
+        """
+        d = self.data
+        wind = self._rest_m - float(d.ten_length[self._tendon])
+        d.qpos[self._spool_qpos] += wind
+        if self._encoder_last is not None:
+            self._encoder_last += math.floor(wind * self._counts_per_m)
+        mujoco.mj_step1(self.model, d)
+        self._tension = self._tension_now()
 
     # -- the tendon -------------------------------------------------------------------------------
     def _tension_now(self) -> float:
@@ -375,12 +418,13 @@ class Myoshirt(Device):
         Also sets the damping force to apply in the coming step (0 while slack or unhooked).
         """
         d = self.data
-        stretch = d.ten_length[self._tendon] - self._rest_m
+        stretch = float(d.ten_length[self._tendon]) - self._rest_m
         if stretch <= 0.0 or not self._hooked:
             self._damping_force = 0.0
             return 0.0
         elastic = self._stiffness * stretch
-        self._damping_force = max(self._damping * d.ten_velocity[self._tendon], -elastic)
+        viscous = self._damping * float(d.ten_velocity[self._tendon])
+        self._damping_force = max(viscous, -elastic)
         return elastic + self._damping_force
 
     # -- the tick -----------------------------------------------------------------------------------
@@ -412,7 +456,7 @@ class Myoshirt(Device):
         t_plan = max(0.0, self._exercise_time - self._anticipation_s)
         target, rate, accel = self._reference.kinematics(t_plan)
         gravity = gravity_torque(target, self._arm_mass_kg, self._arm_com_m)
-        theta, dtheta = d.qpos[self._shoulder_qpos], d.qvel[self._shoulder_dof]
+        theta, dtheta = float(d.qpos[self._shoulder_qpos]), float(d.qvel[self._shoulder_dof])
         tau = self.wearer.step((theta,), (dtheta,), (target,), (rate,), (accel,), (gravity,))
         self._tau_b = tau[0]
         d.ctrl[self._act_human] = self._tau_b
@@ -491,7 +535,9 @@ class Myoshirt(Device):
             self._speed_engaged = True
         else:
             band = self._integral_band
-            d.act[self._integral_state] = max(angle - band, min(angle + band, d.act[self._integral_state]))
+            d.act[self._integral_state] = max(
+                angle - band, min(angle + band, d.act[self._integral_state])
+            )
 
     def advance(self) -> None:
         m, d = self.model, self.data
@@ -520,8 +566,10 @@ class Myoshirt(Device):
     def signals(self) -> dict[str, float]:
         d, plant = self.data, self.plant
         effort = self.applied_efforts()[0]
-        current = effort * plant.spool_radius_m / (
-            plant.torque_constant_nm_a * plant.gear_ratio * plant.gear_efficiency
+        current = (
+            effort
+            * plant.spool_radius_m
+            / (plant.torque_constant_nm_a * plant.gear_ratio * plant.gear_efficiency)
         )
         out = {
             "force_ref_n": self._force_ref,

@@ -22,6 +22,8 @@ lag), or a PI speed loop whose proportional part (``drive_speed``) and integral 
 (``drive_speed_integral``, an integrator of the speed set point, i.e. a spool-angle set
 point) both act inside MuJoCo's step on the true spool motion, like the drive's own 5.36 kHz
 loop on its own encoder; the joint's ``actuatorfrcrange`` is the current limit on their sum.
+Both stateful actuators act early (``actearly``): the force of a step uses the state at its end,
+so the drive adds no step of delay to the control tick.
 """
 
 from __future__ import annotations
@@ -422,14 +424,14 @@ def _spool_parts(
   </custom>"""
     actuators = f"""
     <general name="{DRIVE_CURRENT}" joint="{SPOOL_JOINT}" group="{CURRENT_GROUP}"
-             dyntype="filterexact" dynprm="{plant.current_time_constant_s}" gainprm="1"
+             dyntype="filterexact" dynprm="{plant.current_time_constant_s}" actearly="true" gainprm="1"
              forcelimited="true" forcerange="{-f_max:.3f} {f_max:.3f}"
              ctrllimited="true" ctrlrange="{-f_max:.3f} {f_max:.3f}"/>
     <general name="{DRIVE_SPEED}" joint="{SPOOL_JOINT}" group="{SPEED_GROUP}"
              gear="{1.0 / r:.6f}" gainprm="{kv:.6f}" biastype="affine" biasprm="0 0 {-kv:.6f}"
              ctrllimited="true" ctrlrange="{-v_max} {v_max}"/>
     <general name="{DRIVE_SPEED_INTEGRAL}" joint="{SPOOL_JOINT}" group="{SPEED_GROUP}"
-             gear="{1.0 / r:.6f}" dyntype="integrator" gainprm="{ki:.6f}"
+             gear="{1.0 / r:.6f}" dyntype="integrator" actearly="true" gainprm="{ki:.6f}"
              biastype="affine" biasprm="0 {-ki:.6f} 0" ctrllimited="true" ctrlrange="{-v_max} {v_max}"/>"""
     return {"body": body, "tendon": tendon, "actuators": actuators}
 
