@@ -8,6 +8,8 @@ wall clock as ``rehab serve`` does.
 
 from __future__ import annotations
 
+import contextlib
+import itertools
 import json
 import queue
 import shutil
@@ -56,7 +58,11 @@ def plain_config(tmp_path: Path, port: int) -> Path:
 
 def secure_config(tmp_path: Path, port: int) -> Path:
     """The shipped station example on a free port (credentials copied beside it)."""
-    text = (EXAMPLES / "station.json5").read_text().replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}")
+    text = (
+        (EXAMPLES / "station.json5")
+        .read_text()
+        .replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}")
+    )
     path = tmp_path / "station.json5"
     path.write_text(text)
     shutil.copy(EXAMPLES / "credentials.txt", tmp_path / "credentials.txt")
@@ -73,16 +79,16 @@ class Collector:
 
     def __init__(self, session: zenoh.Session, key: str) -> None:
         self.samples: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
-        self.subscriber = session.declare_subscriber(key, lambda s: self.samples.put(json.loads(s.payload.to_bytes())))
+        self.subscriber = session.declare_subscriber(
+            key, lambda s: self.samples.put(json.loads(s.payload.to_bytes()))
+        )
 
     def take(self, n: int, timeout_s: float = 5.0) -> list[dict[str, Any]]:
         out = []
         deadline = time.monotonic() + timeout_s
         while len(out) < n and time.monotonic() < deadline:
-            try:
+            with contextlib.suppress(queue.Empty):
                 out.append(self.samples.get(timeout=0.05))
-            except queue.Empty:
-                pass
         return out
 
     def drain(self, settle_s: float = 0.3) -> list[dict[str, Any]]:
@@ -124,7 +130,9 @@ def station(engine: Engine, tmp_path: Path) -> Iterator[tuple[BusStation, int]]:
 @pytest.fixture
 def secure_station(engine: Engine, tmp_path: Path) -> Iterator[tuple[BusStation, int]]:
     port = free_port()
-    bus = BusStation(engine, "bench1", zenoh_config=str(secure_config(tmp_path, port)), commands_enabled=True)
+    bus = BusStation(
+        engine, "bench1", zenoh_config=str(secure_config(tmp_path, port)), commands_enabled=True
+    )
     bus.start()
     yield bus, port
     bus.close()
@@ -151,7 +159,7 @@ def test_state_samples_follow_the_schema_and_carry_each_published_tick(engine, s
         assert sample["force_meas_n"] == pytest.approx(snap.signals["force_meas_n"])
     seqs = [s["seq"] for s in samples]
     assert seqs == list(range(seqs[0], seqs[0] + 10))
-    assert [b["tick"] - a["tick"] for a, b in zip(samples, samples[1:], strict=False)] == [5] * 9
+    assert [b["tick"] - a["tick"] for a, b in itertools.pairwise(samples)] == [5] * 9
 
 
 def test_seq_has_no_gaps_at_the_default_rate_in_real_time(engine, station):
@@ -168,18 +176,22 @@ def test_seq_has_no_gaps_at_the_default_rate_in_real_time(engine, station):
 
 def test_every_tick_at_the_full_rate(engine, tmp_path):
     port = free_port()
-    with BusStation(engine, "fast", zenoh_config=str(plain_config(tmp_path, port)), state_rate_hz=1000.0) as bus:
-        with client(port) as session:
-            states = Collector(session, "rehab/fast/state")
-            assert wait_for(lambda: bus.has_subscribers)
-            for _ in range(100):
-                engine.tick()
-            samples = states.take(100)
+    with (
+        BusStation(
+            engine, "fast", zenoh_config=str(plain_config(tmp_path, port)), state_rate_hz=1000.0
+        ) as bus,
+        client(port) as session,
+    ):
+        states = Collector(session, "rehab/fast/state")
+        assert wait_for(lambda: bus.has_subscribers)
+        for _ in range(100):
+            engine.tick()
+        samples = states.take(100)
     assert [s["tick"] for s in samples] == list(range(samples[0]["tick"], samples[0]["tick"] + 100))
 
 
 def test_status_answers_with_the_parameters_in_force(engine, station):
-    bus, port = station
+    _, port = station
     engine.tick()
     with client(port) as session:
         status = get_status(session, "bench1")
@@ -194,17 +206,23 @@ def test_status_answers_with_the_parameters_in_force(engine, station):
 
 
 def test_commands_are_validated_like_the_console_and_answered(engine, secure_station):
-    bus, port = secure_station
+    _, port = secure_station
     check = validator("command_reply")
     with client(port, "therapist") as session:
         events = Collector(session, "rehab/bench1/event")
-        accepted = send_command(session, "bench1", {"op": "set_mode", "mode": "DF", "id": 7, "source": "ui"})
+        accepted = send_command(
+            session, "bench1", {"op": "set_mode", "mode": "DF", "id": 7, "source": "ui"}
+        )
         rejected = {
             "unknown op": send_command(session, "bench1", {"op": "fly"}),
             "malformed": send_command(session, "bench1", b'{"op": "start"'),
-            "oversized": send_command(session, "bench1", json.dumps({"op": "estop", "reason": "x" * 20_000})),
+            "oversized": send_command(
+                session, "bench1", json.dumps({"op": "estop", "reason": "x" * 20_000})
+            ),
             "wrong type": send_command(session, "bench1", {"op": "set_mode", "mode": 3}),
-            "out of range": send_command(session, "bench1", {"op": "set_params", "params": {"support_pct": 500}}),
+            "out of range": send_command(
+                session, "bench1", {"op": "set_params", "params": {"support_pct": 500}}
+            ),
             "unknown mode": send_command(session, "bench1", {"op": "set_mode", "mode": "turbo"}),
             "not an object": send_command(session, "bench1", b"[1, 2]"),
             "empty": send_command(session, "bench1", b""),
@@ -228,15 +246,15 @@ def test_commands_are_validated_like_the_console_and_answered(engine, secure_sta
         check_event.validate(event)
     kinds = [e["kind"] for e in received]
     assert kinds.count("command_rejected") == 8
-    assert kinds[-2:] == ["command_accepted", "mode_changed"]
-    accepted_event = received[-2]
-    assert accepted_event["data"] == {"op": "set_mode", "source": "bus", "args": {"mode": "DF"}}
+    assert kinds[-2:] == ["mode_changed", "command_accepted"]  # applied, then reported
+    assert received[-2]["data"] == {"mode": "DF"}
+    assert received[-1]["data"] == {"op": "set_mode", "source": "bus", "args": {"mode": "DF"}}
     assert [e["seq"] for e in received] == list(range(1, 11))
-    assert received[-1]["data"] == {"mode": "DF"}
+    assert {e["data"]["source"] for e in received if e["kind"] == "command_rejected"} == {"bus"}
 
 
 def test_session_start_and_stop_are_events(engine, secure_station):
-    bus, port = secure_station
+    _, port = secure_station
     with client(port, "therapist") as session:
         events = Collector(session, "rehab/bench1/event")
         assert send_command(session, "bench1", {"op": "start"}) == {"ok": True}
@@ -244,18 +262,20 @@ def test_session_start_and_stop_are_events(engine, secure_station):
         assert send_command(session, "bench1", {"op": "stop"}) == {"ok": True}
         engine.tick()
         kinds = [e["kind"] for e in events.take(4)]
-    assert kinds == ["command_accepted", "session_started", "command_accepted", "session_stopped"]
+    assert kinds == ["session_started", "command_accepted", "session_stopped", "command_accepted"]
 
 
 def test_estop_over_the_bus_zeroes_effort_from_the_next_tick(engine, snapshots, secure_station):
-    bus, port = secure_station
+    _, port = secure_station
     with client(port, "therapist") as session:
         assert send_command(session, "bench1", {"op": "start"}) == {"ok": True}
         for _ in range(300):
             engine.tick()
         assert abs(engine.last_snapshot.actuators["motor"]) > 1.0  # the suit is pulling
         stopped_after = engine.seq
-        assert send_command(session, "bench1", {"op": "estop", "reason": "bus test"}) == {"ok": True}
+        assert send_command(session, "bench1", {"op": "estop", "reason": "bus test"}) == {
+            "ok": True
+        }
         for _ in range(20):
             engine.tick()
         status = get_status(session, "bench1")
@@ -274,7 +294,9 @@ def test_liveliness_token_appears_and_disappears_with_the_station(engine, tmp_pa
     try:
         station_config = tmp_path / "behind.json5"
         station_config.write_text(
-            json.dumps({"listen": {"endpoints": []}, "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]}})
+            json.dumps(
+                {"listen": {"endpoints": []}, "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]}}
+            )
         )
         watcher = client(port)
         watcher.liveliness().declare_subscriber(
@@ -319,12 +341,14 @@ def test_bad_settings_are_refused_with_the_valid_range(engine, kwargs, message):
 
 
 def test_the_command_channel_is_refused_on_the_default_configuration(engine):
-    with pytest.raises(BusSecurityError, match="clients are not authenticated.*access_control.enabled"):
+    with pytest.raises(
+        BusSecurityError, match=r"clients are not authenticated.*access_control.enabled"
+    ):
         BusStation(engine, "s1", commands_enabled=True)
 
 
 def test_the_command_queryable_is_absent_unless_enabled(engine, station):
-    bus, port = station
+    _, port = station
     with client(port) as session:
         reply = send_command(session, "bench1", {"op": "estop"}, timeout_s=0.5)
     assert reply["ok"] is False and reply["error"].startswith("no reply")

@@ -18,6 +18,7 @@ from sim.control.cable4_cables import (
     RoutingError,
     cable_jacobian,
     cable_lengths,
+    cuff_jacobian,
     default_routing,
     moment_structure_matrix,
     positive_spanning,
@@ -29,9 +30,11 @@ from sim.control.cable4_kinematics import (
     Cable4KinematicsError,
     DHParameters,
     RangeOfMotion,
+    arm_loads,
     check_trajectory,
     dh_transform,
     forward_kinematics,
+    gravity_shoulder_moment,
     gravity_torque,
     inverse_dynamics,
     potential_energy,
@@ -145,7 +148,9 @@ def test_check_trajectory_consults_the_workspace_before_later_rom_samples() -> N
     refusal = check_trajectory(path, workspace=RefuseBigFlexion())
     assert refusal is not None and refusal.sample == 1 and refusal.joint is None
     assert "too far" in refusal.message
-    refusal = check_trajectory(np.radians([[0, 0, 0, 90], [30, 0, 0, 0]]), workspace=RefuseBigFlexion())
+    refusal = check_trajectory(
+        np.radians([[0, 0, 0, 90], [30, 0, 0, 0]]), workspace=RefuseBigFlexion()
+    )
     assert refusal is not None and refusal.sample == 0 and refusal.joint == 3
 
 
@@ -164,7 +169,10 @@ ARM = ArmDynamics.of_arm(arm_of(Person(1.741, 73.0, "male")))
 def test_gravity_zero_hanging_and_hand_computed_horizontal() -> None:
     np.testing.assert_allclose(gravity_torque(np.zeros(4), ARM), 0.0, atol=1e-12)
     # Arm straight forward (q1 = 90 deg): every CoM at distance d_b along y0, gravity along x0.
-    moment = sum(b.mass_kg * 9.81 * b.com_m[0] + (b.mass_kg * 9.81 * ARM.dh.l1_m if b.frame == 4 else 0.0) for b in ARM.bodies)
+    moment = sum(
+        b.mass_kg * 9.81 * b.com_m[0] + (b.mass_kg * 9.81 * ARM.dh.l1_m if b.frame == 4 else 0.0)
+        for b in ARM.bodies
+    )
     g = gravity_torque(np.radians([90, 0, 0, 0]), ARM)
     np.testing.assert_allclose(g, [moment, 0.0, moment, 0.0], atol=1e-9)
 
@@ -173,10 +181,15 @@ def test_gravity_is_gradient_of_potential_and_equals_static_inverse_dynamics() -
     for q in random_q(20):
         h = 1e-6
         fd = np.array(
-            [(potential_energy(q + h * e, ARM) - potential_energy(q - h * e, ARM)) / (2 * h) for e in np.eye(4)]
+            [
+                (potential_energy(q + h * e, ARM) - potential_energy(q - h * e, ARM)) / (2 * h)
+                for e in np.eye(4)
+            ]
         )
         np.testing.assert_allclose(gravity_torque(q, ARM), fd, atol=1e-7)
-        np.testing.assert_allclose(inverse_dynamics(q, np.zeros(4), np.zeros(4), ARM), gravity_torque(q, ARM), atol=1e-12)
+        np.testing.assert_allclose(
+            inverse_dynamics(q, np.zeros(4), np.zeros(4), ARM), gravity_torque(q, ARM), atol=1e-12
+        )
 
 
 def test_inverse_dynamics_elbow_inertia_by_hand() -> None:
@@ -217,7 +230,10 @@ def test_cable_jacobian_matches_finite_differences_and_decouples() -> None:
         jac = cable_jacobian(q, ROUTING)
         h = 1e-7
         fd = np.column_stack(
-            [(cable_lengths(q + h * e, ROUTING) - cable_lengths(q - h * e, ROUTING)) / (2 * h) for e in np.eye(4)]
+            [
+                (cable_lengths(q + h * e, ROUTING) - cable_lengths(q - h * e, ROUTING)) / (2 * h)
+                for e in np.eye(4)
+            ]
         )
         np.testing.assert_allclose(jac, fd, atol=1e-8)
         np.testing.assert_allclose(jac[SHOULDER_CABLES, 3], 0.0, atol=1e-15)
@@ -256,7 +272,9 @@ def test_shoulder_matrix_loses_rank_only_at_q2_zero() -> None:
 def test_cubic_segment_eq11_by_hand() -> None:
     seg = CubicSegment(math.radians(24), math.radians(-23), 2.0)
     dq = math.radians(-47)
-    np.testing.assert_allclose(seg.coefficients()[:, 0], [math.radians(24), 0, 3 * dq / 4, -2 * dq / 8])
+    np.testing.assert_allclose(
+        seg.coefficients()[:, 0], [math.radians(24), 0, 3 * dq / 4, -2 * dq / 8]
+    )
     assert seg.position(0.0)[0] == pytest.approx(math.radians(24))
     assert seg.position(2.0)[0] == pytest.approx(math.radians(-23))
     assert seg.position(1.0)[0] == pytest.approx(math.radians(0.5))
@@ -272,20 +290,32 @@ def test_cubic_velocity_and_acceleration_are_derivatives() -> None:
     seg = CubicSegment([0.1, -0.2], [0.5, 0.3], 1.7)
     for t in (0.2, 0.8, 1.5):
         h = 1e-6
-        np.testing.assert_allclose(seg.velocity(t), (seg.position(t + h) - seg.position(t - h)) / (2 * h), atol=1e-8)
-        np.testing.assert_allclose(seg.acceleration(t), (seg.velocity(t + h) - seg.velocity(t - h)) / (2 * h), atol=1e-6)
+        np.testing.assert_allclose(
+            seg.velocity(t), (seg.position(t + h) - seg.position(t - h)) / (2 * h), atol=1e-8
+        )
+        np.testing.assert_allclose(
+            seg.acceleration(t), (seg.velocity(t + h) - seg.velocity(t - h)) / (2 * h), atol=1e-6
+        )
 
 
 def test_experiment_segments_and_paths() -> None:
     assert [(s.joint, s.start_deg, s.end_deg) for s in PAPER_SEGMENTS] == [
-        (0, 0.0, -28.0), (1, 0.0, -43.0), (2, 24.0, -23.0), (3, 0.0, -38.0)
+        (0, 0.0, -28.0),
+        (1, 0.0, -43.0),
+        (2, 24.0, -23.0),
+        (3, 0.0, -38.0),
     ]
     path = experiment_path(PAPER_SEGMENTS[1], repetitions=2)
     assert isinstance(path, CubicPath)
     assert path.duration_s == pytest.approx(4 * EXPERIMENT_STROKE_S)
-    np.testing.assert_allclose(np.degrees(path.position(EXPERIMENT_STROKE_S)), [0, -43, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(
+        np.degrees(path.position(EXPERIMENT_STROKE_S)), [0, -43, 0, 0], atol=1e-12
+    )
     np.testing.assert_allclose(path.position(2 * EXPERIMENT_STROKE_S), 0.0, atol=1e-12)
-    peak = max(CubicSegment(math.radians(s.start_deg), math.radians(s.end_deg), s.stroke_s).peak_speed()[0] for s in PAPER_SEGMENTS)
+    peak = max(
+        CubicSegment(math.radians(s.start_deg), math.radians(s.end_deg), s.stroke_s).peak_speed()[0]
+        for s in PAPER_SEGMENTS
+    )
     assert math.degrees(peak) <= 25.0
     # As printed, the q3 and q4 segments leave Table II.
     refused = []
@@ -294,3 +324,31 @@ def test_experiment_segments_and_paths() -> None:
         refusal = check_trajectory(q)
         refused.append(None if refusal is None else refusal.joint)
     assert refused == [None, None, 2, 3]
+
+
+def test_shoulder_moment_projects_onto_the_joint_torques() -> None:
+    for q in random_q(10):
+        qd, qdd = RNG.normal(size=4), RNG.normal(size=4)
+        loads = arm_loads(q, qd, qdd, ARM)
+        frames = forward_kinematics(q, ARM.dh)
+        axes = np.array([frames[i][:3, 2] for i in range(3)])
+        np.testing.assert_allclose(
+            axes @ loads.shoulder_moment_nm, loads.joint_torque_nm[:3], atol=1e-12
+        )
+        np.testing.assert_allclose(
+            arm_loads(q, np.zeros(4), np.zeros(4), ARM).shoulder_moment_nm,
+            gravity_shoulder_moment(q, ARM),
+            atol=1e-12,
+        )
+
+
+def test_cuff_jacobian_composes_with_the_joint_axes() -> None:
+    for q in random_q(10):
+        frames = forward_kinematics(q, ROUTING.dh)
+        axes = np.array([frames[i][:3, 2] for i in range(3)]).T
+        np.testing.assert_allclose(
+            cuff_jacobian(q, ROUTING) @ axes,
+            cable_jacobian(q, ROUTING)[SHOULDER_CABLES, :3],
+            atol=1e-12,
+        )
+    assert np.linalg.matrix_rank(cuff_jacobian(np.zeros(4), ROUTING), tol=1e-9) == 3

@@ -10,7 +10,9 @@ import pytest
 
 from sim.anthropometry import Person
 from sim.control.cable4_cables import cable_jacobian, cable_lengths
+from sim.control.cable4_controller import Cable4Controller, CableMeasurement, JointReference
 from sim.control.cable4_kinematics import TABLE_II, forward_kinematics, inverse_dynamics
+from sim.control.cable4_trajectory import CubicPath
 from sim.devices.cable4_model import (
     ACTUATOR_NAMES,
     JOINT_NAMES,
@@ -57,10 +59,14 @@ def test_compiles_with_named_elements_and_table_ii_limits() -> None:
     for j, name in enumerate(JOINT_NAMES):
         jid = mujoco.mj_name2id(MODEL, mujoco.mjtObj.mjOBJ_JOINT, name)
         assert MODEL.jnt_limited[jid]
-        np.testing.assert_allclose(MODEL.jnt_range[jid], [TABLE_II.lower_rad[j], TABLE_II.upper_rad[j]])
+        np.testing.assert_allclose(
+            MODEL.jnt_range[jid], [TABLE_II.lower_rad[j], TABLE_II.upper_rad[j]]
+        )
     for a, t in zip(ACTUATOR_NAMES, TENDON_NAMES, strict=True):
         aid = mujoco.mj_name2id(MODEL, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
-        assert MODEL.actuator_trnid[aid, 0] == mujoco.mj_name2id(MODEL, mujoco.mjtObj.mjOBJ_TENDON, t)
+        assert MODEL.actuator_trnid[aid, 0] == mujoco.mj_name2id(
+            MODEL, mujoco.mjtObj.mjOBJ_TENDON, t
+        )
         assert MODEL.actuator_gear[aid, 0] == -1.0
         np.testing.assert_allclose(MODEL.actuator_ctrlrange[aid], [0.0, 60.0])
 
@@ -86,7 +92,9 @@ def test_tendon_lengths_and_jacobian_match_the_cable_geometry() -> None:
         np.testing.assert_allclose(data.ten_length, cable_lengths(q, FIT.routing), atol=1e-12)
         ten_j = tendon_jacobian(MODEL, data)[:, list(IDS.dof)]
         np.testing.assert_allclose(ten_j, cable_jacobian(q, FIT.routing), atol=1e-12)
-        np.testing.assert_allclose(data.sensordata[list(IDS.length_adr)], data.ten_length, atol=1e-15)
+        np.testing.assert_allclose(
+            data.sensordata[list(IDS.length_adr)], data.ten_length, atol=1e-15
+        )
 
 
 def test_inverse_dynamics_matches_mujoco_rne() -> None:
@@ -96,17 +104,21 @@ def test_inverse_dynamics_matches_mujoco_rne() -> None:
         data.qacc[list(IDS.dof)] = qdd
         result = np.zeros(MODEL.nv)
         mujoco.mj_rne(MODEL, data, 1, result)
-        np.testing.assert_allclose(result[list(IDS.dof)], inverse_dynamics(q, qd, qdd, FIT.dynamics), atol=1e-9)
+        np.testing.assert_allclose(
+            result[list(IDS.dof)], inverse_dynamics(q, qd, qdd, FIT.dynamics), atol=1e-9
+        )
 
 
 def test_one_second_of_random_tensions_without_warnings_and_cables_only_pull() -> None:
     data = mujoco.MjData(MODEL)
     data.qpos[list(IDS.qpos)] = np.radians([10, -20, 10, 30])
     mujoco.mj_forward(MODEL, data)
-    steps = int(round(1.0 / MODEL.opt.timestep))
+    steps = round(1.0 / MODEL.opt.timestep)
     for k in range(steps):
         if k % 10 == 0:
-            data.ctrl[list(IDS.actuator)] = RNG.uniform(-20.0, 80.0, size=6)  # includes "push" requests
+            data.ctrl[list(IDS.actuator)] = RNG.uniform(
+                -20.0, 80.0, size=6
+            )  # includes "push" requests
         mujoco.mj_step(MODEL, data)
         force = data.actuator_force[list(IDS.actuator)]
         assert np.all(force >= 0.0) and np.all(force <= 60.0)
@@ -121,10 +133,37 @@ def test_other_wearer_and_bad_parameters() -> None:
     model = compile_model(small)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    np.testing.assert_allclose(data.ten_length, cable_lengths(np.zeros(4), small.routing), atol=1e-12)
+    np.testing.assert_allclose(
+        data.ten_length, cable_lengths(np.zeros(4), small.routing), atol=1e-12
+    )
     with pytest.raises(Cable4ModelError, match="joint_damping_nms_rad"):
         build_mjcf(FIT, joint_damping_nms_rad=-1.0)
 
 
 def test_checked_in_asset_is_current() -> None:
     assert ASSET.read_text() == build_mjcf()
+
+
+def test_closed_loop_tracks_an_abduction_stroke() -> None:
+    ctrl = Cable4Controller(FIT.routing, FIT.dynamics)
+    path = CubicPath(np.radians([[0, 0, 10, 20], [0, -20, 10, 20]]), [1.0])
+    data = mujoco.MjData(MODEL)
+    data.qpos[list(IDS.qpos)] = path.position(0.0)
+    mujoco.mj_forward(MODEL, data)
+    worst = 0.0
+    while data.time < path.duration_s:
+        t = data.time
+        ref = JointReference(path.position(t), path.velocity(t), path.acceleration(t))
+        meas = CableMeasurement(
+            data.sensordata[list(IDS.length_adr)], data.sensordata[list(IDS.velocity_adr)]
+        )
+        cmd = ctrl.compute(ref, meas)
+        assert cmd.feedforward.feasible
+        data.ctrl[list(IDS.actuator)] = cmd.tensions_n
+        for _ in range(2):  # 500 Hz control
+            mujoco.mj_step(MODEL, data)
+        worst = max(
+            worst, float(np.max(np.abs(data.qpos[list(IDS.qpos)] - path.position(data.time))))
+        )
+    assert np.degrees(worst) < 1.0
+    assert all(data.warning[i].number == 0 for i in range(len(data.warning)))

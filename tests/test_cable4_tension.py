@@ -24,8 +24,8 @@ from sim.control.cable4_cables import (
     positive_spanning,
 )
 from sim.control.cable4_controller import (
-    Cable4Controller,
     Cable4ControlError,
+    Cable4Controller,
     Cable4ControllerConfig,
     Cable4Gains,
     CableMeasurement,
@@ -56,11 +56,11 @@ def test_elbow_by_hand_feasible_and_infeasible() -> None:
     jac = np.array([[-0.05], [0.05]])  # flexor shortens, extensor lengthens with q4
     result = solver.solve(jac, np.array([1.0]))  # 0.05 (f1 - f2) = 1 -> f1 - f2 = 20, f2 at f_min
     assert result.feasible and result.fault is None
-    np.testing.assert_allclose(result.tensions_N, [22.0, 2.0], atol=1e-9)
+    np.testing.assert_allclose(result.tensions_n, [22.0, 2.0], atol=1e-9)
     result = solver.solve(jac, np.array([10.0]))  # would need f1 - f2 = 200
     assert not result.feasible and "not reachable" in (result.fault or "")
-    np.testing.assert_allclose(result.tensions_N, [60.0, 2.0], atol=1e-6)
-    assert result.residual_Nm == pytest.approx(10.0 - 0.05 * 58.0, abs=1e-5)
+    np.testing.assert_allclose(result.tensions_n, [60.0, 2.0], atol=1e-6)
+    assert result.residual_nm == pytest.approx(10.0 - 0.05 * 58.0, abs=1e-5)
 
 
 def test_random_feasible_problems_match_quadprog() -> None:
@@ -73,9 +73,11 @@ def test_random_feasible_problems_match_quadprog() -> None:
         result = solver.solve(jac, tau)
         assert result.feasible, result.fault
         expected = quadprog_reference(jac, tau)
-        np.testing.assert_allclose(result.tensions_N, expected, atol=1e-6)
-        assert result.residual_Nm < 1e-6
-        assert np.all(result.tensions_N >= F_MIN_N - 1e-12) and np.all(result.tensions_N <= F_MAX_N + 1e-12)
+        np.testing.assert_allclose(result.tensions_n, expected, atol=1e-6)
+        assert result.residual_nm < 1e-6
+        assert np.all(result.tensions_n >= F_MIN_N - 1e-12) and np.all(
+            result.tensions_n <= F_MAX_N + 1e-12
+        )
         solved += 1
     assert solved == 200
 
@@ -87,7 +89,7 @@ def test_infeasible_returns_nearest_bounded_least_squares() -> None:
         tau = -jac.T @ np.full(4, 200.0)  # needs 200 N per cable
         result = solver.solve(jac, tau)
         assert not result.feasible and result.fault
-        f = result.tensions_N
+        f = result.tensions_n
         assert np.all(f >= F_MIN_N) and np.all(f <= F_MAX_N)
         # Independent bounded least squares: KKT of min |J^T f + tau|^2 over the box.
         grad = jac @ (jac.T @ f + tau)
@@ -104,7 +106,7 @@ def test_rank_deficient_equalities() -> None:
     tau = -jac.T @ np.array([10.0, 20.0, 30.0, 15.0])
     result = solver.solve(jac, tau)
     assert result.feasible, result.fault
-    assert result.residual_Nm < 1e-6
+    assert result.residual_nm < 1e-6
     bad = solver.solve(jac, tau + np.array([0.5, 0.0, -0.5]))
     assert not bad.feasible and "cannot act on" in (bad.fault or "")
 
@@ -116,7 +118,7 @@ def test_warm_start_reuses_active_set() -> None:
     cold = solver.solve(jac, tau)
     warm = solver.solve(jac, tau)
     assert cold.feasible and warm.feasible
-    np.testing.assert_allclose(warm.tensions_N, cold.tensions_N, atol=1e-9)
+    np.testing.assert_allclose(warm.tensions_n, cold.tensions_n, atol=1e-9)
     assert warm.iterations <= cold.iterations
     assert warm.iterations <= 1
 
@@ -125,7 +127,7 @@ def test_bad_inputs_never_raise_for_numbers_but_do_for_shapes() -> None:
     solver = TensionSolver(2, 1)
     result = solver.solve(np.array([[np.nan], [0.05]]), np.array([1.0]))
     assert not result.feasible and "non-finite" in (result.fault or "")
-    np.testing.assert_allclose(result.tensions_N, F_MIN_N)
+    np.testing.assert_allclose(result.tensions_n, F_MIN_N)
     with pytest.raises(TensionError, match="jacobian"):
         solver.solve(np.zeros((3, 1)), np.zeros(1))
     with pytest.raises(TensionError, match="f_max_n"):
@@ -164,10 +166,10 @@ def test_shoulder_closure_and_gravity_on_the_workspace_grid() -> None:
         assert np.all(closure.null_vector > 0.0)
         jac = cable_jacobian(q, ROUTING)[SHOULDER_CABLES, SHOULDER_JOINTS]
         result = solver.solve(jac, gravity_torque(q, ARM)[SHOULDER_JOINTS])
-        assert result.feasible and result.residual_Nm < 1e-6
+        assert result.feasible and result.residual_nm < 1e-6
         if abs(q[1]) > 1e-3:  # quadprog needs independent equalities
             expected = quadprog_reference(jac, gravity_torque(q, ARM)[SHOULDER_JOINTS])
-            np.testing.assert_allclose(result.tensions_N, expected, atol=1e-5)
+            np.testing.assert_allclose(result.tensions_n, expected, atol=1e-5)
 
 
 def test_workspace_covers_the_paper_segments_inside_table_ii() -> None:
@@ -187,8 +189,8 @@ def test_controller_at_reference_outputs_feedforward() -> None:
     meas = CableMeasurement(cable_lengths(q, ROUTING), np.zeros(6))
     cmd = ctrl.compute(ref, meas)
     assert cmd.feedforward.feasible
-    np.testing.assert_allclose(cmd.tensions_N, cmd.feedforward.tensions_N)
-    tau = -cable_jacobian(q, ROUTING).T @ cmd.tensions_N
+    np.testing.assert_allclose(cmd.tensions_n, cmd.feedforward.tensions_n)
+    tau = -cable_jacobian(q, ROUTING).T @ cmd.tensions_n
     np.testing.assert_allclose(tau, gravity_torque(q, ARM), atol=1e-6)
     assert not cmd.any_clamped
 
@@ -204,12 +206,12 @@ def test_controller_pd_sign_pulls_a_long_cable_harder_and_clamps() -> None:
     velocity = np.zeros(6)
     velocity[4] = -0.01  # flexor shortening 10 mm/s faster than planned -> -1 N
     cmd = ctrl.compute(ref, CableMeasurement(lengths, velocity))
-    assert cmd.unclamped_N[0] == pytest.approx(ff.tensions_N[0] + 5.0)
-    assert cmd.unclamped_N[4] == pytest.approx(ff.tensions_N[4] - 1.0)
+    assert cmd.unclamped_n[0] == pytest.approx(ff.tensions_n[0] + 5.0)
+    assert cmd.unclamped_n[4] == pytest.approx(ff.tensions_n[4] - 1.0)
     lengths[1] += 1.0
     lengths[2] -= 1.0
     cmd = ctrl.compute(ref, CableMeasurement(lengths, np.zeros(6)))
-    assert cmd.tensions_N[1] == F_MAX_N and cmd.tensions_N[2] == F_MIN_N
+    assert cmd.tensions_n[1] == F_MAX_N and cmd.tensions_n[2] == F_MIN_N
     assert list(cmd.clamped) == [False, True, True, False, False, False]
 
 
@@ -226,8 +228,8 @@ def test_inverse_dynamics_feedforward_adds_inertia() -> None:
     q = np.radians([0, -20, 10, 30])
     still = ctrl.feedforward(JointReference.at_rest(q))
     moving = ctrl.feedforward(JointReference(q, np.zeros(4), np.array([0, 0, 0, 5.0])))
-    assert moving.torque_Nm[3] > still.torque_Nm[3]
-    assert moving.tensions_N[4] > still.tensions_N[4]  # the flexor takes the acceleration
+    assert moving.torque_nm[3] > still.torque_nm[3]
+    assert moving.tensions_n[4] > still.tensions_n[4]  # the flexor takes the acceleration
 
 
 def test_controller_config_validated() -> None:
@@ -238,3 +240,18 @@ def test_controller_config_validated() -> None:
     with pytest.raises(Cable4ControlError, match="q_rad"):
         JointReference(np.zeros(3), np.zeros(4), np.zeros(4))
     assert math.isfinite(Cable4ControllerConfig().f_max_n)
+
+
+def test_shoulder_feedforward_is_continuous_through_the_gimbal_singularity() -> None:
+    ctrl = Cable4Controller(ROUTING, ARM)
+    accel = np.array([0.0, -0.5, 0.0, 0.0])
+    tensions = []
+    for q2 in (0.0, -1e-9, -1e-6, -1e-3):
+        q = np.array([0.0, q2, math.radians(10), math.radians(20)])
+        ff = ctrl.feedforward(JointReference(q, np.zeros(4), accel))
+        assert ff.feasible, (ff.shoulder_fault, ff.elbow_fault)
+        tau = -cable_jacobian(q, ROUTING).T @ ff.tensions_n
+        np.testing.assert_allclose(tau, ff.torque_nm, atol=1e-6)
+        tensions.append(ff.tensions_n)
+    np.testing.assert_allclose(tensions[0], tensions[-1], atol=0.5)
+    np.testing.assert_allclose(tensions[0], tensions[1], atol=1e-6)

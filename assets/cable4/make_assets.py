@@ -45,7 +45,14 @@ def _draw_pose(ax: plt.Axes, q_deg: tuple[float, float, float, float], title: st
     exits, anchors = cable_points(q, fitted.routing)
     e, a = _to_plot(exits), _to_plot(anchors)
     for i, name in enumerate(CABLE_NAMES):
-        ax.plot([e[i, 0], a[i, 0]], [e[i, 1], a[i, 1]], [e[i, 2], a[i, 2]], color=COLOURS[i], lw=1.8, label=name)
+        ax.plot(
+            [e[i, 0], a[i, 0]],
+            [e[i, 1], a[i, 1]],
+            [e[i, 2], a[i, 2]],
+            color=COLOURS[i],
+            lw=1.8,
+            label=name,
+        )
         ax.scatter(*e[i], color=COLOURS[i], marker="s", s=18)
         ax.scatter(*a[i], color=COLOURS[i], marker="o", s=18)
     ax.scatter(0, 0, 0, color="k", s=25)

@@ -34,11 +34,15 @@ from console.bus.client import (
     open_session,
     send_command,
 )
-from console.bus.keys import ALL_ALIVE, ALL_EVENT, ALL_STATE, BusConfigError, StationKeys, station_of
+from console.bus.keys import (
+    ALL_ALIVE,
+    ALL_EVENT,
+    ALL_STATE,
+    BusConfigError,
+    StationKeys,
+    station_of,
+)
 from console.bus.recorder import BusRecorder, RecorderError
-
-_HEADER = ("seq", "tick", "t", "wall_ns", "device", "mode", "controller", "run_state", "safety", "actuators")
-
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``sub``, ``record``, ``cmd`` and ``router``."""
@@ -51,25 +55,41 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
             help=f"endpoint of a station or router (repeatable; default {bus_config.DEFAULT_ENDPOINT})",
         )
         parser.add_argument(
-            "--zenoh-config", metavar="FILE", help="Zenoh JSON5 client configuration (credentials, TLS)"
+            "--zenoh-config",
+            metavar="FILE",
+            help="Zenoh JSON5 client configuration (credentials, TLS)",
         )
 
     sub = subparsers.add_parser("sub", help="show the latest state of every station on the bus")
-    sub.add_argument("keyexpr", nargs="?", default=ALL_STATE, metavar="KEYEXPR", help=f"default {ALL_STATE}")
+    sub.add_argument(
+        "keyexpr", nargs="?", default=ALL_STATE, metavar="KEYEXPR", help=f"default {ALL_STATE}"
+    )
     client_options(sub)
     sub.add_argument("--json", action="store_true", help="print each sample as a JSON line instead")
     sub.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     sub.add_argument("--count", type=int, metavar="N", help="stop after N samples")
-    sub.add_argument("--interval", type=float, default=0.5, metavar="S", help="table refresh period (default 0.5)")
+    sub.add_argument(
+        "--interval",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="table refresh period (default 0.5)",
+    )
     sub.set_defaults(handler=run_sub)
 
     record = subparsers.add_parser("record", help="record state and events of the bus to MCAP")
     record.add_argument("out", metavar="OUT.mcap")
     client_options(record)
-    record.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until killed)")
+    record.add_argument(
+        "--duration", type=float, metavar="S", help="stop after S seconds (default: until killed)"
+    )
     record.add_argument("--station", metavar="NAME", help="record only this station")
     record.add_argument(
-        "--flush-interval", type=float, default=0.5, metavar="S", help="longest time a sample stays off the disk"
+        "--flush-interval",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="longest time a sample stays off the disk",
     )
     record.set_defaults(handler=run_record)
 
@@ -77,7 +97,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     cmd.add_argument("command", metavar="JSON", help='e.g. \'{"op": "estop"}\'')
     cmd.add_argument("--station", metavar="NAME", help="default: the only station alive")
     client_options(cmd)
-    cmd.add_argument("--timeout", type=float, default=2.0, metavar="S", help="reply timeout (default 2)")
+    cmd.add_argument(
+        "--timeout", type=float, default=2.0, metavar="S", help="reply timeout (default 2)"
+    )
     cmd.set_defaults(handler=run_cmd)
 
     router = subparsers.add_parser("router", help="run a Zenoh router for several stations")
@@ -88,7 +110,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help=f"endpoint to listen on (repeatable; default {bus_config.DEFAULT_ENDPOINT})",
     )
     router.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 router configuration")
-    router.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until killed)")
+    router.add_argument(
+        "--duration", type=float, metavar="S", help="stop after S seconds (default: until killed)"
+    )
     router.set_defaults(handler=run_router)
 
 
@@ -136,7 +160,9 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
-def render_table(stats: Mapping[str, StreamStats], now_s: float, alive: set[str] | None = None) -> str:
+def render_table(
+    stats: Mapping[str, StreamStats], now_s: float, alive: set[str] | None = None
+) -> str:
     """Rows of fields, one column per station: rate, drops, then the latest sample's values."""
     stations = sorted(stats)
     if not stations:
@@ -164,17 +190,27 @@ def render_table(stats: Mapping[str, StreamStats], now_s: float, alive: set[str]
             if name == "safety":
                 safety = latest.get("safety") or {}
                 reason = safety.get("reason")
-                cells.append(f"{safety.get('state', '')}" + (f" ({reason})" if reason else ""))
+                cells.append(f"{safety.get('state', '-')}" + (f" ({reason})" if reason else ""))
             elif name.startswith("actuators."):
-                cells.append(_fmt((latest.get("actuators") or {}).get(name.split(".", 1)[1], "")))
+                actuators = latest.get("actuators") or {}
+                actuator = name.split(".", 1)[1]
+                cells.append(_fmt(actuators[actuator]) if actuator in actuators else "-")
             else:
-                cells.append(_fmt(latest.get(name, "")))
+                cells.append(_fmt(latest[name]) if name in latest else "-")
         rows.append((name, cells))
     width0 = max(len("station"), *(len(name) for name, _ in rows))
     widths = [max(len(s), *(len(cells[i]) for _, cells in rows)) for i, s in enumerate(stations)]
-    lines = ["station".ljust(width0) + "  " + "  ".join(s.rjust(w) for s, w in zip(stations, widths, strict=True))]
+    lines = [
+        "station".ljust(width0)
+        + "  "
+        + "  ".join(s.rjust(w) for s, w in zip(stations, widths, strict=True))
+    ]
     for name, cells in rows:
-        lines.append(name.ljust(width0) + "  " + "  ".join(c.rjust(w) for c, w in zip(cells, widths, strict=True)))
+        lines.append(
+            name.ljust(width0)
+            + "  "
+            + "  ".join(c.rjust(w) for c, w in zip(cells, widths, strict=True))
+        )
     return "\n".join(lines)
 
 
@@ -221,15 +257,21 @@ def run_sub(args: argparse.Namespace, out: TextIO | None = None) -> int:
                     received += 1
                     value = decode(payload)
                     if args.json:
-                        out.write(json.dumps({"key": key, "sample": value}, separators=(",", ":")) + "\n")
+                        out.write(
+                            json.dumps({"key": key, "sample": value}, separators=(",", ":")) + "\n"
+                        )
                         out.flush()
                     elif isinstance(value, dict) and key.endswith("/state"):
-                        stats.setdefault(station_of(key) or key, StreamStats()).update(value, time.monotonic())
+                        stats.setdefault(station_of(key) or key, StreamStats()).update(
+                            value, time.monotonic()
+                        )
                 now = time.monotonic()
                 if not args.json and now >= next_draw:
                     next_draw = now + args.interval
                     table = render_table(stats, now, alive)
-                    out.write(("\x1b[H\x1b[2J" if tty else "") + table + "\n" + ("" if tty else "\n"))
+                    out.write(
+                        ("\x1b[H\x1b[2J" if tty else "") + table + "\n" + ("" if tty else "\n")
+                    )
                     out.flush()
             if not args.json:
                 out.write(render_table(stats, time.monotonic(), alive) + "\n")
@@ -325,7 +367,9 @@ def open_router(listen: list[str] | None = None, zenoh_config: str | None = None
     return zenoh.open(bus_config.router_config(zenoh_config, listen))
 
 
-def run_router(args: argparse.Namespace, ready: Callable[[zenoh.Session], None] | None = None) -> int:
+def run_router(
+    args: argparse.Namespace, ready: Callable[[zenoh.Session], None] | None = None
+) -> int:
     try:
         _positive("duration", args.duration)
         config = bus_config.router_config(args.zenoh_config, args.listen)

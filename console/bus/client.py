@@ -55,7 +55,9 @@ def alive_stations(session: zenoh.Session, timeout_s: float = 1.0) -> list[str]:
     return sorted(n for n in names if n)
 
 
-def get_status(session: zenoh.Session, station: str, timeout_s: float = 2.0) -> dict[str, Any] | None:
+def get_status(
+    session: zenoh.Session, station: str, timeout_s: float = 2.0
+) -> dict[str, Any] | None:
     """The station's status answer, or None if none came within ``timeout_s``."""
     for reply in session.get(StationKeys(station).status, timeout=timeout_s):
         if reply.ok is not None:
@@ -88,7 +90,10 @@ def send_command(
                 return value
             return {"ok": False, "error": f"malformed reply from {key}: {value!r}"}
         if reply.err is not None:
-            return {"ok": False, "error": f"error reply from {key}: {reply.err.payload.to_string()}"}
+            return {
+                "ok": False,
+                "error": f"error reply from {key}: {reply.err.payload.to_string()}",
+            }
     return {
         "ok": False,
         "error": (

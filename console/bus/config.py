@@ -74,7 +74,9 @@ def load(path: str | Path | None) -> zenoh.Config:
     try:
         config = zenoh.Config.from_file(str(file))
     except zenoh.ZError as exc:
-        raise BusConfigError(f"zenoh_config: {file} is not a valid Zenoh configuration: {exc}") from None
+        raise BusConfigError(
+            f"zenoh_config: {file} is not a valid Zenoh configuration: {exc}"
+        ) from None
     folder = file.resolve().parent
     for key in _PATH_FIELDS:
         value = get(config, key)
@@ -89,7 +91,9 @@ def _is_default(config: zenoh.Config, key: str) -> bool:
     return get(config, key) == get(zenoh.Config(), key)
 
 
-def _secure_defaults(config: zenoh.Config, mode: str, endpoints_key: str, endpoints: Sequence[str]) -> None:
+def _secure_defaults(
+    config: zenoh.Config, mode: str, endpoints_key: str, endpoints: Sequence[str]
+) -> None:
     if get(config, "mode") is None:
         _put(config, "mode", mode)
     if _is_default(config, endpoints_key):
@@ -107,7 +111,9 @@ def station_config(path: str | Path | None = None) -> zenoh.Config:
     return config
 
 
-def client_config(path: str | Path | None = None, connect: Sequence[str] | None = None) -> zenoh.Config:
+def client_config(
+    path: str | Path | None = None, connect: Sequence[str] | None = None
+) -> zenoh.Config:
     """A client's configuration (``rehab sub/record/cmd``); ``connect`` replaces the file's endpoints."""
     config = load(path)
     _secure_defaults(config, "client", "connect/endpoints", [DEFAULT_ENDPOINT])
@@ -116,7 +122,9 @@ def client_config(path: str | Path | None = None, connect: Sequence[str] | None 
     return config
 
 
-def router_config(path: str | Path | None = None, listen: Sequence[str] | None = None) -> zenoh.Config:
+def router_config(
+    path: str | Path | None = None, listen: Sequence[str] | None = None
+) -> zenoh.Config:
     """A router's configuration (``rehab router``); ``listen`` replaces the file's endpoints."""
     config = load(path)
     _secure_defaults(config, "router", "listen/endpoints", [DEFAULT_ENDPOINT])

@@ -123,7 +123,9 @@ def command_for_engine(payload: bytes) -> tuple[object, str | int | None]:
     return obj, ident
 
 
-def command_reply(ok: bool, error: str | None = None, ident: str | int | None = None) -> dict[str, Any]:
+def command_reply(
+    ok: bool, error: str | None = None, ident: str | int | None = None
+) -> dict[str, Any]:
     """``{"ok": true}`` or ``{"ok": false, "error": reason}``, with the command's ``id`` if it had one."""
     reply: dict[str, Any] = {"ok": True} if ok else {"ok": False, "error": error or "rejected"}
     if ident is not None:

@@ -31,7 +31,7 @@ from console.bus.payloads import BUS_SCHEMA_VERSION
 from console.bus.schemas import load_schema, schema_text
 
 KINDS = ("state", "event", "status")
-_SCHEMA_OF = {"state": "state", "event": "event", "status": "status"}
+"""The streams recorded; each is also the name of its schema."""
 
 
 class RecorderError(ValueError):
@@ -48,7 +48,9 @@ class BusRecorder:
 
     def __init__(self, path: str | Path, flush_interval_s: float = 0.5) -> None:
         if not isinstance(flush_interval_s, (int, float)) or not 0.0 < flush_interval_s <= 60.0:
-            raise RecorderError(f"flush_interval_s must be within (0, 60] s, got {flush_interval_s!r}")
+            raise RecorderError(
+                f"flush_interval_s must be within (0, 60] s, got {flush_interval_s!r}"
+            )
         self.path = Path(path)
         if not self.path.parent.is_dir():
             raise RecorderError(f"path: folder {str(self.path.parent)!r} does not exist")
@@ -70,13 +72,12 @@ class BusRecorder:
     def _channel(self, topic: str, kind: str) -> int:
         channel = self._channels.get(topic)
         if channel is None:
-            name = _SCHEMA_OF[kind]
-            if name not in self._schemas:
-                title = load_schema(name)["title"]
-                self._schemas[name] = self._writer.register_schema(
-                    title, "jsonschema", schema_text(name).encode()
+            if kind not in self._schemas:
+                title = load_schema(kind)["title"]
+                self._schemas[kind] = self._writer.register_schema(
+                    title, "jsonschema", schema_text(kind).encode()
                 )
-            channel = self._writer.register_channel(topic, "json", self._schemas[name])
+            channel = self._writer.register_channel(topic, "json", self._schemas[kind])
             self._channels[topic] = channel
         return channel
 

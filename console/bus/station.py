@@ -16,6 +16,7 @@ status) and events never are.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
 import math
@@ -134,7 +135,9 @@ class BusStation:
             session = zenoh.open(self.config)
         except zenoh.ZError as exc:
             reason = str(exc).split(" at ")[0]
-            raise BusStartError(f"station {self.station!r} cannot open its session on {endpoints}: {reason}") from None
+            raise BusStartError(
+                f"station {self.station!r} cannot open its session on {endpoints}: {reason}"
+            ) from None
         try:
             self._state_pub = session.declare_publisher(
                 self.keys.state,
@@ -158,7 +161,9 @@ class BusStation:
             session.close()
             raise
         self._session = session
-        self._thread = threading.Thread(target=self._publish_loop, name=f"bus-{self.station}", daemon=True)
+        self._thread = threading.Thread(
+            target=self._publish_loop, name=f"bus-{self.station}", daemon=True
+        )
         self._thread.start()
         self.engine.add_listener(self._on_event)
         self.engine.add_observer(self._on_snapshot)
@@ -182,10 +187,8 @@ class BusStation:
             self._thread.join(timeout=5.0)
             self._thread = None
         for entity in reversed(self._entities):
-            try:
+            with contextlib.suppress(zenoh.ZError):  # already gone with a broken session
                 entity.undeclare()
-            except zenoh.ZError:  # already gone with a broken session
-                pass
         self._entities = []
         self._session.close()
         self._session = None
@@ -234,7 +237,9 @@ class BusStation:
                 else:
                     self._event_pub.put(encode(event_payload(obj, seq, self.station)))
             except Exception:
-                log.exception("publishing %s %d failed", "state" if kind == _STATE else "event", seq)
+                log.exception(
+                    "publishing %s %d failed", "state" if kind == _STATE else "event", seq
+                )
 
     # -- queryables (Zenoh threads) -------------------------------------------------------------
     def bus_info(self) -> dict[str, Any]:

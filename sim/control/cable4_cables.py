@@ -34,7 +34,9 @@ from sim.control.cable4_kinematics import (
     N_JOINTS,
     ArmDynamics,
     DHParameters,
+    cross3,
     forward_kinematics,
+    gravity_shoulder_moment,
     gravity_torque,
     joint_axes,
 )
@@ -158,7 +160,9 @@ class RoutingDesign:
             if len(v) != 4 or not all(math.isfinite(x) for x in v):
                 raise RoutingError(f"{name} must be 4 finite angles, got {v}")
         if not all(0.0 <= p <= 180.0 for p in self.exit_polar_deg):
-            raise RoutingError(f"exit_polar_deg must be within 0..180 deg, got {self.exit_polar_deg}")
+            raise RoutingError(
+                f"exit_polar_deg must be within 0..180 deg, got {self.exit_polar_deg}"
+            )
 
 
 @dataclass(frozen=True)
@@ -199,9 +203,10 @@ def default_routing(dh: DHParameters, design: RoutingDesign | None = None) -> Ca
     Shoulder exits: points at ``exit_radius_m`` from the shoulder centre (the shoulder cuff is a
     rigid shell around the shoulder, fixed to the base). Upper-arm anchors: a ring of radius
     ``cuff_radius_m`` at ``cuff_fraction * l_1``. Elbow: the exits sit on brackets of the
-    upper-arm cuff standing off the arm, so that the extensor's free span stays behind the elbow over Table II's 0..70 deg (its exit is a
-    posterior bracket level with the elbow, its anchor a short lever on the forearm cuff); the
-    flexor runs from the cuff region 10 cm up the arm, so it keeps its moment arm in flexion.
+    upper-arm cuff standing off the arm, so that the extensor's free span stays behind the
+    elbow over Table II's 0..70 deg (its exit is a posterior bracket level with the elbow, its
+    anchor a short lever on the forearm cuff); the flexor runs from the cuff region 10 cm up
+    the arm, so it keeps its moment arm in flexion.
     """
     d = design or RoutingDesign()
     cables: list[Cable] = []
@@ -276,25 +281,30 @@ def cable_jacobian(q: Sequence[float] | np.ndarray, routing: CableRouting) -> np
 
     With u_i the unit vector from exit to anchor, ``dl_i/dt = u_i . (v_anchor - v_exit)`` and a
     point p of a body moved by joint j has ``dp/dq_j = z_j x (p - o_j)``. Joints that move both
-    ends of a cable (q1..q3 for the elbow cables) cancel exactly: the span does not turn about
-    its own direction's normal, ``u . (z x (a - e)) = 0``.
+    ends of a cable (q1..q3 for the elbow cables) contribute ``u . (z x (a - e)) = 0``
+    exactly, since a - e is parallel to u, so they are skipped.
     """
+    return cable_lengths_and_jacobian(q, routing)[1]
+
+
+def cable_lengths_and_jacobian(
+    q: Sequence[float] | np.ndarray, routing: CableRouting
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(cable_lengths, cable_jacobian)`` from one forward-kinematics pass: (6,) [m], (6, 4)."""
     z, o, frames = joint_axes(q, routing.dh)
     exits = _to_base(routing.exits_m(), [c.exit_body for c in routing.cables], frames)
     anchors = _to_base(routing.anchors_m(), [c.anchor_body for c in routing.cables], frames)
     span = anchors - exits
-    u = span / np.linalg.norm(span, axis=1, keepdims=True)
+    lengths = np.linalg.norm(span, axis=1)
+    u = span / lengths[:, None]
     jac = np.zeros((N_CABLES, N_JOINTS))
     for i, c in enumerate(routing.cables):
         n_exit = _moving_joints(c.exit_body)
         n_anchor = _moving_joints(c.anchor_body)
-        for j in range(N_JOINTS):
-            if j < n_anchor and j < n_exit:
-                # Both ends on the same chain up to j: only their difference turns.
-                jac[i, j] = u[i] @ np.cross(z[j], span[i])
-            elif j < n_anchor:
-                jac[i, j] = u[i] @ np.cross(z[j], anchors[i] - o[j])
-    return jac
+        for j in range(n_exit, n_anchor):
+            # u . (z x r) = z . (r x u); joints below n_exit move both ends and cancel.
+            jac[i, j] = z[j] @ cross3(anchors[i] - o[j], u[i])
+    return lengths, jac
 
 
 def _moving_joints(body: str) -> int:
@@ -360,6 +370,18 @@ def positive_spanning(a: np.ndarray, rtol: float = 1e-9) -> ClosureResult:
     return ClosureResult(bool(v.min() > 0.0), rank, v, balance)
 
 
+def cuff_jacobian(q: Sequence[float] | np.ndarray, routing: CableRouting) -> np.ndarray:
+    """Shoulder cables' ``dl / dtheta`` [m/rad], (4, 3), theta a small rotation of the cuff.
+
+    With the rotation vector theta of the upper arm about the shoulder centre (frame 0) as the
+    coordinates, ``dl_i = u_i . (dtheta x r_i)``, so this is ``-moment_structure_matrix^T``
+    and eq. 5 reads ``J_theta^T f + m = 0`` with m the shoulder moment the cables must supply
+    (``cable4_kinematics.arm_loads``). ``J_s = J_theta E`` with E = [z_1 z_2 z_3]; unlike J_s
+    it keeps rank 3 at q2 = 0, so the tension QP is solved in these coordinates.
+    """
+    return -moment_structure_matrix(q, routing).T
+
+
 def shoulder_structure_matrix(q: Sequence[float] | np.ndarray, routing: CableRouting) -> np.ndarray:
     """Joint-space structure matrix of the shoulder: ``tau_s = A f_s``, A = -J_s^T, (3, 4) [m].
 
@@ -379,8 +401,10 @@ class ForceClosureWorkspace:
     A pose belongs to it if (1) the shoulder cables' moments on the upper-arm cuff positively
     span R^3 (``moment_structure_matrix``; the joint-space matrix loses rank at q2 = 0 by
     Table I's parametrisation, not by the cables), (2) the two elbow cables pull in opposite
-    senses about the elbow axis, and (3) eq. 7-8's QP is feasible for the gravity torques of
-    ``arm`` with f_min <= f <= f_max. Implements ``cable4_kinematics.WorkspaceCheck``.
+    senses about the elbow axis, and (3) eq. 7-8's QP is feasible for the gravity load of
+    ``arm`` with f_min <= f <= f_max (the shoulder in cuff-moment coordinates, ``cuff_jacobian``,
+    so that the answer does not depend on Table I's parametrisation). Implements
+    ``cable4_kinematics.WorkspaceCheck``.
     """
 
     def __init__(
@@ -406,13 +430,15 @@ class ForceClosureWorkspace:
         elbow = elbow_structure_matrix(q, self.routing)[0]
         if not elbow[0] * elbow[1] < 0.0:
             return "elbow cables do not pull in opposite senses"
-        jac = cable_jacobian(q, self.routing)
-        g = gravity_torque(q, self.arm)
-        for label, solver, rows, cols in (
-            ("shoulder", self._shoulder, SHOULDER_CABLES, SHOULDER_JOINTS),
-            ("elbow", self._elbow, ELBOW_CABLES, ELBOW_JOINTS),
-        ):
-            result = solver.solve(jac[rows, cols], g[cols])
-            if not result.feasible:
-                return f"{label} gravity torques not reachable within the tension limits: {result.fault}"
+        shoulder = self._shoulder.solve(
+            cuff_jacobian(q, self.routing), gravity_shoulder_moment(q, self.arm)
+        )
+        if not shoulder.feasible:
+            return (
+                f"shoulder gravity load not reachable within the tension limits: {shoulder.fault}"
+            )
+        jac = cable_jacobian(q, self.routing)[ELBOW_CABLES, ELBOW_JOINTS]
+        elbow = self._elbow.solve(jac, gravity_torque(q, self.arm)[ELBOW_JOINTS])
+        if not elbow.feasible:
+            return f"elbow gravity torque not reachable within the tension limits: {elbow.fault}"
         return None

@@ -6,7 +6,10 @@ u are the commanded cable tensions [N] (the paper's "motor torque" divided by th
 radius, which is the device's business). l and ldot are the measured free-span lengths and
 velocities (from the motor encoders), l_d = cable_lengths(q_d) and ldot_d = J(q_d) qdot_d from
 the planned joint trajectory ("inverse kinematics" in the paper, the length map of the cable
-routing), and f_d is eq. 7-8's tension distribution of the feedforward torque.
+routing), and f_d is eq. 7-8's tension distribution of the feedforward load. The shoulder's
+QP is posed in cuff-moment coordinates (``cuff_jacobian`` with the shoulder moment from
+``arm_loads``): the same statics as eq. 5, J_s = J_theta E, but without Table I's rank loss at
+q2 = 0, where the joint-space form would leave the torsion about the missing axis undefined.
 
 Sign: eq. 9 prints ``K_p (l_d - l)``. In free-span coordinates a cable longer than planned
 must pull harder, so the stabilising feedback is ``K_p (l - l_d)``: with tau = -J^T f the
@@ -20,14 +23,15 @@ Feedforward torque (selectable): "inverse_dynamics" is eq. 4's M(q_d) qddot_d + 
 "gravity" is G(q_d) alone; "none" distributes zero torque, i.e. only the minimum-norm
 pretension that eq. 7-8 needs to keep every cable at f_min or above.
 
-Gains (``DEFAULT_GAINS``), from the loop linearised at the hanging pose with the reference
-wearer (1.741 m, 73 kg): K_p = 2000 N/m per cable gives shoulder stiffnesses J_s^T K_p J_s of
-about 15-60 N m/rad and an elbow stiffness of about 14 N m/rad; against the arm's inertia about
-the shoulder (about 0.3 kg m^2 extended) and the forearm's about the elbow (about 0.07 kg m^2)
-that is a 1.1-2.3 Hz loop, well above the 0.17 Hz content of the 3 s cubic strokes and below
-what Bowden friction and cable compliance in the device leave usable. K_d = 150 N s/m gives a
-damping ratio of roughly 0.5-0.8 on those modes. A 1 cm length error adds 20 N, a third of the
-tension range.
+Gains (``DEFAULT_GAINS``), from the loop linearised about poses across Table II for the
+reference wearer (1.741 m, 73 kg) on the MuJoCo model's joint-space inertia:
+K_p = 2000 N/m per cable gives joint stiffness J^T K_p J with modes of 0.8-7 Hz (elbow alone
+about 23-32 N m/rad), well above the 0.17 Hz content of the 3 s cubic strokes. K_d = 200 N s/m
+(proportional damping, zeta = (K_d / K_p) omega / 2) damps the slowest shoulder modes with
+zeta of about 0.25-0.55 and the faster ones critically or more; the largest damping rate
+eig(M^-1 J^T K_d J) stays near 200 1/s, a fifth of what a 1 kHz loop tolerates. A 1 cm
+length error adds 20 N, a third of the tension range. The slowest mode sits near q2 = 0, where
+Table I's gimbal leaves the q1 - q3 direction without cable stiffness at all.
 """
 
 from __future__ import annotations
@@ -43,17 +47,16 @@ from sim.control.cable4_cables import (
     ELBOW_CABLES,
     ELBOW_JOINTS,
     N_CABLES,
-    SHOULDER_CABLES,
-    SHOULDER_JOINTS,
     CableRouting,
-    cable_jacobian,
-    cable_lengths,
+    cable_lengths_and_jacobian,
+    cuff_jacobian,
 )
 from sim.control.cable4_kinematics import (
     N_JOINTS,
     ArmDynamics,
+    arm_loads,
+    gravity_shoulder_moment,
     gravity_torque,
-    inverse_dynamics,
 )
 from sim.control.cable4_tension import F_MAX_N, F_MIN_N, TensionSolver
 
@@ -93,7 +96,7 @@ class Cable4Gains:
         return Cable4Gains((kp_n_m,) * N_CABLES, (kd_ns_m,) * N_CABLES)
 
 
-DEFAULT_GAINS = Cable4Gains.uniform(2000.0, 150.0)
+DEFAULT_GAINS = Cable4Gains.uniform(2000.0, 200.0)
 """Gains of eq. 9 (reasoning in the module docstring)."""
 
 
@@ -181,15 +184,17 @@ class Feedforward:
     Attributes:
         length_m: l_d [m] (6,).
         velocity_m_s: ldot_d [m/s] (6,).
-        torque_Nm: feedforward joint torque [N m] (4,).
-        tensions_N: f_d from eq. 7-8 [N] (6,).
+        torque_nm: feedforward joint torque [N m] (4,).
+        shoulder_moment_nm: the same load at the shoulder as a moment in frame 0 [N m] (3,).
+        tensions_n: f_d from eq. 7-8 [N] (6,).
         shoulder_fault, elbow_fault: the QP's fault per module, None if feasible.
     """
 
     length_m: np.ndarray
     velocity_m_s: np.ndarray
-    torque_Nm: np.ndarray
-    tensions_N: np.ndarray
+    torque_nm: np.ndarray
+    shoulder_moment_nm: np.ndarray
+    tensions_n: np.ndarray
     shoulder_fault: str | None
     elbow_fault: str | None
 
@@ -204,15 +209,15 @@ class Cable4Command:
     """Controller output for one tick.
 
     Attributes:
-        tensions_N: commanded tensions u [N] (6,), within [f_min, f_max].
+        tensions_n: commanded tensions u [N] (6,), within [f_min, f_max].
         clamped: True where eq. 9's value lay outside [f_min, f_max] (6,).
-        unclamped_N: eq. 9's value before clamping [N] (6,).
+        unclamped_n: eq. 9's value before clamping [N] (6,).
         feedforward: the reference side (l_d, ldot_d, torque, f_d, QP faults).
     """
 
-    tensions_N: np.ndarray
+    tensions_n: np.ndarray
     clamped: np.ndarray
-    unclamped_N: np.ndarray
+    unclamped_n: np.ndarray
     feedforward: Feedforward
 
     @property
@@ -253,21 +258,26 @@ class Cable4Controller:
     def feedforward(self, reference: JointReference) -> Feedforward:
         """l_d, ldot_d and f_d for the planned state (eq. 4, 7-8)."""
         q, qd = reference.q_rad, reference.qd_rad_s
-        jac = cable_jacobian(q, self.routing)
+        lengths, jac = cable_lengths_and_jacobian(q, self.routing)
         mode = self.config.feedforward
         if mode == "inverse_dynamics":
-            torque = inverse_dynamics(q, qd, reference.qdd_rad_s2, self.arm)
+            loads = arm_loads(q, qd, reference.qdd_rad_s2, self.arm)
+            torque, moment = loads.joint_torque_nm, loads.shoulder_moment_nm
         elif mode == "gravity":
             torque = gravity_torque(q, self.arm)
+            moment = gravity_shoulder_moment(q, self.arm)
         else:
-            torque = np.zeros(N_JOINTS)
-        shoulder = self._shoulder.solve(jac[SHOULDER_CABLES, SHOULDER_JOINTS], torque[SHOULDER_JOINTS])
+            torque, moment = np.zeros(N_JOINTS), np.zeros(3)
+        # Shoulder in cuff-moment coordinates: the same statics as eq. 5, well conditioned at
+        # Table I's q2 = 0 gimbal singularity, where J_s^T loses rank.
+        shoulder = self._shoulder.solve(cuff_jacobian(q, self.routing), moment)
         elbow = self._elbow.solve(jac[ELBOW_CABLES, ELBOW_JOINTS], torque[ELBOW_JOINTS])
         return Feedforward(
-            length_m=cable_lengths(q, self.routing),
+            length_m=lengths,
             velocity_m_s=jac @ qd,
-            torque_Nm=torque,
-            tensions_N=np.concatenate([shoulder.tensions_N, elbow.tensions_N]),
+            torque_nm=torque,
+            shoulder_moment_nm=moment,
+            tensions_n=np.concatenate([shoulder.tensions_n, elbow.tensions_n]),
             shoulder_fault=shoulder.fault,
             elbow_fault=elbow.fault,
         )
@@ -276,12 +286,12 @@ class Cable4Controller:
         """Commanded tensions for this tick (eq. 9, clamped to [f_min, f_max])."""
         ff = self.feedforward(reference)
         u = (
-            ff.tensions_N
+            ff.tensions_n
             + self._kp * (measurement.length_m - ff.length_m)
             + self._kd * (measurement.velocity_m_s - ff.velocity_m_s)
         )
         lo, hi = self.config.f_min_n, self.config.f_max_n
         clamped = (u < lo) | (u > hi)
         return Cable4Command(
-            tensions_N=np.clip(u, lo, hi), clamped=clamped, unclamped_N=u, feedforward=ff
+            tensions_n=np.clip(u, lo, hi), clamped=clamped, unclamped_n=u, feedforward=ff
         )

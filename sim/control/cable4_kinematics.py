@@ -106,9 +106,7 @@ class DHParameters:
     @staticmethod
     def of_arm(arm: Arm) -> DHParameters:
         """l_1 = upper-arm length, l_2 = forearm length + hand CoM (the grip point)."""
-        return DHParameters(
-            l1_m=arm.upper_arm.length_m, l2_m=arm.forearm.length_m + arm.hand.com_m
-        )
+        return DHParameters(l1_m=arm.upper_arm.length_m, l2_m=arm.forearm.length_m + arm.hand.com_m)
 
 
 def dh_transform(a_m: float, alpha_rad: float, d_m: float, theta_rad: float) -> np.ndarray:
@@ -122,6 +120,13 @@ def dh_transform(a_m: float, alpha_rad: float, d_m: float, theta_rad: float) -> 
             [st * sa, ct * sa, ca, d_m * ca],
             [0.0, 0.0, 0.0, 1.0],
         ]
+    )
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for 3-vectors, (3,); np.cross costs ~20x more for a single pair."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
     )
 
 
@@ -179,9 +184,7 @@ class RangeOfMotion:
                 )
 
     @staticmethod
-    def from_degrees(
-        lower_deg: Sequence[float], upper_deg: Sequence[float]
-    ) -> RangeOfMotion:
+    def from_degrees(lower_deg: Sequence[float], upper_deg: Sequence[float]) -> RangeOfMotion:
         """Build from limits in degrees (the paper's unit)."""
         lo = tuple(math.radians(v) for v in lower_deg)
         hi = tuple(math.radians(v) for v in upper_deg)
@@ -364,7 +367,9 @@ class ArmDynamics:
             bodies=(
                 RigidBody(3, ua.mass_kg, (ua.com_m, 0.0, 0.0), axes_upper(ua.inertia_kgm2)),
                 RigidBody(4, fa.mass_kg, (fa.com_m, 0.0, 0.0), axes_fore(fa.inertia_kgm2)),
-                RigidBody(4, hd.mass_kg, (fa.length_m + hd.com_m, 0.0, 0.0), axes_fore(hd.inertia_kgm2)),
+                RigidBody(
+                    4, hd.mass_kg, (fa.length_m + hd.com_m, 0.0, 0.0), axes_fore(hd.inertia_kgm2)
+                ),
             ),
         )
 
@@ -385,19 +390,34 @@ def joint_axes(
     return z, o, frames
 
 
-def inverse_dynamics(
+@dataclass(frozen=True, eq=False)
+class ArmLoads:
+    """What the cables must supply to move the arm (eq. 4 with tau_a = tau_d = 0).
+
+    Attributes:
+        joint_torque_nm: tau_c = M(q) qdd + C(q, qd) + G(q) [N m], (4,).
+        shoulder_moment_nm: the moment about the shoulder centre, in frame 0, that the
+            shoulder must pass to the upper arm [N m], (3,). ``joint_torque_nm[j] =
+            z_j . shoulder_moment_nm`` for j = 1..3; unlike the joint torques it is well defined
+            at Table I's q2 = 0 gimbal singularity.
+    """
+
+    joint_torque_nm: np.ndarray
+    shoulder_moment_nm: np.ndarray
+
+
+def arm_loads(
     q: Sequence[float] | np.ndarray,
     qd: Sequence[float] | np.ndarray,
     qdd: Sequence[float] | np.ndarray,
     arm: ArmDynamics,
-) -> np.ndarray:
-    """Joint torques M(q) qdd + C(q, qd) + G(q) of eq. 4 [N m], shape (4,).
+) -> ArmLoads:
+    """Newton-Euler inverse dynamics of the worn arm in frame 0 (eq. 4).
 
-    This is the left-hand side of eq. 4 without tau_a and tau_d, i.e. the control torque
-    tau_c the cables must supply to move the passive arm along (q, qd, qdd). Newton-Euler in
-    frame 0: velocities and accelerations propagate out along the chain (gravity enters as an
-    upward acceleration of the base), and joint j's torque is the moment about o_j of the
-    inertial forces of every segment distal to it, projected on z_j.
+    Velocities and accelerations propagate out along the chain (gravity enters as an upward
+    acceleration of the base); joint j's torque is the moment about o_j of the inertial
+    forces of every segment distal to it, projected on z_j. q1..q3 share o_j (the shoulder
+    centre) and their distal segments, so that moment is one vector, the shoulder moment.
 
     Args:
         q: [rad], qd: [rad/s], qdd: [rad/s^2], each (4,).
@@ -414,27 +434,44 @@ def inverse_dynamics(
     for j in range(N_JOINTS):
         # Origin acceleration from the previous link's motion, before joint j adds its rotation.
         r = o[j] - prev_o
-        acc_o = acc_o + np.cross(alpha, r) + np.cross(omega, np.cross(omega, r))
-        alpha = alpha + z[j] * qdda[j] + np.cross(omega, z[j] * qda[j])
+        acc_o = acc_o + cross3(alpha, r) + cross3(omega, cross3(omega, r))
+        alpha = alpha + z[j] * qdda[j] + cross3(omega, z[j] * qda[j])
         omega = omega + z[j] * qda[j]
         omegas.append(omega)
         alphas.append(alpha)
         accs.append(acc_o)
         prev_o = o[j]
-    tau = np.zeros(N_JOINTS)
+    shoulder = np.zeros(3)
+    elbow = np.zeros(3)
     for body in arm.bodies:
         k = body.frame - 1
         rot = frames[k][:3, :3]
         c = frames[k][:3, 3] + rot @ np.asarray(body.com_m)
         rc = c - o[k]
         w, a = omegas[k], alphas[k]
-        acc_c = accs[k] + np.cross(a, rc) + np.cross(w, np.cross(w, rc))
+        acc_c = accs[k] + cross3(a, rc) + cross3(w, cross3(w, rc))
         inertia = rot @ np.diag(body.inertia_kgm2) @ rot.T
         force = body.mass_kg * acc_c
-        moment = inertia @ a + np.cross(w, inertia @ w)
-        for j in range(k + 1):
-            tau[j] += z[j] @ (np.cross(c - o[j], force) + moment)
-    return tau
+        moment = inertia @ a + cross3(w, inertia @ w)
+        shoulder += cross3(c - o[0], force) + moment
+        if k == 3:
+            elbow += cross3(c - o[3], force) + moment
+    tau = np.array([z[0] @ shoulder, z[1] @ shoulder, z[2] @ shoulder, z[3] @ elbow])
+    return ArmLoads(joint_torque_nm=tau, shoulder_moment_nm=shoulder)
+
+
+def inverse_dynamics(
+    q: Sequence[float] | np.ndarray,
+    qd: Sequence[float] | np.ndarray,
+    qdd: Sequence[float] | np.ndarray,
+    arm: ArmDynamics,
+) -> np.ndarray:
+    """Joint torques M(q) qdd + C(q, qd) + G(q) of eq. 4 [N m], shape (4,).
+
+    The left-hand side of eq. 4 without tau_a and tau_d, i.e. the control torque tau_c the
+    cables must supply to move the passive arm along (q, qd, qdd); see ``arm_loads``.
+    """
+    return arm_loads(q, qd, qdd, arm).joint_torque_nm
 
 
 def gravity_torque(q: Sequence[float] | np.ndarray, arm: ArmDynamics) -> np.ndarray:
@@ -445,16 +482,28 @@ def gravity_torque(q: Sequence[float] | np.ndarray, arm: ArmDynamics) -> np.ndar
     feedforward used at rest and cheap enough for workspace sweeps:
     ``G_j = -z_j . sum_{b distal to j} (c_b - o_j) x m_b g``.
     """
-    qa = _as_q(q)
-    z, o, frames = joint_axes(qa, arm.dh)
+    z, _, frames = joint_axes(q, arm.dh)
+    moments = _gravity_moments(frames, arm)
+    return np.array([z[j] @ moments[0 if j < 3 else 1] for j in range(N_JOINTS)])
+
+
+def gravity_shoulder_moment(q: Sequence[float] | np.ndarray, arm: ArmDynamics) -> np.ndarray:
+    """Moment about the shoulder centre, frame 0, that holds the arm still [N m], (3,)."""
+    return _gravity_moments(forward_kinematics(q, arm.dh), arm)[0]
+
+
+def _gravity_moments(frames: list[np.ndarray], arm: ArmDynamics) -> np.ndarray:
+    """-sum (c_b - o) x m_b g about the shoulder (row 0) and the elbow (row 1), (2, 3)."""
     g = np.asarray(arm.gravity_m_s2)
-    tau = np.zeros(N_JOINTS)
+    elbow_o = frames[3][:3, 3]
+    out = np.zeros((2, 3))
     for body in arm.bodies:
-        k = body.frame - 1
-        c = frames[k][:3, 3] + frames[k][:3, :3] @ np.asarray(body.com_m)
-        for j in range(k + 1):
-            tau[j] -= z[j] @ np.cross(c - o[j], body.mass_kg * g)
-    return tau
+        t = frames[body.frame - 1]
+        c = t[:3, 3] + t[:3, :3] @ np.asarray(body.com_m)
+        out[0] -= cross3(c, body.mass_kg * g)
+        if body.frame == 4:
+            out[1] -= cross3(c - elbow_o, body.mass_kg * g)
+    return out
 
 
 def potential_energy(q: Sequence[float] | np.ndarray, arm: ArmDynamics) -> float:

@@ -14,16 +14,21 @@ constraints natively (no need to stack the bounds as general rows); and it accep
 solution's active set as a warm start, which along a smooth trajectory is usually the optimal
 one, so most control ticks finish in one iteration.
 
-Equalities are rank-reduced first (SVD of J^T): the shoulder's Table I parametrisation is
-singular at q2 = 0, where J_s^T has rank 2 and any physically generated torque has
-tau1 = tau3. Directions with negligible singular value are dropped from the equalities and
-instead the torque's component along them must be negligible.
+Equalities are rank-reduced and rescaled first (SVD of J^T = U S V^T, rows v_k . f =
+u_k . (-tau) / s_k): the shoulder's Table I parametrisation is singular at q2 = 0, where J_s^T
+has rank 2 and any physically generated torque has tau1 = tau3, and nearly singular around it.
+Directions along which the cables cannot move the torque by more than the tolerance are
+dropped and the torque's component along them must be negligible instead. The controller
+avoids the issue for the shoulder altogether by solving in cuff-moment coordinates
+(``cable4_cables.cuff_jacobian``), where the same statics are well conditioned everywhere.
 
 When the problem is infeasible (torque outside the reachable set, or a torque component the
 cables cannot produce), the solver returns the nearest reachable tensions: the bounded least
 squares ``min ||J^T f + tau||^2 + eps ||f||^2, f_min <= f <= f_max`` (also a DAQP QP; eps only
 makes the Hessian positive definite), with ``feasible = False`` and a fault message. It never
-raises for numerical reasons; it raises TensionError only for wrong shapes.
+raises for numerical reasons; it raises TensionError only for wrong shapes. If the fallback
+happens to meet the statics within tolerance (a nearly degenerate equality), the result counts
+as feasible.
 """
 
 from __future__ import annotations
@@ -54,17 +59,17 @@ class TensionResult:
     """Outcome of one tension distribution.
 
     Attributes:
-        tensions_N: cable tensions [N], (m,), always within [f_min, f_max].
+        tensions_n: cable tensions [N], (m,), always within [f_min, f_max].
         feasible: True if the statics hold within tolerance and the QP was solved.
         fault: None if feasible, else why not.
-        residual_Nm: ||J^T f + tau|| [N m] at the returned tensions.
+        residual_nm: ||J^T f + tau|| [N m] at the returned tensions.
         iterations: DAQP iterations of the final solve.
     """
 
-    tensions_N: np.ndarray
+    tensions_n: np.ndarray
     feasible: bool
     fault: str | None
-    residual_Nm: float
+    residual_nm: float
     iterations: int
 
 
@@ -94,13 +99,17 @@ class TensionSolver:
         if not (isinstance(n_joints, int) and 1 <= n_joints <= 6):
             raise TensionError(f"n_joints must be an int within 1..6, got {n_joints!r}")
         if not (isinstance(n_cables, int) and n_joints < n_cables <= 12):
-            raise TensionError(f"n_cables must be an int within {n_joints + 1}..12, got {n_cables!r}")
+            raise TensionError(
+                f"n_cables must be an int within {n_joints + 1}..12, got {n_cables!r}"
+            )
         if not (math.isfinite(f_min_n) and f_min_n >= 0.0):
             raise TensionError(f"f_min_n must be finite and >= 0 N, got {f_min_n}")
         if not (math.isfinite(f_max_n) and f_max_n > f_min_n):
             raise TensionError(f"f_max_n must be finite and > f_min_n = {f_min_n} N, got {f_max_n}")
         if not (math.isfinite(residual_tol_nm) and 0.0 < residual_tol_nm <= 1e-2):
-            raise TensionError(f"residual_tol_nm must be within (0, 0.01] N m, got {residual_tol_nm}")
+            raise TensionError(
+                f"residual_tol_nm must be within (0, 0.01] N m, got {residual_tol_nm}"
+            )
         if not (0.0 < rank_rtol < 1e-2):
             raise TensionError(f"rank_rtol must be within (0, 0.01), got {rank_rtol}")
         if not (0.0 < regularisation <= 1e-2):
@@ -142,18 +151,26 @@ class TensionSolver:
         if not (np.all(np.isfinite(jac)) and np.all(np.isfinite(t))):
             self.reset()
             return TensionResult(
-                np.full(self.n_cables, self.f_min_n), False, "non-finite Jacobian or torque",
-                math.inf, 0,
+                np.full(self.n_cables, self.f_min_n),
+                False,
+                "non-finite Jacobian or torque",
+                math.inf,
+                0,
             )
         a = jac.T  # (n, m): tensions -> minus torque
         b = -t
         u, s, vt = np.linalg.svd(a, full_matrices=False)
-        keep = s > self.rank_rtol * max(s[0], 1e-300)
         tol = self.residual_tol_nm + 1e-9 * float(np.linalg.norm(t))
+        # A direction along which even f_max on every cable moves the torque by less than the
+        # tolerance is one the cables cannot act on.
+        reach = self.f_max_n * math.sqrt(self.n_cables)
+        keep = s > max(self.rank_rtol * s[0], tol / reach, 1e-300)
         lost = float(np.linalg.norm(u[:, ~keep].T @ b)) if not keep.all() else 0.0
         if lost <= tol:
-            a_eq = s[keep, None] * vt[keep]
-            b_eq = u[:, keep].T @ b
+            # Rows scaled by 1/sigma: v_k . f = (u_k . b) / sigma_k, orthonormal and so well
+            # conditioned however small sigma_k is (DAQP's tolerances are absolute).
+            a_eq = vt[keep]
+            b_eq = (u[:, keep].T @ b) / s[keep]
             f, ok, iters = self._solve_equality(a_eq, b_eq)
             if ok:
                 residual = float(np.linalg.norm(a @ f - b))
@@ -192,16 +209,24 @@ class TensionSolver:
         if flag != 1:
             f = np.full(self.n_cables, self.f_min_n)
             return TensionResult(
-                f, False, f"fallback QP failed (DAQP exit flag {flag}); holding f_min",
-                float(np.linalg.norm(a @ f - b)), 0,
+                f,
+                False,
+                f"fallback QP failed (DAQP exit flag {flag}); holding f_min",
+                float(np.linalg.norm(a @ f - b)),
+                0,
             )
         f = np.clip(x, self.f_min_n, self.f_max_n)
         residual = float(np.linalg.norm(a @ f - b))
+        if residual <= self.residual_tol_nm + 1e-9 * float(np.linalg.norm(b)):
+            return TensionResult(f, True, None, residual, int(info["iterations"]))
         if lost > 0.0:
             why = f"torque has {lost:.3g} N m along a direction the cables cannot act on"
         else:
             why = f"torque not reachable with {self.f_min_n:g}..{self.f_max_n:g} N"
         return TensionResult(
-            f, False, f"{why}; nearest tensions leave {residual:.3g} N m", residual,
+            f,
+            False,
+            f"{why}; nearest tensions leave {residual:.3g} N m",
+            residual,
             int(info["iterations"]),
         )

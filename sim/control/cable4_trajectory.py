@@ -58,7 +58,9 @@ class CubicSegment:
     def __init__(self, q0: float | Sequence[float], qf: float | Sequence[float], t_f: float):
         start, end = _vector("q0", q0), _vector("qf", qf)
         if len(start) != len(end):
-            raise TrajectoryError(f"q0 and qf must have the same length, got {len(start)}, {len(end)}")
+            raise TrajectoryError(
+                f"q0 and qf must have the same length, got {len(start)}, {len(end)}"
+            )
         if not (math.isfinite(t_f) and 0.05 <= t_f <= 600.0):
             raise TrajectoryError(f"t_f must be within 0.05..600 s, got {t_f}")
         object.__setattr__(self, "q0", start)
@@ -106,7 +108,9 @@ class CubicPath:
         durations_s: duration of each stroke [s], (k,).
     """
 
-    def __init__(self, waypoints: np.ndarray | Sequence[Sequence[float]], durations_s: Sequence[float]):
+    def __init__(
+        self, waypoints: np.ndarray | Sequence[Sequence[float]], durations_s: Sequence[float]
+    ):
         w = np.asarray(waypoints, dtype=float)
         if w.ndim != 2 or w.shape[0] < 2:
             raise TrajectoryError(f"waypoints must have shape (k+1 >= 2, n), got {w.shape}")
@@ -148,7 +152,7 @@ class CubicPath:
         """Times [s] (N,) from 0 to the end inclusive and positions [rad] (N, n)."""
         if not (math.isfinite(dt_s) and 1e-5 <= dt_s <= 1.0):
             raise TrajectoryError(f"dt_s must be within 1e-5..1 s, got {dt_s}")
-        n = int(math.floor(self.duration_s / dt_s + 1e-9)) + 1
+        n = math.floor(self.duration_s / dt_s + 1e-9) + 1
         times = np.arange(n) * dt_s
         if times[-1] < self.duration_s:
             times = np.append(times, self.duration_s)

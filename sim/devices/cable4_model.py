@@ -33,7 +33,6 @@ import numpy as np
 from sim.anthropometry import Arm, Person, arm_of
 from sim.control.cable4_cables import (
     CABLE_NAMES,
-    N_CABLES,
     CableRouting,
     RoutingDesign,
     default_routing,
@@ -136,9 +135,15 @@ def _quat_x(angle_rad: float) -> str:
 def _mat_to_quat(r: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z) of a proper rotation matrix."""
     w = math.sqrt(max(0.0, 1.0 + r[0, 0] + r[1, 1] + r[2, 2])) / 2.0
-    x = math.copysign(math.sqrt(max(0.0, 1.0 + r[0, 0] - r[1, 1] - r[2, 2])) / 2.0, r[2, 1] - r[1, 2])
-    y = math.copysign(math.sqrt(max(0.0, 1.0 - r[0, 0] + r[1, 1] - r[2, 2])) / 2.0, r[0, 2] - r[2, 0])
-    z = math.copysign(math.sqrt(max(0.0, 1.0 - r[0, 0] - r[1, 1] + r[2, 2])) / 2.0, r[1, 0] - r[0, 1])
+    x = math.copysign(
+        math.sqrt(max(0.0, 1.0 + r[0, 0] - r[1, 1] - r[2, 2])) / 2.0, r[2, 1] - r[1, 2]
+    )
+    y = math.copysign(
+        math.sqrt(max(0.0, 1.0 - r[0, 0] + r[1, 1] - r[2, 2])) / 2.0, r[0, 2] - r[2, 0]
+    )
+    z = math.copysign(
+        math.sqrt(max(0.0, 1.0 - r[0, 0] - r[1, 1] + r[2, 2])) / 2.0, r[1, 0] - r[0, 1]
+    )
     q = np.array([w, x, y, z])
     return q / np.linalg.norm(q)
 
@@ -379,5 +384,3 @@ class Cable4Ids:
             hand=ident(mujoco.mjtObj.mjOBJ_BODY, HAND_BODY),
             grip=ident(mujoco.mjtObj.mjOBJ_SITE, GRIP_SITE),
         )
-
-

@@ -1,0 +1,332 @@
+"""``rehab cmd | sub | record | router`` against real stations: replies and exit codes, the
+table and JSON lines, a recorder killed with SIGKILL, and two stations behind one router."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import queue
+import selectors
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+import jsonschema
+import pytest
+import zenoh
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+
+from console.bus import BusStation
+from console.bus import config as bus_config
+from console.bus.cli import render_table
+from console.bus.client import StreamStats
+from console.bus.schemas import load_schema
+from console.cli import main
+from sim.devices import make_device
+from sim.engine import Engine
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "docs" / "zenoh"
+THERAPIST = str(EXAMPLES / "therapist.json5")
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def read_line(stream: IO[str], timeout_s: float) -> str:
+    """One line of a child's output, or '' if none came in time."""
+    with selectors.DefaultSelector() as selector:
+        selector.register(stream, selectors.EVENT_READ)
+        if not selector.select(timeout_s):
+            return ""
+    return stream.readline()
+
+
+def rehab(*args: str, **kwargs: Any) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "console.cli", *args], cwd=ROOT, text=True, **kwargs
+    )
+
+
+def wait_for(condition: Any, timeout_s: float = 5.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not condition():
+        time.sleep(0.01)
+    return bool(condition())
+
+
+@pytest.fixture
+def engine() -> Engine:
+    return Engine(make_device("myoshirt"), seed=0)
+
+
+@pytest.fixture
+def station(engine: Engine, tmp_path: Path) -> Iterator[tuple[BusStation, str]]:
+    """Station ``bench1`` with the shipped secure configuration (commands on) on a free port."""
+    port = free_port()
+    text = (
+        (EXAMPLES / "station.json5")
+        .read_text()
+        .replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}")
+    )
+    (tmp_path / "station.json5").write_text(text)
+    shutil.copy(EXAMPLES / "credentials.txt", tmp_path / "credentials.txt")
+    bus = BusStation(
+        engine, "bench1", zenoh_config=str(tmp_path / "station.json5"), commands_enabled=True
+    )
+    bus.start()
+    yield bus, f"tcp/127.0.0.1:{port}"
+    bus.close()
+
+
+# -- cmd --------------------------------------------------------------------------------------------
+def test_cmd_prints_the_reply_and_exits_by_it(engine, station, capsys):
+    _, endpoint = station
+    base = ["--connect", endpoint, "--zenoh-config", THERAPIST]
+    assert main(["cmd", '{"op": "set_mode", "mode": "DFF"}', "--station", "bench1", *base]) == 0
+    assert json.loads(capsys.readouterr().out) == {"ok": True}
+    engine.tick()
+    assert engine.device.mode == "DFF"
+    assert (
+        main(["cmd", '{"op": "set_params", "params": {"df_kp": -1}}', *base]) == 1
+    )  # the only station
+    reply = json.loads(capsys.readouterr().out)
+    assert reply["ok"] is False and "df_kp must be within 0.0..5.0" in reply["error"]
+    assert main(["cmd", '{"op": "stop"}', "--station", "nobody", "--timeout", "0.5", *base]) == 2
+    assert json.loads(capsys.readouterr().out)["error"].startswith("no reply from rehab/nobody/cmd")
+
+
+def test_cmd_without_a_station_lists_the_stations_alive(tmp_path, capsys):
+    port = free_port()
+    assert main(["cmd", '{"op": "stop"}', "--connect", f"tcp/127.0.0.1:{port}"]) == 2
+    assert "cannot open a session" in capsys.readouterr().err
+
+
+# -- sub --------------------------------------------------------------------------------------------
+def test_sub_json_lines_carry_each_sample(engine, station, capsys):
+    _, endpoint = station
+    engine.start_thread(realtime=True)
+    try:
+        code = main(
+            [
+                "sub",
+                "--json",
+                "--count",
+                "20",
+                "--duration",
+                "10",
+                "--connect",
+                endpoint,
+                "--zenoh-config",
+                str(EXAMPLES / "viewer.json5"),
+            ]
+        )
+    finally:
+        engine.stop_loop()
+    assert code == 0
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(lines) == 20
+    check = jsonschema.Draft202012Validator(load_schema("state"))
+    for line in lines:
+        assert line["key"] == "rehab/bench1/state"
+        check.validate(line["sample"])
+    seqs = [line["sample"]["seq"] for line in lines]
+    assert seqs == list(range(seqs[0], seqs[0] + 20))
+
+
+def test_sub_table_shows_rate_drops_and_latest_values(engine, station, capsys):
+    _, endpoint = station
+    engine.start_thread(realtime=True)
+    try:
+        code = main(
+            [
+                "sub",
+                "--duration",
+                "1.5",
+                "--interval",
+                "5",
+                "--connect",
+                endpoint,
+                "--zenoh-config",
+                str(EXAMPLES / "viewer.json5"),
+            ]
+        )
+    finally:
+        engine.stop_loop()
+    assert code == 0
+    table = capsys.readouterr().out.strip().splitlines()
+    rows = {line.split()[0]: line.split()[1:] for line in table}
+    assert rows["station"] == ["bench1"]
+    assert float(rows["rate_hz"][0]) > 0
+    assert rows["drops"] == ["0"]
+    assert rows["device"] == ["myoshirt"] and rows["alive"] == ["yes"]
+    assert "actuators.motor" in rows and "force_meas_n" in rows
+
+
+def test_the_table_counts_drops_from_seq_gaps():
+    stats = {"a": StreamStats(), "b": StreamStats()}
+    for seq in (1, 2, 5, 6):
+        stats["a"].update(
+            {"seq": seq, "device": "myoshirt", "actuators": {"motor": 1.5}}, now_s=10.0
+        )
+    stats["b"].update(
+        {"seq": 9, "device": "raupex", "safety": {"state": "estop", "reason": "pressed"}},
+        now_s=10.5,
+    )
+    stats["b"].update({"seq": 1, "device": "raupex"}, now_s=10.6)  # restarted
+    rows = {
+        line.split()[0]: line.split()[1:] for line in render_table(stats, now_s=10.6).splitlines()
+    }
+    assert rows["station"] == ["a", "b"]
+    assert rows["drops"] == ["2", "0"]
+    assert rows["rate_hz"] == ["4.0", "2.0"]
+    assert rows["actuators.motor"] == ["1.5", "-"]
+    assert stats["b"].restarts == 1
+
+
+# -- record -----------------------------------------------------------------------------------------
+def records_of(path: Path) -> tuple[dict[str, str], list[tuple[str, dict[str, Any]]], bool]:
+    """(schema name -> encoding, (topic, message) list, whether the tail was torn) via mcap's reader."""
+    schemas: dict[str, str] = {}
+    channels: dict[int, str] = {}
+    messages: list[tuple[str, dict[str, Any]]] = []
+    torn = False
+    with open(path, "rb") as stream:
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Schema):
+                    schemas[record.name] = record.encoding
+                elif isinstance(record, Channel):
+                    assert record.message_encoding == "json"
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message):
+                    messages.append((channels[record.channel_id], json.loads(record.data)))
+        except Exception:  # the record a SIGKILL cut in half
+            torn = True
+    return schemas, messages, torn
+
+
+def test_a_killed_recorder_loses_at_most_the_last_second(engine, station, tmp_path):
+    bus, endpoint = station
+    out = tmp_path / "killed.mcap"
+    engine.start_thread(realtime=True)
+    recorder = rehab(
+        "record",
+        str(out),
+        "--connect",
+        endpoint,
+        "--zenoh-config",
+        str(EXAMPLES / "viewer.json5"),
+        stderr=subprocess.PIPE,
+    )
+    try:
+        assert read_line(recorder.stderr, 60.0).startswith("recording rehab/*/state, rehab/*/event")
+        assert wait_for(lambda: bus.has_subscribers, 10.0)
+        assert engine.submit({"op": "set_mode", "mode": "DF"}).ok  # taken whatever the safety state
+        time.sleep(2.5)
+        killed_ns = time.time_ns()
+        os.kill(recorder.pid, signal.SIGKILL)
+        recorder.wait(timeout=10)
+    finally:
+        engine.stop_loop()
+        if recorder.poll() is None:
+            recorder.kill()
+    schemas, messages, _ = records_of(out)
+    assert schemas == {
+        "rehab.bus.State": "jsonschema",
+        "rehab.bus.Event": "jsonschema",
+        "rehab.bus.Status": "jsonschema",
+    }
+    states = [m for topic, m in messages if topic == "/bench1/state"]
+    events = [m for topic, m in messages if topic == "/bench1/event"]
+    check = jsonschema.Draft202012Validator(load_schema("state"))
+    for state in states:
+        check.validate(state)
+    seqs = [s["seq"] for s in states]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # nothing missing before the cut
+    assert (killed_ns - states[-1]["wall_ns"]) < 1.0e9
+    assert "mode_changed" in [e["kind"] for e in events]
+    assert any(topic == "/bench1/status" for topic, _ in messages)
+
+
+def test_a_recording_that_ends_normally_has_its_summary(engine, station, tmp_path):
+    _, endpoint = station
+    out = tmp_path / "clean.mcap"
+    engine.start_thread(realtime=True)
+    try:
+        assert (
+            main(
+                [
+                    "record",
+                    str(out),
+                    "--duration",
+                    "1.5",
+                    "--station",
+                    "bench1",
+                    "--connect",
+                    endpoint,
+                    "--zenoh-config",
+                    str(EXAMPLES / "viewer.json5"),
+                ]
+            )
+            == 0
+        )
+    finally:
+        engine.stop_loop()
+    with open(out, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        topics = [channel.topic for _, channel, _ in reader.iter_messages()]
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == len(topics) > 0
+    assert set(topics) <= {"/bench1/state", "/bench1/event", "/bench1/status"}
+
+
+# -- router: several stations -----------------------------------------------------------------------
+def test_two_stations_behind_one_router_reach_one_subscriber(tmp_path):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    router = rehab("router", "--listen", endpoint, stdout=subprocess.PIPE)
+    engines = {
+        name: Engine(make_device("myoshirt"), seed=i) for i, name in enumerate(("north", "south"))
+    }
+    stations: list[BusStation] = []
+    try:
+        assert read_line(router.stdout, 60.0).startswith("router ")
+        behind = tmp_path / "behind.json5"
+        behind.write_text(
+            json.dumps({"listen": {"endpoints": []}, "connect": {"endpoints": [endpoint]}})
+        )
+        for name, eng in engines.items():
+            stations.append(BusStation(eng, name, zenoh_config=str(behind)))
+            stations[-1].start()
+        seen: queue.SimpleQueue[str] = queue.SimpleQueue()
+        with zenoh.open(bus_config.client_config(None, [endpoint])) as session:
+            session.declare_subscriber("rehab/*/state", lambda s: seen.put(str(s.key_expr)))
+            assert wait_for(lambda: all(s.has_subscribers for s in stations), 10.0)
+            for _ in range(20):
+                for eng in engines.values():
+                    eng.tick()
+            keys = set()
+            deadline = time.monotonic() + 5.0
+            while len(keys) < 2 and time.monotonic() < deadline:
+                with contextlib.suppress(queue.Empty):
+                    keys.add(seen.get(timeout=0.1))
+        assert keys == {"rehab/north/state", "rehab/south/state"}
+    finally:
+        for bus in stations:
+            bus.close()
+        router.send_signal(signal.SIGTERM)
+        assert router.wait(timeout=20) == 0
