@@ -124,7 +124,7 @@ def baseline(
         congestion_control=zenoh.CongestionControl.DROP,
     )
     child = _start_subscriber(endpoint, "rehab/baseline/state")
-    _wait_matching(lambda: publisher.matching_status)
+    _wait_matching(lambda: publisher.matching_status.matching)
     pad = "x" * max(
         0, payload_bytes - len(json.dumps({"seq": 0, "wall_ns": time.time_ns(), "pad": ""}))
     )

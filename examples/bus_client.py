@@ -92,8 +92,15 @@ def main(
     config: str | None = None,
     seconds: float = 3.0,
     cmd: str | None = None,
-) -> None:
-    with open_client(connect, config) as session:
+) -> int:
+    try:
+        session = open_client(connect, config)
+    except zenoh.ZError:
+        print(
+            f"cannot connect to {connect}: no station or router there, or it refused the credentials"
+        )
+        return 1
+    with session:
         names = stations(session)
         print("stations alive:", ", ".join(names) or "none")
         for name in names:
@@ -105,6 +112,7 @@ def main(
         if cmd is not None and names:
             print(f"{names[0]} <- {cmd}: {command(session, names[0], cmd)}")
         follow(session, seconds)
+    return 0
 
 
 if __name__ == "__main__":
@@ -116,4 +124,4 @@ if __name__ == "__main__":
     parser.add_argument("--seconds", type=float, default=3.0, help="how long to follow the state")
     parser.add_argument("--command", help="one JSON command for the first station")
     args = parser.parse_args()
-    main(args.connect, args.config, args.seconds, args.command)
+    raise SystemExit(main(args.connect, args.config, args.seconds, args.command))

@@ -618,6 +618,7 @@ def step_response(
     t_end: float,
     from_value: float,
     to_value: float,
+    band_abs: float = 0.0,
 ) -> StepMetrics:
     """Overshoot, 10-90 % rise time and 5 % settling time of one step ([M] II-E, Table I).
 
@@ -640,6 +641,9 @@ def step_response(
         measured: measured samples, shape (n,).
         t_start, t_end: analysed window [s], inclusive, from `step_segments`.
         from_value, to_value: reference levels before and after the step, different.
+        band_abs: smallest half-width of the settling band [unit of measured]; the band is
+            the wider of +/-5 % of the step and this (a controller with a deadband cannot be
+            asked to settle inside it).
 
     Returns:
         StepMetrics; nan fields as described, never an exception for a poor response.
@@ -667,7 +671,8 @@ def step_response(
     t90 = _first_crossing_time(tw, r, RISE_HIGH_FRACTION)
     rise = t90 - t10 if math.isfinite(t10) and math.isfinite(t90) else math.nan
 
-    outside = np.flatnonzero(np.abs(r - 1.0) > SETTLING_BAND_FRACTION)
+    band = max(SETTLING_BAND_FRACTION, abs(float(band_abs)) / abs(y1 - y0))
+    outside = np.flatnonzero(np.abs(r - 1.0) > band)
     if outside.size == 0:
         settling = 0.0
     else:
@@ -675,7 +680,7 @@ def step_response(
         if j == r.size - 1:
             settling = math.nan
         else:
-            edge = 1.0 + SETTLING_BAND_FRACTION if r[j] > 1.0 else 1.0 - SETTLING_BAND_FRACTION
+            edge = 1.0 + band if r[j] > 1.0 else 1.0 - band
             t_in = tw[j] + (edge - r[j]) / (r[j + 1] - r[j]) * (tw[j + 1] - tw[j])
             dwell_needed = SETTLING_MIN_DWELL_FRACTION * (tw[-1] - tw[0])
             settling = float(t_in - t0) if tw[-1] - t_in >= dwell_needed else math.nan
@@ -695,6 +700,7 @@ def step_summary(
     measured: ArrayLike,
     include_falling: bool = False,
     min_step: float | None = None,
+    band_abs: float = 0.0,
 ) -> dict[str, float | int]:
     """Mean and sd of the step metrics over the steps of a record ([M] Table I, "mean | sd").
 
@@ -715,6 +721,7 @@ def step_summary(
         measured: measured samples, shape (n,), filtered if noisy.
         include_falling: also include steps towards a smaller magnitude.
         min_step: as in step_segments.
+        band_abs: as in step_response.
 
     Returns:
         dict with "n_steps" (steps analysed), "n_rise_nan", "n_settling_nan" (steps without
@@ -732,7 +739,7 @@ def step_summary(
             continue
         if t1 <= t0:  # a step on the very last sample has no response to analyse
             continue
-        results.append(step_response(t, r, m, t0, t1, y0, y1))
+        results.append(step_response(t, r, m, t0, t1, y0, y1, band_abs))
     summary: dict[str, float | int] = {
         "n_steps": len(results),
         "n_rise_nan": sum(1 for s in results if not math.isfinite(s.rise_time_s)),

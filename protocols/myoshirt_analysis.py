@@ -17,6 +17,7 @@ from protocols import metrics as mx
 from protocols.report_util import figure, markdown_table, save
 from protocols.schema import Condition
 from protocols.schema import Protocol as ProtocolFile
+from sim.control.myoshirt import DEADBAND_N
 from sim.devices.myoshirt import Myoshirt
 from sim.patient import PatientProfile
 
@@ -113,7 +114,8 @@ class MyoshirtAnalysis:
         ref = signals["force_ref_n"]
         force = mx.butter_lowpass(signals["force_meas_n"], LOG_HZ, FILTER_HZ)
         if condition.test == "step":
-            s = mx.step_summary(t, ref, force)
+            # Settling is judged in a band no narrower than the controllers' 3 N deadband.
+            s = mx.step_summary(t, ref, force, band_abs=DEADBAND_N)
             return {
                 "overshoot_pct": s["overshoot_pct_mean"],
                 "rise_time_s": s["rise_time_s_mean"],

@@ -20,12 +20,14 @@ from pathlib import Path
 from typing import Any
 
 import jsonschema
+import numpy as np
 import pytest
 import zenoh
 
 from console.bus import BusConfigError, BusSecurityError, BusStation
 from console.bus import config as bus_config
 from console.bus.client import get_status, send_command
+from console.bus.payloads import encode
 from console.bus.schemas import load_schema
 from console.bus.station import BusStartError
 from sim.devices import make_device
@@ -168,7 +170,7 @@ def test_seq_has_no_gaps_at_the_default_rate_in_real_time(engine, station):
         states = Collector(session, "rehab/bench1/state")
         assert wait_for(lambda: bus.has_subscribers)
         engine.run(duration_s=1.0, realtime=True)
-        samples = states.drain()
+        samples = states.take(200, timeout_s=10.0) + states.drain()
     assert len(samples) == 200  # 1 s at 200 Hz
     assert [s["seq"] for s in samples] == list(range(samples[0]["seq"], samples[0]["seq"] + 200))
     assert bus.samples_dropped == 0
@@ -288,7 +290,6 @@ def test_estop_over_the_bus_zeroes_effort_from_the_next_tick(engine, snapshots, 
 
 def test_liveliness_token_appears_and_disappears_with_the_station(engine, tmp_path):
     port = free_port()
-    path = plain_config(tmp_path, port)
     router = zenoh.open(bus_config.router_config(None, [f"tcp/127.0.0.1:{port}"]))
     changes: queue.SimpleQueue[tuple[str, zenoh.SampleKind]] = queue.SimpleQueue()
     try:
@@ -311,7 +312,6 @@ def test_liveliness_token_appears_and_disappears_with_the_station(engine, tmp_pa
         watcher.close()
     finally:
         router.close()
-    assert path.exists()
 
 
 def test_a_station_that_cannot_listen_says_where(engine, station, tmp_path):
@@ -353,3 +353,14 @@ def test_the_command_queryable_is_absent_unless_enabled(engine, station):
         reply = send_command(session, "bench1", {"op": "estop"}, timeout_s=0.5)
     assert reply["ok"] is False and reply["error"].startswith("no reply")
     assert engine.supervisor.status.ok
+
+
+def test_payloads_are_strict_json():
+    raw = {
+        "a": float("nan"),
+        "b": [float("inf"), 2],
+        "c": np.float32(1.5),
+        "d": {"e": -float("inf")},
+    }
+    assert encode(raw) == b'{"a":null,"b":[null,2],"c":1.5,"d":{"e":null}}'
+    assert encode({"seq": 1, "t": 0.5}) == b'{"seq":1,"t":0.5}'

@@ -29,6 +29,7 @@ from console.bus import BusStation
 from console.bus import config as bus_config
 from console.bus.cli import render_table
 from console.bus.client import StreamStats
+from console.bus.recorder import BusRecorder, RecorderError
 from console.bus.schemas import load_schema
 from console.cli import main
 from sim.devices import make_device
@@ -330,3 +331,17 @@ def test_two_stations_behind_one_router_reach_one_subscriber(tmp_path):
             bus.close()
         router.send_signal(signal.SIGTERM)
         assert router.wait(timeout=20) == 0
+
+
+def test_the_recorder_keeps_only_station_samples(tmp_path):
+    with BusRecorder(tmp_path / "r.mcap") as recorder:
+        assert recorder.write("rehab/s1/state", b'{"seq": 1, "wall_ns": 5}', receive_ns=7)
+        assert not recorder.write("rehab/s1/other", b'{"seq": 1}')
+        assert not recorder.write("elsewhere/s1/state", b'{"seq": 1}')
+        assert not recorder.write("rehab/s1/state", b"not json")
+        assert (recorder.messages, recorder.skipped) == (1, 3)
+    with open(tmp_path / "r.mcap", "rb") as stream:
+        [(_, channel, message)] = list(make_reader(stream).iter_messages())
+    assert (channel.topic, message.log_time, message.publish_time) == ("/s1/state", 7, 5)
+    with pytest.raises(RecorderError, match="flush_interval_s must be within"):
+        BusRecorder(tmp_path / "x.mcap", flush_interval_s=0)

@@ -217,7 +217,7 @@ def test_random_payloads_never_crash_the_station_nor_pass_the_validator(tmp_path
     started = time.monotonic()
 
     @settings(
-        max_examples=400,
+        max_examples=500,
         deadline=None,
         database=None,
         suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],

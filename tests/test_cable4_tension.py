@@ -213,6 +213,7 @@ def test_controller_pd_sign_pulls_a_long_cable_harder_and_clamps() -> None:
     cmd = ctrl.compute(ref, CableMeasurement(lengths, np.zeros(6)))
     assert cmd.tensions_n[1] == F_MAX_N and cmd.tensions_n[2] == F_MIN_N
     assert list(cmd.clamped) == [False, True, True, False, False, False]
+    assert list(cmd.saturated) == [False, True, False, False, False, False]
 
 
 def test_closed_loop_stiffness_is_positive_definite() -> None:

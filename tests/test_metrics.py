@@ -439,3 +439,15 @@ def test_interaction_force_index_hand_computed() -> None:
     assert interaction_force_index(f, theta, angle_unit="deg") == pytest.approx(3.0462e-4, rel=1e-4)
     with pytest.raises(MetricsError, match="angle_unit"):
         interaction_force_index(f, theta, angle_unit="grad")  # type: ignore[arg-type]
+
+
+def test_settling_band_is_never_narrower_than_band_abs() -> None:
+    """A response resting 2 N off a 15 N step never enters the 5 % band, but settles in a 3 N one."""
+    t = np.arange(0.0, 4.0, 0.005)
+    ref = np.where(t >= 1.0, 15.0, 0.0)
+    measured = np.where(t >= 1.0, 13.0 * (1.0 - np.exp(-(t - 1.0) / 0.1)), 0.0)
+    narrow = step_response(t, ref, measured, 1.0, 4.0, 0.0, 15.0)
+    wide = step_response(t, ref, measured, 1.0, 4.0, 0.0, 15.0, band_abs=3.0)
+    assert math.isnan(narrow.settling_time_s)
+    # 13 (1 - exp(-x/0.1)) reaches 12 N (15 - 3) at x = 0.1 ln 13 = 0.2565 s.
+    assert wide.settling_time_s == pytest.approx(0.2565, abs=0.01)

@@ -32,7 +32,7 @@ from console.ui.app import banner_html
 from console.ui.control import ControlArbiter
 from console.ui.exercises import GridEditor
 from console.ui.inputs import InputError, format_number, parse_number
-from console.ui.metrics import reference_pairs, session_metrics
+from console.ui.metrics import metric_specs, reference_pairs, session_metrics
 from console.ui.panels import history_table, slider_step
 from console.ui.plots import RollingWindow, charts_for
 from console.ui.server import ConsoleServer
@@ -253,13 +253,21 @@ def test_session_metrics_pair_references_with_measurements():
         ("q", "_rad", "q_ref_rad", "q_rad"),
     ]
     t = np.linspace(0, 1, 101)
-    metrics = session_metrics(
-        {"force_ref_n": np.full(101, 10.0), "force_meas_n": np.full(101, 13.0), "theta_ref_rad": t,
-         "theta_meas_rad": t + math.radians(2.0)}
-    )
-    assert metrics["force_rmse_n"] == pytest.approx(3.0)
-    assert metrics["theta_rmse_deg"] == pytest.approx(2.0)
-    assert "theta_ae" not in metrics  # AE/IF only where interaction forces are measured
+    samples = {"force_ref_n": np.full(101, 10.0), "force_meas_n": np.full(101, 13.0), "theta_ref_rad": t,
+               "theta_meas_rad": t + math.radians(2.0)}
+    metrics = session_metrics(metric_specs("myoshirt", list(samples)), samples)
+    assert metrics == pytest.approx({"force_rmse_n": 3.0, "theta_rmse_deg": 2.0})
+
+
+def test_raupex_sessions_get_ae_and_if_of_eq7():
+    theta_o = np.full(100, 0.5)
+    samples = {
+        "theta_wearer_shoulder_rad": theta_o,
+        "theta_robot_shoulder_rad": theta_o - 0.05,  # e = 0.05 rad: AE = 0.05^2 / 0.5^2 = 0.01
+        "interaction_upper_n": np.full(100, 2.0),  # IF = 2^2 / 0.5^2 = 16 N^2/rad^2
+    }
+    metrics = session_metrics(metric_specs("raupex", list(samples)), samples)
+    assert metrics == pytest.approx({"ae_shoulder": 0.01, "if_shoulder_n2_rad2": 16.0})
 
 
 def test_banner_says_ok_or_stopped_with_the_reason():

@@ -6,9 +6,9 @@ therapist would: choose patient, mode and exercise, Start, tune, emergency stop,
 second browser observes, takes control, and the operator's tab closes.
 
 The test machine has two cores shared by Chromium's software WebGL and the 1 kHz engine, so
-the supervisor's tick deadline is widened to 1 s: a deadline trip caused by the test's own
-browser would latch and is not what these tests are about (the deadline itself is tested with
-the engine). Every other safety path is live.
+the supervisor's tick-deadline check is switched off: a deadline trip caused by the test's own
+browser (or by anything else on a busy machine) would latch and is not what these tests are
+about (the deadline itself is tested with the engine). Every other safety path is live.
 Waits poll for a condition with a generous bound; nothing asserts on wall-clock durations.
 """
 
@@ -18,6 +18,7 @@ import asyncio
 import collections
 import contextlib
 import dataclasses
+import math
 import socket
 import time
 from collections.abc import Callable
@@ -48,6 +49,8 @@ SCREENSHOTS = Path(__file__).resolve().parents[1] / "docs" / "screenshots"
 VIEWPORT = {"width": 1500, "height": 950}
 TIMEOUT_MS = 30_000
 
+expect.set_options(timeout=TIMEOUT_MS)
+
 if not Path(CHROMIUM).exists():
     pytest.skip("Debian's chromium is not installed", allow_module_level=True)
 
@@ -71,7 +74,7 @@ def _free_port() -> int:
 
 def _widen_deadline(services: Services) -> None:
     supervisor = services.engine.supervisor
-    supervisor.limits = dataclasses.replace(supervisor.limits, deadline_s=1.0)
+    supervisor.limits = dataclasses.replace(supervisor.limits, deadline_s=math.inf)
 
 
 class Recorder:
@@ -180,6 +183,7 @@ def test_page_opens_as_operator_with_banner_and_estop(operator, services):
     page, panel = operator
     assert services.app.arbiter.is_operator(panel.id)
     expect(page.get_by_text("Operator", exact=True)).to_be_visible()
+    assert services.engine.supervisor.status.ok, services.engine.supervisor.status
     expect(page.locator("#safety-banner")).to_have_attribute("data-state", "ok")
     estop = page.get_by_role("button", name="EMERGENCY STOP")
     expect(estop).to_be_enabled()

@@ -63,6 +63,9 @@ def _draw_pose(ax: plt.Axes, q_deg: tuple[float, float, float, float], title: st
     ax.set_ylim(-0.35, 0.35)
     ax.set_zlim(-0.6, 0.3)
     ax.set_box_aspect((0.7, 0.7, 0.9))
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(plt.MaxNLocator(3))
+    ax.tick_params(labelsize=7)
     ax.view_init(elev=18, azim=-60)
     ax.set_title(title, fontsize=9)
 

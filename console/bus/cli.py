@@ -13,6 +13,7 @@ FILE`` (e.g. docs/zenoh/viewer.json5 with the viewer's credentials).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import queue
@@ -43,6 +44,7 @@ from console.bus.keys import (
     station_of,
 )
 from console.bus.recorder import BusRecorder, RecorderError
+
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``sub``, ``record``, ``cmd`` and ``router``."""
@@ -150,13 +152,21 @@ def _deadline(duration_s: float | None) -> float:
 
 
 # -- sub ------------------------------------------------------------------------------------------
+_CELL_CHARS = 40
+
+
 def _fmt(value: Any) -> str:
+    text = _text(value)
+    return text if len(text) <= _CELL_CHARS else text[: _CELL_CHARS - 3] + "..."
+
+
+def _text(value: Any) -> str:
     if isinstance(value, bool) or value is None:
         return str(value).lower()
     if isinstance(value, float):
         return f"{value:.4g}"
     if isinstance(value, Mapping):
-        return " ".join(f"{k}={_fmt(v)}" for k, v in value.items())
+        return " ".join(f"{k}={_text(v)}" for k, v in value.items())
     return str(value)
 
 
@@ -190,7 +200,9 @@ def render_table(
             if name == "safety":
                 safety = latest.get("safety") or {}
                 reason = safety.get("reason")
-                cells.append(f"{safety.get('state', '-')}" + (f" ({reason})" if reason else ""))
+                cells.append(
+                    _fmt(f"{safety.get('state', '-')}" + (f" ({reason})" if reason else ""))
+                )
             elif name.startswith("actuators."):
                 actuators = latest.get("actuators") or {}
                 actuator = name.split(".", 1)[1]
@@ -323,7 +335,8 @@ def run_record(args: argparse.Namespace) -> int:
                 station = station_of(key)
                 if station and station not in seen:
                     seen.add(station)  # each station's parameters and profile at the start
-                    session.get(StationKeys(station).status, on_status, timeout=2.0)
+                    with contextlib.suppress(BusConfigError, zenoh.ZError):  # a foreign key
+                        session.get(StationKeys(station).status, on_status, timeout=2.0)
                 recorder.write(key, payload, stamp)
             for subscriber in subscribers:
                 subscriber.undeclare()

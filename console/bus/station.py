@@ -7,11 +7,14 @@ Key expressions (``console/bus/keys.py``): ``rehab/<station>/state`` (a JSON sam
 
 The engine calls the observer on its own thread every tick; the observer only decimates and
 hands the snapshot to a queue (no encoding, no I/O, never blocks). A publisher thread encodes and
-puts, and skips the encoding while no subscriber matches the state key. State goes out with congestion control ``DROP`` and ``express`` (no batching delay): a
-slow subscriber loses samples, visible to it as ``seq`` gaps, and never stalls the station.
-Events go out reliably (``BLOCK``) at a higher priority. If the publisher thread falls more
-than ``MAX_BACKLOG`` samples behind, state samples are dropped at the queue (counted in the
-status) and events never are.
+puts, and skips the encoding while no subscriber matches the state key.
+
+State goes out with congestion control ``DROP``: a slow subscriber loses samples, visible to it
+as ``seq`` gaps, and never stalls the station. Samples are batched by Zenoh rather than sent
+``express``: one link write per sample overflowed the link's short queue in bursts and lost
+samples, batching did not, at no latency cost measured on loopback. Events go out reliably
+(``BLOCK``) at a higher priority. If the publisher thread falls more than ``MAX_BACKLOG``
+samples behind, state samples are dropped at the queue (counted in the status); events never are.
 """
 
 from __future__ import annotations
@@ -47,6 +50,13 @@ MAX_BACKLOG = 2000
 _JSON = zenoh.Encoding.APPLICATION_JSON
 _STATE, _EVENT = 0, 1
 _STOP = object()
+
+
+def _matching(publisher: zenoh.Publisher) -> bool:
+    """Whether a subscriber matches (the property is a MatchingStatus in zenoh 1.10, a bool in
+    its type stubs)."""
+    status: Any = publisher.matching_status
+    return bool(getattr(status, "matching", status))
 
 
 class BusStartError(OSError):
@@ -105,6 +115,7 @@ class BusStation:
         self._phase = 1.0 - self.state_rate_hz * engine.dt_s  # the first tick after start publishes
         self.samples_published = 0
         self.samples_dropped = 0
+        self.errors = 0
         self._session: zenoh.Session | None = None
         self._entities: list[Any] = []
         self._thread: threading.Thread | None = None
@@ -120,7 +131,7 @@ class BusStation:
     def has_subscribers(self) -> bool:
         """Whether some subscriber matches the state key; samples are encoded only then."""
         publisher = self._state_pub
-        return publisher is not None and self._session is not None and publisher.matching_status
+        return publisher is not None and self._session is not None and _matching(publisher)
 
     def start(self) -> None:
         """Open the session, declare every key, start publishing.
@@ -213,13 +224,19 @@ class BusStation:
                 return
             self._outbox.put((_STATE, seq, snapshot))
         except Exception:  # an observer must never take the control loop down
-            log.exception("state hand-off failed")
+            self._error("state hand-off failed")
 
     def _on_event(self, event: Event) -> None:
         try:
             self._outbox.put((_EVENT, next(self._event_seq), event))
         except Exception:
-            log.exception("event hand-off failed")
+            self._error("event hand-off failed")
+
+    def _error(self, what: str) -> None:
+        """Count a failure; log the 1st, 2nd, 4th, 8th... so a fault at 1 kHz cannot flood the log."""
+        self.errors += 1
+        if self.errors & (self.errors - 1) == 0:
+            log.exception("%s (%d failures so far)", what, self.errors)
 
     # -- publisher thread -----------------------------------------------------------------------
     def _publish_loop(self) -> None:
@@ -231,15 +248,13 @@ class BusStation:
             kind, seq, obj = item
             try:
                 if kind == _STATE:
-                    if self._state_pub.matching_status:  # nobody listening: skip the encoding
+                    if _matching(self._state_pub):  # nobody listening: skip the encoding
                         self._state_pub.put(encode(state_payload(obj, seq)))
                         self.samples_published += 1
                 else:
                     self._event_pub.put(encode(event_payload(obj, seq, self.station)))
             except Exception:
-                log.exception(
-                    "publishing %s %d failed", "state" if kind == _STATE else "event", seq
-                )
+                self._error(f"publishing {'state' if kind == _STATE else 'event'} {seq} failed")
 
     # -- queryables (Zenoh threads) -------------------------------------------------------------
     def bus_info(self) -> dict[str, Any]:
@@ -249,6 +264,7 @@ class BusStation:
             "commands_enabled": self.commands_enabled,
             "samples_published": self.samples_published,
             "samples_dropped": self.samples_dropped,
+            "errors": self.errors,
         }
 
     def status(self) -> dict[str, Any]:

@@ -1,17 +1,21 @@
 """Summary metrics of one session, from the signals sampled while it was running.
 
-The pairing follows the signal naming every device uses (unit suffix last): a reference
-``<stem>_ref_<unit>`` is compared with ``<stem>_meas_<unit>`` (what the device's sensors
-report, as the papers evaluate) or, without one, ``<stem>_<unit>``. Each pair gives an RMSE
-(Myoshirt paper eq. 19), angles reported in degrees as the papers tabulate them
-(``theta_rmse_deg``). Where both angle pairs and an interaction force exist for a joint, the
-RAUPEX indices AE and IF of its eq. 7 are added (``protocols.metrics``).
+Two sources of metrics, both computed by ``protocols.metrics``:
+
+- a device's own table (``DEVICE_METRICS``): RAUPEX's AE and IF of its eq. 7 per joint, the
+  operator's (wearer's) measured angle as the reference and the robot's as the response, and
+  the interaction force at the cuff normalised by the operator's angle [N^2/rad^2];
+- the naming rule every device follows (unit suffix last): a reference ``<stem>_ref_<unit>``
+  is compared with ``<stem>_meas_<unit>`` (what the sensors report, as the papers evaluate)
+  or, without one, ``<stem>_<unit>``, giving an RMSE (Myoshirt paper eq. 19), angles in
+  degrees as the papers tabulate them (``theta_rmse_deg``, ``force_rmse_n``).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -19,6 +23,41 @@ from protocols.metrics import MetricsError, absolute_error, interaction_force_in
 
 UNITS = ("_rad", "_nm", "_n", "_m")
 _DEG = 180.0 / math.pi
+
+
+@dataclass(frozen=True)
+class MetricSpec:
+    """One summary metric.
+
+    Attributes:
+        name: metric name, unit suffix last.
+        signals: the two signals it reads (reference first).
+        compute: (reference, response) -> value.
+    """
+
+    name: str
+    signals: tuple[str, str]
+    compute: Callable[[np.ndarray, np.ndarray], float]
+
+
+def _rmse_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return rmse(a, b) * _DEG
+
+
+def _if(force: np.ndarray, theta: np.ndarray) -> float:
+    return interaction_force_index(force, theta)
+
+
+DEVICE_METRICS: dict[str, tuple[MetricSpec, ...]] = {
+    "raupex": (
+        MetricSpec("ae_shoulder", ("theta_wearer_shoulder_rad", "theta_robot_shoulder_rad"), absolute_error),
+        MetricSpec("ae_elbow", ("theta_wearer_elbow_rad", "theta_robot_elbow_rad"), absolute_error),
+        MetricSpec("if_shoulder_n2_rad2", ("interaction_upper_n", "theta_wearer_shoulder_rad"), _if),
+        MetricSpec("if_elbow_n2_rad2", ("interaction_lower_n", "theta_wearer_elbow_rad"), _if),
+        MetricSpec("shoulder_tracking_rmse_deg", ("setpoint_shoulder_rad", "theta_robot_shoulder_rad"), _rmse_deg),
+        MetricSpec("elbow_tracking_rmse_deg", ("setpoint_elbow_rad", "theta_robot_elbow_rad"), _rmse_deg),
+    ),
+}
 
 
 def reference_pairs(signal_names: Sequence[str]) -> list[tuple[str, str, str, str]]:
@@ -38,57 +77,43 @@ def reference_pairs(signal_names: Sequence[str]) -> list[tuple[str, str, str, st
     return pairs
 
 
-def needed_signals(signal_names: Sequence[str]) -> tuple[str, ...]:
-    """The signals ``session_metrics`` reads, so a session keeps only those."""
-    names: list[str] = []
-    for _, _, ref, meas in reference_pairs(signal_names):
-        names += [ref, meas]
-    names += [n for n in signal_names if _is_interaction_force(n)]
-    return tuple(dict.fromkeys(names))
+def metric_specs(device: str, signal_names: Sequence[str]) -> tuple[MetricSpec, ...]:
+    """The metrics a session of ``device`` with these signals gets."""
+    present = set(signal_names)
+    specs = [s for s in DEVICE_METRICS.get(device, ()) if set(s.signals) <= present]
+    for stem, unit, ref, meas in reference_pairs(signal_names):
+        if unit == "_rad":
+            specs.append(MetricSpec(f"{stem}_rmse_deg", (ref, meas), _rmse_deg))
+        else:
+            specs.append(MetricSpec(f"{stem}_rmse{unit}", (ref, meas), rmse))
+    return tuple(specs)
 
 
-def _is_interaction_force(name: str) -> bool:
-    return name.endswith("_n") and ("interaction" in name or name.startswith("if_"))
+def needed_signals(specs: Sequence[MetricSpec]) -> tuple[str, ...]:
+    """The signals the metrics read, so a session keeps only those."""
+    return tuple(dict.fromkeys(name for s in specs for name in s.signals))
 
 
-def session_metrics(samples: Mapping[str, np.ndarray]) -> dict[str, float]:
-    """Summary of a session from equally spaced samples of its signals.
+def session_metrics(specs: Sequence[MetricSpec], samples: Mapping[str, np.ndarray]) -> dict[str, float]:
+    """Each metric from equally spaced samples taken while running.
 
     Args:
-        samples: signal name -> values while running, shape (n,) each, SI units.
+        specs: from ``metric_specs``.
+        samples: signal name -> values, shape (n,) each, SI units.
 
     Returns:
-        metric name (unit suffix last) -> value; metrics that cannot be computed (too few
-        samples, a non-finite value) are left out.
+        metric name -> value; a metric that cannot be computed (too few samples, a
+        non-finite or all-zero reference) is left out.
     """
-    names = list(samples)
-    raupex_style = any(_is_interaction_force(n) for n in names)
     out: dict[str, float] = {}
-    for stem, unit, ref, meas in reference_pairs(names):
+    for spec in specs:
+        a, b = (samples.get(n) for n in spec.signals)
+        if a is None or b is None:
+            continue
         try:
-            value = rmse(samples[ref], samples[meas])
+            value = float(spec.compute(a, b))
         except MetricsError:
             continue
-        if unit == "_rad":
-            out[f"{stem}_rmse_deg"] = value * _DEG
-        else:
-            out[f"{stem}_rmse{unit}"] = value
-        if unit == "_rad" and raupex_style:
-            try:
-                out[f"{stem}_ae"] = absolute_error(samples[ref], samples[meas])
-            except MetricsError:
-                pass
-    for name in names:
-        if not _is_interaction_force(name):
-            continue
-        # The angle that normalises IF is the joint's reference (RAUPEX eq. 7); a force is
-        # tied to a joint by a shared stem prefix ("shoulder_interaction_n" -> "shoulder").
-        joint = name.split("_", 1)[0]
-        for stem, unit, ref, _ in reference_pairs(names):
-            if unit == "_rad" and stem.startswith(joint):
-                try:
-                    out[f"{joint}_if"] = interaction_force_index(samples[name], samples[ref])
-                except MetricsError:
-                    pass
-                break
-    return {k: v for k, v in out.items() if math.isfinite(v)}
+        if math.isfinite(value):
+            out[spec.name] = value
+    return out

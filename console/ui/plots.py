@@ -59,6 +59,15 @@ DEVICE_CHARTS: dict[str, tuple[Chart, ...]] = {
         _chart("Tendon force [N]", ("force_ref_n", "force_meas_n")),
         _chart("Shoulder elevation [deg]", ("theta_ref_rad", "theta_meas_rad"), _DEG),
     ),
+    "raupex": (
+        _chart(
+            "Joint angles [deg]",
+            ("setpoint_shoulder_rad", "theta_robot_shoulder_rad", "setpoint_elbow_rad", "theta_robot_elbow_rad"),
+            _DEG,
+        ),
+        _chart("Interaction forces [N]", ("interaction_upper_n", "interaction_lower_n")),
+        _chart("Joint torques [N m]", ("tau_cmd_shoulder_nm", "tau_cmd_elbow_nm")),
+    ),
 }
 
 # (suffix, chart title, scale); the order is the chart order. "_rad_s" etc. are rates and

@@ -22,6 +22,10 @@ from mjviser.conversions import merge_geoms
 
 TARGET_SIGNALS: dict[str, dict[str, str]] = {
     "myoshirt": {"theta_ref_rad": "shoulder_elevation"},
+    "raupex": {
+        "setpoint_shoulder_rad": "raupex/shoulder_flexion",
+        "setpoint_elbow_rad": "raupex/elbow_flexion",
+    },
 }
 """device -> {reference signal [rad] -> joint name}."""
 

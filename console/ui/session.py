@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from console.profiles import ProfileStore, ProfileStoreError, SessionRecord
-from console.ui.metrics import needed_signals, session_metrics
+from console.ui.metrics import MetricSpec, metric_specs, needed_signals, session_metrics
 from sim.engine import Engine, Event, Snapshot
 
 try:
@@ -49,7 +49,8 @@ class _Open:
     id: int
     started_wall_s: float
     recorder: Any
-    keep: tuple[str, ...] | None = None
+    specs: tuple[MetricSpec, ...] | None = None
+    keep: tuple[str, ...] = ()
     samples: dict[str, array] = field(default_factory=dict)
     running_samples: int = 0
     trip: str | None = None
@@ -174,8 +175,9 @@ class SessionManager:
             current.recorder.write_snapshot(snapshot)
         if snapshot.run_state != "running":
             return
-        if current.keep is None:
-            current.keep = needed_signals(list(snapshot.signals))
+        if current.specs is None:
+            current.specs = metric_specs(snapshot.device, list(snapshot.signals))
+            current.keep = needed_signals(current.specs)
             current.samples = {name: array("d") for name in current.keep}
         signals = snapshot.signals
         for name in current.keep:
@@ -230,7 +232,9 @@ class SessionManager:
             current.recorder.close()
         duration_s = current.running_samples * self._every * self.engine.dt_s
         samples = {k: np.frombuffer(v, dtype=np.float64) for k, v in current.samples.items()}
-        metrics = session_metrics(samples) if current.running_samples >= 2 else {}
+        metrics = (
+            session_metrics(current.specs or (), samples) if current.running_samples >= 2 else {}
+        )
         record = self.store.close_session(
             current.id, duration_s=duration_s, metrics=metrics, end_reason=reason
         )

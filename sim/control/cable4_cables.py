@@ -18,7 +18,8 @@ pulls its distal anchor towards its exit, so tensions f >= 0 [N] put the joint t
 ``[u_i; r_i x u_i]`` is the wrench one unit of tension puts on the cuff, with u_i the unit vector
 from the cuff anchor towards the exit and r_i the anchor relative to the module's centre of
 rotation; ``moment_structure_matrix`` returns its moment rows, and ``tau = -J^T f`` is that
-moment mapped through the joint axes.
+moment mapped through the joint axes. ``cuff_jacobian`` is the same statics with the cuff's
+rotation vector as coordinates, which stays full rank where Table I's shoulder does not (q2 = 0).
 """
 
 from __future__ import annotations
@@ -427,8 +428,8 @@ class ForceClosureWorkspace:
                 "shoulder cables lose force closure (moment rank "
                 f"{closure.rank}, null-vector balance {closure.balance:.3f})"
             )
-        elbow = elbow_structure_matrix(q, self.routing)[0]
-        if not elbow[0] * elbow[1] < 0.0:
+        elbow_arms = elbow_structure_matrix(q, self.routing)[0]
+        if not elbow_arms[0] * elbow_arms[1] < 0.0:
             return "elbow cables do not pull in opposite senses"
         shoulder = self._shoulder.solve(
             cuff_jacobian(q, self.routing), gravity_shoulder_moment(q, self.arm)

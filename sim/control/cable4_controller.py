@@ -29,9 +29,10 @@ K_p = 2000 N/m per cable gives joint stiffness J^T K_p J with modes of 0.8-7 Hz 
 about 23-32 N m/rad), well above the 0.17 Hz content of the 3 s cubic strokes. K_d = 200 N s/m
 (proportional damping, zeta = (K_d / K_p) omega / 2) damps the slowest shoulder modes with
 zeta of about 0.25-0.55 and the faster ones critically or more; the largest damping rate
-eig(M^-1 J^T K_d J) stays near 200 1/s, a fifth of what a 1 kHz loop tolerates. A 1 cm
-length error adds 20 N, a third of the tension range. The slowest mode sits near q2 = 0, where
-Table I's gimbal leaves the q1 - q3 direction without cable stiffness at all.
+eig(M^-1 J^T K_d J) stays near 200 1/s, a tenth of the 2 / dt = 2000 1/s that an explicit
+1 kHz loop tolerates. A 1 cm length error adds 20 N, a third of the tension range. The slowest
+mode sits near q2 = 0, where Table I's gimbal leaves the q1 - q3 direction without cable
+stiffness at all.
 """
 
 from __future__ import annotations
@@ -222,8 +223,17 @@ class Cable4Command:
 
     @property
     def any_clamped(self) -> bool:
-        """True if any cable's command was clamped."""
+        """True if any cable's command was clamped (at either limit)."""
         return bool(self.clamped.any())
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """True where eq. 9 asked for more than f_max, (6,): the loop lacks authority there.
+
+        Clamping at f_min is routine (the QP leaves idle cables at f_min and any negative
+        correction hits it); saturation at f_max is what a supervisor should watch.
+        """
+        return self.unclamped_n > self.tensions_n
 
 
 class Cable4Controller:

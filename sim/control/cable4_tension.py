@@ -8,8 +8,9 @@ Per module (shoulder: 4 cables, 3 joints; elbow: 2 cables, 1 joint)::
 
 Solver: DAQP, a dual active-set QP solver for small dense problems. It fits because the problem
 is tiny and dense (m <= 4 unknowns, n <= 3 equalities, 2m bounds), where a dual active-set
-method terminates exactly in a handful of iterations with no iteration-count-dependent
-tolerance, unlike interior-point or first-order methods; it takes simple bounds and equality
+method ends in a handful of iterations on the exact solution of the final active set's KKT
+system (interior-point or first-order methods would iterate to a tolerance and cost far more
+per solve at this size); it takes simple bounds and equality
 constraints natively (no need to stack the bounds as general rows); and it accepts the previous
 solution's active set as a warm start, which along a smooth trajectory is usually the optimal
 one, so most control ticks finish in one iteration.

@@ -152,6 +152,9 @@ BLEND_TIME_S = 0.5
 DEFAULT_EXERCISE = "Ex_11"
 _TWO_PI = 2.0 * math.pi
 _ACCEL_CEILING = 500.0
+_MAX_FELT_INERTIA_FACTOR = 10.0
+"""Cap of 1 / (1 - k_p) in the wearer's learned inertia (k_p -> 1 leaves only the virtual
+coupling, which no inertia model describes)."""
 """Ceiling of the volitional law in acceleration units [rad/s^2] (its largest accepted
 strength): never reached; strength is clipped in torque after the inertia map."""
 
@@ -583,10 +586,9 @@ class Raupex(Device):
         self.cuff = rm.cuff_geometry(self.spec)
         self._k_cuff = self.spec.cuff_stiffness_n_m
         self._hold_gains = TrackingGains()
-        # The wearer's internal model: their own arm's weight and the inertia of arm and device
-        # together (a familiarised wearer has learned the exoskeleton's inertia; its weight the
-        # device compensates itself in every mode).
-        self.wearer_model = ArmDynamics.of(self.true_arm).plus_inertia(self.robot_chain)
+        # The wearer's own arm, and arm plus device (for the inertia they feel in passive mode).
+        self.wearer_model = ArmDynamics.of(self.true_arm)
+        self.worn_model = self.wearer_model.plus_inertia(self.robot_chain)
         lo_s, hi_s = _SHOULDER_RANGE_DEG
         lo_e, hi_e = _ELBOW_RANGE_DEG
         sw = math.radians(LIMIT_SWITCH_MARGIN_DEG)
@@ -1009,18 +1011,59 @@ class Raupex(Device):
         dtheta = (float(qvel[self._wearer_dof[0]]), float(qvel[self._wearer_dof[1]]))
         tau = (0.0, 0.0)
         if not self._relaxed and self.wearer.capacity > 0.0:
-            dyn = self.wearer_model
-            gravity = dyn.gravity_acceleration(target[0], target[1])
-            u = self.wearer.step(theta, dtheta, target, rate, accel, gravity)
-            m11, m12, m22 = dyn.mass_matrix(theta[1])
-            limit = self._strength_nm
-            tau = (
-                max(-limit, min(limit, m11 * u[0] + m12 * u[1])),
-                max(-limit, min(limit, m12 * u[0] + m22 * u[1])),
-            )
+            tau = self._volitional_torque(theta, dtheta, target, rate, accel)
         self._tau_wearer = tau
         d.ctrl[self._act_wearer[0]] = tau[0]
         d.ctrl[self._act_wearer[1]] = tau[1]
+
+    def _volitional_torque(
+        self,
+        theta: tuple[float, float],
+        dtheta: tuple[float, float],
+        target: tuple[float, float],
+        rate: tuple[float, float],
+        accel: tuple[float, float],
+    ) -> tuple[float, float]:
+        """The familiarised wearer's joint torques [N m] (see :meth:`_make_wearer`).
+
+        The device carries the arm's weight in both modes (eq. 4 on the combined chain), so a
+        familiarised wearer issues no weight torque (the law's integral learns what is left).
+        What they have learned is the inertia they drive, M_ff: their arm's M_O in active mode
+        (the robot moves itself); in passive mode, with the cuffs stiff against the impedance
+        law, robot and arm move as (M_O + M_R) ddtheta = (1 - k_p) tau_wearer + k_p tau_I
+        (raupex_impedance.py's closed loop with the cuff torque eliminated), so the wearer
+        feels (M_O + M_R) / (1 - k_p); M_ff blends the two with the passive weight.
+
+        Torque = M_fb u + (M_ff - M_fb) ddtheta_plan, u the volitional law's acceleration
+        command (feed-forward, delayed feedback, integral). The feedback map M_fb is M_ff
+        scaled so that its elbow entry is the bare arm's: it has the coupling of the plant the
+        wearer drives (so a shoulder correction does not move the elbow), and the loop gain
+        the law was designed for at the joint whose arm-in-cuff resonance (several Hz) is
+        nearest the 75 ms of feedback delay and activation; scaled to the felt inertia
+        instead, the delayed feedback destabilises that resonance when the robot holds still.
+        """
+        dyn = self.wearer_model
+        u = self.wearer.step(theta, dtheta, target, rate, accel, (0.0, 0.0))
+        o11, o12, o22 = dyn.mass_matrix(theta[1])
+        cmd = self._command
+        weight = cmd.passive_weight if (self._running and cmd is not None) else 0.0
+        if weight > 0.0:
+            felt = 1.0 / max(1.0 - self.params["force_kp"], 1.0 / _MAX_FELT_INERTIA_FACTOR)
+            w11, w12, w22 = self.worn_model.mass_matrix(theta[1])
+            f11 = o11 + weight * (felt * w11 - o11)
+            f12 = o12 + weight * (felt * w12 - o12)
+            f22 = o22 + weight * (felt * w22 - o22)
+            c = o22 / f22
+            b11, b12, b22 = c * f11, c * f12, o22
+            gain = self.wearer.capacity * (1.0 + self.wearer.params.internal_model_error)
+            e11, e12, e22 = gain * (f11 - b11), gain * (f12 - b12), gain * (f22 - b22)
+            tau0 = b11 * u[0] + b12 * u[1] + e11 * accel[0] + e12 * accel[1]
+            tau1 = b12 * u[0] + b22 * u[1] + e12 * accel[0] + e22 * accel[1]
+        else:
+            tau0 = o11 * u[0] + o12 * u[1]
+            tau1 = o12 * u[0] + o22 * u[1]
+        limit = self._strength_nm
+        return max(-limit, min(limit, tau0)), max(-limit, min(limit, tau1))
 
     def _measurement(self) -> RaupexMeasurement:
         return RaupexMeasurement(
