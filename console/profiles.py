@@ -253,7 +253,9 @@ def _as_profile(profile: PatientProfile | Mapping[str, Any]) -> PatientProfile:
 
 def _patient_of(row: sqlite3.Row) -> StoredPatient:
     return StoredPatient(
-        int(row["id"]), PatientProfile.from_mapping(json.loads(row["profile"])), float(row["created_s"])
+        int(row["id"]),
+        PatientProfile.from_mapping(json.loads(row["profile"])),
+        float(row["created_s"]),
     )
 
 

@@ -51,7 +51,9 @@ def _rate(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--state-rate must be a number of Hz, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"--state-rate must be a number of Hz, got {text!r}"
+        ) from None
     if not (0.0 < value <= 1000.0):
         raise argparse.ArgumentTypeError(f"--state-rate must be within 0..1000 Hz, got {value:g}")
     return value
@@ -71,15 +73,44 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "serve", help="run a device in real time with the browser console and the Zenoh bus"
     )
-    parser.add_argument("--device", choices=DEVICE_NAMES, default="myoshirt", help="device to run (default myoshirt)")
-    parser.add_argument("--host", default="127.0.0.1", help="address to serve the console on (default 127.0.0.1, loopback)")
-    parser.add_argument("--port", type=_port, default=8080, help="console port (default 8080; 0 picks a free one)")
-    parser.add_argument("--station", default=DEFAULT_STATION, help=f"station name for the bus and sessions (default {DEFAULT_STATION})")
-    parser.add_argument("--data-dir", type=Path, default=None, help="profiles, sessions and recordings (default ~/.local/share/rehab)")
+    parser.add_argument(
+        "--device",
+        choices=DEVICE_NAMES,
+        default="myoshirt",
+        help="device to run (default myoshirt)",
+    )
+    parser.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to serve the console on (default 127.0.0.1, loopback)",
+    )
+    parser.add_argument(
+        "--port", type=_port, default=8080, help="console port (default 8080; 0 picks a free one)"
+    )
+    parser.add_argument(
+        "--station",
+        default=DEFAULT_STATION,
+        help=f"station name for the bus and sessions (default {DEFAULT_STATION})",
+    )
+    parser.add_argument(
+        "--data-dir",
+        type=Path,
+        default=None,
+        help="profiles, sessions and recordings (default ~/.local/share/rehab)",
+    )
     parser.add_argument("--no-ui", action="store_true", help="run only the engine and the bus")
-    parser.add_argument("--zenoh-config", type=Path, default=None, help="Zenoh configuration file for the bus")
-    parser.add_argument("--bus-commands", action="store_true", help="accept commands from the bus (off by default)")
-    parser.add_argument("--state-rate", type=_rate, default=200.0, help="bus state publication rate [Hz] (default 200)")
+    parser.add_argument(
+        "--zenoh-config", type=Path, default=None, help="Zenoh configuration file for the bus"
+    )
+    parser.add_argument(
+        "--bus-commands", action="store_true", help="accept commands from the bus (off by default)"
+    )
+    parser.add_argument(
+        "--state-rate",
+        type=_rate,
+        default=200.0,
+        help="bus state publication rate [Hz] (default 200)",
+    )
     parser.set_defaults(handler=_serve)
 
 
@@ -206,7 +237,9 @@ def start_services(
         if ui:
             from console.ui.app import ConsoleApp
 
-            services.app = ConsoleApp(engine, store, sessions, host=host, port=port, station=station)
+            services.app = ConsoleApp(
+                engine, store, sessions, host=host, port=port, station=station
+            )
         if realtime:
             services.pacer = SleepPacer(engine)
             services.pacer.start()

@@ -177,13 +177,13 @@ class MyoshirtAnalysis:
         theta_ref = signals["theta_ref_rad"]
         out: dict[str, Any] = {
             "pos_rmse_deg": math.degrees(mx.rmse(theta_ref[window], theta[window])),
-            "pos_sparc": mx.sparc_of_signal(theta[window], LOG_HZ),
+            "pos_sparc": _segment_sparc(t, theta, segments),
             "force_rmse_N": None,
             "force_sparc": None,
         }
         if condition.controller != "unpowered":
             out["force_rmse_N"] = mx.rmse(ref[window], force[window])
-            out["force_sparc"] = mx.sparc_of_signal(force[window], LOG_HZ)
+            out["force_sparc"] = _segment_sparc(t, force, segments)
             out["bode"] = [_point(p) for p in self._bode(t, ref, force, device)]
         return out
 
@@ -206,7 +206,10 @@ class MyoshirtAnalysis:
                     "controller": controller,
                     "participant": None,
                     "metrics": {
-                        "cutoff_hz": mx.cutoff_hz(freqs, median_db, 3.0, "above"),
+                        "cutoff_hz": (
+                            found := mx.find_cutoff(freqs, median_db, 3.0, "above")
+                        ).freq_hz,
+                        "cutoff_status": found.status,
                         "bode_median": [
                             {"freq_hz": f, "gain_db": g}
                             for f, g in zip(freqs, median_db, strict=True)
@@ -375,9 +378,9 @@ class MyoshirtAnalysis:
             [
                 [
                     c,
-                    _fmt(cut.get(c), "beyond sweep"),
+                    _cutoff_text(*cut[c]),
                     PAPER_TRACKING_CUTOFF_HZ.get(c, "-"),
-                    _meets(cut.get(c)),
+                    _meets(*cut[c]),
                 ]
                 for c in ("DF", "IF")
                 if c in cut
@@ -387,14 +390,14 @@ class MyoshirtAnalysis:
             checks.append(
                 (
                     f"IF meets the {REQUIRED_BANDWIDTH_HZ} Hz bandwidth requirement",
-                    _meets_bool(cut["IF"]),
+                    _meets_bool(*cut["IF"]),
                 )
             )
         if "DF" in cut:
             checks.append(
                 (
                     f"DF does not meet the {REQUIRED_BANDWIDTH_HZ} Hz requirement",
-                    not _meets_bool(cut["DF"]),
+                    not _meets_bool(*cut["DF"]),
                 )
             )
         if (
@@ -481,6 +484,22 @@ class MyoshirtAnalysis:
         return lines
 
 
+def _segment_sparc(t: np.ndarray, x: np.ndarray, segments: Any) -> float:
+    """Mean SPARC over the frequencies of a sweep.
+
+    SPARC measures the smoothness of one movement; a record that strings ten frequencies
+    together has a speed spectrum spread over all of them, which says little about any one
+    movement. Each frequency's periods are scored on their own and the scores averaged, so the
+    value describes the movements the participant made (the paper does not say how it pooled).
+    """
+    scores = []
+    for seg in segments:
+        part = (t >= seg.start_s) & (t <= seg.end_s)
+        if np.count_nonzero(part) >= 16:
+            scores.append(mx.sparc_of_signal(x[part], LOG_HZ))
+    return float(np.mean(scores)) if scores else math.nan
+
+
 def _point(p: mx.BodePoint) -> dict[str, float]:
     return {"freq_hz": p.freq_hz, "gain_db": p.gain_db, "phase_rad": p.phase_rad}
 
@@ -495,13 +514,29 @@ def _pair(sim: Any, paper: Any, none_text: str = "-") -> str:
     return f"{_fmt(sim, none_text)} / {_fmt(paper, none_text)}"
 
 
-def _meets_bool(cutoff: float | None) -> bool:
-    # A cut-off never crossed in the swept range lies beyond its top frequency.
-    return cutoff is None or cutoff >= REQUIRED_BANDWIDTH_HZ
+def _meets_bool(cutoff: float | None, status: str | None = "crossed") -> bool:
+    """Whether a movement cut-off satisfies the 0.67 Hz requirement.
+
+    Never crossed in the sweep ("not_reached") puts the cut-off above the top frequency;
+    already past at the lowest frequency ("already_past") puts it below the sweep.
+    """
+    if status == "not_reached":
+        return True
+    if status == "already_past" or cutoff is None:
+        return False
+    return cutoff >= REQUIRED_BANDWIDTH_HZ
 
 
-def _meets(cutoff: float | None) -> str:
-    return "yes" if _meets_bool(cutoff) else "no"
+def _meets(cutoff: float | None, status: str | None = "crossed") -> str:
+    return "yes" if _meets_bool(cutoff, status) else "no"
+
+
+def _cutoff_text(cutoff: float | None, status: str | None) -> str:
+    if status == "not_reached":
+        return "above the sweep"
+    if status == "already_past":
+        return "below the sweep"
+    return _fmt(cutoff)
 
 
 ANALYSIS = MyoshirtAnalysis()

@@ -364,3 +364,19 @@ def test_payloads_are_strict_json():
     }
     assert encode(raw) == b'{"a":null,"b":[null,2],"c":1.5,"d":{"e":null}}'
     assert encode({"seq": 1, "t": 0.5}) == b'{"seq":1,"t":0.5}'
+
+
+def test_nothing_is_encoded_while_nobody_subscribes_but_seq_counts_on(engine, station):
+    bus, port = station
+    for _ in range(50):
+        engine.tick()
+    assert wait_for(lambda: bus.backlog == 0)
+    assert bus.samples_published == 0 and not bus.has_subscribers
+    with client(port) as session:
+        states = Collector(session, "rehab/bench1/state")
+        assert wait_for(lambda: bus.has_subscribers)
+        for _ in range(50):
+            engine.tick()
+        samples = states.take(10) + states.drain()
+    assert [s["seq"] for s in samples] == list(range(11, 21))
+    assert bus.samples_published == 10

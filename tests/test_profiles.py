@@ -69,7 +69,11 @@ def test_session_round_trip_with_metrics_and_recording_path(store):
     open_record = store.session(sid)
     assert open_record.stopped_s is None and open_record.duration_s is None
     closed = store.close_session(
-        sid, duration_s=12.5, metrics={"force_rmse_n": 3.4, "bad": math.nan}, end_reason="stop", stopped_s=1013.0
+        sid,
+        duration_s=12.5,
+        metrics={"force_rmse_n": 3.4, "bad": math.nan},
+        end_reason="stop",
+        stopped_s=1013.0,
     )
     assert closed.duration_s == 12.5
     assert closed.metrics == {"force_rmse_n": 3.4}  # NaN dropped: JSON has none
@@ -83,11 +87,23 @@ def test_metric_history_lists_closed_sessions_oldest_first(store):
     values = [5.0, 4.0, 3.5]
     for i, v in enumerate(values):
         sid = store.open_session(
-            patient_id=patient.id, device="myoshirt", mode="IF", station="s", exercise={}, mcap_path=None,
+            patient_id=patient.id,
+            device="myoshirt",
+            mode="IF",
+            station="s",
+            exercise={},
+            mcap_path=None,
             started_s=100.0 + i,
         )
         store.close_session(sid, duration_s=10.0, metrics={"force_rmse_n": v}, end_reason="stop")
-    store.open_session(patient_id=patient.id, device="myoshirt", mode="IF", station="s", exercise={}, mcap_path=None)
+    store.open_session(
+        patient_id=patient.id,
+        device="myoshirt",
+        mode="IF",
+        station="s",
+        exercise={},
+        mcap_path=None,
+    )
     history = store.metric_history(patient.id, "force_rmse_n")
     assert [v for _, v in history] == values
     assert len(store.sessions(patient.id)) == 4
@@ -96,18 +112,24 @@ def test_metric_history_lists_closed_sessions_oldest_first(store):
 def test_sessions_of_other_patients_are_not_listed(store):
     a = store.save_patient(PatientProfile("a"))
     b = store.save_patient(PatientProfile("b"))
-    store.open_session(patient_id=a.id, device="myoshirt", mode="DF", station="s", exercise={}, mcap_path=None)
+    store.open_session(
+        patient_id=a.id, device="myoshirt", mode="DF", station="s", exercise={}, mcap_path=None
+    )
     assert store.sessions(b.id) == []
     assert len(store.sessions()) == 1
 
 
 def test_unknown_ids_are_refused(store):
     with pytest.raises(ProfileStoreError, match="patient_id"):
-        store.open_session(patient_id=99, device="myoshirt", mode="IF", station="s", exercise={}, mcap_path=None)
+        store.open_session(
+            patient_id=99, device="myoshirt", mode="IF", station="s", exercise={}, mcap_path=None
+        )
     with pytest.raises(ProfileStoreError, match="session_id"):
         store.close_session(42, duration_s=1.0, metrics={}, end_reason="stop")
     with pytest.raises(ProfileStoreError, match="duration_s"):
-        sid = store.open_session(patient_id=None, device="myoshirt", mode="IF", station="s", exercise={}, mcap_path=None)
+        sid = store.open_session(
+            patient_id=None, device="myoshirt", mode="IF", station="s", exercise={}, mcap_path=None
+        )
         store.close_session(sid, duration_s=-1.0, metrics={}, end_reason="stop")
 
 
@@ -117,7 +139,9 @@ def test_presets_are_valid_profiles_with_the_published_numbers():
     assert (us.sex, us.height_m, us.mass_kg) == ("male", 1.87, 128.8)
     d = preset("RAUPEX operator D (man, 1.72 m, 74 kg)").profile
     assert (d.height_m, d.mass_kg, d.upper_arm_m, d.forearm_m) == (1.72, 74.0, 0.308, 0.255)
-    masses = sorted(p.profile.mass_kg for p in PRESETS if p.profile.pseudonym.startswith("myoshirt"))
+    masses = sorted(
+        p.profile.mass_kg for p in PRESETS if p.profile.pseudonym.startswith("myoshirt")
+    )
     assert masses == [53.0, 80.0]
     with pytest.raises(KeyError, match="preset must be one of"):
         preset("nobody")

@@ -104,7 +104,12 @@ class FakeDevice(Device):
 
     def signals(self) -> dict[str, float]:
         ref = math.sin(self.t)
-        return {"hinge_ref_rad": ref, "hinge_meas_rad": ref + 0.1, "force_ref_n": 10.0, "force_meas_n": 12.0}
+        return {
+            "hinge_ref_rad": ref,
+            "hinge_meas_rad": ref + 0.1,
+            "force_ref_n": 10.0,
+            "force_meas_n": 12.0,
+        }
 
     def qpos(self) -> np.ndarray:
         return np.array([math.sin(self.t)])
@@ -135,23 +140,58 @@ def _port_is_free(port: int) -> bool:
 def test_serve_is_registered_with_loopback_defaults():
     args = build_parser().parse_args(["serve"])
     assert args.command == "serve"
-    assert (args.device, args.host, args.port, args.state_rate) == ("myoshirt", "127.0.0.1", 8080, 200.0)
+    assert (args.device, args.host, args.port, args.state_rate) == (
+        "myoshirt",
+        "127.0.0.1",
+        8080,
+        200.0,
+    )
     assert args.no_ui is False and args.bus_commands is False and args.zenoh_config is None
     assert callable(args.handler)
 
 
 def test_serve_flags_parse():
     args = build_parser().parse_args(
-        ["serve", "--device", "raupex", "--port", "0", "--station", "lab2", "--no-ui", "--bus-commands",
-         "--state-rate", "50", "--data-dir", "/tmp/x", "--zenoh-config", "z.json5"]
+        [
+            "serve",
+            "--device",
+            "raupex",
+            "--port",
+            "0",
+            "--station",
+            "lab2",
+            "--no-ui",
+            "--bus-commands",
+            "--state-rate",
+            "50",
+            "--data-dir",
+            "/tmp/x",
+            "--zenoh-config",
+            "z.json5",
+        ]
     )
-    assert (args.device, args.port, args.station, args.no_ui, args.bus_commands, args.state_rate) == (
-        "raupex", 0, "lab2", True, True, 50.0,
+    assert (
+        args.device,
+        args.port,
+        args.station,
+        args.no_ui,
+        args.bus_commands,
+        args.state_rate,
+    ) == (
+        "raupex",
+        0,
+        "lab2",
+        True,
+        True,
+        50.0,
     )
     assert args.data_dir == Path("/tmp/x") and args.zenoh_config == Path("z.json5")
 
 
-@pytest.mark.parametrize("argv", [["--state-rate", "abc"], ["--state-rate", "0"], ["--port", "70000"], ["--device", "robot"]])
+@pytest.mark.parametrize(
+    "argv",
+    [["--state-rate", "abc"], ["--state-rate", "0"], ["--port", "70000"], ["--device", "robot"]],
+)
 def test_serve_refuses_bad_flags(argv, capsys):
     with pytest.raises(SystemExit):
         build_parser().parse_args(["serve", *argv])
@@ -227,10 +267,19 @@ def test_arbiter_hands_control_on_and_never_leaves_it_empty_while_someone_is_con
 
 
 def test_charts_are_chosen_from_signal_names():
-    myo = charts_for("myoshirt", ["force_ref_n", "force_meas_n", "theta_ref_rad", "theta_meas_rad", "x_n"])
-    assert [c.signals for c in myo] == [("force_ref_n", "force_meas_n"), ("theta_ref_rad", "theta_meas_rad")]
+    myo = charts_for(
+        "myoshirt", ["force_ref_n", "force_meas_n", "theta_ref_rad", "theta_meas_rad", "x_n"]
+    )
+    assert [c.signals for c in myo] == [
+        ("force_ref_n", "force_meas_n"),
+        ("theta_ref_rad", "theta_meas_rad"),
+    ]
     assert myo[1].scale == pytest.approx(180 / math.pi)
-    names = [f"tension_{i}_n" for i in range(1, 7)] + ["shoulder_rad", "elbow_torque_nm", "rate_rad_s"]
+    names = [f"tension_{i}_n" for i in range(1, 7)] + [
+        "shoulder_rad",
+        "elbow_torque_nm",
+        "rate_rad_s",
+    ]
     generic = charts_for("cable4", names)
     assert [c.title for c in generic] == ["Joint angles [deg]", "Forces [N]", "Torques [N m]"]
     assert generic[1].signals == tuple(f"tension_{i}_n" for i in range(1, 7))
@@ -253,8 +302,12 @@ def test_session_metrics_pair_references_with_measurements():
         ("q", "_rad", "q_ref_rad", "q_rad"),
     ]
     t = np.linspace(0, 1, 101)
-    samples = {"force_ref_n": np.full(101, 10.0), "force_meas_n": np.full(101, 13.0), "theta_ref_rad": t,
-               "theta_meas_rad": t + math.radians(2.0)}
+    samples = {
+        "force_ref_n": np.full(101, 10.0),
+        "force_meas_n": np.full(101, 13.0),
+        "theta_ref_rad": t,
+        "theta_meas_rad": t + math.radians(2.0),
+    }
     metrics = session_metrics(metric_specs("myoshirt", list(samples)), samples)
     assert metrics == pytest.approx({"force_rmse_n": 3.0, "theta_rmse_deg": 2.0})
 
@@ -274,10 +327,14 @@ def test_banner_says_ok_or_stopped_with_the_reason():
     assert 'data-state="waiting"' in banner_html(None)
     snap = types.SimpleNamespace(run_state="running", safety=SafetyStatus())
     assert "SAFETY OK · running" in banner_html(snap)
-    snap = types.SimpleNamespace(run_state="paused", safety=SafetyStatus("estop", "pressed <here>", "torque_off"))
+    snap = types.SimpleNamespace(
+        run_state="paused", safety=SafetyStatus("estop", "pressed <here>", "torque_off")
+    )
     text = banner_html(snap)
     assert 'data-state="estop"' in text and "STOPPED" in text and "pressed &lt;here&gt;" in text
-    snap = types.SimpleNamespace(run_state="paused", safety=SafetyStatus("tripped", "tendon force 310 N", "torque_off"))
+    snap = types.SimpleNamespace(
+        run_state="paused", safety=SafetyStatus("tripped", "tendon force 310 N", "torque_off")
+    )
     assert "STOPPED: tendon force 310 N" in banner_html(snap)
 
 
@@ -359,7 +416,9 @@ def test_no_ui_runs_engine_and_passes_flags_to_the_bus(tmp_path, monkeypatch):
     made = []
 
     class FakeBus:
-        def __init__(self, engine, station, *, zenoh_config=None, state_rate_hz=200.0, commands_enabled=False):
+        def __init__(
+            self, engine, station, *, zenoh_config=None, state_rate_hz=200.0, commands_enabled=False
+        ):
             made.append(self)
             self.args = (station, zenoh_config, state_rate_hz, commands_enabled)
             self.started = self.closed = False
@@ -375,8 +434,13 @@ def test_no_ui_runs_engine_and_passes_flags_to_the_bus(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "console.bus.station", module)
     monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
     services = start_services(
-        data_dir=tmp_path, ui=False, station="lab", zenoh_config=Path("z.json5"), bus_commands=True,
-        state_rate_hz=50.0, realtime=False,
+        data_dir=tmp_path,
+        ui=False,
+        station="lab",
+        zenoh_config=Path("z.json5"),
+        bus_commands=True,
+        state_rate_hz=50.0,
+        realtime=False,
     )
     try:
         assert services.app is None and services.url is None
@@ -406,8 +470,21 @@ def test_rehab_serve_stops_cleanly_on_a_signal(tmp_path, sig):
     port = _free_port()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "console.cli", "serve", "--port", str(port), "--data-dir", str(tmp_path)],
-        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            sys.executable,
+            "-m",
+            "console.cli",
+            "serve",
+            "--port",
+            str(port),
+            "--data-dir",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     try:
         lines = []

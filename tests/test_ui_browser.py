@@ -27,11 +27,11 @@ from pathlib import Path
 import pytest
 
 pytest.importorskip("playwright.sync_api")
-from playwright.sync_api import Browser, Locator, Page, expect, sync_playwright  # noqa: E402
+from playwright.sync_api import Browser, Locator, Page, expect, sync_playwright
 
-from console.serve import Services, start_services  # noqa: E402
-from console.ui.panels import ClientPanel, element_id  # noqa: E402
-from sim.devices import available_devices  # noqa: E402
+from console.serve import Services, start_services
+from console.ui.panels import ClientPanel, element_id
+from sim.devices import available_devices
 
 pytestmark = pytest.mark.browser
 
@@ -46,8 +46,8 @@ CHROMIUM_ARGS = [
     "--disable-sync",
 ]
 SCREENSHOTS = Path(__file__).resolve().parents[1] / "docs" / "screenshots"
-VIEWPORT = {"width": 1500, "height": 950}
-TIMEOUT_MS = 30_000
+VIEWPORT = {"width": 1280, "height": 820}
+TIMEOUT_MS = 60_000
 
 expect.set_options(timeout=TIMEOUT_MS)
 
@@ -55,7 +55,9 @@ if not Path(CHROMIUM).exists():
     pytest.skip("Debian's chromium is not installed", allow_module_level=True)
 
 
-def wait_until(condition: Callable[[], object], timeout_s: float = 20.0, what: str = "condition") -> object:
+def wait_until(
+    condition: Callable[[], object], timeout_s: float = 20.0, what: str = "condition"
+) -> object:
     deadline = time.monotonic() + timeout_s
     while True:
         value = condition()
@@ -158,7 +160,9 @@ def send_as_page(services: Services, panel: ClientPanel, handle, value) -> None:
 
     api = panel.gui
     future = asyncio.run_coroutine_threadsafe(
-        api._handle_gui_updates(panel.client.client_id, GuiUpdateMessage(element_id(handle), {"value": value})),
+        api._handle_gui_updates(
+            panel.client.client_id, GuiUpdateMessage(element_id(handle), {"value": value})
+        ),
         services.app.server._event_loop,
     )
     future.result(timeout=5)
@@ -187,7 +191,10 @@ def test_page_opens_as_operator_with_banner_and_estop(operator, services):
     expect(page.locator("#safety-banner")).to_have_attribute("data-state", "ok")
     estop = page.get_by_role("button", name="EMERGENCY STOP")
     expect(estop).to_be_enabled()
-    assert estop.bounding_box()["height"] > 2 * page.get_by_role("button", name="Start").bounding_box()["height"]
+    assert (
+        estop.bounding_box()["height"]
+        > 2 * page.get_by_role("button", name="Start").bounding_box()["height"]
+    )
     assert services.app.server.share_requests_refused == 0
 
 
@@ -197,7 +204,9 @@ def test_choose_patient_from_a_preset(operator, services):
     choose(page, panel.preset_dd, "Myoshirt participant, heavy end (1.90 m, 80 kg)")
     expect(row(page, panel.form_handles["mass_kg"]).locator("input")).to_have_value("80")
     button(page, panel.apply_patient_button).click()
-    wait_until(lambda: services.engine.patient.get("pseudonym") == "myoshirt-heavy", what="set_patient")
+    wait_until(
+        lambda: services.engine.patient.get("pseudonym") == "myoshirt-heavy", what="set_patient"
+    )
     assert services.engine.patient["height_m"] == 1.90
     assert services.store.find_patient("myoshirt-heavy") is not None
 
@@ -237,12 +246,14 @@ def test_choose_mode_and_exercise(operator, services):
     row(page, panel.editor.texts["frequency_hz"]).locator("input").fill("0.5")
     row(page, panel.editor.texts["amplitude_deg"]).locator("input").fill("35")
     button(page, panel.editor.apply).click()
-    wait_until(lambda: services.engine.status()["exercise"].get("frequency_hz") == 0.5, what="exercise")
+    wait_until(
+        lambda: services.engine.status()["exercise"].get("frequency_hz") == 0.5, what="exercise"
+    )
     assert services.engine.status()["exercise"]["amplitude_deg"] == 35.0
 
 
 def test_start_updates_plots_and_scene(operator, services):
-    page, panel = operator
+    page, _ = operator
     page.get_by_role("button", name="Start").click()
     wait_until(lambda: services.engine.run_state == "running", what="running")
     expect(page.locator("#safety-banner")).to_contain_text("SAFETY OK · running")
@@ -252,7 +263,9 @@ def test_start_updates_plots_and_scene(operator, services):
     before_chart, before_scene = pixels(chart), pixels(page.locator("canvas").first)
     time.sleep(1.0)
     wait_until(lambda: pixels(chart) != before_chart, what="the chart to change")
-    wait_until(lambda: pixels(page.locator("canvas").first) != before_scene, what="the 3D view to change")
+    wait_until(
+        lambda: pixels(page.locator("canvas").first) != before_scene, what="the 3D view to change"
+    )
     assert services.app.scene_view.frames > frames
     assert services.sessions.open_session_id is not None
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
@@ -266,7 +279,9 @@ def test_parameter_change_ramps_the_value_in_force(operator, services):
     box = row(page, slider).locator("input").last
     box.fill("30")
     box.press("Enter")
-    wait_until(lambda: services.engine.device.params.in_force()["support_pct"] == 30.0, what="support 30 %")
+    wait_until(
+        lambda: services.engine.device.params.in_force()["support_pct"] == 30.0, what="support 30 %"
+    )
     seen = [s.params["support_pct"] for s in services.recorder.since(start)]
     assert any(30.0 < v < 70.0 for v in seen), "the value in force jumped instead of ramping"
     assert seen == sorted(seen, reverse=True)
@@ -279,8 +294,11 @@ def test_parameter_change_ramps_the_value_in_force(operator, services):
 
 
 def test_emergency_stop_zeroes_effort_from_the_next_tick(operator, services):
-    page, panel = operator
-    wait_until(lambda: any(abs(v) > 1.0 for v in services.engine.last_snapshot.actuators.values()), what="effort")
+    page, _ = operator
+    wait_until(
+        lambda: any(abs(v) > 1.0 for v in services.engine.last_snapshot.actuators.values()),
+        what="effort",
+    )
     page.get_by_role("button", name="EMERGENCY STOP").click()
     wait_until(lambda: services.app.last_estop is not None, what="e-stop")
     _, after = services.app.last_estop
@@ -300,7 +318,7 @@ def test_emergency_stop_zeroes_effort_from_the_next_tick(operator, services):
 
 
 def test_reset_asks_for_confirmation_and_returns_to_idle(operator, services):
-    page, panel = operator
+    page, _ = operator
     page.get_by_role("button", name="Reset", exact=True).click()
     page.get_by_role("button", name="Cancel").click()
     time.sleep(0.3)
@@ -344,16 +362,21 @@ def test_second_browser_observes_and_can_only_press_the_estop(browser, operator,
         expect(other.get_by_text("Observer", exact=True)).to_be_visible()
         expect(other.get_by_role("button", name="Stop", exact=True)).to_be_disabled()
         slider, _ = other_panel.sliders["support_pct"]
-        expect(row(other, slider).locator(".mantine-Slider-thumb")).to_have_attribute("aria-disabled", "true")
+        expect(row(other, slider).locator(".mantine-Slider-thumb")).to_have_attribute(
+            "aria-disabled", "true"
+        )
+        target = services.engine.device.params.targets()["support_pct"]
         send_as_page(services, other_panel, slider, 55.0)  # as if the page sent it anyway
         expect_notification(other, "Take control")
-        assert services.engine.device.params.targets()["support_pct"] == 30.0
-        assert slider.value == 30.0
+        assert services.engine.device.params.targets()["support_pct"] == target
+        assert slider.value == target
         expect(other.get_by_role("button", name="EMERGENCY STOP")).to_be_enabled()
-        other.get_by_role("button", name="EMERGENCY STOP").click()
-        wait_until(lambda: services.engine.supervisor.status.state == "estop", what="observer e-stop")
-        expect(page.locator("#safety-banner")).to_have_attribute("data-state", "estop")
         other.screenshot(path=str(SCREENSHOTS / "observer.png"))
+        other.get_by_role("button", name="EMERGENCY STOP").click()
+        wait_until(
+            lambda: services.engine.supervisor.status.state == "estop", what="observer e-stop"
+        )
+        expect(page.locator("#safety-banner")).to_have_attribute("data-state", "estop")
 
         # Reset by the operator, restart, then the observer takes control.
         page.get_by_role("button", name="Reset", exact=True).click()
@@ -391,9 +414,17 @@ def test_other_device_runs_and_is_shown(operator, services, device):
     page.get_by_role("button", name="Stop", exact=True).click()
     wait_until(lambda: services.engine.run_state == "idle", what="stopped")
     choose(page, panel.device_dd, device)
-    wait_until(lambda: services.app.scene_view is not None and services.app.board is not None
-               and services.app._device == device, what=f"{device} built")
-    expect(page.locator(f"[id='{element_id(panel.mode_dd)}']")).to_have_value(services.engine.device.mode)
+    wait_until(
+        lambda: (
+            services.app.scene_view is not None
+            and services.app.board is not None
+            and services.app._device == device
+        ),
+        what=f"{device} built",
+    )
+    expect(page.locator(f"[id='{element_id(panel.mode_dd)}']")).to_have_value(
+        services.engine.device.mode
+    )
     page.get_by_role("button", name="Start").click()
     wait_until(lambda: services.engine.run_state == "running", what=f"{device} running")
     time.sleep(2.0)

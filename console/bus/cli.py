@@ -21,7 +21,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any, TextIO
 
 import zenoh
@@ -375,14 +375,7 @@ def run_cmd(args: argparse.Namespace, out: TextIO | None = None) -> int:
 
 
 # -- router ---------------------------------------------------------------------------------------
-def open_router(listen: list[str] | None = None, zenoh_config: str | None = None) -> zenoh.Session:
-    """A Zenoh session in router mode (secure defaults: tcp/127.0.0.1:7447, no multicast)."""
-    return zenoh.open(bus_config.router_config(zenoh_config, listen))
-
-
-def run_router(
-    args: argparse.Namespace, ready: Callable[[zenoh.Session], None] | None = None
-) -> int:
+def run_router(args: argparse.Namespace) -> int:
     try:
         _positive("duration", args.duration)
         config = bus_config.router_config(args.zenoh_config, args.listen)
@@ -393,8 +386,6 @@ def run_router(
         return _fail(f"cannot start the router: {str(exc).split(' at ')[0]}")
     endpoints = bus_config.describe(bus_config.listen_endpoints(config))
     print(f"router {session.zid()} listening on {endpoints}", flush=True)
-    if ready is not None:
-        ready(session)
     deadline = _deadline(args.duration)
     try:
         with _Stopper() as stop:

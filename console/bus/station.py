@@ -133,6 +133,11 @@ class BusStation:
         publisher = self._state_pub
         return publisher is not None and self._session is not None and _matching(publisher)
 
+    @property
+    def backlog(self) -> int:
+        """Samples and events handed off and not yet published."""
+        return self._outbox.qsize()
+
     def start(self) -> None:
         """Open the session, declare every key, start publishing.
 
@@ -264,6 +269,7 @@ class BusStation:
             "commands_enabled": self.commands_enabled,
             "samples_published": self.samples_published,
             "samples_dropped": self.samples_dropped,
+            "backlog": self.backlog,
             "errors": self.errors,
         }
 

@@ -36,13 +36,12 @@ from sim.engine import CommandResult, Engine, Event, Snapshot
 
 log = logging.getLogger(__name__)
 
-SCENE_HZ = 40.0
-"""3D view update rate [Hz] (>= 30 Hz for smooth motion; the snapshot rate is 1 kHz)."""
+SCENE_HZ = 30.0
+"""3D view update rate [Hz] while something moves (each update makes every browser redraw
+its WebGL view, in software on machines without a GPU); the snapshot rate is 1 kHz."""
 PLOT_HZ = 10.0
 PANEL_HZ = 5.0
 LOOP_HZ = 80.0
-
-
 
 
 def banner_html(snapshot: Snapshot | None) -> str:
@@ -93,7 +92,9 @@ class ConsoleApp:
         self.store = store
         self.sessions = sessions
         self.station = station
-        self.server = ConsoleServer(host=host, port=port, label=f"Rehab console · {station}", verbose=False)
+        self.server = ConsoleServer(
+            host=host, port=port, label=f"Rehab console · {station}", verbose=False
+        )
         self.arbiter = ControlArbiter()
         self.arbiter.add_listener(self._roles_changed)
         self.panels: dict[int, ClientPanel] = {}
@@ -174,11 +175,18 @@ class ConsoleApp:
             new_panel = self.panels.get(new) if new is not None else None
             if old_panel is not None:
                 old_panel.set_role(False)
-                old_panel.notify("Control handed over", "Another browser is now the operator.", "yellow")
+                old_panel.notify(
+                    "Control handed over", "Another browser is now the operator.", "yellow"
+                )
             if new_panel is not None:
                 new_panel.set_role(True)
                 if previous is not None:
-                    new_panel.notify("You are the operator", "This browser now controls the device.", "green", 4.0)
+                    new_panel.notify(
+                        "You are the operator",
+                        "This browser now controls the device.",
+                        "green",
+                        4.0,
+                    )
 
     def take_control(self, panel: ClientPanel) -> None:
         self.arbiter.take_control(panel.id)
@@ -193,7 +201,10 @@ class ConsoleApp:
     def emergency_stop(self, panel: ClientPanel) -> None:
         before = self.engine.seq
         result = self.engine.submit(
-            {"op": "estop", "reason": f"emergency stop pressed in the console (browser {panel.id})"},
+            {
+                "op": "estop",
+                "reason": f"emergency stop pressed in the console (browser {panel.id})",
+            },
             source=f"ui:{panel.id}",
         )
         self.last_estop = (before, self.engine.seq)
@@ -256,7 +267,9 @@ class ConsoleApp:
         """New scene (model may have changed); with ``device`` also new plots and panels."""
         self._scene_stale = False
         self.server.scene.reset()
-        self.scene_view = SceneView(self.server, self.engine.device.model_xml, snapshot.device, list(snapshot.signals))
+        self.scene_view = SceneView(
+            self.server, self.engine.device.model_xml, snapshot.device, list(snapshot.signals)
+        )
         position, look_at = self.scene_view.camera_pose()
         self.server.initial_camera.position = position
         self.server.initial_camera.look_at = look_at
@@ -268,7 +281,9 @@ class ConsoleApp:
         if self.board is not None:
             self.board.remove()
         with self._plot_tab:
-            self.board = PlotBoard(self.server.gui, charts_for(snapshot.device, list(snapshot.signals)))
+            self.board = PlotBoard(
+                self.server.gui, charts_for(snapshot.device, list(snapshot.signals))
+            )
         self._samples.clear()
         with self._lock:
             panels = list(self.panels.values())
@@ -286,7 +301,9 @@ class ConsoleApp:
             if kind == "session_closed":
                 self._session_closed(item)
             elif kind == "session_opened":
-                self._notify_all("Session started", f"Session #{item} is being recorded.", "blue", 4.0)
+                self._notify_all(
+                    "Session started", f"Session #{item} is being recorded.", "blue", 4.0
+                )
             elif kind == "engine":
                 self._engine_event(item, from_engine_thread)
 
@@ -302,7 +319,9 @@ class ConsoleApp:
                     panel.refresh_patient()
         elif event.kind == "safety_trip":
             title = "EMERGENCY STOP" if event.data.get("state") == "estop" else "Safety trip"
-            self._notify_all(title, f"{event.data.get('reason')}. Drives off; Reset to clear.", "red", 10.0)
+            self._notify_all(
+                title, f"{event.data.get('reason')}. Drives off; Reset to clear.", "red", 10.0
+            )
         elif event.kind == "command_rejected" and from_engine_thread:
             # Refused when applied (the state changed since it was queued): tell its sender.
             source = str(event.data.get("source", ""))

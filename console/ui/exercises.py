@@ -35,7 +35,9 @@ class ExerciseEditor(ABC):
         wire: registers guarded callbacks (see ``Wire``).
     """
 
-    def __init__(self, gui: viser.GuiApi, current: Mapping[str, Any], submit: Submit, wire: Wire) -> None:
+    def __init__(
+        self, gui: viser.GuiApi, current: Mapping[str, Any], submit: Submit, wire: Wire
+    ) -> None:
         self.gui = gui
         self.submit = submit
         self.wire = wire
@@ -64,7 +66,11 @@ class SineEditor(ExerciseEditor):
         self.texts: dict[str, viser.GuiTextHandle] = {}
         self.accepted: dict[str, float] = {}
         for key, label, default in self.FIELDS:
-            value = float(current.get(key, default)) if current.get("kind", "sine") == "sine" else default
+            value = (
+                float(current.get(key, default))
+                if current.get("kind", "sine") == "sine"
+                else default
+            )
             self.accepted[key] = value
             text = self.gui.add_text(label, format_number(value), hint=f"exercise.{key}")
             self.texts[key] = text

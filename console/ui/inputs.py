@@ -21,7 +21,9 @@ def parse_number(text: object, name: str, minimum: float, maximum: float, unit: 
     """
     suffix = f" {unit}" if unit else ""
     if isinstance(text, bool):
-        raise InputError(f"{name} must be a number within {minimum:g}..{maximum:g}{suffix}, got {text!r}")
+        raise InputError(
+            f"{name} must be a number within {minimum:g}..{maximum:g}{suffix}, got {text!r}"
+        )
     if isinstance(text, (int, float)):
         value = float(text)
     elif isinstance(text, str):

@@ -50,12 +50,22 @@ def _if(force: np.ndarray, theta: np.ndarray) -> float:
 
 DEVICE_METRICS: dict[str, tuple[MetricSpec, ...]] = {
     "raupex": (
-        MetricSpec("ae_shoulder", ("theta_wearer_shoulder_rad", "theta_robot_shoulder_rad"), absolute_error),
+        MetricSpec(
+            "ae_shoulder", ("theta_wearer_shoulder_rad", "theta_robot_shoulder_rad"), absolute_error
+        ),
         MetricSpec("ae_elbow", ("theta_wearer_elbow_rad", "theta_robot_elbow_rad"), absolute_error),
-        MetricSpec("if_shoulder_n2_rad2", ("interaction_upper_n", "theta_wearer_shoulder_rad"), _if),
+        MetricSpec(
+            "if_shoulder_n2_rad2", ("interaction_upper_n", "theta_wearer_shoulder_rad"), _if
+        ),
         MetricSpec("if_elbow_n2_rad2", ("interaction_lower_n", "theta_wearer_elbow_rad"), _if),
-        MetricSpec("shoulder_tracking_rmse_deg", ("setpoint_shoulder_rad", "theta_robot_shoulder_rad"), _rmse_deg),
-        MetricSpec("elbow_tracking_rmse_deg", ("setpoint_elbow_rad", "theta_robot_elbow_rad"), _rmse_deg),
+        MetricSpec(
+            "shoulder_tracking_rmse_deg",
+            ("setpoint_shoulder_rad", "theta_robot_shoulder_rad"),
+            _rmse_deg,
+        ),
+        MetricSpec(
+            "elbow_tracking_rmse_deg", ("setpoint_elbow_rad", "theta_robot_elbow_rad"), _rmse_deg
+        ),
     ),
 }
 
@@ -94,7 +104,9 @@ def needed_signals(specs: Sequence[MetricSpec]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(name for s in specs for name in s.signals))
 
 
-def session_metrics(specs: Sequence[MetricSpec], samples: Mapping[str, np.ndarray]) -> dict[str, float]:
+def session_metrics(
+    specs: Sequence[MetricSpec], samples: Mapping[str, np.ndarray]
+) -> dict[str, float]:
     """Each metric from equally spaced samples taken while running.
 
     Args:

@@ -100,6 +100,7 @@ class ClientPanel:
         self.editor: ExerciseEditor | None = None
         self.mode_dd: viser.GuiDropdownHandle | None = None
         self._is_operator = False
+        self._status_text = ""
         self._build()
 
     # -- helpers -------------------------------------------------------------------------------
@@ -124,7 +125,9 @@ class ClientPanel:
             if event.client is None:
                 return
             if operator_only and not self.app.arbiter.is_operator(self.id):
-                self.notify("Observer", "This browser observes. Press 'Take control' first.", "yellow")
+                self.notify(
+                    "Observer", "This browser observes. Press 'Take control' first.", "yellow"
+                )
                 if revert is not None:
                     revert()
                 return
@@ -150,7 +153,9 @@ class ClientPanel:
     def _build(self) -> None:
         gui = self.gui
         self.role_md = gui.add_markdown("", order=1.0)
-        self.take_button = gui.add_button("Take control", icon=viser.Icon.HAND_GRAB, color="blue", order=1.1)
+        self.take_button = gui.add_button(
+            "Take control", icon=viser.Icon.HAND_GRAB, color="blue", order=1.1
+        )
         self.wire(self.take_button, lambda: self.app.take_control(self), operator_only=False)
         self.estop_button = gui.add_button(
             "EMERGENCY STOP",
@@ -161,9 +166,15 @@ class ClientPanel:
         )
         self.wire(self.estop_button, lambda: self.app.emergency_stop(self), operator_only=False)
         gui.add_html(ESTOP_STYLE.format(id=element_id(self.estop_button)), order=2.01)
-        self.start_button = gui.add_button("Start", color="green", icon=viser.Icon.PLAYER_PLAY, order=3.0)
-        self.pause_button = gui.add_button("Pause", color="yellow", icon=viser.Icon.PLAYER_PAUSE, order=3.1)
-        self.stop_button = gui.add_button("Stop", color="gray", icon=viser.Icon.PLAYER_STOP, order=3.2)
+        self.start_button = gui.add_button(
+            "Start", color="green", icon=viser.Icon.PLAYER_PLAY, order=3.0
+        )
+        self.pause_button = gui.add_button(
+            "Pause", color="yellow", icon=viser.Icon.PLAYER_PAUSE, order=3.1
+        )
+        self.stop_button = gui.add_button(
+            "Stop", color="gray", icon=viser.Icon.PLAYER_STOP, order=3.2
+        )
         self.reset_button = gui.add_button("Reset", icon=viser.Icon.REFRESH, order=3.3)
         self.wire(self.start_button, lambda: self.command({"op": "start"}))
         self.wire(self.pause_button, lambda: self.command({"op": "pause"}))
@@ -180,7 +191,10 @@ class ClientPanel:
             devices = available_devices()
             current = self.app.engine.device.name
             self.device_dd = gui.add_dropdown(
-                "Device", devices if current in devices else (current, *devices), initial_value=current, order=0.0
+                "Device",
+                devices if current in devices else (current, *devices),
+                initial_value=current,
+                order=0.0,
             )
             self.wire(self.device_dd, self._select_device, self._sync_device)
             self.controls.append(self.device_dd)
@@ -206,7 +220,9 @@ class ClientPanel:
             mode_folder = gui.add_folder("Mode", order=1.0)
             self._device_containers.append(mode_folder)
             with mode_folder:
-                self.mode_dd = gui.add_dropdown("Mode", tuple(device.modes), initial_value=device.mode)
+                self.mode_dd = gui.add_dropdown(
+                    "Mode", tuple(device.modes), initial_value=device.mode
+                )
                 self.wire(self.mode_dd, self._set_mode, self._sync_mode)
                 self._device_controls.append(self.mode_dd)
                 if SUPPORT_PARAM in device.params.specs:
@@ -239,12 +255,16 @@ class ClientPanel:
             hint=f"{spec.description} [{spec.unit}]",
         )
         shown = self.gui.add_text(
-            "in force", f"{format_number(in_force[spec.name], 4)} {spec.unit}", disabled=True,
+            "in force",
+            f"{format_number(in_force[spec.name], 4)} {spec.unit}",
+            disabled=True,
             hint=f"value of {spec.name} in force (ramps to the requested value)",
         )
         self.sliders[spec.name] = (slider, shown)
         self._device_controls.append(slider)
-        self.wire(slider, lambda n=spec.name: self._set_param(n), lambda n=spec.name: self._sync_param(n))
+        self.wire(
+            slider, lambda n=spec.name: self._set_param(n), lambda n=spec.name: self._sync_param(n)
+        )
 
     # -- roles ---------------------------------------------------------------------------------
     def set_role(self, is_operator: bool) -> None:
@@ -337,18 +357,26 @@ class ClientPanel:
         self.wire(self.preset_dd, self._load_preset)
         self.controls += [self.profile_dd, self.preset_dd]
         base = self.app.engine.patient or {}
-        self.form: dict[str, Any] = PatientProfile.from_mapping(base).to_dict() if base else PatientProfile().to_dict()
+        self.form: dict[str, Any] = (
+            PatientProfile.from_mapping(base).to_dict() if base else PatientProfile().to_dict()
+        )
         self.form_handles: dict[str, Any] = {}
         for key, label, kind in _PATIENT_FIELDS:
             if kind == "choice":
                 handle = gui.add_dropdown(label, _CHOICES[key], initial_value=str(self.form[key]))
-                self.wire(handle, lambda k=key: self._choice_changed(k), lambda k=key: self._revert_field(k))
+                self.wire(
+                    handle,
+                    lambda k=key: self._choice_changed(k),
+                    lambda k=key: self._revert_field(k),
+                )
             else:
                 handle = gui.add_text(label, self._field_text(key), hint=f"patient.{key}")
             self.form_handles[key] = handle
             self.controls.append(handle)
         self.save_button = gui.add_button("Save profile", icon=viser.Icon.DEVICE_FLOPPY)
-        self.apply_patient_button = gui.add_button("Apply to device", icon=viser.Icon.USER_CHECK, color="green")
+        self.apply_patient_button = gui.add_button(
+            "Apply to device", icon=viser.Icon.USER_CHECK, color="green"
+        )
         self.wire(self.save_button, self._save_profile)
         self.wire(self.apply_patient_button, self._apply_patient)
         self.controls += [self.save_button, self.apply_patient_button]
@@ -440,7 +468,11 @@ class ClientPanel:
     def refresh_patient(self) -> None:
         patient = self.app.engine.patient
         who = patient.get("pseudonym") if patient else None
-        self.current_patient_md.content = f"Patient on the device: **{who}**" if who else "Patient on the device: (default profile)"
+        self.current_patient_md.content = (
+            f"Patient on the device: **{who}**"
+            if who
+            else "Patient on the device: (default profile)"
+        )
 
     def refresh_profiles(self) -> None:
         options = self._profile_options()
@@ -457,7 +489,10 @@ class ClientPanel:
         self.history_md = gui.add_markdown("")
         self.history_plot = gui.add_uplot(
             (np.array([1.0, 2.0]), np.array([np.nan, np.nan])),
-            (uplot.Series(label="session"), uplot.Series(label="metric", stroke="#1f77b4", width=2)),
+            (
+                uplot.Series(label="session"),
+                uplot.Series(label="metric", stroke="#1f77b4", width=2),
+            ),
             title="Metric across sessions",
             scales={"x": uplot.Scale(time=False)},
             aspect=2.0,
@@ -476,7 +511,11 @@ class ClientPanel:
         closed = [s for s in sessions if s.stopped_s is not None]
         metrics = sorted({m for s in closed for m in s.metrics})
         options = tuple(metrics) or ("(no sessions)",)
-        chosen = self.history_metric_dd.value if keep_metric and self.history_metric_dd.value in options else options[0]
+        chosen = (
+            self.history_metric_dd.value
+            if keep_metric and self.history_metric_dd.value in options
+            else options[0]
+        )
         self.history_metric_dd.options = options
         self.history_metric_dd.value = chosen
         self.history_md.content = history_table(closed)
@@ -493,14 +532,18 @@ class ClientPanel:
     # -- periodic refresh (console thread) -----------------------------------------------------
     def refresh(self, snapshot: Snapshot | None, status_text: str) -> None:
         """Show the values in force; an observer's widgets follow the engine's settings."""
-        self.status_md.content = status_text
+        if status_text != self._status_text:
+            self._status_text = status_text
+            self.status_md.content = status_text
         if snapshot is None:
             return
         specs = self.app.engine.device.params.specs
         for name, (_, shown) in self.sliders.items():
             value = snapshot.params.get(name)
             if value is not None and name in specs:
-                shown.value = f"{format_number(value, 4)} {specs[name].unit}"
+                shown.value = (
+                    f"{format_number(value, 4)} {specs[name].unit}"  # viser skips equal values
+                )
         if not self._is_operator:
             self.sync_controls()
 
@@ -520,12 +563,17 @@ def history_table(sessions: list[SessionRecord]) -> str:
     """Markdown table of closed sessions (newest last) with their summary metrics."""
     if not sessions:
         return "No finished sessions for this patient yet."
-    lines = ["| # | date | device | mode | duration [s] | metrics | ended |", "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| # | date | device | mode | duration [s] | metrics | ended |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for i, s in enumerate(sessions, start=1):
         date = datetime.datetime.fromtimestamp(s.started_s).strftime("%Y-%m-%d %H:%M")
         metrics = ", ".join(f"{k} {v:.3g}" for k, v in sorted(s.metrics.items())) or "-"
         duration = "-" if s.duration_s is None else f"{s.duration_s:.1f}"
-        lines.append(f"| {i} | {date} | {s.device} | {s.mode} | {duration} | {metrics} | {s.end_reason or '-'} |")
+        lines.append(
+            f"| {i} | {date} | {s.device} | {s.mode} | {duration} | {metrics} | {s.end_reason or '-'} |"
+        )
     return "\n".join(lines)
 
 
@@ -533,17 +581,20 @@ def session_summary(record: SessionRecord) -> str:
     """One-line summary of a closed session for a notification."""
     metrics = ", ".join(f"{k} = {v:.3g}" for k, v in sorted(record.metrics.items()))
     duration = 0.0 if record.duration_s is None else record.duration_s
-    return f"Session #{record.id} ({record.device}, {record.mode}) ended ({record.end_reason}): {duration:.1f} s running" + (
-        f"; {metrics}" if metrics else ""
+    return (
+        f"Session #{record.id} ({record.device}, {record.mode}) ended ({record.end_reason}): {duration:.1f} s running"
+        + (f"; {metrics}" if metrics else "")
     )
 
 
-def status_line(snapshot: Snapshot | None, patient: Mapping[str, Any], session_id: int | None) -> str:
+def status_line(
+    snapshot: Snapshot | None, patient: Mapping[str, Any], session_id: int | None
+) -> str:
     if snapshot is None:
         return "waiting for the engine..."
     who = patient.get("pseudonym", "default profile") if patient else "default profile"
     session = f"session #{session_id}" if session_id is not None else "no session"
     return (
         f"**{snapshot.run_state}** · {snapshot.device} · mode {snapshot.mode} · "
-        f"t = {snapshot.t_s:.1f} s · {who} · {session}"
+        f"t = {snapshot.t_s:.0f} s · {who} · {session}"
     )

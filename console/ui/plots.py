@@ -62,7 +62,12 @@ DEVICE_CHARTS: dict[str, tuple[Chart, ...]] = {
     "raupex": (
         _chart(
             "Joint angles [deg]",
-            ("setpoint_shoulder_rad", "theta_robot_shoulder_rad", "setpoint_elbow_rad", "theta_robot_elbow_rad"),
+            (
+                "setpoint_shoulder_rad",
+                "theta_robot_shoulder_rad",
+                "setpoint_elbow_rad",
+                "theta_robot_elbow_rad",
+            ),
             _DEG,
         ),
         _chart("Interaction forces [N]", ("interaction_upper_n", "interaction_lower_n")),
@@ -165,7 +170,9 @@ class PlotBoard:
         for order, chart in enumerate(self.charts):
             series = [uplot.Series(label="t [s]")]
             for i, label in enumerate(chart.labels):
-                series.append(uplot.Series(label=label, stroke=_COLORS[i % len(_COLORS)], width=1.5))
+                series.append(
+                    uplot.Series(label=label, stroke=_COLORS[i % len(_COLORS)], width=1.5)
+                )
             self.handles.append(
                 gui.add_uplot(
                     (np.array([0.0, WINDOW_S]),) + (empty,) * len(chart.signals),

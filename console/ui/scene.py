@@ -34,7 +34,9 @@ GHOST_OPACITY = 0.35
 VISIBLE_GEOM_GROUPS = 3  # mjviser shows groups 0-2 by default; the ghost copies those
 
 
-def target_joints(device: str, model: mujoco.MjModel, signal_names: Sequence[str]) -> dict[str, int]:
+def target_joints(
+    device: str, model: mujoco.MjModel, signal_names: Sequence[str]
+) -> dict[str, int]:
     """Reference signal -> qpos address of its joint, for the joints with a target."""
     mapping = dict(TARGET_SIGNALS.get(device, {}))
     for i in range(model.njnt):
@@ -76,7 +78,9 @@ class SceneView:
         signal_names: names in the device's snapshots.
     """
 
-    def __init__(self, server: viser.ViserServer, model_xml: str, device: str, signal_names: Sequence[str]) -> None:
+    def __init__(
+        self, server: viser.ViserServer, model_xml: str, device: str, signal_names: Sequence[str]
+    ) -> None:
         self.server = server
         self.model = mujoco.MjModel.from_xml_string(model_xml)
         self.data = mujoco.MjData(self.model)
@@ -108,6 +112,7 @@ class SceneView:
             )
             self._ghosts.append((body, handle))
         self.frames = 0
+        self._last: tuple[np.ndarray, tuple[float | None, ...]] | None = None
 
     def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """(camera position, look-at point) [m] framing the moving bodies from the front-right.
@@ -133,6 +138,14 @@ class SceneView:
         q = np.asarray(qpos, dtype=float)
         if q.shape != (self.model.nq,):
             return  # a snapshot of another model (device switch in flight)
+        targets = tuple(signals.get(name) for name in self.targets)
+        if (
+            self._last is not None
+            and np.allclose(q, self._last[0], atol=1e-5)
+            and targets == self._last[1]
+        ):
+            return  # nothing moved: sending the same pose would only make every browser redraw
+        self._last = (q.copy(), targets)
         self.data.qpos[:] = q
         mujoco.mj_kinematics(self.model, self.data)
         self.scene.update_from_mjdata(self.data)

@@ -191,7 +191,9 @@ class SessionManager:
         pseudonym = engine.patient.get("pseudonym") if engine.patient else None
         if pseudonym:
             try:
-                stored = self.store.find_patient(str(pseudonym)) or self.store.save_patient(engine.patient)
+                stored = self.store.find_patient(str(pseudonym)) or self.store.save_patient(
+                    engine.patient
+                )
                 patient_id = stored.id
             except ProfileStoreError as exc:
                 log.warning("session without patient: %s", exc)

@@ -34,11 +34,12 @@ import numpy as np
 from sim.control.cable4_kinematics import (
     N_JOINTS,
     ArmDynamics,
+    ArmLoadModel,
+    ChainFrames,
     DHParameters,
+    chain_frames,
     cross3,
     forward_kinematics,
-    gravity_shoulder_moment,
-    gravity_torque,
     joint_axes,
 )
 from sim.control.cable4_tension import F_MAX_N, F_MIN_N, TensionSolver
@@ -328,6 +329,73 @@ def moment_structure_matrix(q: Sequence[float] | np.ndarray, routing: CableRouti
     return np.cross(anchors[SHOULDER_CABLES], u).T
 
 
+@dataclass(frozen=True, eq=False)
+class CableGeometry:
+    """Everything the control law needs from the cables at one pose.
+
+    Attributes:
+        lengths_m: free spans l [m] (6,).
+        jacobian: J = dl/dq [m/rad] (6, 4).
+        cuff_jacobian: the shoulder cables' dl/dtheta [m/rad] (4, 3) (``cuff_jacobian``).
+    """
+
+    lengths_m: np.ndarray
+    jacobian: np.ndarray
+    cuff_jacobian: np.ndarray
+
+
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a x b for (k, 3) arrays; np.cross costs several times more at this size."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
+class RoutingKinematics:
+    """``cable_lengths_and_jacobian`` and ``cuff_jacobian`` in one pass (same numbers, tested).
+
+    The routing's constant arrays (exit and anchor points per body) are built once; the pose
+    enters as ``ChainFrames``, which the control loop shares with the arm dynamics. Relies on
+    the structure that ``CableRouting`` enforces: shoulder cables base -> upper arm (frame 3),
+    elbow cables upper arm -> forearm (frame 4).
+
+    Args:
+        routing: cable routing of the fitted exoskeleton.
+    """
+
+    def __init__(self, routing: CableRouting) -> None:
+        self.routing = routing
+        exits, anchors = routing.exits_m(), routing.anchors_m()
+        self._shoulder_exits = exits[SHOULDER_CABLES].copy()  # frame 0
+        self._shoulder_anchors_t = anchors[SHOULDER_CABLES].T.copy()  # frame 3, (3, 4)
+        self._elbow_exits_t = exits[ELBOW_CABLES].T.copy()  # frame 3, (3, 2)
+        self._elbow_anchors_t = anchors[ELBOW_CABLES].T.copy()  # frame 4, (3, 2)
+        self._jacobian = np.zeros((N_CABLES, N_JOINTS))
+
+    def evaluate(self, frames: ChainFrames) -> CableGeometry:
+        """Lengths, J and the cuff Jacobian at the pose of ``frames``."""
+        r3 = frames.rotations[2]
+        r4 = frames.rotations[3]
+        o4 = frames.elbow_m
+        anchors_s = (r3 @ self._shoulder_anchors_t).T
+        span_s = anchors_s - self._shoulder_exits
+        exits_e = (r3 @ self._elbow_exits_t).T
+        lever_e = (r4 @ self._elbow_anchors_t).T  # anchor relative to the elbow centre
+        span_e = o4 + lever_e - exits_e
+        spans = np.concatenate((span_s, span_e))
+        lengths = np.sqrt(np.einsum("ij,ij->i", spans, spans))
+        u = spans / lengths[:, None]
+        # Shoulder joints all pivot at the shoulder centre (frame 0's origin): dl_i/dq_j =
+        # z_j . (a_i x u_i), and a_i x u_i is also the cuff Jacobian's row.
+        cuff = _cross_rows(anchors_s, u[SHOULDER_CABLES])
+        jac = self._jacobian.copy()
+        jac[SHOULDER_CABLES, SHOULDER_JOINTS] = cuff @ frames.axes[:3].T
+        jac[ELBOW_CABLES, 3] = _cross_rows(lever_e, u[ELBOW_CABLES]) @ frames.axes[3]
+        return CableGeometry(lengths, jac, cuff)
+
+
 # -- force closure ------------------------------------------------------------------------------
 
 
@@ -419,27 +487,33 @@ class ForceClosureWorkspace:
         self.arm = arm
         self._shoulder = TensionSolver(4, 3, f_min_n, f_max_n)
         self._elbow = TensionSolver(2, 1, f_min_n, f_max_n)
+        # One forward-kinematics pass per pose (the same numbers as the module functions).
+        self._cables = RoutingKinematics(routing)
+        self._loads = ArmLoadModel(arm)
+        self._arm_frames_differ = routing.dh != arm.dh
 
     def refusal(self, q: np.ndarray) -> str | None:
         """None if ``q`` [rad] (4,) is in the workspace, else which condition fails."""
-        closure = positive_spanning(moment_structure_matrix(q, self.routing))
+        frames = chain_frames(q, self.routing.dh)
+        geometry = self._cables.evaluate(frames)
+        closure = positive_spanning(-geometry.cuff_jacobian.T)
         if not closure.closed:
             return (
                 "shoulder cables lose force closure (moment rank "
                 f"{closure.rank}, null-vector balance {closure.balance:.3f})"
             )
-        elbow_arms = elbow_structure_matrix(q, self.routing)[0]
-        if not elbow_arms[0] * elbow_arms[1] < 0.0:
+        jac = geometry.jacobian[ELBOW_CABLES, ELBOW_JOINTS]
+        if not jac[0, 0] * jac[1, 0] < 0.0:
             return "elbow cables do not pull in opposite senses"
-        shoulder = self._shoulder.solve(
-            cuff_jacobian(q, self.routing), gravity_shoulder_moment(q, self.arm)
-        )
+        if self._arm_frames_differ:
+            frames = chain_frames(q, self.arm.dh)
+        gravity = self._loads.gravity(frames)
+        shoulder = self._shoulder.solve(geometry.cuff_jacobian, gravity.shoulder_moment_nm)
         if not shoulder.feasible:
             return (
                 f"shoulder gravity load not reachable within the tension limits: {shoulder.fault}"
             )
-        jac = cable_jacobian(q, self.routing)[ELBOW_CABLES, ELBOW_JOINTS]
-        elbow = self._elbow.solve(jac, gravity_torque(q, self.arm)[ELBOW_JOINTS])
+        elbow = self._elbow.solve(jac, gravity.joint_torque_nm[ELBOW_JOINTS])
         if not elbow.feasible:
             return f"elbow gravity torque not reachable within the tension limits: {elbow.fault}"
         return None

@@ -38,6 +38,7 @@ stiffness at all.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
@@ -49,15 +50,13 @@ from sim.control.cable4_cables import (
     ELBOW_JOINTS,
     N_CABLES,
     CableRouting,
-    cable_lengths_and_jacobian,
-    cuff_jacobian,
+    RoutingKinematics,
 )
 from sim.control.cable4_kinematics import (
     N_JOINTS,
     ArmDynamics,
-    arm_loads,
-    gravity_shoulder_moment,
-    gravity_torque,
+    ArmLoadModel,
+    chain_frames,
 )
 from sim.control.cable4_tension import F_MAX_N, F_MIN_N, TensionSolver
 
@@ -259,6 +258,25 @@ class Cable4Controller:
         self._kd = np.asarray(c.gains.kd_ns_m)
         self._shoulder = TensionSolver(4, 3, c.f_min_n, c.f_max_n)
         self._elbow = TensionSolver(2, 1, c.f_min_n, c.f_max_n)
+        # Routing and arm constants evaluated once; one forward-kinematics pass per tick.
+        self._cables = RoutingKinematics(routing)
+        self._loads = ArmLoadModel(arm)
+        self._arm_frames_differ = routing.dh != arm.dh
+        self._zero_moment = np.zeros(3)
+        self._zero_torque = np.zeros(N_JOINTS)
+        self.qp_time_s = 0.0
+        """Wall time spent in ``TensionSolver.solve`` by the last ``feedforward`` [s]."""
+
+    def set_gains(self, gains: Cable4Gains) -> None:
+        """Replace K_p and K_d (e.g. a live-tuned, ramped value); the QP warm starts stay."""
+        self.config = Cable4ControllerConfig(
+            gains=gains,
+            feedforward=self.config.feedforward,
+            f_min_n=self.config.f_min_n,
+            f_max_n=self.config.f_max_n,
+        )
+        self._kp = np.asarray(gains.kp_n_m)
+        self._kd = np.asarray(gains.kd_ns_m)
 
     def reset(self) -> None:
         """Drop the QP warm starts (call when the controller is (re)activated)."""
@@ -268,22 +286,28 @@ class Cable4Controller:
     def feedforward(self, reference: JointReference) -> Feedforward:
         """l_d, ldot_d and f_d for the planned state (eq. 4, 7-8)."""
         q, qd = reference.q_rad, reference.qd_rad_s
-        lengths, jac = cable_lengths_and_jacobian(q, self.routing)
+        frames = chain_frames(q, self.routing.dh)
+        geometry = self._cables.evaluate(frames)
+        if self._arm_frames_differ:
+            frames = chain_frames(q, self.arm.dh)
+        jac = geometry.jacobian
         mode = self.config.feedforward
         if mode == "inverse_dynamics":
-            loads = arm_loads(q, qd, reference.qdd_rad_s2, self.arm)
+            loads = self._loads.loads(qd, reference.qdd_rad_s2, frames)
             torque, moment = loads.joint_torque_nm, loads.shoulder_moment_nm
         elif mode == "gravity":
-            torque = gravity_torque(q, self.arm)
-            moment = gravity_shoulder_moment(q, self.arm)
+            loads = self._loads.gravity(frames)
+            torque, moment = loads.joint_torque_nm, loads.shoulder_moment_nm
         else:
-            torque, moment = np.zeros(N_JOINTS), np.zeros(3)
+            torque, moment = self._zero_torque, self._zero_moment
         # Shoulder in cuff-moment coordinates: the same statics as eq. 5, well conditioned at
         # Table I's q2 = 0 gimbal singularity, where J_s^T loses rank.
-        shoulder = self._shoulder.solve(cuff_jacobian(q, self.routing), moment)
+        start = time.perf_counter()
+        shoulder = self._shoulder.solve(geometry.cuff_jacobian, moment)
         elbow = self._elbow.solve(jac[ELBOW_CABLES, ELBOW_JOINTS], torque[ELBOW_JOINTS])
+        self.qp_time_s = time.perf_counter() - start
         return Feedforward(
-            length_m=lengths,
+            length_m=geometry.lengths_m,
             velocity_m_s=jac @ qd,
             torque_nm=torque,
             shoulder_moment_nm=moment,

@@ -516,3 +516,131 @@ def potential_energy(q: Sequence[float] | np.ndarray, arm: ArmDynamics) -> float
         c = t[:3, 3] + t[:3, :3] @ np.asarray(body.com_m)
         v -= body.mass_kg * float(g @ c)
     return v
+
+
+# -- one-pass evaluation for the control loop -----------------------------------------------------
+
+_RX_MINUS = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+"""Rx(-pi/2), the twist of Table I rows 2 and 4."""
+_RX_PLUS = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+"""Rx(+pi/2), the twist of Table I row 3."""
+
+
+def _rz(theta: float) -> np.ndarray:
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True, eq=False)
+class ChainFrames:
+    """Table I's frames at one pose, evaluated once per control tick (eq. 1-3).
+
+    The same numbers as ``forward_kinematics`` (tested), written out for Table I's fixed twists
+    and offsets so that the loop does not multiply five generic 4 x 4 transforms.
+
+    Attributes:
+        rotations: R_1..R_4 in frame 0, (4, 3, 3).
+        elbow_m: origin of frame 4, the elbow centre, in frame 0 [m] (3,).
+        grip_m: origin of frame 5, the grip point, in frame 0 [m] (3,).
+    """
+
+    rotations: np.ndarray
+    elbow_m: np.ndarray
+    grip_m: np.ndarray
+
+    @property
+    def axes(self) -> np.ndarray:
+        """Joint axes z_1..z_4 in frame 0, (4, 3)."""
+        return self.rotations[:, :, 2]
+
+
+def chain_frames(q: Sequence[float] | np.ndarray, dh: DHParameters) -> ChainFrames:
+    """Frames of Table I at ``q`` [rad] (4,) for the wearer lengths ``dh``."""
+    r1 = _rz(float(q[0]))
+    r2 = r1 @ _RX_MINUS @ _rz(float(q[1]))
+    r3 = r2 @ _RX_PLUS @ _rz(float(q[2]))
+    r4 = r3 @ _RX_MINUS @ _rz(float(q[3]))
+    elbow = dh.l1_m * r3[:, 0]
+    return ChainFrames(np.stack((r1, r2, r3, r4)), elbow, elbow + dh.l2_m * r4[:, 0])
+
+
+class ArmLoadModel:
+    """``arm_loads`` (eq. 4) with what depends only on the arm evaluated once.
+
+    The bodies fixed to one frame are lumped into one rigid body (total mass, mass-weighted
+    centre, parallel-axis inertia about it): Newton-Euler is linear in the bodies, so the
+    torques are the same as summing them one by one (tested against ``arm_loads``).
+
+    Args:
+        arm: segment parameters of the worn arm.
+    """
+
+    def __init__(self, arm: ArmDynamics) -> None:
+        self.arm = arm
+        self._gravity = np.asarray(arm.gravity_m_s2, dtype=float)
+        self._lumped: list[tuple[int, float, np.ndarray, np.ndarray]] = []
+        for frame in (3, 4):
+            bodies = [b for b in arm.bodies if b.frame == frame]
+            if not bodies:
+                continue
+            mass = sum(b.mass_kg for b in bodies)
+            com = sum(b.mass_kg * np.asarray(b.com_m) for b in bodies) / mass
+            inertia = np.zeros((3, 3))
+            for b in bodies:
+                r = np.asarray(b.com_m) - com
+                inertia += np.diag(b.inertia_kgm2) + b.mass_kg * (
+                    (r @ r) * np.eye(3) - np.outer(r, r)
+                )
+            self._lumped.append((frame, mass, com, inertia))
+
+    def loads(
+        self,
+        qd: np.ndarray,
+        qdd: np.ndarray,
+        frames: ChainFrames,
+    ) -> ArmLoads:
+        """Joint torques and shoulder moment for (q, qd, qdd) [rad, rad/s, rad/s^2].
+
+        Args:
+            qd: joint rates (4,). qdd: joint accelerations (4,).
+            frames: ``chain_frames`` of the pose q.
+        """
+        z = frames.axes
+        g = self._gravity
+        # Shoulder joints share the origin (fixed), so their links' origin acceleration is -g.
+        omega = np.zeros(3)
+        alpha = np.zeros(3)
+        for j in range(3):
+            w_joint = z[j] * qd[j]
+            alpha = alpha + z[j] * qdd[j] + cross3(omega, w_joint)
+            omega = omega + w_joint
+        o4 = frames.elbow_m
+        acc_o4 = -g + cross3(alpha, o4) + cross3(omega, cross3(omega, o4))
+        w4 = z[3] * qd[3]
+        alpha4 = alpha + z[3] * qdd[3] + cross3(omega, w4)
+        omega4 = omega + w4
+        shoulder = np.zeros(3)
+        elbow = np.zeros(3)
+        for frame, mass, com, inertia in self._lumped:
+            rot = frames.rotations[frame - 1]
+            if frame == 3:
+                w, a, rc = omega, alpha, rot @ com
+                acc_c = -g + cross3(a, rc) + cross3(w, cross3(w, rc))
+                c = rc
+            else:
+                w, a, rc = omega4, alpha4, rot @ com
+                acc_c = acc_o4 + cross3(a, rc) + cross3(w, cross3(w, rc))
+                c = o4 + rc
+            inertia_0 = rot @ inertia @ rot.T
+            force = mass * acc_c
+            moment = inertia_0 @ a + cross3(w, inertia_0 @ w)
+            shoulder += cross3(c, force) + moment
+            if frame == 4:
+                elbow += cross3(rc, force) + moment
+        tau = np.array([z[0] @ shoulder, z[1] @ shoulder, z[2] @ shoulder, z[3] @ elbow])
+        return ArmLoads(joint_torque_nm=tau, shoulder_moment_nm=shoulder)
+
+    def gravity(self, frames: ChainFrames) -> ArmLoads:
+        """G(q) of eq. 4 and its shoulder moment, at rest in the pose of ``frames``."""
+        zeros = np.zeros(N_JOINTS)
+        return self.loads(zeros, zeros, frames)

@@ -15,6 +15,14 @@ constraints natively (no need to stack the bounds as general rows); and it accep
 solution's active set as a warm start, which along a smooth trajectory is usually the optimal
 one, so most control ticks finish in one iteration.
 
+Fast path: with m = n + 1 cables and independent equalities (always so for the elbow, and for
+the shoulder in cuff-moment coordinates inside the force-closure workspace) the statics leave a
+line of solutions, f = f0 + lam v (f0 the minimum-norm solution, v the null vector, f0 . v = 0),
+and eq. 7 on that line is ||f0||^2 + lam^2: the exact optimum is lam = 0 clipped into the
+interval the bounds allow, with no QP call (``TensionResult.iterations`` = 0). An empty interval
+is the infeasible case and goes to the fallback below. DAQP solves everything else (rank-reduced
+equalities, more redundant cables).
+
 Equalities are rank-reduced and rescaled first (SVD of J^T = U S V^T, rows v_k . f =
 u_k . (-tau) / s_k): the shoulder's Table I parametrisation is singular at q2 = 0, where J_s^T
 has rank 2 and any physically generated torque has tau1 = tau3, and nearly singular around it.
@@ -160,17 +168,21 @@ class TensionSolver:
             )
         a = jac.T  # (n, m): tensions -> minus torque
         b = -t
-        u, s, vt = np.linalg.svd(a, full_matrices=False)
+        u, s, vt = np.linalg.svd(a, full_matrices=True)
         tol = self.residual_tol_nm + 1e-9 * float(np.linalg.norm(t))
         # A direction along which even f_max on every cable moves the torque by less than the
         # tolerance is one the cables cannot act on.
         reach = self.f_max_n * math.sqrt(self.n_cables)
         keep = s > max(self.rank_rtol * s[0], tol / reach, 1e-300)
         lost = float(np.linalg.norm(u[:, ~keep].T @ b)) if not keep.all() else 0.0
-        if lost <= tol:
+        if lost <= tol and keep.all() and self.n_cables == self.n_joints + 1:
+            line = self._solve_on_line(a, b, u, s, vt, tol)
+            if line is not None:
+                return line
+        elif lost <= tol:
             # Rows scaled by 1/sigma: v_k . f = (u_k . b) / sigma_k, orthonormal and so well
             # conditioned however small sigma_k is (DAQP's tolerances are absolute).
-            a_eq = vt[keep]
+            a_eq = vt[: len(s)][keep]
             b_eq = (u[:, keep].T @ b) / s[keep]
             f, ok, iters = self._solve_equality(a_eq, b_eq)
             if ok:
@@ -178,6 +190,48 @@ class TensionSolver:
                 if residual <= tol:
                     return TensionResult(f, True, None, residual, iters)
         return self._nearest(a, b, lost)
+
+    def _solve_on_line(
+        self,
+        a: np.ndarray,
+        b: np.ndarray,
+        u: np.ndarray,
+        s: np.ndarray,
+        vt: np.ndarray,
+        tol: float,
+    ) -> TensionResult | None:
+        """Exact eq. 7-8 for m = n + 1 cables with independent equalities, without a QP call.
+
+        The statics leave a line of solutions, f = f0 + lam v with f0 the minimum-norm one and
+        v the unit null vector (f0 . v = 0), so ||f||^2 = ||f0||^2 + lam^2 and the QP is a
+        one-dimensional quadratic on the interval of lam that the bounds allow: the optimum is
+        lam = 0 clipped into it. None when the interval is empty (infeasible); the caller then
+        takes the nearest-tensions fallback.
+        """
+        n = self.n_joints
+        f0 = vt[:n].T @ ((u.T @ b) / s)
+        v = vt[n]
+        lo_gap = self._lower - f0
+        hi_gap = self._upper - f0
+        lam_lo, lam_hi = -math.inf, math.inf
+        for i in range(self.n_cables):
+            vi = float(v[i])
+            if vi > 1e-12:
+                lam_lo = max(lam_lo, lo_gap[i] / vi)
+                lam_hi = min(lam_hi, hi_gap[i] / vi)
+            elif vi < -1e-12:
+                lam_lo = max(lam_lo, hi_gap[i] / vi)
+                lam_hi = min(lam_hi, lo_gap[i] / vi)
+            elif lo_gap[i] > 1e-9 or hi_gap[i] < -1e-9:
+                return None
+        if lam_lo > lam_hi:
+            return None
+        lam = min(max(0.0, lam_lo), lam_hi)
+        f = np.clip(f0 + lam * v, self.f_min_n, self.f_max_n)
+        residual = float(np.linalg.norm(a @ f - b))
+        if residual > tol:
+            return None
+        return TensionResult(f, True, None, residual, 0)
 
     def _solve_equality(self, a_eq: np.ndarray, b_eq: np.ndarray) -> tuple[np.ndarray, bool, int]:
         k = a_eq.shape[0]

@@ -114,42 +114,86 @@ class ConstantVelocityKalman:
         """Propagate the state over ``dt_s`` [s], > 0."""
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise KalmanError(f"dt_s must be finite and > 0, got {dt_s}")
-        f = np.array([[1.0, dt_s], [0.0, 1.0]])
-        q = self._config.accel_psd_rad2_s3 * np.array(
-            [[dt_s**3 / 3.0, dt_s**2 / 2.0], [dt_s**2 / 2.0, dt_s]]
+        # x = F x, P = F P F^T + Q with F = [[1, dt], [0, 1]], written out: the filter runs at
+        # the sensor rate on a 2-state vector, where numpy's per-call overhead would dominate.
+        q = self._config.accel_psd_rad2_s3
+        (p00, p01), (p10, p11) = self._p
+        x0, x1 = self._x
+        a = p00 + dt_s * p10
+        b = p01 + dt_s * p11
+        self._x = np.array([x0 + dt_s * x1, x1])
+        self._p = np.array(
+            [
+                [a + dt_s * b + q * dt_s**3 / 3.0, b + q * dt_s**2 / 2.0],
+                [p10 + dt_s * p11 + q * dt_s**2 / 2.0, p11 + q * dt_s],
+            ]
         )
-        self._x = f @ self._x
-        self._p = f @ self._p @ f.T + q
 
     def update(self, angle_rad: float | None, rate_rad_s: float | None = None) -> None:
         """Correct with a measured angle [rad] and optionally a gyroscope rate [rad/s].
 
         ``angle_rad=None`` with no rate is a dropped sample (no correction).
         """
-        rows: list[int] = []
-        z: list[float] = []
-        r: list[float] = []
         c = self._config
-        if angle_rad is not None:
-            rows.append(0)
-            z.append(angle_rad)
-            r.append(c.angle_noise_std_rad**2)
-        if rate_rad_s is not None:
-            rows.append(1)
-            z.append(rate_rad_s)
-            r.append(c.rate_noise_std_rad_s**2)
-        if not rows:
+        if angle_rad is None and rate_rad_s is None:
             return
-        if not all(math.isfinite(v) for v in z):
-            raise KalmanError(f"measurement must be finite, got {z}")
-        h = np.eye(2)[rows]
-        innovation = np.asarray(z) - h @ self._x
-        s = h @ self._p @ h.T + np.diag(r)
-        k = self._p @ h.T @ np.linalg.inv(s)
-        self._x = self._x + k @ innovation
-        # Joseph form keeps P symmetric positive definite under rounding.
-        i_kh = np.eye(2) - k @ h
-        self._p = i_kh @ self._p @ i_kh.T + k @ np.diag(r) @ k.T
+        for v in (angle_rad, rate_rad_s):
+            if v is not None and not math.isfinite(v):
+                raise KalmanError(f"measurement must be finite, got {v}")
+        (p00, p01), (p10, p11) = self._p
+        x0, x1 = float(self._x[0]), float(self._x[1])
+        if angle_rad is not None and rate_rad_s is not None:
+            # H = I: K = P (P + R)^-1, closed-form 2x2 inverse.
+            ra, rr = c.angle_noise_std_rad**2, c.rate_noise_std_rad_s**2
+            s00, s01, s10, s11 = p00 + ra, p01, p10, p11 + rr
+            det = s00 * s11 - s01 * s10
+            i00, i01, i10, i11 = s11 / det, -s01 / det, -s10 / det, s00 / det
+            k00 = p00 * i00 + p01 * i10
+            k01 = p00 * i01 + p01 * i11
+            k10 = p10 * i00 + p11 * i10
+            k11 = p10 * i01 + p11 * i11
+            e0, e1 = angle_rad - x0, rate_rad_s - x1
+            self._x = np.array([x0 + k00 * e0 + k01 * e1, x1 + k10 * e0 + k11 * e1])
+            k = ((k00, k01), (k10, k11))
+            r = ((ra, 0.0), (0.0, rr))
+        else:
+            # One row of H: index j, scalar innovation variance.
+            j = 0 if angle_rad is not None else 1
+            z = angle_rad if angle_rad is not None else rate_rad_s
+            var = c.angle_noise_std_rad**2 if j == 0 else c.rate_noise_std_rad_s**2
+            pj = ((p00, p10), (p01, p11))[j]  # column j of P
+            sj = (p00, p11)[j] + var
+            g0, g1 = pj[0] / sj, pj[1] / sj
+            e = float(z) - (x0, x1)[j]
+            self._x = np.array([x0 + g0 * e, x1 + g1 * e])
+            k = ((g0, 0.0), (g1, 0.0)) if j == 0 else ((0.0, g0), (0.0, g1))
+            r = ((var, 0.0), (0.0, 0.0)) if j == 0 else ((0.0, 0.0), (0.0, var))
+        # Joseph form P = (I - K H) P (I - K H)^T + K R K^T (H = I restricted to the rows
+        # measured; K's unmeasured columns are zero, so K H = K) keeps P symmetric positive
+        # definite under rounding.
+        (k00, k01), (k10, k11) = k
+        a00, a01, a10, a11 = 1.0 - k00, -k01, -k10, 1.0 - k11
+        b00 = a00 * p00 + a01 * p10
+        b01 = a00 * p01 + a01 * p11
+        b10 = a10 * p00 + a11 * p10
+        b11 = a10 * p01 + a11 * p11
+        (r00, r01), (r10, r11) = r
+        kr00 = k00 * r00 + k01 * r10
+        kr01 = k00 * r01 + k01 * r11
+        kr10 = k10 * r00 + k11 * r10
+        kr11 = k10 * r01 + k11 * r11
+        self._p = np.array(
+            [
+                [
+                    b00 * a00 + b01 * a01 + kr00 * k00 + kr01 * k01,
+                    b00 * a10 + b01 * a11 + kr00 * k10 + kr01 * k11,
+                ],
+                [
+                    b10 * a00 + b11 * a01 + kr10 * k00 + kr11 * k01,
+                    b10 * a10 + b11 * a11 + kr10 * k10 + kr11 * k11,
+                ],
+            ]
+        )
 
     def step(
         self, dt_s: float, angle_rad: float | None, rate_rad_s: float | None = None

@@ -300,6 +300,29 @@ def friction_torque(dtheta: ArrayLike, f: FrictionParams) -> FloatArray:
     )
 
 
+def gravity_torque_pair(t1: float, t2: float, p: ChainParams) -> tuple[float, float]:
+    """:func:`gravity_torque` (eq. 4) for scalar angles [rad] -> (g_1, g_2) [N m].
+
+    The per-tick controllers work on two joints, where numpy's per-call overhead costs more
+    than the arithmetic; the array functions stay the reference (and are what tests check).
+    """
+    g = p.gravity_m_s2
+    m2, lc2 = p.link2.mass_kg, p.link2.com_m
+    g2 = m2 * g * lc2 * math.sin(t1 + t2)
+    return (p.link1.mass_kg * p.link1.com_m + m2 * p.l1_m) * g * math.sin(t1) + g2, g2
+
+
+def friction_torque_pair(v1: float, v2: float, f: FrictionParams) -> tuple[float, float]:
+    """:func:`friction_torque` (eq. 5) for scalar rates [rad/s] -> [N m]."""
+    vs = f.smoothing_velocity_rad_s
+    out = []
+    for k, v in enumerate((v1, v2)):
+        sgn = math.tanh(v / vs) if vs > 0.0 else (0.0 if v == 0.0 else math.copysign(1.0, v))
+        viscous = f.viscous_robot_nms[k] + f.viscous_operator_nms[k]
+        out.append(viscous * v + f.coulomb_robot_nm[k] * sgn)
+    return out[0], out[1]
+
+
 @dataclass(frozen=True)
 class CuffGeometry:
     """Where the TIFS cuffs sit on the robot links.
@@ -349,6 +372,15 @@ def cuff_interaction_torque(
     tau2 = r2 * f[1, 0]
     tau1 = r1 * f[0, 0] + (r2 + l1 * math.cos(th[1])) * f[1, 0] + l1 * math.sin(th[1]) * f[1, 1]
     return np.array([tau1, tau2])
+
+
+def cuff_interaction_torque_pair(
+    t2: float, f_upper_normal: float, f_fore_normal: float, f_fore_axial: float, cuff: CuffGeometry
+) -> tuple[float, float]:
+    """:func:`cuff_interaction_torque` for scalars: elbow angle [rad], cuff forces [N] -> [N m]."""
+    r1, r2, l1 = cuff.upper_cuff_m, cuff.fore_cuff_m, cuff.l1_m
+    tau1 = r1 * f_upper_normal + (r2 + l1 * math.cos(t2)) * f_fore_normal
+    return tau1 + l1 * math.sin(t2) * f_fore_axial, r2 * f_fore_normal
 
 
 def cuff_force_from_torque(
@@ -410,11 +442,48 @@ def quasi_interaction_force(
         dtheta: robot joint rates [rad/s], shape (2,).
         ddtheta: robot joint accelerations [rad/s^2], shape (2,).
     """
-    passive_load = inverse_dynamics(theta, dtheta, ddtheta, chain) - inverse_dynamics(
-        theta, dtheta, ddtheta, robot_chain
+    f = np.asarray(cuff_force_n, dtype=np.float64)
+    if f.shape != (2, 2):
+        raise RaupexDynamicsError(f"cuff_force_n must have shape (2, 2), got {f.shape}")
+    th = _vec2("theta", theta)
+    dth = _vec2("dtheta", dtheta)
+    ddth = _vec2("ddtheta", ddtheta)
+    # Scalar arithmetic: this runs every control tick on 2-vectors, where numpy's per-call
+    # overhead would dominate. Same expressions as inverse_dynamics / cuff_interaction_torque /
+    # cuff_force_from_torque.
+    t1, t2 = float(th[0]), float(th[1])
+    v1, v2, a1, a2 = float(dth[0]), float(dth[1]), float(ddth[0]), float(ddth[1])
+    c1, c2 = _inverse_dynamics_scalar(t1, t2, v1, v2, a1, a2, chain)
+    r1_, r2_ = _inverse_dynamics_scalar(t1, t2, v1, v2, a1, a2, robot_chain)
+    r1, r2, l1 = cuff.upper_cuff_m, cuff.fore_cuff_m, cuff.l1_m
+    cos2, sin2 = math.cos(t2), math.sin(t2)
+    f1n, f2n, f2a = float(f[0, 0]), float(f[1, 0]), float(f[1, 1])
+    tau1 = r1 * f1n + (r2 + l1 * cos2) * f2n + l1 * sin2 * f2a + c1 - r1_
+    tau2 = r2 * f2n + c2 - r2_
+    q2 = tau2 / r2
+    q1 = (tau1 - (r2 + l1 * cos2) * q2) / r1
+    return np.array([[q1, 0.0], [q2, 0.0]])
+
+
+def _inverse_dynamics_scalar(
+    t1: float, t2: float, v1: float, v2: float, a1: float, a2: float, p: ChainParams
+) -> tuple[float, float]:
+    """:func:`inverse_dynamics` in scalars (eq. 2-4 with the rotor inertia) [N m]."""
+    m1, lc1, i1 = p.link1.mass_kg, p.link1.com_m, p.link1.inertia_kgm2
+    m2, lc2, i2 = p.link2.mass_kg, p.link2.com_m, p.link2.inertia_kgm2
+    l1, g = p.l1_m, p.gravity_m_s2
+    c2 = math.cos(t2)
+    m11 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2.0 * l1 * lc2 * c2) + i1 + i2
+    m11 += p.rotor_inertia_kgm2[0]
+    m12 = m2 * (lc2**2 + l1 * lc2 * c2) + i2
+    m22 = m2 * lc2**2 + i2 + p.rotor_inertia_kgm2[1]
+    h = -m2 * l1 * lc2 * math.sin(t2)
+    g2 = m2 * g * lc2 * math.sin(t1 + t2)
+    g1 = (m1 * lc1 + m2 * l1) * g * math.sin(t1) + g2
+    return (
+        m11 * a1 + m12 * a2 + h * v2 * v1 + h * (v1 + v2) * v2 + g1,
+        m12 * a1 + m22 * a2 - h * v1 * v1 + g2,
     )
-    tau_q = cuff_interaction_torque(theta, cuff_force_n, cuff) + passive_load
-    return cuff_force_from_torque(theta, tau_q, cuff)
 
 
 def joint_angles_from_segments(segment_angle_rad: ArrayLike) -> FloatArray:

@@ -487,6 +487,20 @@ def ramp_step(
     return np.where(done, target, p), np.where(done, 0.0, v)
 
 
+def _ramp_step_joint(
+    position: float, velocity: float, target: float, max_speed: float, dv: float, dt_s: float
+) -> tuple[float, float]:
+    """:func:`ramp_step` for one joint in scalars (``dv`` = acceleration limit times dt)."""
+    err = target - position
+    v_stop = dv * (math.sqrt(0.25 + 2.0 * abs(err) / (dv * dt_s)) - 0.5)
+    wanted = math.copysign(min(max_speed, v_stop), err) if err != 0.0 else 0.0
+    v = min(max(wanted, velocity - dv), velocity + dv)
+    p = position + v * dt_s
+    if (target - p) * err <= 0.0:
+        return target, 0.0
+    return p, v
+
+
 @dataclass(frozen=True)
 class ExerciseSetpoint:
     """Output of one :meth:`ExerciseStateMachine.step`.
@@ -592,20 +606,27 @@ class ExerciseStateMachine:
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise ExerciseError(f"dt_s must be finite and > 0, got {dt_s}")
         meas = np.asarray(theta_measured_rad, dtype=np.float64)
-        if meas.shape != (2,) or not np.all(np.isfinite(meas)):
+        if meas.shape != (2,):
+            raise ExerciseError(f"theta_measured_rad must be finite with shape (2,), got {meas!r}")
+        m0, m1 = float(meas[0]), float(meas[1])
+        if not (math.isfinite(m0) and math.isfinite(m1)):
             raise ExerciseError(f"theta_measured_rad must be finite with shape (2,), got {meas!r}")
         if self._finished:
             self._dsp = np.zeros(2)
             return self._output()
         ex = self._exercise
         state = ex.states[self._index]
-        target = np.asarray(state.target_rad)
-        self._sp, self._dsp = ramp_step(
-            self._sp, self._dsp, target, ex.joint_speed_rad_s, ex.joint_acceleration_rad_s2, dt_s
-        )
+        t0, t1 = state.target_rad
+        # Per joint in scalars (ramp_step on 2-vectors costs more in numpy overhead than maths).
+        speed, dv = ex.joint_speed_rad_s, ex.joint_acceleration_rad_s2 * dt_s
+        p0, v0 = _ramp_step_joint(float(self._sp[0]), float(self._dsp[0]), t0, speed, dv, dt_s)
+        p1, v1 = _ramp_step_joint(float(self._sp[1]), float(self._dsp[1]), t1, speed, dv, dt_s)
+        self._sp = np.array([p0, p1])
+        self._dsp = np.array([v0, v1])
         # The ramp lands exactly on the target, so equality is the arrival test.
-        arrived = bool(np.all(self._sp == target))
-        if arrived and bool(np.all(np.abs(meas - target) <= ex.tolerance_rad)):
+        arrived = p0 == t0 and p1 == t1
+        tol = ex.tolerance_rad
+        if arrived and abs(m0 - t0) <= tol and abs(m1 - t1) <= tol:
             self._held_s += dt_s
             if self._held_s >= state.hold_s:
                 self._advance()

@@ -73,8 +73,9 @@ from sim.control.raupex_dynamics import (
     CuffGeometry,
     FrictionParams,
     cuff_interaction_torque,
-    friction_torque,
-    gravity_torque,
+    cuff_interaction_torque_pair,
+    friction_torque_pair,
+    gravity_torque_pair,
 )
 
 FloatArray = NDArray[np.float64]
@@ -229,8 +230,9 @@ assert all(
 
 def _vec(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
     arr = np.array(value, dtype=np.float64)
-    # A sum is finite only if every element is (cheaper than isfinite + all at 1 kHz).
-    if arr.shape != shape or not math.isfinite(float(arr.sum())):
+    # A sum is finite only if every element is; summed as a Python list because a numpy
+    # reduction on 2 or 4 elements costs several microseconds at 1 kHz.
+    if arr.shape != shape or not math.isfinite(sum(arr.ravel().tolist())):
         raise ParamError(f"{name} must be finite with shape {shape}, got {arr!r}")
     return arr
 
@@ -332,11 +334,30 @@ class FilteredDerivative:
         self._wc = 2.0 * math.pi * cutoff_hz
         self._prev: FloatArray | None = None
         self._y = np.zeros(0)
+        self._dt_s = -1.0
+        self._a = 0.0
 
     def reset(self, u: ArrayLike | None = None) -> None:
         """Forget history; with ``u`` the next derivative starts from zero at that value."""
         self._prev = None if u is None else np.array(u, dtype=np.float64)
         self._y = np.zeros(0) if u is None else np.zeros_like(self._prev)
+
+    def step_pair(self, u0: float, u1: float, dt_s: float) -> tuple[float, float]:
+        """:meth:`step` for a 2-vector given as scalars (the per-tick path)."""
+        if self._prev is None:
+            self._prev = np.array([u0, u1])
+            self._y = np.zeros(2)
+            return 0.0, 0.0
+        if dt_s != self._dt_s:
+            self._dt_s, self._a = dt_s, math.exp(-self._wc * dt_s)
+        a = self._a
+        p0, p1 = self._prev.tolist()
+        y0, y1 = self._y.tolist()
+        y0 = a * y0 + (1.0 - a) * (u0 - p0) / dt_s
+        y1 = a * y1 + (1.0 - a) * (u1 - p1) / dt_s
+        self._prev = np.array([u0, u1])
+        self._y = np.array([y0, y1])
+        return y0, y1
 
     def step(self, u: ArrayLike, dt_s: float) -> FloatArray:
         x = np.array(u, dtype=np.float64)
@@ -344,7 +365,9 @@ class FilteredDerivative:
             self._prev = x
             self._y = np.zeros_like(x)
             return self._y.copy()
-        a = math.exp(-self._wc * dt_s)
+        if dt_s != self._dt_s:
+            self._dt_s, self._a = dt_s, math.exp(-self._wc * dt_s)
+        a = self._a
         self._y = a * self._y + (1.0 - a) * (x - self._prev) / dt_s
         self._prev = x
         return self._y.copy()
@@ -455,20 +478,28 @@ class ImpedanceController:
             raise ParamError(f"dt_s must be finite and > 0, got {dt_s}")
         if not self._started:
             self.start(meas)
-        p = self._ramp.step(dt_s)
-        dev_acc = self._d_dev.step(meas.dtheta_operator_rad_s - meas.dtheta_robot_rad_s, dt_s)
-        tau_i = self._impedance_torque(meas, p, dev_acc)
-        tau_o = cuff_interaction_torque(meas.theta_robot_rad, meas.cuff_force_n, self._cuff)
-        err = tau_i - tau_o
-        derr = self._d_err.step(err, dt_s)
-        comp = gravity_torque(meas.theta_robot_rad, self._chain) + friction_torque(
-            meas.dtheta_robot_rad_s, self._friction
-        )
-        tau = p[_KP] * err + p[_KD] * derr + comp
+        # Scalars per joint: the same expressions as _impedance_torque and
+        # cuff_interaction_torque, without numpy's per-call cost on 2-vectors.
+        j0, j1, d0, d1, k0, k1, kp, kd = self._ramp.step(dt_s).tolist()
+        tr0, tr1 = meas.theta_robot_rad.tolist()
+        vr0, vr1 = meas.dtheta_robot_rad_s.tolist()
+        to0, to1 = meas.theta_operator_rad.tolist()
+        vo0, vo1 = meas.dtheta_operator_rad_s.tolist()
+        (f1n, _), (f2n, f2a) = meas.cuff_force_n.tolist()
+        r0, r1 = vo0 - vr0, vo1 - vr1
+        a0, a1 = self._d_dev.step_pair(r0, r1, dt_s)
+        ti0 = j0 * a0 + d0 * r0 + k0 * (to0 - tr0)
+        ti1 = j1 * a1 + d1 * r1 + k1 * (to1 - tr1)
+        io0, io1 = cuff_interaction_torque_pair(tr1, f1n, f2n, f2a, self._cuff)
+        e0, e1 = ti0 - io0, ti1 - io1
+        de0, de1 = self._d_err.step_pair(e0, e1, dt_s)
+        g0, g1 = gravity_torque_pair(tr0, tr1, self._chain)
+        fr0, fr1 = friction_torque_pair(vr0, vr1, self._friction)
+        c0, c1 = g0 + fr0, g1 + fr1
         return ImpedanceOutput(
-            torque_nm=tau,
-            impedance_torque_nm=tau_i,
-            interaction_torque_nm=tau_o,
-            force_error_nm=err,
-            compensation_nm=comp,
+            torque_nm=np.array([kp * e0 + kd * de0 + c0, kp * e1 + kd * de1 + c1]),
+            impedance_torque_nm=np.array([ti0, ti1]),
+            interaction_torque_nm=np.array([io0, io1]),
+            force_error_nm=np.array([e0, e1]),
+            compensation_nm=np.array([c0, c1]),
         )

@@ -55,8 +55,8 @@ from sim.control.raupex_dynamics import (
     ChainParams,
     CuffGeometry,
     FrictionParams,
-    friction_torque,
-    gravity_torque,
+    friction_torque_pair,
+    gravity_torque_pair,
     quasi_interaction_force,
 )
 from sim.control.raupex_exercises import Exercise, ExerciseSetpoint, ExerciseStateMachine
@@ -319,11 +319,19 @@ def tracking_torque(
     gravity (eq. 4) on the measured posture, friction (eq. 5) on the set-point rate so the
     Coulomb feed-forward does not chatter with velocity noise while the arm is held.
     """
-    return (
-        np.asarray(gains.kp_nm_rad) * (setpoint.theta_rad - meas.theta_robot_rad)
-        + np.asarray(gains.kd_nms_rad) * (setpoint.dtheta_rad_s - meas.dtheta_robot_rad_s)
-        + gravity_torque(meas.theta_robot_rad, chain)
-        + friction_torque(setpoint.dtheta_rad_s, friction)
+    # Scalars per joint (numpy's per-call cost exceeds the arithmetic on 2-vectors).
+    s0, s1 = setpoint.theta_rad.tolist()
+    sv0, sv1 = setpoint.dtheta_rad_s.tolist()
+    t0, t1 = meas.theta_robot_rad.tolist()
+    v0, v1 = meas.dtheta_robot_rad_s.tolist()
+    (kp0, kp1), (kd0, kd1) = gains.kp_nm_rad, gains.kd_nms_rad
+    g0, g1 = gravity_torque_pair(t0, t1, chain)
+    f0, f1 = friction_torque_pair(sv0, sv1, friction)
+    return np.array(
+        [
+            kp0 * (s0 - t0) + kd0 * (sv0 - v0) + g0 + f0,
+            kp1 * (s1 - t1) + kd1 * (sv1 - v1) + g1 + f1,
+        ]
     )
 
 

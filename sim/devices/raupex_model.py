@@ -171,7 +171,7 @@ class RaupexModelSpec:
     attachment: Attachment = "cuffs"
     passive_joints: bool = True
     cuff_stiffness_n_m: float = 2000.0
-    cuff_damping_n_s_m: float = 20.0
+    cuff_damping_n_s_m: float = 50.0
     upper_cuff_fraction: float = 0.55
     fore_cuff_fraction: float = 0.60
     shoulder_height_m: float = 1.40
