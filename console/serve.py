@@ -10,6 +10,7 @@ closes the bus and frees the port.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import signal
@@ -283,7 +284,16 @@ def _start_bus(
         state_rate_hz=state_rate_hz,
         commands_enabled=commands,
     )
-    bus.start()
+    try:
+        bus.start()
+    except ValueError:
+        raise  # a configuration the bus refuses (e.g. an unsecured command channel): fatal
+    except Exception as exc:
+        # The bus could not open (e.g. its endpoint is taken): the console still works.
+        log.warning("Zenoh bus not started: %s", exc)
+        with contextlib.suppress(Exception):
+            bus.close()
+        return None
     return bus
 
 
@@ -306,9 +316,9 @@ def _serve(args: argparse.Namespace) -> int:
             bus_commands=args.bus_commands,
             state_rate_hz=args.state_rate,
         )
-    except OSError as exc:
+    except (OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 1
+        return 1 if isinstance(exc, OSError) else 2
     try:
         if services.url is not None:
             print(f"console: {services.url}", flush=True)

@@ -131,10 +131,14 @@ class MyoshirtAnalysis:
             return {"rmse_N": rmse_n, "sd_N": sd_n}
         if condition.test == "sine":
             points = self._bode(t, ref, force, device)
-            cutoff = mx.cutoff_hz(
+            found = mx.find_cutoff(
                 [p.freq_hz for p in points], [p.gain_db for p in points], -3.0, "below"
             )
-            return {"cutoff_hz": cutoff, "bode": [_point(p) for p in points]}
+            return {
+                "cutoff_hz": found.freq_hz,
+                "cutoff_status": found.status,
+                "bode": [_point(p) for p in points],
+            }
         if condition.test == "tracking":
             return self._tracking(t, signals, ref, force, device, condition)
         raise ValueError(f"myoshirt has no test {condition.test!r}")
@@ -364,7 +368,7 @@ class MyoshirtAnalysis:
             table,
         )
         cut = {
-            c["controller"]: c["metrics"]["cutoff_hz"]
+            c["controller"]: (c["metrics"]["cutoff_hz"], c["metrics"].get("cutoff_status"))
             for c in document["conditions"]
             if c["test"] == "tracking" and c["participant"] is None
         }

@@ -344,7 +344,7 @@ def test_the_session_is_stored_and_listed_in_history(operator, services):
     assert Path(record.mcap_path).is_file()
     page.get_by_role("tab", name="History").click()
     choose(page, panel.history_patient_dd, "myoshirt-heavy")
-    expect(page.get_by_text("reset after trip", exact=False).first).to_be_visible()
+    expect(page.get_by_text("trip, reset", exact=False).first).to_be_visible()
     page.screenshot(path=str(SCREENSHOTS / "history.png"))
     page.get_by_role("tab", name="Session").click()
 

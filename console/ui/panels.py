@@ -520,14 +520,10 @@ class ClientPanel:
         self.history_metric_dd.value = chosen
         self.history_md.content = history_table(closed)
         points = [(i + 1, s.metrics[chosen]) for i, s in enumerate(closed) if chosen in s.metrics]
-        if points:
-            x = np.array([p[0] for p in points], dtype=float)
-            y = np.array([p[1] for p in points], dtype=float)
-            if len(x) == 1:
-                x, y = np.append(x, x + 1e-3), np.append(y, y)
-            self.history_plot.data = (x, y)
-        else:
-            self.history_plot.data = (np.array([1.0, 2.0]), np.array([np.nan, np.nan]))
+        # One empty slot either side so a single session still shows as a point mid-chart.
+        x = np.array([0.0, *(p[0] for p in points), len(closed) + 1.0])
+        y = np.array([np.nan, *(p[1] for p in points), np.nan])
+        self.history_plot.data = (x, y)
 
     # -- periodic refresh (console thread) -----------------------------------------------------
     def refresh(self, snapshot: Snapshot | None, status_text: str) -> None:
@@ -560,20 +556,17 @@ class ClientPanel:
 
 
 def history_table(sessions: list[SessionRecord]) -> str:
-    """Markdown table of closed sessions (newest last) with their summary metrics."""
+    """Markdown table of closed sessions (oldest first) with their summary metrics."""
     if not sessions:
         return "No finished sessions for this patient yet."
-    lines = [
-        "| # | date | device | mode | duration [s] | metrics | ended |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    lines = ["| # | date | device, mode | s | metrics | ended |", "|---|---|---|---|---|---|"]
     for i, s in enumerate(sessions, start=1):
-        date = datetime.datetime.fromtimestamp(s.started_s).strftime("%Y-%m-%d %H:%M")
-        metrics = ", ".join(f"{k} {v:.3g}" for k, v in sorted(s.metrics.items())) or "-"
-        duration = "-" if s.duration_s is None else f"{s.duration_s:.1f}"
-        lines.append(
-            f"| {i} | {date} | {s.device} | {s.mode} | {duration} | {metrics} | {s.end_reason or '-'} |"
-        )
+        date = datetime.datetime.fromtimestamp(s.started_s).strftime("%m-%d %H:%M")
+        metrics = "; ".join(f"{k} {v:.3g}" for k, v in sorted(s.metrics.items())) or "-"
+        duration = "-" if s.duration_s is None else f"{s.duration_s:.0f}"
+        reason = s.end_reason or "-"
+        ended = "trip, reset" if reason.startswith("reset after trip") else reason
+        lines.append(f"| {i} | {date} | {s.device}, {s.mode} | {duration} | {metrics} | {ended} |")
     return "\n".join(lines)
 
 

@@ -182,9 +182,11 @@ class ModeSelector:
         if initial_mode not in MODES:
             raise ModeError(f"initial_mode must be one of {MODES}, got {initial_mode!r}")
         self._initial: Mode = initial_mode
-        self._samples: deque[tuple[float, FloatArray]] = deque()
+        # Window samples (dt, f00, f01, f10, f11) and their running sums as Python floats:
+        # numpy's per-call cost on a (2, 2) array exceeds the arithmetic at 1 kHz.
+        self._samples: deque[tuple[float, float, float, float, float]] = deque()
         self._sum_t = 0.0
-        self._sum_ft = np.zeros((2, 2))
+        self._sum_ft = [0.0, 0.0, 0.0, 0.0]
         self._mode: Mode = initial_mode
         self._time_in_mode_s = 0.0
         self._quiet_s = 0.0
@@ -213,12 +215,17 @@ class ModeSelector:
     @property
     def mean_cuff_force_n(self) -> FloatArray:
         """Windowed signed mean of the cuff forces [N], shape (2, 2) (zeros before a sample)."""
-        return self._sum_ft / self._sum_t if self._sum_t > 0.0 else np.zeros((2, 2))
+        if self._sum_t <= 0.0:
+            return np.zeros((2, 2))
+        return np.array(self._sum_ft).reshape(2, 2) / self._sum_t
 
     @property
     def mean_force_n(self) -> float:
         """The selection signal [N]: :func:`cuff_force_signal` of :attr:`mean_cuff_force_n`."""
-        return cuff_force_signal(self.mean_cuff_force_n)
+        if self._sum_t <= 0.0:
+            return 0.0
+        a = self._sum_ft
+        return 0.5 * (math.hypot(a[0], a[1]) + math.hypot(a[2], a[3])) / self._sum_t
 
     @property
     def time_in_mode_s(self) -> float:
@@ -230,31 +237,41 @@ class ModeSelector:
             raise ModeError(f"mode must be one of {MODES}, got {mode!r}")
         self._samples.clear()
         self._sum_t = 0.0
-        self._sum_ft = np.zeros((2, 2))
+        self._sum_ft = [0.0, 0.0, 0.0, 0.0]
         if mode is None:
             mode = self._initial if self._setting == "automatic" else self._setting  # type: ignore[assignment]
         self._mode = mode  # type: ignore[assignment]
         self._time_in_mode_s = 0.0
         self._quiet_s = 0.0
 
-    def _push(self, force: FloatArray, dt_s: float) -> None:
-        self._samples.append((dt_s, force))
+    def _push(self, force: list[float], dt_s: float) -> None:
+        f00, f01, f10, f11 = force
+        self._samples.append((dt_s, f00, f01, f10, f11))
         self._sum_t += dt_s
-        self._sum_ft = self._sum_ft + dt_s * force
+        acc = self._sum_ft
+        acc[0] += dt_s * f00
+        acc[1] += dt_s * f01
+        acc[2] += dt_s * f10
+        acc[3] += dt_s * f11
         # Keep the newest samples covering at least the window.
-        while self._samples and self._sum_t - self._samples[0][0] >= self._params.window_s:
-            old_dt, old_f = self._samples.popleft()
+        window = self._params.window_s
+        while self._samples and self._sum_t - self._samples[0][0] >= window:
+            old_dt, o00, o01, o10, o11 = self._samples.popleft()
             self._sum_t -= old_dt
-            self._sum_ft = self._sum_ft - old_dt * old_f
+            acc[0] -= old_dt * o00
+            acc[1] -= old_dt * o01
+            acc[2] -= old_dt * o10
+            acc[3] -= old_dt * o11
 
     def step(self, cuff_force_n: ArrayLike, dt_s: float) -> Mode:
         """Add one tick of (quasi-interaction) cuff forces [N], shape (2, 2); return the mode."""
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise ModeError(f"dt_s must be finite and > 0, got {dt_s}")
-        f = np.array(cuff_force_n, dtype=np.float64)
-        if f.shape != (2, 2) or not math.isfinite(float(f.sum())):
+        f = np.asarray(cuff_force_n, dtype=np.float64)
+        values = f.ravel().tolist()
+        if f.shape != (2, 2) or not math.isfinite(sum(values)):
             raise ModeError(f"cuff_force_n must be finite with shape (2, 2), got {f!r}")
-        self._push(f, dt_s)
+        self._push(values, dt_s)
         self._time_in_mode_s += dt_s
         mean = self.mean_force_n
         self._quiet_s = self._quiet_s + dt_s if mean < self._params.exit_passive_force_n else 0.0

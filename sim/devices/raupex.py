@@ -71,7 +71,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import mujoco
 import numpy as np
@@ -86,7 +86,7 @@ from sim.control.raupex_dynamics import (
     JOINT_TORQUE_LIMIT_NM,
     ChainParams,
     FrictionParams,
-    gravity_torque,
+    gravity_torque_pair,
     quasi_interaction_force,
 )
 from sim.control.raupex_exercises import (
@@ -152,6 +152,13 @@ BLEND_TIME_S = 0.5
 DEFAULT_EXERCISE = "Ex_11"
 _TWO_PI = 2.0 * math.pi
 _ACCEL_CEILING = 500.0
+_EFFORT: tuple[Literal["effort"], Literal["effort"]] = ("effort", "effort")
+_DISABLED = ActuatorCommand((0.0, 0.0), _EFFORT, enabled=False)
+_SWITCH_OPEN = SafetyReading("limit switch", 0.0, 0.5, "", "torque_off")
+_SWITCH_CLOSED = tuple(
+    SafetyReading(f"{where} limit switch", 1.0, 0.5, "", "torque_off")
+    for where in ("shoulder extension", "shoulder flexion", "elbow flexion")
+)
 _MAX_FELT_INERTIA_FACTOR = 10.0
 """Cap of 1 / (1 - k_p) in the wearer's learned inertia (k_p -> 1 leaves only the virtual
 coupling, which no inertia model describes)."""
@@ -201,6 +208,15 @@ def _param_specs() -> list[ParamSpec]:
             "N",
             "automatic mode: windowed mean cuff force above which passive mode is entered; "
             "it is left below a third of it (the selector's 3:1 hysteresis)",
+            0.0,
+        ),
+        ParamSpec(
+            "tracking_error_limit_deg",
+            TRACKING_ERROR_LIMIT_DEG,
+            2.0,
+            20.0,
+            "deg",
+            "trip level of the robot-wearer and set-point errors (hold); the paper's 10 deg",
             0.0,
         ),
         ParamSpec(
@@ -801,6 +817,7 @@ class Raupex(Device):
         s = self.params
         self._impedance_values = tuple(s[n] for n in _IMPEDANCE_PARAM_NAMES.values())
         self._threshold_in_use = s["mode_threshold_n"]
+        self._params_view: Mapping[str, float] | None = None
         self._poc = PatientOrientedController(
             self.chain,
             self.friction,
@@ -925,68 +942,75 @@ class Raupex(Device):
 
     def _sense_now(self, first: bool = False) -> None:
         d, rng, noise = self.data, self._sensor_rng, self._noise
-        qpos, qvel = d.qpos, d.qvel
+        qpos, sd = d.qpos, d.sensordata
         dt = self.control_dt_s
-        theta_true = (float(qpos[self._robot_qpos[0]]), float(qpos[self._robot_qpos[1]]))
-        theta_r = tuple(
-            math.floor(th * c) / c for th, c in zip(theta_true, self._counts_per_rad, strict=True)
-        )
+        # Encoders: whole counts of the motor-side encoder, rate from their difference.
+        c0, c1 = self._counts_per_rad
+        th0, th1 = float(qpos[self._robot_qpos[0]]), float(qpos[self._robot_qpos[1]])
+        r0, r1 = math.floor(th0 * c0) / c0, math.floor(th1 * c1) / c1
+        f0, f1 = self._rate_filters
         if first:
-            for f in self._rate_filters:
-                f.reset(0.0)
-            self._theta_prev = theta_r
-        rate = tuple(
-            f.step((th - p) / dt)
-            for f, th, p in zip(self._rate_filters, theta_r, self._theta_prev, strict=True)
-        )
-        self._theta_prev = theta_r
-        self._theta_r_true = theta_true
-        self._theta_r = theta_r
+            f0.reset(0.0)
+            f1.reset(0.0)
+            self._theta_prev = (r0, r1)
+        p0, p1 = self._theta_prev
+        rate = (f0.step((r0 - p0) / dt), f1.step((r1 - p1) / dt))
+        self._theta_prev = self._theta_r = (r0, r1)
+        self._theta_r_true = (th0, th1)
         self._dtheta_r = rate
-        # Inclinometers: inclination of each segment from the vertical, and the gyroscope.
-        sd = d.sensordata
-        # The inclinometers sample on the device's own clock (ticks since reset).
+        # Inclinometers on the device's own clock (ticks since reset): segment inclination from
+        # the vertical and the gyroscope, each with noise, Kalman-filtered on the sensor.
         if first or self._ticks % self._incl_every == 0:
-            phi = [rm.inclination_from_axis(sd[a : a + 3]) for a in self._axis_adr]
-            w1 = float(qvel[self._wearer_dof[0]])
-            gyro = (w1, w1 + float(qvel[self._wearer_dof[1]]))
-            if first:
-                for kf, p in zip(self._kalman, phi, strict=True):
-                    kf.reset(p, 0.0)
-            cfg = INCLINOMETER_CONFIG
-            for kf, p, w in zip(self._kalman, phi, gyro, strict=True):
-                if noise:
-                    p += cfg.angle_noise_std_rad * rng.standard_normal()
-                    w += cfg.rate_noise_std_rad_s * rng.standard_normal()
-                # The forearm's inclination passes 180 deg (shoulder + elbow flexion up to
-                # 270 deg) where atan2 wraps: unwrap to the turn nearest the filter's estimate.
-                p += _TWO_PI * round((kf.angle_rad - p) / _TWO_PI)
-                kf.step(self._incl_period_s, p, w)
-            a1, a2 = self._kalman
-            self._theta_o = (a1.angle_rad, a2.angle_rad - a1.angle_rad)
-            self._dtheta_o = (a1.rate_rad_s, a2.rate_rad_s - a1.rate_rad_s)
+            self._sample_inclinometers(first)
         # TIFS: elastic cuff deformation (normal, lateral, axial) times the calibrated stiffness.
         k = self._k_cuff
-        raw = []
-        for a in self._deformation_adr:
-            fn, fa = k * float(sd[a]), k * float(sd[a + 2])
-            if noise:
-                fn += TIFS_NOISE_N * rng.standard_normal()
-                fa += TIFS_NOISE_N * rng.standard_normal()
-            raw.append((fn, fa))
-        self._cuff_raw = (raw[0], raw[1])
-        accel = self._accel.step(rate, dt)
+        u, f = self._deformation_adr
+        raw = [k * float(sd[u]), k * float(sd[u + 2]), k * float(sd[f]), k * float(sd[f + 2])]
+        if noise:
+            n = rng.standard_normal(4).tolist()
+            raw = [raw[0] + TIFS_NOISE_N * n[0], raw[1] + TIFS_NOISE_N * n[1],
+                   raw[2] + TIFS_NOISE_N * n[2], raw[3] + TIFS_NOISE_N * n[3]]
+        self._cuff_raw = ((raw[0], raw[1]), (raw[2], raw[3]))
+        self._theta_r_arr = np.array(self._theta_r)
+        self._dtheta_r_arr = np.array(rate)
+        accel = np.array(self._accel.step_pair(rate[0], rate[1], dt))
         self._quasi = quasi_interaction_force(
-            np.array(self._cuff_raw), theta_r, self.chain, self.robot_chain, self.cuff, rate, accel
+            np.array(self._cuff_raw),
+            self._theta_r_arr,
+            self.chain,
+            self.robot_chain,
+            self.cuff,
+            self._dtheta_r_arr,
+            accel,
         )
-        th1, th2 = theta_true
         sw = self._switch_rad
         self._switches = (
-            1.0 if th1 <= sw[0] else 0.0,
-            1.0 if th1 >= sw[1] else 0.0,
-            1.0 if th2 >= sw[2] else 0.0,
-            1.0 if th2 <= sw[3] else 0.0,
+            1.0 if th0 <= sw[0] else 0.0,
+            1.0 if th0 >= sw[1] else 0.0,
+            1.0 if th1 >= sw[2] else 0.0,
+            1.0 if th1 <= sw[3] else 0.0,
         )
+
+    def _sample_inclinometers(self, first: bool) -> None:
+        d, rng, cfg = self.data, self._sensor_rng, INCLINOMETER_CONFIG
+        sd, qvel = d.sensordata, d.qvel
+        phi = [rm.inclination_from_axis(sd[a : a + 3]) for a in self._axis_adr]
+        w1 = float(qvel[self._wearer_dof[0]])
+        gyro = (w1, w1 + float(qvel[self._wearer_dof[1]]))
+        if first:
+            for kf, p in zip(self._kalman, phi, strict=True):
+                kf.reset(p, 0.0)
+        for kf, p, w in zip(self._kalman, phi, gyro, strict=True):
+            if self._noise:
+                p += cfg.angle_noise_std_rad * rng.standard_normal()
+                w += cfg.rate_noise_std_rad_s * rng.standard_normal()
+            # The forearm's inclination passes 180 deg (shoulder + elbow flexion up to
+            # 270 deg) where atan2 wraps: unwrap to the turn nearest the filter's estimate.
+            p += _TWO_PI * round((kf.angle_rad - p) / _TWO_PI)
+            kf.step(self._incl_period_s, p, w)
+        a1, a2 = self._kalman
+        self._theta_o = (a1.angle_rad, a2.angle_rad - a1.angle_rad)
+        self._dtheta_o = (a1.rate_rad_s, a2.rate_rad_s - a1.rate_rad_s)
 
     def drive_wearer(self, t_s: float) -> None:
         if self._running:
@@ -1067,8 +1091,8 @@ class Raupex(Device):
 
     def _measurement(self) -> RaupexMeasurement:
         return RaupexMeasurement(
-            np.array(self._theta_r),
-            np.array(self._dtheta_r),
+            self._theta_r_arr,
+            self._dtheta_r_arr,
             np.array(self._theta_o),
             np.array(self._dtheta_o),
             self._quasi,
@@ -1081,7 +1105,7 @@ class Raupex(Device):
                 hold = self._hold(self._idle_hold)
                 self._tau_cmd = hold.values
                 return hold
-            return ActuatorCommand((0.0, 0.0), ("effort", "effort"), enabled=False)
+            return _DISABLED
         self._update_params()
         cmd = self._poc.step(self._measurement(), self.control_dt_s)
         self._command = cmd
@@ -1097,11 +1121,16 @@ class Raupex(Device):
                     self._finished = True
         if self._plan.intention is not None and self._exercise_time >= self._plan.intention.duration_s:
             self._finished = True
-        tau = (float(cmd.torque_nm[0]), float(cmd.torque_nm[1]))
-        self._tau_cmd = tau
-        return ActuatorCommand(tau, ("effort", "effort"), enabled=True)
+        tau0, tau1 = cmd.torque_nm.tolist()
+        self._tau_cmd = (tau0, tau1)
+        return ActuatorCommand((tau0, tau1), _EFFORT, enabled=True)
 
     def _update_params(self) -> None:
+        # The ParamTable hands out the same view until a value changes.
+        view = self.params.in_force()
+        if view is self._params_view:
+            return
+        self._params_view = view
         p = self.params
         values = tuple(p[n] for n in _IMPEDANCE_PARAM_NAMES.values())
         if values != self._impedance_values:
@@ -1114,13 +1143,12 @@ class Raupex(Device):
 
     def _hold(self, posture: tuple[float, float]) -> ActuatorCommand:
         """PD on the encoders towards ``posture`` [rad] with gravity compensation (eq. 4)."""
-        kp, kd = self._hold_gains.kp_nm_rad, self._hold_gains.kd_nms_rad
-        g = gravity_torque(self._theta_r, self.chain)
-        tau = tuple(
-            kp[k] * (posture[k] - self._theta_r[k]) - kd[k] * self._dtheta_r[k] + float(g[k])
-            for k in range(2)
-        )
-        return ActuatorCommand(tau, ("effort", "effort"), enabled=True)  # type: ignore[arg-type]
+        (kp0, kp1), (kd0, kd1) = self._hold_gains.kp_nm_rad, self._hold_gains.kd_nms_rad
+        t0, t1 = self._theta_r
+        v0, v1 = self._dtheta_r
+        g0, g1 = gravity_torque_pair(t0, t1, self.chain)
+        tau = (kp0 * (posture[0] - t0) - kd0 * v0 + g0, kp1 * (posture[1] - t1) - kd1 * v1 + g1)
+        return ActuatorCommand(tau, _EFFORT, enabled=True)
 
     def hold_command(self) -> ActuatorCommand | None:
         """Posture hold: at the posture latched when the trip stopped the controller, or (on the
@@ -1128,43 +1156,54 @@ class Raupex(Device):
         return self._hold(self._idle_hold if self._idle_hold is not None else self._theta_r)
 
     def safety_readings(self) -> tuple[SafetyReading, ...]:
-        limit_n = self.params["interaction_force_limit_n"]
+        """Per group the reading nearest its limit (the supervisor trips on any beyond it, so
+        the worst of a group decides; the reason names the joint or cuff).
+
+        Order: torque-off readings first, so that when several are beyond their limits in one
+        tick the most severe reaction is the one latched.
+        """
         sw = self._switches
+        switch = _SWITCH_OPEN
+        for i in range(3):
+            if sw[i]:
+                switch = _SWITCH_CLOSED[i]
+                break
         (un, ua), (fn, fa) = self._cuff_raw
-        th_r = (math.degrees(self._theta_r[0]), math.degrees(self._theta_r[1]))
-        th_o = (math.degrees(self._theta_o[0]), math.degrees(self._theta_o[1]))
-        readings = [
-            SafetyReading("shoulder extension limit switch", sw[0], 0.5, "", "torque_off"),
-            SafetyReading("shoulder flexion limit switch", sw[1], 0.5, "", "torque_off"),
-            SafetyReading("elbow flexion limit switch", sw[2], 0.5, "", "torque_off"),
-            SafetyReading("upper-arm cuff force", math.hypot(un, ua), limit_n, "N", "torque_off"),
-            SafetyReading("forearm cuff force", math.hypot(fn, fa), limit_n, "N", "torque_off"),
-            SafetyReading("shoulder extension", min(th_r[0], 0.0), -self._soft_deg[0], "deg", "hold"),
-            SafetyReading("shoulder flexion", max(th_r[0], 0.0), self._soft_deg[1], "deg", "hold"),
-            SafetyReading("elbow flexion", th_r[1], self._soft_deg[2], "deg", "hold"),
-            SafetyReading("shoulder robot-wearer error", th_o[0] - th_r[0], TRACKING_ERROR_LIMIT_DEG, "deg", "hold"),
-            SafetyReading("elbow robot-wearer error", th_o[1] - th_r[1], TRACKING_ERROR_LIMIT_DEG, "deg", "hold"),
-        ]
+        upper, fore = math.hypot(un, ua), math.hypot(fn, fa)
+        limit_n = self.params["interaction_force_limit_n"]
+        force = (
+            SafetyReading("upper-arm cuff force", upper, limit_n, "N", "torque_off")
+            if upper >= fore
+            else SafetyReading("forearm cuff force", fore, limit_n, "N", "torque_off")
+        )
+        t0, t1 = math.degrees(self._theta_r[0]), math.degrees(self._theta_r[1])
+        ext, flex, elbow = self._soft_deg
+        # Penetration into each soft-limit zone [deg] (> 0 beyond); the largest decides.
+        zone = max((ext - t0, 0), (t0 - flex, 1), (t1 - elbow, 2))
+        soft = (
+            SafetyReading("shoulder extension", min(t0, 0.0), -ext, "deg", "hold"),
+            SafetyReading("shoulder flexion", max(t0, 0.0), flex, "deg", "hold"),
+            SafetyReading("elbow flexion", t1, elbow, "deg", "hold"),
+        )[zone[1]]
+        limit_deg = self.params["tracking_error_limit_deg"]
+        e0 = math.degrees(self._theta_o[0]) - t0
+        e1 = math.degrees(self._theta_o[1]) - t1
+        wearer = (
+            SafetyReading("shoulder robot-wearer error", e0, limit_deg, "deg", "hold")
+            if abs(e0) >= abs(e1)
+            else SafetyReading("elbow robot-wearer error", e1, limit_deg, "deg", "hold")
+        )
         cmd = self._command
-        if self._running and cmd is not None and cmd.setpoint is not None:
-            sp = cmd.setpoint.theta_rad
-            readings += [
-                SafetyReading(
-                    "shoulder set-point error",
-                    math.degrees(sp[0]) - th_r[0],
-                    TRACKING_ERROR_LIMIT_DEG,
-                    "deg",
-                    "hold",
-                ),
-                SafetyReading(
-                    "elbow set-point error",
-                    math.degrees(sp[1]) - th_r[1],
-                    TRACKING_ERROR_LIMIT_DEG,
-                    "deg",
-                    "hold",
-                ),
-            ]
-        return tuple(readings)
+        if not (self._running and cmd is not None and cmd.setpoint is not None):
+            return (switch, force, soft, wearer)
+        sp0, sp1 = cmd.setpoint.theta_rad.tolist()
+        s0, s1 = math.degrees(sp0) - t0, math.degrees(sp1) - t1
+        setpoint = (
+            SafetyReading("shoulder set-point error", s0, limit_deg, "deg", "hold")
+            if abs(s0) >= abs(s1)
+            else SafetyReading("elbow set-point error", s1, limit_deg, "deg", "hold")
+        )
+        return (switch, force, soft, wearer, setpoint)
 
     def actuate(self, command: ActuatorCommand) -> None:
         d = self.data
