@@ -65,6 +65,38 @@ PAPER_FIG5_MEDIANS = {
     },
 }
 
+# Why a check of the paper's orderings can fail in this simulation: the physical reason, printed
+# under the table whenever that check does not hold (assets/myoshirt/README.md has the numbers).
+WHY_NOT = {
+    "IF rises faster than DF": (
+        "DF applies each step as motor current at once: the spool's reflected inertia "
+        "(about 15 kg at the cable) on the stiff testbench tendon reaches the new force within a "
+        "quarter period of that resonance (tens of ms) and overshoots, while IF's rise is set by "
+        "its outer force loop, designed a decade below the speed loop. The paper's slow DF rise "
+        "(0.63 s) implies a slower current path on the hardware that the paper does not describe."
+    ),
+    "IF settles faster than DF": (
+        "As for the rise time: DF's force-source step rings on the spool/tendon resonance, IF "
+        "approaches through its outer loop; which settles first depends on that resonance's damping."
+    ),
+    "IF meets the 0.67 Hz bandwidth requirement": (
+        "On the wearer the series stiffness of tendon, Bowden sheath, cuff and soft tissue (about "
+        "4 kN/m) is a fifth of the testbench's, so IF's outer loop crosses over below 1 Hz there, and "
+        "the fixed velocity feed-forward K_s (the paper's single gain, sized for a mid-size wearer) "
+        "over- or under-winds for the others: the force magnitude passes +3 dB earlier than in the paper."
+    ),
+    "DF does not meet the 0.67 Hz requirement": (
+        "DF's cut-off would have to lie below 0.67 Hz; see the Bode plot for where its magnitude crosses +3 dB."
+    ),
+    "DF position RMSE close to unpowered (within 1.5 deg or 40 %)": (
+        "The simulated person tracks with modest stiffness and does not co-contract against "
+        "unexpected forces, so DF's friction-driven force errors of 15-20 N move the arm by a few "
+        "degrees; participants in the paper stiffened and kept their position error unchanged."
+    ),
+    "IF force RMSE well below DF (< 0.7 x)": "",
+    "ramp RMSE IF < DF < DFF": "",
+}
+
 _METRIC_KEYS = {
     "step": ("overshoot_pct", "rise_time_s", "settling_time_s"),
     "ramp": ("rmse_N", "sd_N"),
@@ -246,6 +278,10 @@ class MyoshirtAnalysis:
                 for name, ok in checks
             ],
         )
+        failed = [name for name, ok in checks if ok is False and WHY_NOT.get(name)]
+        if failed:
+            lines += ["", "### Why these do not hold here", ""]
+            lines += [f"- **{name}**: {WHY_NOT[name]}" for name in failed]
         lines += [
             "",
             "Metric definitions: docs/metrics.md. Recording: recording.mcap (one topic pair per condition).",
