@@ -219,6 +219,22 @@ def records_of(path: Path) -> tuple[dict[str, str], list[tuple[str, dict[str, An
     return schemas, messages, torn
 
 
+def last_log_time_ns(path, topic):
+    """log_time of the last readable message on ``topic`` in a (possibly torn) MCAP file."""
+    last = 0
+    with open(path, "rb") as stream:
+        channels = {}
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message) and channels.get(record.channel_id) == topic:
+                    last = max(last, record.log_time)
+        except Exception:  # the record a SIGKILL cut in half
+            pass
+    return last
+
+
 def test_a_killed_recorder_loses_at_most_the_last_second(engine, station, tmp_path):
     bus, endpoint = station
     out = tmp_path / "killed.mcap"
@@ -257,7 +273,9 @@ def test_a_killed_recorder_loses_at_most_the_last_second(engine, station, tmp_pa
         check.validate(state)
     seqs = [s["seq"] for s in states]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # nothing missing before the cut
-    assert (killed_ns - states[-1]["wall_ns"]) < 1.0e9
+    # Loss is judged on the recorder's own clock (log_time = when it received the sample): on
+    # a loaded machine delivery itself may lag, which is not data the recorder lost.
+    assert (killed_ns - last_log_time_ns(out, "/bench1/state")) < 1.0e9
     assert "mode_changed" in [e["kind"] for e in events]
     assert any(topic == "/bench1/status" for topic, _ in messages)
 

@@ -520,15 +520,25 @@ def potential_energy(q: Sequence[float] | np.ndarray, arm: ArmDynamics) -> float
 
 # -- one-pass evaluation for the control loop -----------------------------------------------------
 
-_RX_MINUS = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
-"""Rx(-pi/2), the twist of Table I rows 2 and 4."""
-_RX_PLUS = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-"""Rx(+pi/2), the twist of Table I row 3."""
+
+def _cross(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-def _rz(theta: float) -> np.ndarray:
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+def _matvec(m: Sequence[Sequence[float]], v: Sequence[float]) -> tuple[float, float, float]:
+    return (
+        m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2],
+        m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
+        m[2][0] * v[0] + m[2][1] * v[1] + m[2][2] * v[2],
+    )
+
+
+def _matvec_t(m: Sequence[Sequence[float]], v: Sequence[float]) -> tuple[float, float, float]:
+    return (
+        m[0][0] * v[0] + m[1][0] * v[1] + m[2][0] * v[2],
+        m[0][1] * v[0] + m[1][1] * v[1] + m[2][1] * v[2],
+        m[0][2] * v[0] + m[1][2] * v[1] + m[2][2] * v[2],
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -555,13 +565,36 @@ class ChainFrames:
 
 
 def chain_frames(q: Sequence[float] | np.ndarray, dh: DHParameters) -> ChainFrames:
-    """Frames of Table I at ``q`` [rad] (4,) for the wearer lengths ``dh``."""
-    r1 = _rz(float(q[0]))
-    r2 = r1 @ _RX_MINUS @ _rz(float(q[1]))
-    r3 = r2 @ _RX_PLUS @ _rz(float(q[2]))
-    r4 = r3 @ _RX_MINUS @ _rz(float(q[3]))
-    elbow = dh.l1_m * r3[:, 0]
-    return ChainFrames(np.stack((r1, r2, r3, r4)), elbow, elbow + dh.l2_m * r4[:, 0])
+    """Frames of Table I at ``q`` [rad] (4,) for the wearer lengths ``dh``.
+
+    Each row's rotation is Rx(alpha_{i-1}) Rz(theta_i) (eq. 2) with alpha = 0, -pi/2, +pi/2,
+    -pi/2, multiplied out on Python floats (cheaper than numpy at 3 x 3).
+    """
+    c1, s1 = math.cos(q[0]), math.sin(q[0])
+    c2, s2 = math.cos(q[1]), math.sin(q[1])
+    c3, s3 = math.cos(q[2]), math.sin(q[2])
+    c4, s4 = math.cos(q[3]), math.sin(q[3])
+    r1 = ((c1, -s1, 0.0), (s1, c1, 0.0), (0.0, 0.0, 1.0))
+    r2 = _mul(r1, ((c2, -s2, 0.0), (0.0, 0.0, 1.0), (-s2, -c2, 0.0)))  # Rx(-pi/2) Rz(q2)
+    r3 = _mul(r2, ((c3, -s3, 0.0), (0.0, 0.0, -1.0), (s3, c3, 0.0)))  # Rx(+pi/2) Rz(q3)
+    r4 = _mul(r3, ((c4, -s4, 0.0), (0.0, 0.0, 1.0), (-s4, -c4, 0.0)))  # Rx(-pi/2) Rz(q4)
+    l1, l2 = dh.l1_m, dh.l2_m
+    elbow = (l1 * r3[0][0], l1 * r3[1][0], l1 * r3[2][0])
+    grip = (elbow[0] + l2 * r4[0][0], elbow[1] + l2 * r4[1][0], elbow[2] + l2 * r4[2][0])
+    return ChainFrames(np.array((r1, r2, r3, r4)), np.array(elbow), np.array(grip))
+
+
+def _mul(
+    a: Sequence[Sequence[float]], b: Sequence[Sequence[float]]
+) -> tuple[tuple[float, float, float], ...]:
+    return tuple(
+        (
+            row[0] * b[0][0] + row[1] * b[1][0] + row[2] * b[2][0],
+            row[0] * b[0][1] + row[1] * b[1][1] + row[2] * b[2][1],
+            row[0] * b[0][2] + row[1] * b[1][2] + row[2] * b[2][2],
+        )
+        for row in a
+    )
 
 
 class ArmLoadModel:
@@ -592,6 +625,11 @@ class ArmLoadModel:
                     (r @ r) * np.eye(3) - np.outer(r, r)
                 )
             self._lumped.append((frame, mass, com, inertia))
+        self._lumped_lists = [
+            (frame, float(mass), tuple(com.tolist()), inertia.tolist())
+            for frame, mass, com, inertia in self._lumped
+        ]
+        self._gravity_tuple = tuple(float(x) for x in self._gravity)
 
     def loads(
         self,
@@ -601,44 +639,79 @@ class ArmLoadModel:
     ) -> ArmLoads:
         """Joint torques and shoulder moment for (q, qd, qdd) [rad, rad/s, rad/s^2].
 
+        The recursion of ``arm_loads`` on Python floats: at this size a numpy call per
+        3-vector operation costs more than the arithmetic.
+
         Args:
             qd: joint rates (4,). qdd: joint accelerations (4,).
             frames: ``chain_frames`` of the pose q.
         """
-        z = frames.axes
-        g = self._gravity
+        z = frames.axes.tolist()
+        rd = [float(x) for x in qd]
+        rdd = [float(x) for x in qdd]
+        gx, gy, gz = self._gravity_tuple
         # Shoulder joints share the origin (fixed), so their links' origin acceleration is -g.
-        omega = np.zeros(3)
-        alpha = np.zeros(3)
+        wx = wy = wz = ax = ay = az = 0.0
         for j in range(3):
-            w_joint = z[j] * qd[j]
-            alpha = alpha + z[j] * qdd[j] + cross3(omega, w_joint)
-            omega = omega + w_joint
-        o4 = frames.elbow_m
-        acc_o4 = -g + cross3(alpha, o4) + cross3(omega, cross3(omega, o4))
-        w4 = z[3] * qd[3]
-        alpha4 = alpha + z[3] * qdd[3] + cross3(omega, w4)
-        omega4 = omega + w4
-        shoulder = np.zeros(3)
-        elbow = np.zeros(3)
-        for frame, mass, com, inertia in self._lumped:
-            rot = frames.rotations[frame - 1]
+            zx, zy, zz = z[j]
+            jx, jy, jz = zx * rd[j], zy * rd[j], zz * rd[j]
+            ax += zx * rdd[j] + wy * jz - wz * jy
+            ay += zy * rdd[j] + wz * jx - wx * jz
+            az += zz * rdd[j] + wx * jy - wy * jx
+            wx, wy, wz = wx + jx, wy + jy, wz + jz
+        ox, oy, oz = frames.elbow_m.tolist()
+        # omega x (omega x o4) and alpha x o4
+        vx, vy, vz = wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox
+        acc4 = (
+            -gx + ay * oz - az * oy + wy * vz - wz * vy,
+            -gy + az * ox - ax * oz + wz * vx - wx * vz,
+            -gz + ax * oy - ay * ox + wx * vy - wy * vx,
+        )
+        zx, zy, zz = z[3]
+        jx, jy, jz = zx * rd[3], zy * rd[3], zz * rd[3]
+        a4 = (
+            ax + zx * rdd[3] + wy * jz - wz * jy,
+            ay + zy * rdd[3] + wz * jx - wx * jz,
+            az + zz * rdd[3] + wx * jy - wy * jx,
+        )
+        w4 = (wx + jx, wy + jy, wz + jz)
+        shoulder = [0.0, 0.0, 0.0]
+        elbow = [0.0, 0.0, 0.0]
+        for frame, mass, com, inertia in self._lumped_lists:
+            rot = frames.rotations[frame - 1].tolist()
             if frame == 3:
-                w, a, rc = omega, alpha, rot @ com
-                acc_c = -g + cross3(a, rc) + cross3(w, cross3(w, rc))
-                c = rc
+                w, a, base, origin = (wx, wy, wz), (ax, ay, az), (-gx, -gy, -gz), (0.0, 0.0, 0.0)
             else:
-                w, a, rc = omega4, alpha4, rot @ com
-                acc_c = acc_o4 + cross3(a, rc) + cross3(w, cross3(w, rc))
-                c = o4 + rc
-            inertia_0 = rot @ inertia @ rot.T
-            force = mass * acc_c
-            moment = inertia_0 @ a + cross3(w, inertia_0 @ w)
-            shoulder += cross3(c, force) + moment
+                w, a, base, origin = w4, a4, acc4, (ox, oy, oz)
+            rc = _matvec(rot, com)
+            wrc = _cross(w, rc)
+            arc = _cross(a, rc)
+            wwrc = _cross(w, wrc)
+            force = tuple(mass * (base[k] + arc[k] + wwrc[k]) for k in range(3))
+            # Inertia in frame 0 applied to a vector: R I R^T v.
+            ia = _matvec(rot, _matvec(inertia, _matvec_t(rot, a)))
+            iw = _matvec(rot, _matvec(inertia, _matvec_t(rot, w)))
+            gyro = _cross(w, iw)
+            c = (origin[0] + rc[0], origin[1] + rc[1], origin[2] + rc[2])
+            cf = _cross(c, force)
+            for k in range(3):
+                moment = ia[k] + gyro[k]
+                shoulder[k] += cf[k] + moment
+                if frame == 4:
+                    elbow[k] += moment
             if frame == 4:
-                elbow += cross3(rc, force) + moment
-        tau = np.array([z[0] @ shoulder, z[1] @ shoulder, z[2] @ shoulder, z[3] @ elbow])
-        return ArmLoads(joint_torque_nm=tau, shoulder_moment_nm=shoulder)
+                rf = _cross(rc, force)
+                for k in range(3):
+                    elbow[k] += rf[k]
+        tau = np.array(
+            [
+                sum(z[j][k] * shoulder[k] for k in range(3))
+                if j < 3
+                else sum(z[3][k] * elbow[k] for k in range(3))
+                for j in range(N_JOINTS)
+            ]
+        )
+        return ArmLoads(joint_torque_nm=tau, shoulder_moment_nm=np.array(shoulder))
 
     def gravity(self, frames: ChainFrames) -> ArmLoads:
         """G(q) of eq. 4 and its shoulder moment, at rest in the pose of ``frames``."""

@@ -157,7 +157,8 @@ class TensionSolver:
                 f"jacobian must be ({self.n_cables}, {self.n_joints}) and tau ({self.n_joints},), "
                 f"got {np.shape(jacobian)} and {np.shape(tau)}"
             )
-        if not (np.all(np.isfinite(jac)) and np.all(np.isfinite(t))):
+        # One reduction each: a NaN or inf anywhere makes the sum non-finite.
+        if not math.isfinite(float(jac.sum()) + float(t.sum())):
             self.reset()
             return TensionResult(
                 np.full(self.n_cables, self.f_min_n),
@@ -169,7 +170,7 @@ class TensionSolver:
         a = jac.T  # (n, m): tensions -> minus torque
         b = -t
         u, s, vt = np.linalg.svd(a, full_matrices=True)
-        tol = self.residual_tol_nm + 1e-9 * float(np.linalg.norm(t))
+        tol = self.residual_tol_nm + 1e-9 * math.sqrt(float(t @ t))
         # A direction along which even f_max on every cable moves the torque by less than the
         # tolerance is one the cables cannot act on.
         reach = self.f_max_n * math.sqrt(self.n_cables)
@@ -211,11 +212,10 @@ class TensionSolver:
         n = self.n_joints
         f0 = vt[:n].T @ ((u.T @ b) / s)
         v = vt[n]
-        lo_gap = self._lower - f0
-        hi_gap = self._upper - f0
+        lo_gap = (self._lower - f0).tolist()
+        hi_gap = (self._upper - f0).tolist()
         lam_lo, lam_hi = -math.inf, math.inf
-        for i in range(self.n_cables):
-            vi = float(v[i])
+        for i, vi in enumerate(v.tolist()):
             if vi > 1e-12:
                 lam_lo = max(lam_lo, lo_gap[i] / vi)
                 lam_hi = min(lam_hi, hi_gap[i] / vi)
@@ -228,7 +228,8 @@ class TensionSolver:
             return None
         lam = min(max(0.0, lam_lo), lam_hi)
         f = np.clip(f0 + lam * v, self.f_min_n, self.f_max_n)
-        residual = float(np.linalg.norm(a @ f - b))
+        r = a @ f - b
+        residual = math.sqrt(float(r @ r))
         if residual > tol:
             return None
         return TensionResult(f, True, None, residual, 0)

@@ -535,6 +535,7 @@ class Raupex(Device):
         self._fsm_sequence = self._plan.sequence or ()
         self._build()
         self.set_mode(mode)
+        self.reset(0)
 
     # -- model --------------------------------------------------------------------------------------
     def _build(self) -> None:
@@ -1023,12 +1024,20 @@ class Raupex(Device):
             else:
                 target, rate, accel = self._plan_target, (0.0, 0.0), (0.0, 0.0)
         else:
-            # The set point the state machine shows; its acceleration from the last two ticks.
+            # The set point the state machine shows; its acceleration from the last two ticks,
+            # bounded by the ramp's own limit (a resync of the set point or a pause steps the
+            # rate, which a person watching the display does not take as an acceleration).
             target = self._last_setpoint
-            rate = self._last_setpoint_rate if self._running else (0.0, 0.0)
-            accel = tuple(
-                (r - p) / self.control_dt_s for r, p in zip(rate, self._plan_rate, strict=True)
-            )
+            if self._running:
+                rate = self._last_setpoint_rate
+                a_max = self._fsm_sequence[self._seq_index].joint_acceleration_rad_s2
+                dt = self.control_dt_s
+                accel = (
+                    max(-a_max, min(a_max, (rate[0] - self._plan_rate[0]) / dt)),
+                    max(-a_max, min(a_max, (rate[1] - self._plan_rate[1]) / dt)),
+                )
+            else:
+                rate, accel = (0.0, 0.0), (0.0, 0.0)
         self._plan_target, self._plan_rate = target, rate
         qpos, qvel = d.qpos, d.qvel
         theta = (float(qpos[self._wearer_qpos[0]]), float(qpos[self._wearer_qpos[1]]))

@@ -1,0 +1,663 @@
+"""RAUPEX protocols: the active-mode (Table 4) and passive-mode (Table 5) tests of paper 001 sec. 4.
+
+A condition is one (test, controller, participant). In the active test a participant's list of
+exercises (``exercises`` in the protocol file, e.g. Ex_32, Ex_22, Ex_13 for operator A) runs
+back to back in one condition, each with the participant's ``repetitions`` (the device's
+``{"sequence": [...]}`` exercise); the metrics are given for the whole condition and for each
+exercise (``metrics["exercises"]``, the rows of Table 4). In the passive test the participant
+follows their own random sinusoid-like intention for ``repetitions`` movements.
+
+Metrics (eq. 7, ``protocols.metrics``), over the exercise interval T_c (from start until the last
+exercise or the intention is done), from the 200 Hz signals of the measurements the device's
+controller sees: theta_O from the inclinometers, theta_R from the encoders, f_O the TIFS
+quasi-interaction forces (normal component at each cuff):
+
+* ``AE_1``, ``AE_2``: normalised square sum of the operator-robot error at shoulder and elbow;
+* ``IF_1``, ``IF_2``: square sum of the upper-arm / forearm cuff force normalised by the
+  operator's shoulder / elbow angle in radians (SI; ``IF_*_deg`` with the angle in degrees, the
+  other reading of the paper, see docs/metrics.md);
+* ``peak_interaction_upper_N``, ``peak_interaction_lower_N``: largest |f_O| at each cuff;
+* ``max_tracking_error_deg``: largest |theta_O - theta_R| over both joints;
+* ``overshoot_pct``: active: the largest excursion of theta_R beyond a state's target in the
+  direction of the move, in % of the move, within 0.3 s of the set point's arrival (moves of
+  at least 5 deg; sec. 4.2 reports 2-5 %);
+  passive: the largest excess of the robot's peak over the operator's peak in a movement, in %
+  of the operator's peak;
+* ``transition_peak_ratio_upper`` / ``_lower`` (active): largest |f_O| within the state
+  transitions' windows over the largest outside them. A window spans the set point's
+  acceleration phase on both sides of a transition (v / a of the exercise, the ramp's
+  acceleration time) plus 0.1 s for the arm to follow in the cuffs;
+* ``intention_error_rms_deg`` (passive): how closely the simulated wearer follows their own plan.
+
+A run cut short by a safety trip is scored on the part before the trip (``partial_metrics``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from protocols import metrics as mx
+from protocols.report_util import figure, markdown_table, save
+from protocols.schema import Condition
+from protocols.schema import Protocol as ProtocolFile
+from sim.devices.raupex import Raupex
+from sim.patient import PatientProfile
+
+LOG_HZ = 200.0
+TRANSITION_FOLLOW_S = 0.1
+"""Added to each side of a transition window: the arm settles in the cuffs within about one
+period of its cuff resonance (4-6 Hz)."""
+MIN_MOVE_DEG = 5.0
+OVERSHOOT_SETTLE_S = 0.3
+"""Window after the set point's arrival in which an overshoot belongs to the move: several
+periods of the 3-4.5 Hz tracking loop (raupex_mode.TrackingGains)."""
+DURATION_MARGIN = 1.2
+"""A run lasts the exercise's nominal duration times this, plus ``DURATION_TAIL_S``: the state
+machine waits for the measured joints, so it may take longer than its ramps."""
+DURATION_TAIL_S = 2.0
+
+_CONTROLLER_MODE = {"fsm": "active", "impedance": "passive"}
+
+# Paper 001 Table 4 (active mode): operator -> exercise -> (AE_1, IF_1, AE_2, IF_2), IF in 1e-3.
+PAPER_TABLE_4: dict[str, dict[str, tuple[float, float, float, float]]] = {
+    "A": {
+        "Ex_32": (0.0229, 6.81, 0.0432, 3.18),
+        "Ex_22": (0.0243, 6.72, 0.0441, 2.92),
+        "Ex_13": (0.0235, 6.94, 0.0458, 3.02),
+    },
+    "B": {
+        "Ex_12": (0.0212, 6.32, 0.0397, 2.83),
+        "Ex_31": (0.0205, 6.17, 0.0411, 2.75),
+        "Ex_41": (0.0201, 6.08, 0.0426, 3.06),
+    },
+    "C": {
+        "Ex_23": (0.0219, 6.46, 0.0407, 3.11),
+        "Ex_41": (0.0238, 6.58, 0.0415, 3.15),
+        "Ex_33": (0.0225, 6.71, 0.0426, 2.89),
+    },
+    "D": {
+        "Ex_41": (0.0259, 6.92, 0.0481, 3.21),
+        "Ex_53": (0.0306, 7.16, 0.0492, 3.42),
+        "Ex_22": (0.0272, 6.75, 0.0466, 3.04),
+    },
+}
+# Paper 001 Table 5 (passive mode), all four in 1e-3: (AE_1, IF_1, AE_2, IF_2).
+PAPER_TABLE_5: dict[str, tuple[float, float, float, float]] = {
+    "A": (5.921, 9.632, 4.720, 9.169),
+    "B": (5.667, 9.241, 4.513, 8.924),
+    "C": (5.752, 9.458, 4.701, 9.127),
+    "D": (6.132, 10.202, 4.945, 9.352),
+}
+PAPER_PEAK_INTERACTION_N = {"active": (7.75, 7.75 / 1.136), "passive": (4.75, 4.53)}
+"""Sec. 4.2: 7.75 N at the upper arm, 13.6 % more than at the lower arm; sec. 4.3: 4.75 / 4.53 N."""
+
+_LOGGED = (
+    "theta_robot_shoulder_rad",
+    "theta_robot_elbow_rad",
+    "theta_wearer_shoulder_rad",
+    "theta_wearer_elbow_rad",
+    "theta_wearer_shoulder_true_rad",
+    "theta_wearer_elbow_true_rad",
+    "setpoint_shoulder_rad",
+    "setpoint_elbow_rad",
+    "target_shoulder_rad",
+    "target_elbow_rad",
+    "intention_shoulder_rad",
+    "intention_elbow_rad",
+    "interaction_upper_n",
+    "interaction_lower_n",
+    "cuff_force_upper_n",
+    "cuff_force_lower_n",
+    "fsm_state",
+    "repetition",
+    "exercise_index",
+    "exercise_finished",
+    "exercise_time_s",
+    "mode_active",
+    "tau_cmd_shoulder_nm",
+    "tau_cmd_elbow_nm",
+)
+
+_METRIC_KEYS = (
+    "AE_1",
+    "AE_2",
+    "IF_1",
+    "IF_2",
+    "peak_interaction_upper_N",
+    "peak_interaction_lower_N",
+    "max_tracking_error_deg",
+    "overshoot_pct",
+)
+
+
+class RaupexAnalysis:
+    """Protocol hooks of RAUPEX."""
+
+    def build_device(self, protocol: ProtocolFile, condition: Condition) -> Raupex:
+        patient = condition.participant.profile if condition.participant else PatientProfile()
+        return Raupex(patient, mode=_CONTROLLER_MODE[condition.controller])
+
+    def setup_commands(self, protocol: ProtocolFile, condition: Condition) -> list[dict[str, Any]]:
+        exercise = dict(condition.exercise)
+        participant = condition.participant
+        if condition.test == "passive":
+            exercise.setdefault("kind", "random")
+        elif not {"name", "sequence", "complexity"} & set(exercise):
+            if participant is None or not participant.exercises:
+                raise ValueError(
+                    f"{condition.id}: an active test needs exercise.name or the participant's "
+                    "exercises list"
+                )
+            exercise["sequence"] = list(participant.exercises)
+        exercise.setdefault("repetitions", condition.repetitions)
+        commands: list[dict[str, Any]] = [{"op": "select_exercise", "exercise": exercise}]
+        params = {k: v for k, v in protocol.settings.items() if k != "note"}
+        if params:
+            commands.append({"op": "set_params", "params": params})
+        return commands
+
+    def logged_signals(self, condition: Condition) -> tuple[str, ...]:
+        return _LOGGED
+
+    def duration_s(self, device: Any, condition: Condition) -> float:
+        return float(device.planned_duration_s()) * DURATION_MARGIN + DURATION_TAIL_S
+
+    # -- metrics ----------------------------------------------------------------------------------
+    def metrics(
+        self, condition: Condition, signals: dict[str, np.ndarray], device: Any
+    ) -> dict[str, Any]:
+        window = _exercise_window(signals)
+        s = {k: v[window] for k, v in signals.items()}
+        out = _indices(s)
+        out["completed"] = bool(np.any(signals["exercise_finished"] > 0.5))
+        out["duration_s"] = float(np.sum(window) / LOG_HZ)
+        if condition.test == "passive":
+            out["overshoot_pct"] = _follower_overshoot_pct(s)
+            plan = np.stack([s["intention_shoulder_rad"], s["intention_elbow_rad"]])
+            body = np.stack([s["theta_wearer_shoulder_true_rad"], s["theta_wearer_elbow_true_rad"]])
+            out["intention_error_rms_deg"] = float(
+                math.degrees(float(np.sqrt(np.mean((plan - body) ** 2))))
+            )
+            return out
+        plan = device.exercise_plan
+        sequence = plan.sequence or ()
+        out["overshoot_pct"] = _fsm_overshoot_pct(s)
+        windows = _transition_windows(s, sequence)
+        out["transition_peak_ratio_upper"] = _peak_ratio(s["interaction_upper_n"], windows)
+        out["transition_peak_ratio_lower"] = _peak_ratio(s["interaction_lower_n"], windows)
+        rows = []
+        for k, exercise in enumerate(sequence):
+            part = s["exercise_index"] == k
+            if not np.any(part):
+                continue
+            sub = {key: v[part] for key, v in s.items()}
+            row: dict[str, Any] = {
+                "exercise": exercise.name,
+                "complexity": exercise.complexity,
+                "speed_level": exercise.speed_level,
+                **_indices(sub),
+                "overshoot_pct": _fsm_overshoot_pct(sub),
+            }
+            w = windows[part]
+            row["transition_peak_ratio_upper"] = _peak_ratio(sub["interaction_upper_n"], w)
+            row["transition_peak_ratio_lower"] = _peak_ratio(sub["interaction_lower_n"], w)
+            rows.append(row)
+        out["exercises"] = rows
+        return out
+
+    def partial_metrics(
+        self, condition: Condition, signals: dict[str, np.ndarray], device: Any
+    ) -> dict[str, Any]:
+        """Metrics of a run cut short by a safety trip; null where the part is too short."""
+        try:
+            return self.metrics(condition, signals, device)
+        except (mx.MetricsError, ValueError, IndexError) as exc:
+            return {**{key: None for key in _METRIC_KEYS}, "error": str(exc)}
+
+    def aggregate(self, protocol: ProtocolFile, results: list[Any]) -> list[dict[str, Any]]:
+        """Per test: AE and IF by speed level over every exercise run, and mode means."""
+        rows: list[dict[str, Any]] = []
+        by_speed: dict[int, list[dict[str, Any]]] = {}
+        for r in results:
+            for row in r.metrics.get("exercises") or []:
+                by_speed.setdefault(row["speed_level"], []).append(row)
+        if by_speed:
+            summary = {
+                f"speed_{j}": {
+                    key: _mean([row.get(key) for row in runs]) for key in ("AE_1", "AE_2", "IF_1", "IF_2")
+                }
+                | {"n_runs": len(runs)}
+                for j, runs in sorted(by_speed.items())
+            }
+            rows.append(
+                {
+                    "id": "active/fsm/by_speed",
+                    "test": "active",
+                    "controller": "fsm",
+                    "participant": None,
+                    "metrics": summary,
+                }
+            )
+        for test, controller in (("active", "fsm"), ("passive", "impedance")):
+            runs = [r.metrics for r in results if r.condition.test == test]
+            if runs:
+                rows.append(
+                    {
+                        "id": f"{test}/{controller}/mean",
+                        "test": test,
+                        "controller": controller,
+                        "participant": None,
+                        "metrics": {key: _mean([m.get(key) for m in runs]) for key in _METRIC_KEYS},
+                    }
+                )
+        return rows
+
+    # -- report -----------------------------------------------------------------------------------
+    def write_report(
+        self, protocol: ProtocolFile, results: list[Any], document: dict[str, Any], out: Path
+    ) -> None:
+        lines = [f"# {protocol.name}", "", protocol.description, ""]
+        checks: list[tuple[str, bool | None, str]] = []
+        trips = [(r.condition.id, r.metrics.get("safety_trip")) for r in results]
+        if any(t for _, t in trips):
+            lines += ["## Safety trips", ""]
+            lines += markdown_table(
+                ["condition", "reason"], [[cid, reason] for cid, reason in trips if reason]
+            )
+            lines += [
+                "",
+                "A tripped condition is scored on the part before the trip. See the discussion below.",
+                "",
+            ]
+        active = [r for r in results if r.condition.test == "active"]
+        passive = [r for r in results if r.condition.test == "passive"]
+        if active:
+            lines += _table_4_section(active, out, checks)
+        if passive:
+            lines += _table_5_section(passive, active, out, checks)
+        lines += _differences_section(active, passive)
+        lines += ["## What must hold", ""]
+        lines += markdown_table(
+            ["check", "result", "evidence"],
+            [
+                [name, "n/a" if ok is None else ("holds" if ok else "does NOT hold"), why]
+                for name, ok, why in checks
+            ],
+        )
+        lines += [
+            "",
+            "Metric definitions: protocols/raupex_analysis.py and docs/metrics.md. Recording: "
+            "recording.mcap (one topic pair per condition).",
+        ]
+        (out / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+# -- metric helpers ------------------------------------------------------------------------------
+def _exercise_window(signals: dict[str, np.ndarray]) -> np.ndarray:
+    """Samples of T_c: running (exercise time advancing) and not yet finished."""
+    t = signals["exercise_time_s"]
+    done = signals["exercise_finished"] > 0.5
+    running = np.concatenate([[False], np.diff(t) > 0.0])
+    window = running & ~done
+    if not np.any(window):
+        raise mx.MetricsError("no sample of the exercise interval")
+    return window
+
+
+def _indices(s: dict[str, np.ndarray]) -> dict[str, Any]:
+    th_o = (s["theta_wearer_shoulder_rad"], s["theta_wearer_elbow_rad"])
+    th_r = (s["theta_robot_shoulder_rad"], s["theta_robot_elbow_rad"])
+    force = (s["interaction_upper_n"], s["interaction_lower_n"])
+    out: dict[str, Any] = {}
+    for k in range(2):
+        out[f"AE_{k + 1}"] = _safe(mx.absolute_error, th_o[k], th_r[k])
+        out[f"IF_{k + 1}"] = _safe(mx.interaction_force_index, force[k], th_o[k])
+        out[f"IF_{k + 1}_deg"] = _safe(mx.interaction_force_index, force[k], th_o[k], "deg")
+    out["peak_interaction_upper_N"] = float(np.max(np.abs(force[0])))
+    out["peak_interaction_lower_N"] = float(np.max(np.abs(force[1])))
+    err = np.abs(np.stack(th_o) - np.stack(th_r))
+    out["max_tracking_error_deg"] = float(math.degrees(float(np.max(err))))
+    out["max_tracking_error_shoulder_deg"] = float(math.degrees(float(np.max(err[0]))))
+    out["max_tracking_error_elbow_deg"] = float(math.degrees(float(np.max(err[1]))))
+    return out
+
+
+def _safe(fn: Any, *args: Any) -> float | None:
+    try:
+        return float(fn(*args))
+    except mx.MetricsError:
+        return None
+
+
+def _fsm_overshoot_pct(s: dict[str, np.ndarray]) -> float | None:
+    """Largest overshoot of theta_R beyond a state target, in % of the move (>= 5 deg moves)."""
+    best: float | None = None
+    for joint in ("shoulder", "elbow"):
+        target = s[f"target_{joint}_rad"]
+        theta = s[f"theta_robot_{joint}_rad"]
+        change = np.flatnonzero(np.diff(target) != 0.0) + 1
+        bounds = np.concatenate([[0], change, [len(target)]])
+        setpoint = s[f"setpoint_{joint}_rad"]
+        settle = round(OVERSHOOT_SETTLE_S * LOG_HZ)
+        for a, b in itertools.pairwise(bounds.tolist()):
+            if a == 0:
+                continue  # the move into the first target starts from wherever the arm was
+            move = target[a] - target[a - 1]
+            if abs(move) < math.radians(MIN_MOVE_DEG):
+                continue
+            # The step response of this move: until the set point has arrived, and the
+            # settling time after it (later excursions are disturbances by the other joint).
+            arrived = np.flatnonzero(np.abs(setpoint[a:b] - target[a]) < 1e-9)
+            end = b if not len(arrived) else min(b, a + int(arrived[0]) + settle)
+            excess = float(np.max(np.sign(move) * (theta[a:end] - target[a])))
+            pct = max(0.0, excess) / abs(move) * 100.0
+            best = pct if best is None else max(best, pct)
+    return best
+
+
+def _follower_overshoot_pct(s: dict[str, np.ndarray]) -> float | None:
+    """Passive: the robot's peak beyond the operator's in each movement, in % of the operator's."""
+    best: float | None = None
+    reps = s["repetition"]
+    for joint in ("shoulder", "elbow"):
+        robot, wearer = s[f"theta_robot_{joint}_rad"], s[f"theta_wearer_{joint}_rad"]
+        for rep in np.unique(reps):
+            part = reps == rep
+            peak = float(np.max(wearer[part]))
+            if peak < math.radians(MIN_MOVE_DEG):
+                continue
+            pct = max(0.0, float(np.max(robot[part])) - peak) / peak * 100.0
+            best = pct if best is None else max(best, pct)
+    return best
+
+
+def _transition_windows(s: dict[str, np.ndarray], sequence: Any) -> np.ndarray:
+    """Boolean mask of the samples near a state transition (see module docstring)."""
+    state, index = s["fsm_state"], s["exercise_index"]
+    n = len(state)
+    mask = np.zeros(n, dtype=bool)
+    changes = np.flatnonzero((np.diff(state) != 0.0) | (np.diff(index) != 0.0)) + 1
+    for c in changes:
+        k = int(index[c]) if len(sequence) else 0
+        exercise = sequence[min(k, len(sequence) - 1)] if len(sequence) else None
+        accel_s = (
+            exercise.joint_speed_rad_s / exercise.joint_acceleration_rad_s2 if exercise else 0.0
+        )
+        half = round((accel_s + TRANSITION_FOLLOW_S) * LOG_HZ)
+        mask[max(0, c - half) : min(n, c + half + 1)] = True
+    return mask
+
+
+def _peak_ratio(force: np.ndarray, windows: np.ndarray) -> float | None:
+    inside, outside = np.abs(force[windows]), np.abs(force[~windows])
+    if not len(inside) or not len(outside) or float(np.max(outside)) == 0.0:
+        return None
+    return float(np.max(inside) / np.max(outside))
+
+
+def _mean(values: list[Any]) -> float | None:
+    numbers = [float(v) for v in values if isinstance(v, (int, float)) and math.isfinite(v)]
+    return float(np.mean(numbers)) if numbers else None
+
+
+# -- report helpers ------------------------------------------------------------------------------
+def _fmt(value: Any, scale: float = 1.0, digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return f"{value * scale:.{digits}g}"
+
+
+def _operator(participant: str | None) -> str:
+    return (participant or "").split("-", 1)[0]
+
+
+def _table_4_section(active: list[Any], out: Path, checks: list) -> list[str]:
+    lines = [
+        "## Active mode, finite-state machine (paper Table 4, Fig. 7-8)",
+        "",
+        "Each cell: simulated / paper. IF in 1e-3: simulated with theta in rad | in deg; the "
+        "paper does not state its unit.",
+        "",
+    ]
+    rows = []
+    for r in active:
+        pid = r.condition.participant.id if r.condition.participant else "-"
+        paper_rows = PAPER_TABLE_4.get(pid, {})
+        for row in r.metrics.get("exercises") or []:
+            paper = paper_rows.get(row["exercise"])
+            rows.append(
+                [
+                    pid,
+                    row["exercise"],
+                    f"{_fmt(row['AE_1'])} / {_fmt(paper[0]) if paper else '-'}",
+                    f"{_fmt(row['IF_1'], 1e3)} \\| {_fmt(row['IF_1_deg'], 1e3)} / "
+                    f"{_fmt(paper[1]) if paper else '-'}",
+                    f"{_fmt(row['AE_2'])} / {_fmt(paper[2]) if paper else '-'}",
+                    f"{_fmt(row['IF_2'], 1e3)} \\| {_fmt(row['IF_2_deg'], 1e3)} / "
+                    f"{_fmt(paper[3]) if paper else '-'}",
+                    f"{_fmt(row['peak_interaction_upper_N'])} / {_fmt(row['peak_interaction_lower_N'])}",
+                    _fmt(row["max_tracking_error_deg"]),
+                    _fmt(row["overshoot_pct"]),
+                ]
+            )
+    lines += markdown_table(
+        [
+            "operator",
+            "exercise",
+            "AE_1",
+            "IF_1 (1e-3)",
+            "AE_2",
+            "IF_2 (1e-3)",
+            "peak f upper / lower N",
+            "max error deg",
+            "overshoot %",
+        ],
+        rows,
+    )
+    lines += [
+        "",
+        f"Paper, sec. 4.2: peak interaction {PAPER_PEAK_INTERACTION_N['active'][0]} N at the upper arm "
+        "(13.6 % above the lower arm), overshoot 2-5 %, AE_1 < 30.6e-3, AE_2 < 49.2e-3.",
+        "",
+    ]
+    # AE grows with the speed level j: same operator, same sequence, the three speeds.
+    sweeps: dict[tuple[str, int], dict[int, dict[str, Any]]] = {}
+    for r in active:
+        pid = r.condition.participant.id if r.condition.participant else "-"
+        for row in r.metrics.get("exercises") or []:
+            sweeps.setdefault((pid, row["complexity"]), {})[row["speed_level"]] = row
+    full = {key: v for key, v in sweeps.items() if len(v) == 3}
+    for (pid, complexity), by_j in sorted(full.items()):
+        for k in (1, 2):
+            values = [by_j[j][f"AE_{k}"] for j in (1, 2, 3)]
+            if any(v is None for v in values):
+                continue
+            grows = values[0] < values[1] < values[2]
+            joint = "shoulder" if k == 1 else "elbow"
+            checks.append(
+                (
+                    f"AE_{k} ({joint}) grows with speed level j (participant {pid}, Ex_{complexity}1..3)",
+                    grows,
+                    " < ".join(_fmt(v) for v in values),
+                )
+            )
+    if not full:
+        checks.append(("AE grows with speed level j", None, "no participant ran one complexity at all three speeds"))
+    for cuff in ("upper", "lower"):
+        ratios = [
+            (r.condition.id, r.metrics.get(f"transition_peak_ratio_{cuff}")) for r in active
+        ]
+        known = [(cid, v) for cid, v in ratios if v is not None]
+        if known:
+            holds = all(v > 1.0 for _, v in known)
+            checks.append(
+                (
+                    f"{cuff}-cuff interaction force peaks at state transitions (active)",
+                    holds,
+                    "peak in transition windows / peak outside: "
+                    + ", ".join(f"{cid.split('/')[-1]} {v:.2f}" for cid, v in known),
+                )
+            )
+    _plot_active(active, out)
+    lines += ["![active mode](active_mode.png)", ""]
+    return lines
+
+
+def _table_5_section(passive: list[Any], active: list[Any], out: Path, checks: list) -> list[str]:
+    lines = [
+        "## Passive mode, variable impedance (paper Table 5, Fig. 9-10)",
+        "",
+        "Each cell: simulated / paper, all in 1e-3 (IF simulated with theta in rad | in deg).",
+        "",
+    ]
+    rows = []
+    for r in passive:
+        m = r.metrics
+        pid = r.condition.participant.id if r.condition.participant else "-"
+        paper = PAPER_TABLE_5.get(_operator(pid))
+        rows.append(
+            [
+                pid,
+                f"{_fmt(m.get('AE_1'), 1e3)} / {_fmt(paper[0]) if paper else '-'}",
+                f"{_fmt(m.get('IF_1'), 1e3)} \\| {_fmt(m.get('IF_1_deg'), 1e3)} / {_fmt(paper[1]) if paper else '-'}",
+                f"{_fmt(m.get('AE_2'), 1e3)} / {_fmt(paper[2]) if paper else '-'}",
+                f"{_fmt(m.get('IF_2'), 1e3)} \\| {_fmt(m.get('IF_2_deg'), 1e3)} / {_fmt(paper[3]) if paper else '-'}",
+                f"{_fmt(m.get('peak_interaction_upper_N'))} / {_fmt(m.get('peak_interaction_lower_N'))}",
+                _fmt(m.get("max_tracking_error_deg")),
+                _fmt(m.get("intention_error_rms_deg")),
+            ]
+        )
+    lines += markdown_table(
+        [
+            "operator",
+            "AE_1",
+            "IF_1",
+            "AE_2",
+            "IF_2",
+            "peak f upper / lower N",
+            "max error deg",
+            "wearer vs own plan, RMS deg",
+        ],
+        rows,
+    )
+    lines += [
+        "",
+        f"Paper, sec. 4.3: interaction force within about +-{PAPER_PEAK_INTERACTION_N['passive'][0]} N "
+        f"(upper) and +-{PAPER_PEAK_INTERACTION_N['passive'][1]} N (lower).",
+        "",
+    ]
+    if active:
+        for k in (1, 2):
+            a = _mean([r.metrics.get(f"AE_{k}") for r in active])
+            p = _mean([r.metrics.get(f"AE_{k}") for r in passive])
+            if a is None or p is None:
+                continue
+            checks.append(
+                (
+                    f"passive-mode AE_{k} well below active-mode AE_{k} (< 0.5 x)",
+                    p < 0.5 * a,
+                    f"passive {_fmt(p)} vs active {_fmt(a)} (ratio {p / a:.2f}; paper "
+                    f"{PAPER_TABLE_5['A'][k * 2 - 2] * 1e-3 / PAPER_TABLE_4['A']['Ex_32'][k * 2 - 2]:.2f} for A)",
+                )
+            )
+    else:
+        checks.append(("passive-mode AE well below active-mode AE", None, "no active run in this protocol"))
+    _plot_passive(passive, out)
+    lines += ["![passive mode](passive_mode.png)", ""]
+    return lines
+
+
+def _differences_section(active: list[Any], passive: list[Any]) -> list[str]:
+    return [
+        "## Where and why the simulation differs from the paper",
+        "",
+        "- **AE is an operator-robot error (eq. 7)**: in the simulation it comes from the arm's "
+        "sag in the compliant cuffs (its weight on a 2000 N/m strap), the arm lagging and ringing "
+        "in them at every acceleration, the inclinometers' noise and filter lag, and the kinematic "
+        "misalignment where a wearer's upper arm is longer than the 290 mm slider allows (operator "
+        "D: 308 mm; the 18 mm offset turns his forearm against the link by up to about 6 deg in "
+        "flexed postures). The paper's shoulder AE of about 0.02 corresponds to errors of 10-15 % "
+        "of the angle, far more than cuff compliance gives; its hardware sources (strap slip, "
+        "inclinometer mounting, backlash, manufacturing error named in its conclusion) are not "
+        "modelled, so the simulated shoulder AE is one to two orders of magnitude smaller; the "
+        "elbow, where the misalignment acts, comes closer.",
+        "- **IF's unit**: eq. 7 divides a squared force by a squared angle; with theta in radians "
+        "the simulated IF is larger than the paper's by about the square of the force ratio, with "
+        "degrees smaller; neither reading reproduces the paper's 10^-3 magnitudes for the forces the "
+        "paper reports (both columns are shown).",
+        "- **Interaction forces** are the TIFS quasi-interaction forces: the cuff force minus the "
+        "modelled load of the relaxed arm (the controllers' signal). Their peaks at transitions come "
+        "from the arm's inertia in the cuffs and from the 10 Hz acceleration estimate the load "
+        "model uses lagging the set point's acceleration steps.",
+        "- **Passive mode**: the simulated wearer is familiarised with the device (their "
+        "feed-forward knows the inertia they drive through the impedance law, their feedback is "
+        "their own arm's), but follows their own plan only loosely (last column of the passive "
+        "table): the impedance law cancels part of the wearer's effort (k_p of it, "
+        "raupex_impedance.py), so what they move is heavier than their arm and their delayed "
+        "feedback is slow against it. The robot follows the wearer closely regardless, which is "
+        "what AE measures.",
+        "- **Safety trips** (listed above, if any) are the paper's 10 deg operator-robot "
+        "interrupt acting on physics the paper's operators did not show; they are reported, not "
+        "tuned away.",
+        "",
+    ]
+
+
+def _plot_active(active: list[Any], out: Path) -> None:
+    # The paper's Fig. 7-8 show Ex_31; take the first run that has it, else the first run.
+    chosen, part = active[0], None
+    for r in active:
+        for k, row in enumerate(r.metrics.get("exercises") or []):
+            if row["exercise"] == "Ex_31":
+                chosen, part = r, k
+                break
+        if part is not None:
+            break
+    s = chosen.signals
+    mask = np.ones(len(s["t_s"]), dtype=bool) if part is None else s["exercise_index"] == part
+    t = s["t_s"][mask]
+    fig, axes = figure(2, 2, (13, 7))
+    for col, joint, cuff in ((0, "shoulder", "upper"), (1, "elbow", "lower")):
+        ax = axes[col]
+        ax.plot(t, np.degrees(s[f"setpoint_{joint}_rad"][mask]), "k--", lw=0.8, label="set point")
+        ax.plot(t, np.degrees(s[f"theta_robot_{joint}_rad"][mask]), lw=0.9, label="RAUPEX (encoder)")
+        ax.plot(t, np.degrees(s[f"theta_wearer_{joint}_rad"][mask]), lw=0.9, label="operator (inclinometer)")
+        ax.set_ylabel(f"{joint} angle [deg]")
+        ax.set_title(f"{chosen.condition.id}: {joint} (cf. Fig. {7 + col})")
+        ax.legend(fontsize=8)
+        ax2 = axes[2 + col]
+        ax2.plot(t, s[f"interaction_{cuff}_n"][mask], lw=0.8)
+        ax2.set_ylabel(f"{cuff} cuff interaction [N]")
+        ax2.set_xlabel("time [s]")
+    save(fig, out / "active_mode.png")
+
+
+def _plot_passive(passive: list[Any], out: Path) -> None:
+    chosen = next(
+        (r for r in passive if r.condition.participant and _operator(r.condition.participant.id) == "B"),
+        passive[0],
+    )
+    s = chosen.signals
+    t = s["t_s"]
+    fig, axes = figure(2, 2, (13, 7))
+    for col, joint, cuff in ((0, "shoulder", "upper"), (1, "elbow", "lower")):
+        ax = axes[col]
+        ax.plot(t, np.degrees(s[f"intention_{joint}_rad"]), "k:", lw=0.8, label="operator's plan")
+        ax.plot(t, np.degrees(s[f"theta_wearer_{joint}_rad"]), lw=0.9, label="operator (inclinometer)")
+        ax.plot(t, np.degrees(s[f"theta_robot_{joint}_rad"]), lw=0.9, label="RAUPEX (encoder)")
+        ax.set_ylabel(f"{joint} angle [deg]")
+        ax.set_title(f"{chosen.condition.id}: {joint} (cf. Fig. {9 + col})")
+        ax.legend(fontsize=8)
+        ax2 = axes[2 + col]
+        ax2.plot(t, s[f"interaction_{cuff}_n"], lw=0.8)
+        ax2.set_ylabel(f"{cuff} cuff interaction [N]")
+        ax2.set_xlabel("time [s]")
+    save(fig, out / "passive_mode.png")
+
+
+ANALYSIS = RaupexAnalysis()

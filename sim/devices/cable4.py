@@ -1,0 +1,1121 @@
+"""The 4-DOF cable-driven exoskeleton (paper 002) on the engine: drives, sensors, wearer, eq. 9.
+
+Wang, Li, Chen, Zhang: six cables, four from the shoulder cuff to the upper-arm cuff (3-DOF
+shoulder), two from the upper-arm cuff to the forearm cuff (elbow). MJCF, names and the fitting
+to a body: :mod:`sim.devices.cable4_model`; routing, kinematics, QP and control law:
+``sim/control/cable4_*.py``; numbers and sources: assets/cable4/README.md ("On the engine").
+
+Wearer: by default the passive humanoid robotic arm of the paper's experiments (sec. IV-A; the
+de Leva reference male's segments, zero voluntary torque). A :class:`~sim.patient.PatientProfile`
+puts the simulated person of :mod:`sim.patient` in the exoskeleton instead; with impairment < 1
+they follow the exercise with their own joint torques (:class:`~sim.patient.VolitionalTorque`
+on the four hinges). The true body may differ from the anthropometric estimate the controller
+uses by the profile's ``body_error`` (mass, as for the other devices).
+
+Drives (:class:`WinchDrives`, one per cable, tension-only). The paper commands motor torques
+(eq. 9) and measures the tensions with load cells, but closes no tension loop on them, so a drive
+is modelled as a current-controlled geared motor on a winch: the delivered tension follows the
+command through a first-order lag (``TENSION_TIME_CONSTANT_S``, electrical and Bowden-cable
+dynamics lumped) and is never negative. Chosen over an explicit rotor inertia: the reflected
+rotor inertia of a geared winch (order 10 kg at the cable) with a stiff steel cable makes a
+spring-mass mode near 5 Hz whose parameters the paper gives no hint of, while the lag keeps what
+matters for eq. 9 (a torque source with finite bandwidth). The winch reels in at most
+``REEL_SPEED_M_S``; when a span shortens faster, or while the drive is disabled (a back-drivable
+gear-motor pays cable out but never reels it in), the cable goes slack: it delivers no tension
+until the winch has taken the slack up. The supervised command is what each drive receives;
+disabling the drives commands zero at once, and the tension decays with the lag.
+
+Sensors (each with its rate and noise, the controller sees only these):
+
+* a load cell per cable (``LOAD_CELL_*``), every 1 kHz tick, white noise and the acquisition
+  card's quantisation: the fluctuation the paper reports in Fig. 7;
+* an encoder per winch motor (``ENCODER_COUNTS_PER_M``): the cable paid out from the spool,
+  whole counts, so the measured free length is the span plus any slack, and its rate is the
+  difference quotient through a ``CABLE_SPEED_FILTER_HZ`` low-pass. These feed eq. 9 (the paper
+  controls in cable-length coordinates and deliberately does without the pose);
+* two IMUs on the upper-arm and forearm cuffs (``IMU_*``), as in sec. IV-A: cuff orientation
+  with white rotation noise at 100 Hz. The joint angles q1..q4 (signals, safety, the figures)
+  follow from Table I's inverse kinematics of the two orientations (:func:`imu_joint_angles`):
+  damped Newton steps on the shoulder's Z-Y-Z angles from a seed (the planned angles while an
+  exercise runs, else the previous estimate), q4 in closed form. At q2 = 0 the cuff orientation
+  fixes only q1 + q3 (Table I's gimbal), so no pose sensor can tell how the humanoid's hinges
+  share a rotation about that axis (the simulated hinges do share it, and drift apart along it
+  with nothing but joint damping to stop them); the damped steps leave that direction at the
+  seed's value, i.e. the plan's split, and put the whole pose error in the observable
+  directions. Away from q2 = 0 the solution is the unique one near the seed.
+
+Exercises (``select_exercise``; validated before anything moves, DeviceError names the joint,
+the sample, its time and the range):
+
+* ``{"segment": "q1"}`` .. ``"q4"``: one of the paper's cubic segments (sec. IV-B, eq. 10-11,
+  ``PAPER_SEGMENTS`` verbatim), out and back ``repetitions`` times (1..100, default 1), each
+  stroke ``stroke_s`` (0.5..60 s, default 3 s, ``EXPERIMENT_STROKE_S``);
+* ``{"segments": ["q1", "q2", ...], "repetitions": n}``: several, one after the other, with a
+  cubic transition stroke wherever one segment does not start where the last ended;
+* ``{"waypoints_deg": [[q1, q2, q3, q4], ...], "durations_s": [...]}``: rest-to-rest cubics
+  through the waypoints (>= 2 of them, one duration 0.5..600 s per stroke);
+* optional ``joint_signs`` (four of +1/-1, default all +1) for the paper segments: each printed
+  angle is multiplied by its joint's sign before it is checked and played, for a sign convention
+  that differs from the model's (assets/cable4/README.md: the experiment's q4 0 -> -38 deg is
+  elbow flexion, +38 deg in the model's convention, in which Table II's [0, 70] deg is given).
+
+A path that does not start at rest gets a lead-in stroke from the rest posture (q = 0, the arm
+hanging) and one back at the end; both are checked like the rest. The whole path is sampled at
+the control period against Table II (``check_trajectory``) and every distinct stroke at
+``WORKSPACE_CHECK_DT_S`` against the force-closure workspace (``ForceClosureWorkspace``).
+``start`` plays the exercise from its beginning (after a pause too: a paused exoskeleton has let
+the arm down); the reference holds the end pose afterwards.
+
+Safety (docs/safety.md, "Cable exoskeleton"): over-tension on the filtered load cells trips
+torque off; a slack cable is reported, not tripped (turning every drive off would slacken all
+of them); a measured joint outside Table II, or a measured pose outside the force-closure
+workspace for longer than ``CLOSURE_DEBOUNCE_S``, trips torque off; an encoder length far from
+the plan trips torque off (a slipped cable or a broken encoder); NaN guard, e-stop and the loop
+deadline are the engine's. No trip holds: with cables only, there is no posture to hold that the
+controller could not; torque off lets the arm hang.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from typing import Any, ClassVar
+
+import mujoco
+import numpy as np
+
+from sim.anthropometry import GRAVITY_M_S2, Arm, arm_of, scaled_arm
+from sim.control.cable4_cables import CABLE_NAMES, N_CABLES, ForceClosureWorkspace
+from sim.control.cable4_controller import (
+    Cable4Command,
+    Cable4ControlError,
+    Cable4Controller,
+    Cable4Gains,
+    CableMeasurement,
+    JointReference,
+)
+from sim.control.cable4_kinematics import (
+    JOINT_LABELS,
+    N_JOINTS,
+    TABLE_II,
+    ArmDynamics,
+    ArmLoadModel,
+    chain_frames,
+    check_trajectory,
+)
+from sim.control.cable4_tension import F_MAX_N, F_MIN_N
+from sim.control.cable4_trajectory import (
+    EXPERIMENT_STROKE_S,
+    PAPER_SEGMENTS,
+    CubicPath,
+    ExperimentSegment,
+    TrajectoryError,
+    experiment_path,
+)
+from sim.devices import cable4_model as mdl
+from sim.devices.base import Device, DeviceError
+from sim.params import ParamSpec, ParamTable
+from sim.patient import PatientError, PatientProfile, VolitionalTorque
+from sim.safety import ActuatorCommand, SafetyLimits, SafetyReading
+
+# -- drives -----------------------------------------------------------------------------------------
+TENSION_TIME_CONSTANT_S = 0.005
+"""Lag of the delivered tension behind the command [s] (about 30 Hz): a current-controlled geared
+DC motor (current loop near 1 kHz) pulling a steel cable through a Bowden sheath, whose
+compliance and friction set the slower part (stated estimate; the paper gives no drive data)."""
+REEL_SPEED_M_S = 0.4
+"""Fastest reel-in of a winch [m/s]: a 15 mm spool behind 20:1 on a motor near 5000 rpm under
+load (stated estimate); the experiment's cable speeds stay below 0.05 m/s."""
+DRIVE_LIMIT_N = F_MAX_N
+"""Largest tension a drive is allowed to command [N]: the paper's cable limit (sec. III)."""
+
+# -- sensors ----------------------------------------------------------------------------------------
+LOAD_CELL_FULL_SCALE_N = 100.0
+"""Load-cell range [N] (a 10 kg S-beam class cell, above the 60 N cable limit)."""
+LOAD_CELL_NOISE_N = 0.5
+"""White noise of a load-cell reading [N], 0.5 % of full scale: strain-gauge amplifier noise plus
+the vibration of a cable running through a sheath (stated estimate; the paper: "the sensor data
+will fluctuate greatly", Fig. 7)."""
+LOAD_CELL_ADC_BITS = 12
+"""Resolution of the tension acquisition card over +-full scale (a 12-bit PCI card, sec. IV-A)."""
+ENCODER_COUNTS_PER_M = 2000.0 * 20.0 / (2.0 * math.pi * 0.015)
+"""Encoder counts per metre of cable: 500-line quadrature encoder (2000 counts per motor turn),
+20:1 gear, 15 mm spool radius (stated estimates): about 2.4 um per count."""
+CABLE_SPEED_FILTER_HZ = 100.0
+"""Low-pass on the encoders' 1 ms difference quotient (the ldot of eq. 9)."""
+IMU_PERIOD_S = 0.01
+"""IMU orientation output period [s] (100 Hz, a common AHRS rate; the paper gives none)."""
+IMU_NOISE_DEG = 0.2
+"""White rotation noise of each IMU's orientation, per axis [deg] (MEMS AHRS class)."""
+IMU_PRIOR_DEG = 5.0
+"""Spread of the joint-angle estimator's prior around the plan [deg]: the scale of a tracking
+error (the estimator's weight is IMU noise / this, floored at 0.01 for a noiseless IMU)."""
+TENSION_MONITOR_HZ = 50.0
+"""First-order low-pass of the load cells that the safety readings use: it keeps one noisy
+sample from tripping (its noise is 0.4 x the raw) and delays a real overload by ~3 ms."""
+
+# -- safety -----------------------------------------------------------------------------------------
+OVER_TENSION_TRIP_N = 61.5
+"""Default trip level of the filtered load cells [N]: the 60 N cable limit plus 1.5 N, the
+filtered noise's 7 sigma, so that a cable commanded at its limit does not trip on noise."""
+SLACK_REPORT_N = 1.0
+"""A cable commanded at least the 2 N preload whose filtered load cell reads below this [N] is
+reported slack (half the preload: five sigma of the filtered noise below it)."""
+WORKSPACE_TOLERANCE_DEG = 2.0
+"""A measured joint this far outside Table II trips [deg] (ten sigma of the IMU angle noise; the
+paper's segments end up to 2 deg from a limit)."""
+CLOSURE_DEBOUNCE_S = 0.02
+"""A measured pose outside the force-closure workspace for longer than this trips [s] (two IMU
+samples, so one noisy sample at the boundary does not)."""
+LENGTH_ERROR_TRIP_MM = 100.0
+"""An encoder length this far from the planned length trips [mm]: far beyond any tracking error
+(eq. 9 saturates at 30 mm), so it means a slipped cable or a broken encoder."""
+DEADLINE_S = 0.010
+"""A tick this late trips torque off [s]: the drives hold their last tension meanwhile, and ten
+periods is where the loop's fastest mode (about 200 1/s) would have acted twice unobserved."""
+WORKSPACE_CHECK_DT_S = 0.02
+"""Spacing of the force-closure check along an exercise before it is played [s] (0.5 deg at the
+fastest stroke of the paper's experiment)."""
+
+CONTROL_PERIODS_S = (0.001, 0.002)
+"""Control periods the device runs at [s]: 1 kHz (default) or 500 Hz."""
+
+SEGMENT_LABELS: tuple[str, ...] = tuple(f"q{s.joint + 1}" for s in PAPER_SEGMENTS)
+REST_Q = np.zeros(N_JOINTS)
+"""The rest posture [rad]: arm hanging (the passive arm's equilibrium with the drives off)."""
+
+_FAULT_KINDS = ("load_cell_nan", "encoder_nan")
+_OPTION_RANGES: dict[str, tuple[float, float]] = {
+    "tension_time_constant_s": (0.0005, 0.1),
+    "reel_speed_m_s": (0.001, 5.0),
+    "load_cell_noise_n": (0.0, 10.0),
+    "imu_noise_deg": (0.0, 5.0),
+}
+_OPTIONS = (*_OPTION_RANGES, "control_dt_s", "sensor_noise")
+_EXERCISE_KEYS = (
+    "kind",
+    "segment",
+    "segments",
+    "waypoints_deg",
+    "durations_s",
+    "repetitions",
+    "stroke_s",
+    "joint_signs",
+)
+HUMANOID_ARM = "humanoid_arm"
+"""``set_patient({"id": "humanoid_arm"})`` puts the passive humanoid arm back in."""
+
+TENSION_SIGNALS = tuple(f"tension_{n}_n" for n in CABLE_NAMES)
+TENSION_CMD_SIGNALS = tuple(f"tension_cmd_{n}_n" for n in CABLE_NAMES)
+TENSION_TRUE_SIGNALS = tuple(f"tension_true_{n}_n" for n in CABLE_NAMES)
+JOINT_SIGNALS = tuple(f"q{j + 1}_rad" for j in range(N_JOINTS))
+JOINT_REF_SIGNALS = tuple(f"q{j + 1}_ref_rad" for j in range(N_JOINTS))
+JOINT_TRUE_SIGNALS = tuple(f"q{j + 1}_true_rad" for j in range(N_JOINTS))
+
+_IDLE_COMMAND = ActuatorCommand((0.0,) * N_CABLES, ("effort",) * N_CABLES, enabled=False)
+
+
+def _specs() -> list[ParamSpec]:
+    return [
+        ParamSpec("kp_n_m", 2000.0, 0.0, 10000.0, "N/m", "K_p of eq. 9, every cable", 1.0),
+        ParamSpec("kd_ns_m", 200.0, 0.0, 1000.0, "N s/m", "K_d of eq. 9, every cable", 1.0),
+        ParamSpec(
+            "tension_trip_n",
+            OVER_TENSION_TRIP_N,
+            5.0,
+            LOAD_CELL_FULL_SCALE_N,
+            "N",
+            "filtered load-cell tension that trips torque off",
+            0.0,
+        ),
+        ParamSpec(
+            "workspace_tolerance_deg",
+            WORKSPACE_TOLERANCE_DEG,
+            0.0,
+            10.0,
+            "deg",
+            "measured joint excess beyond Table II that trips torque off",
+            0.0,
+        ),
+    ]
+
+
+# -- the drives ---------------------------------------------------------------------------------------
+
+
+class WinchDrives:
+    """Six tension-only winch drives: a first-order tension loop, a reel-in speed limit, slack.
+
+    Per cable, with L the cable paid out beyond the sheath (what the encoder sees) and l the
+    free span (MuJoCo's tendon length), the slack is s = L - l >= 0. The winch reels in at
+    v_in = ``reel_speed_m_s`` while driven (0 while disabled) and pays out as pulled, so
+    ``s <- max(0, s - (ldot + v_in) dt)``: taut and driven, s stays 0 unless the span shortens
+    faster than the winch reels. The delivered tension is the lagged command while taut and 0
+    while slack.
+
+    Args:
+        time_constant_s: tension-loop lag [s], > 0.
+        reel_speed_m_s: fastest reel-in [m/s], > 0.
+        dt_s: physics step [s].
+    """
+
+    SLACK_M = 1e-6
+    """Slack above this counts (one micrometre; float noise of a resting span stays below)."""
+
+    def __init__(self, time_constant_s: float, reel_speed_m_s: float, dt_s: float) -> None:
+        self.alpha = 1.0 - math.exp(-dt_s / time_constant_s)
+        self.reel_speed_m_s = reel_speed_m_s
+        self.dt_s = dt_s
+        self.reset()
+
+    def reset(self) -> None:
+        """Disabled, no tension, no slack."""
+        self.command_n = np.zeros(N_CABLES)
+        self.enabled = False
+        self.loop_n = np.zeros(N_CABLES)
+        self.slack_m = np.zeros(N_CABLES)
+
+    def set_command(self, tensions_n: np.ndarray, enabled: bool) -> None:
+        """The supervised command [N] (6,); disabled drives are commanded zero."""
+        self.enabled = enabled
+        if enabled:
+            np.clip(tensions_n, 0.0, DRIVE_LIMIT_N, out=self.command_n)
+        else:
+            self.command_n[:] = 0.0
+
+    def tension_n(self) -> np.ndarray:
+        """Tension each cable delivers now [N] (6,), after one lag step towards the command."""
+        self.loop_n += self.alpha * (self.command_n - self.loop_n)
+        return np.where(self.slack_m > self.SLACK_M, 0.0, self.loop_n)
+
+    def take_up(self, span_rate_m_s: np.ndarray) -> None:
+        """Update the slack after a physics step in which the spans moved at ``span_rate_m_s``."""
+        reel = self.reel_speed_m_s if self.enabled else 0.0
+        self.slack_m = np.maximum(0.0, self.slack_m - (span_rate_m_s + reel) * self.dt_s)
+
+
+# -- the IMU joint angles -------------------------------------------------------------------------------
+
+
+def _rotation_log(r: np.ndarray) -> np.ndarray:
+    """Rotation vector of a rotation matrix [rad] (3,) (angles below pi)."""
+    w = 0.5 * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    s = math.sqrt(float(w @ w))
+    c = max(-1.0, min(1.0, (r[0, 0] + r[1, 1] + r[2, 2] - 1.0) / 2.0))
+    angle = math.atan2(s, c)
+    return w if s < 1e-12 else w * (angle / s)
+
+
+def _rotation_exp(w: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a rotation vector [rad] (Rodrigues)."""
+    angle = math.sqrt(float(w @ w))
+    if angle < 1e-12:
+        return np.eye(3)
+    k = w / angle
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(angle) * kx + (1.0 - math.cos(angle)) * (kx @ kx)
+
+
+_RX_PLUS = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+def imu_joint_angles(
+    upper_arm_rot: np.ndarray,
+    forearm_rot: np.ndarray,
+    prior_rad: np.ndarray,
+    dh: Any,
+    weight: float,
+    iterations: int = 4,
+) -> np.ndarray:
+    """Table I joint angles q1..q4 [rad] (4,) from the cuff orientations in frame 0 (eq. 1-3).
+
+    Shoulder: the maximum a-posteriori angles for a measured R_3 with white rotation noise and a
+    Gaussian prior at ``prior_rad``, i.e. the minimiser of ||log(R_3,meas R_3(q)^T)||^2 +
+    weight^2 ||q - prior||^2 (weight = noise / prior spread), by Gauss-Newton steps
+    dq = (E^T E + weight^2 I)^-1 (E^T w - weight^2 (q - prior)), w the rotation vector of the
+    residual in frame 0, E = [z_1 z_2 z_3]. Where the pose pins q down (|q2| well above the
+    weight) the prior shifts it by a fraction (weight / sin q2)^2; at q2 = 0, where E loses rank
+    (z_1 = z_3), the unobservable q1 - q3 direction stays at the prior instead of following the
+    noise. Elbow: R_3^T R_4 = Rx(-pi/2) Rz(q4), so q4 follows in closed form.
+
+    Args:
+        upper_arm_rot: measured R_3 (3, 3). forearm_rot: measured R_4 (3, 3).
+        prior_rad: the prior's centre (4,) [rad]; only q1..q3 are used.
+        dh: Table I lengths (``DHParameters``); the rotations do not depend on them.
+        weight: noise-to-prior ratio, > 0 [-].
+        iterations: Gauss-Newton steps, >= 1.
+    """
+    prior = np.asarray(prior_rad, dtype=float)
+    q = prior.copy()
+    w2 = weight * weight
+    eye = np.eye(3)
+    for _ in range(iterations):
+        frames = chain_frames(q, dh)
+        residual = _rotation_log(upper_arm_rot @ frames.rotations[2].T)
+        e = frames.axes[:3].T  # columns z_1, z_2, z_3
+        gradient = e.T @ residual - w2 * (q[:3] - prior[:3])
+        q[:3] += np.linalg.solve(e.T @ e + w2 * eye, gradient)
+    elbow = _RX_PLUS @ upper_arm_rot.T @ forearm_rot
+    q[3] = math.atan2(elbow[1, 0], elbow[0, 0])
+    return q
+
+
+# -- exercises ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ExerciseWindow:
+    """One labelled stretch of an exercise.
+
+    Attributes:
+        label: "q1".."q4" for a paper segment, "waypoints", "lead-in to q3", "return to rest".
+        start_s, end_s: exercise-time bounds [s].
+        joint: the joint a paper segment moves (0..3), None otherwise.
+        start_deg, end_deg: that joint's planned start and end as played [deg] (None otherwise).
+        printed_deg: the paper's printed (start, end) before ``joint_signs`` (None otherwise).
+    """
+
+    label: str
+    start_s: float
+    end_s: float
+    joint: int | None = None
+    start_deg: float | None = None
+    end_deg: float | None = None
+    printed_deg: tuple[float, float] | None = None
+
+    @property
+    def is_motion(self) -> bool:
+        """True for a paper segment or waypoint path (not a lead-in or return)."""
+        return not (self.label.startswith("lead-in") or self.label.startswith("return"))
+
+
+@dataclass(frozen=True, eq=False)
+class ExercisePlan:
+    """A validated exercise: its path and its labelled windows.
+
+    Attributes:
+        path: rest-to-rest cubics, lead-in and return included.
+        windows: the labelled stretches, in order.
+        exercise: the request it was built from.
+    """
+
+    path: CubicPath
+    windows: tuple[ExerciseWindow, ...]
+    exercise: Mapping[str, Any]
+
+    @property
+    def duration_s(self) -> float:
+        return self.path.duration_s
+
+
+class _PathSampler:
+    """Position, velocity and acceleration of a ``CubicPath`` at one time, from cached
+    coefficients (the same values as its methods, without rebuilding them every tick)."""
+
+    def __init__(self, path: CubicPath) -> None:
+        self.starts = path.starts_s
+        self.durations = [s.t_f for s in path.segments]
+        self.coefficients = [s.coefficients() for s in path.segments]
+        self.n = len(self.durations)
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        i = int(np.searchsorted(self.starts, t, side="right")) - 1
+        i = min(max(i, 0), self.n - 1)
+        a = self.coefficients[i]
+        t_f = self.durations[i]
+        s = t - float(self.starts[i])
+        sc = min(max(s, 0.0), t_f)
+        q = a[0] + a[2] * sc * sc + a[3] * sc**3
+        qd = 2.0 * a[2] * s + 3.0 * a[3] * s * s if 0.0 < s < t_f else np.zeros_like(q)
+        qdd = 2.0 * a[2] + 6.0 * a[3] * s if 0.0 <= s < t_f else np.zeros_like(q)
+        return q, qd, qdd
+
+    def positions(self, times: np.ndarray) -> np.ndarray:
+        """Positions at many times [rad] (N, 4), vectorised."""
+        idx = np.clip(np.searchsorted(self.starts, times, side="right") - 1, 0, self.n - 1)
+        coef = np.stack(self.coefficients)[idx]  # (N, 4, 4)
+        durations = np.asarray(self.durations)[idx]
+        s = np.clip(times - self.starts[idx], 0.0, durations)[:, None]
+        return coef[:, 0] + coef[:, 2] * s**2 + coef[:, 3] * s**3
+
+
+def _number(ex: Mapping[str, Any], key: str, default: float, lo: float, hi: float) -> float:
+    value = ex.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise DeviceError(f"exercise.{key} must be a number within {lo}..{hi}, got {value!r}")
+    if not lo <= value <= hi:
+        raise DeviceError(f"exercise.{key} must be within {lo}..{hi}, got {value!r}")
+    return float(value)
+
+
+def _integer(ex: Mapping[str, Any], key: str, default: int, lo: int, hi: int) -> int:
+    value = ex.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise DeviceError(f"exercise.{key} must be an integer within {lo}..{hi}, got {value!r}")
+    return int(value)
+
+
+def _joint_signs(ex: Mapping[str, Any]) -> tuple[float, ...]:
+    signs = ex.get("joint_signs", [1, 1, 1, 1])
+    if (
+        not isinstance(signs, (list, tuple))
+        or len(signs) != N_JOINTS
+        or any(isinstance(s, bool) or s not in (1, -1) for s in signs)
+    ):
+        raise DeviceError(f"exercise.joint_signs must be four values of 1 or -1, got {signs!r}")
+    return tuple(float(s) for s in signs)
+
+
+def _segment_labels(ex: Mapping[str, Any]) -> list[str]:
+    if "segment" in ex:
+        labels = [ex["segment"]]
+    else:
+        labels = ex["segments"]
+        if not isinstance(labels, (list, tuple)) or not 1 <= len(labels) <= 16:
+            raise DeviceError(
+                f"exercise.segments must be a list of 1..16 of {list(SEGMENT_LABELS)}, got {labels!r}"
+            )
+    for label in labels:
+        if label not in SEGMENT_LABELS:
+            raise DeviceError(
+                f"exercise segment must be one of {list(SEGMENT_LABELS)}, got {label!r}"
+            )
+    return list(labels)
+
+
+def _waypoints(ex: Mapping[str, Any]) -> tuple[np.ndarray, list[float]]:
+    points = ex["waypoints_deg"]
+    durations = ex.get("durations_s")
+    if not isinstance(points, (list, tuple)) or not 2 <= len(points) <= 1000:
+        raise DeviceError(
+            "exercise.waypoints_deg must be a list of 2..1000 [q1, q2, q3, q4] in deg"
+        )
+    rows = []
+    for i, p in enumerate(points):
+        if (
+            not isinstance(p, (list, tuple))
+            or len(p) != N_JOINTS
+            or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in p)
+            or not all(math.isfinite(x) and -180.0 <= x <= 180.0 for x in p)
+        ):
+            raise DeviceError(
+                f"exercise.waypoints_deg[{i}] must be 4 angles within -180..180 deg, got {p!r}"
+            )
+        rows.append([math.radians(x) for x in p])
+    if not isinstance(durations, (list, tuple)) or len(durations) != len(points) - 1:
+        raise DeviceError(
+            f"exercise.durations_s must be a list of {len(points) - 1} stroke durations (s)"
+        )
+    for i, d in enumerate(durations):
+        if isinstance(d, bool) or not isinstance(d, (int, float)) or not 0.5 <= d <= 600.0:
+            raise DeviceError(f"exercise.durations_s[{i}] must be within 0.5..600 s, got {d!r}")
+    return np.array(rows), [float(d) for d in durations]
+
+
+def plan_exercise(ex: Mapping[str, Any]) -> ExercisePlan:
+    """The path and windows of an exercise request (shape checks only, no workspace check).
+
+    Raises:
+        DeviceError: naming the bad field and its valid range.
+    """
+    if not isinstance(ex, Mapping):
+        raise DeviceError("exercise must be an object")
+    unknown = sorted(set(ex) - set(_EXERCISE_KEYS))
+    if unknown:
+        raise DeviceError(f"unknown exercise field(s) {unknown}; valid: {list(_EXERCISE_KEYS)}")
+    if ex.get("kind", "cubic") != "cubic":
+        raise DeviceError(f"exercise.kind must be 'cubic' for cable4, got {ex.get('kind')!r}")
+    forms = [k for k in ("segment", "segments", "waypoints_deg") if k in ex]
+    if len(forms) != 1:
+        raise DeviceError(
+            "exercise must give exactly one of 'segment', 'segments' or 'waypoints_deg', "
+            f"got {forms or 'none'}"
+        )
+    stroke = _number(ex, "stroke_s", EXPERIMENT_STROKE_S, 0.5, 60.0)
+    points: list[np.ndarray] = [REST_Q.copy()]
+    durations: list[float] = []
+    windows: list[ExerciseWindow] = []
+
+    def clock() -> float:
+        return float(sum(durations))
+
+    def move_to(q: np.ndarray, label: str) -> None:
+        if np.max(np.abs(q - points[-1])) > 1e-9:
+            start = clock()
+            points.append(np.array(q, dtype=float))
+            durations.append(stroke)
+            windows.append(ExerciseWindow(label, start, clock()))
+
+    if forms[0] == "waypoints_deg":
+        if "joint_signs" in ex or "repetitions" in ex:
+            raise DeviceError("exercise.joint_signs and repetitions apply to paper segments only")
+        way, stroke_durations = _waypoints(ex)
+        move_to(way[0], "lead-in to waypoints")
+        start = clock()
+        points.extend(way[1:])
+        durations.extend(stroke_durations)
+        windows.append(ExerciseWindow("waypoints", start, clock()))
+    else:
+        if "durations_s" in ex:
+            raise DeviceError("exercise.durations_s applies to waypoints_deg only")
+        repetitions = _integer(ex, "repetitions", 1, 1, 100)
+        signs = _joint_signs(ex)
+        for label in _segment_labels(ex):
+            printed = PAPER_SEGMENTS[SEGMENT_LABELS.index(label)]
+            j = printed.joint
+            segment = ExperimentSegment(
+                j, signs[j] * printed.start_deg, signs[j] * printed.end_deg, stroke
+            )
+            path = experiment_path(segment, repetitions)
+            move_to(path.segments[0].position(0.0), f"lead-in to {label}")
+            start = clock()
+            for s in path.segments:
+                points.append(np.asarray(s.qf, dtype=float))
+                durations.append(s.t_f)
+            windows.append(
+                ExerciseWindow(
+                    label,
+                    start,
+                    clock(),
+                    j,
+                    segment.start_deg,
+                    segment.end_deg,
+                    (printed.start_deg, printed.end_deg),
+                )
+            )
+    move_to(REST_Q, "return to rest")
+    try:
+        cubic = CubicPath(np.array(points), durations)
+    except TrajectoryError as exc:
+        raise DeviceError(f"exercise: {exc}") from None
+    return ExercisePlan(cubic, tuple(windows), dict(ex))
+
+
+def check_plan(plan: ExercisePlan, workspace: ForceClosureWorkspace, dt_s: float) -> None:
+    """Refuse a plan before it moves anything: Table II at every control period, the force-closure
+    workspace at ``WORKSPACE_CHECK_DT_S`` on each distinct stroke (repeated strokes pass the same
+    poses).
+
+    Raises:
+        DeviceError: "exercise refused before motion: <window>: sample k (t = ... s): <why>",
+            naming the joint, its value and range for Table II.
+    """
+    sampler = _PathSampler(plan.path)
+    times = np.append(np.arange(0.0, plan.duration_s, dt_s), plan.duration_s)
+    refusal = check_trajectory(sampler.positions(times), TABLE_II)
+    if refusal is not None:
+        _refuse(plan, refusal.sample, float(times[refusal.sample]), refusal.message)
+    seen: set[tuple[tuple[float, ...], tuple[float, ...], float]] = set()
+    for start_s, segment in zip(plan.path.starts_s, plan.path.segments, strict=False):
+        key = (segment.q0, segment.qf, segment.t_f)
+        if key in seen:
+            continue
+        seen.add(key)
+        local = np.append(np.arange(0.0, segment.t_f, WORKSPACE_CHECK_DT_S), segment.t_f)
+        poses = sampler.positions(float(start_s) + local)
+        found = check_trajectory(poses, TABLE_II, workspace)
+        if found is not None:
+            t = float(start_s + local[found.sample])
+            _refuse(plan, round(t / dt_s), t, found.message)
+
+
+def _refuse(plan: ExercisePlan, sample: int, t_s: float, message: str) -> None:
+    detail = message.split(": ", 1)[1] if message.startswith("sample ") else message
+    window = next((w.label for w in plan.windows if w.start_s <= t_s <= w.end_s + 1e-9), "exercise")
+    raise DeviceError(
+        f"exercise refused before motion: {window}: sample {sample} (t = {t_s:.3f} s): {detail}"
+    )
+
+
+# -- the device ----------------------------------------------------------------------------------------
+
+
+class Cable4(Device):
+    """The 4-DOF cable-driven exoskeleton on a passive humanoid arm or a simulated person.
+
+    Args:
+        patient: None for the passive humanoid robotic arm (the paper's set-up), else the
+            simulated person wearing it (right arm).
+        mode: "pd_ff" (eq. 9: PD in cable-length coordinates + QP feedforward tensions).
+        **options: ``control_dt_s`` (0.001 default, or 0.002), ``tension_time_constant_s``,
+            ``reel_speed_m_s``, ``load_cell_noise_n``, ``imu_noise_deg`` (ranges in
+            ``_OPTION_RANGES``; defaults the module constants), ``sensor_noise`` (bool, default
+            True; False zeroes the load-cell and IMU noise).
+    """
+
+    name: ClassVar[str] = "cable4"
+    modes: ClassVar[tuple[str, ...]] = ("pd_ff",)
+
+    def __init__(
+        self, patient: PatientProfile | None = None, mode: str = "pd_ff", **options: Any
+    ) -> None:
+        super().__init__()
+        if patient is not None and not isinstance(patient, PatientProfile):
+            raise DeviceError(f"patient must be a PatientProfile, got {type(patient).__name__}")
+        self._configure(options)
+        self.actuator_names = mdl.ACTUATOR_NAMES
+        self.params = ParamTable(_specs())
+        self.limits = SafetyLimits(
+            effort_limits=(DRIVE_LIMIT_N,) * N_CABLES,
+            velocity_limits=(self.reel_speed_m_s,) * N_CABLES,
+            deadline_s=DEADLINE_S,
+            deadline_category="torque_off",
+        )
+        if patient is not None:
+            self._check_profile(patient)
+        self.patient: PatientProfile | None = patient
+        self._exercise: dict[str, Any] = {"segment": "q1", "repetitions": 5}
+        self._plans: dict[str, ExercisePlan | DeviceError] = {}
+        self._faults: dict[int, str] = {}
+        self._build()
+        self.set_mode(mode)
+        self.reset(0)
+
+    def _configure(self, options: Mapping[str, Any]) -> None:
+        for key, value in options.items():
+            if key not in _OPTIONS:
+                raise DeviceError(f"unknown option {key!r}; valid: {sorted(_OPTIONS)}")
+            if key == "sensor_noise":
+                if not isinstance(value, bool):
+                    raise DeviceError(f"option sensor_noise must be true or false, got {value!r}")
+            elif key == "control_dt_s":
+                if value not in CONTROL_PERIODS_S:
+                    raise DeviceError(
+                        f"option control_dt_s must be one of {list(CONTROL_PERIODS_S)}, got {value!r}"
+                    )
+            else:
+                lo, hi = _OPTION_RANGES[key]
+                bad = isinstance(value, bool) or not isinstance(value, (int, float))
+                if bad or not (math.isfinite(value) and lo <= value <= hi):
+                    raise DeviceError(f"option {key} must be within {lo}..{hi}, got {value!r}")
+        self.control_dt_s = float(options.get("control_dt_s", CONTROL_PERIODS_S[0]))
+        self.tension_time_constant_s = float(
+            options.get("tension_time_constant_s", TENSION_TIME_CONSTANT_S)
+        )
+        self.reel_speed_m_s = float(options.get("reel_speed_m_s", REEL_SPEED_M_S))
+        noise = bool(options.get("sensor_noise", True))
+        self.load_cell_noise_n = float(options.get("load_cell_noise_n", LOAD_CELL_NOISE_N)) * noise
+        self.imu_noise_rad = (
+            math.radians(float(options.get("imu_noise_deg", IMU_NOISE_DEG))) * noise
+        )
+        self._imu_weight = max(0.01, self.imu_noise_rad / math.radians(IMU_PRIOR_DEG))
+
+    # -- model ------------------------------------------------------------------------------------
+    def _build(self) -> None:
+        profile = self.patient
+        person = mdl.DEFAULT_WEARER if profile is None else profile.person
+        estimate: Arm = arm_of(person)
+        body_error = 0.0 if profile is None else profile.body_error
+        self.true_arm: Arm = scaled_arm(estimate, 1.0 + body_error, 1.0)
+        self.fitted = mdl.fit(person, arm=self.true_arm)
+        self.estimated_dynamics = ArmDynamics.of_arm(estimate)
+        self._xml = mdl.build_mjcf(self.fitted)
+        self.model = mujoco.MjModel.from_xml_string(self._xml)
+        self.data = mujoco.MjData(self.model)
+        self.ids = mdl.Cable4Ids.of(self.model)
+        self._substeps = max(1, round(self.control_dt_s / self.model.opt.timestep))
+        self._qpos = np.array(self.ids.qpos)
+        self._dof = np.array(self.ids.dof)
+        self._act = np.array(self.ids.actuator)
+        self._tendon = np.array(self.ids.tendon)
+        self.workspace = ForceClosureWorkspace(self.fitted.routing, self.estimated_dynamics)
+        self.drives = WinchDrives(
+            self.tension_time_constant_s, self.reel_speed_m_s, float(self.model.opt.timestep)
+        )
+        self._true_loads = ArmLoadModel(self.fitted.dynamics)
+        self._plans.clear()
+        self._wearer_inertia = self._joint_inertia()
+
+    def _joint_inertia(self) -> tuple[float, ...]:
+        """Diagonal of the arm's joint-space inertia at rest [kg m^2] (the person's gains)."""
+        m, d = self.model, mujoco.MjData(self.model)
+        mujoco.mj_forward(m, d)
+        full = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, full)
+        return tuple(float(full[i, i] - m.dof_armature[i]) for i in self.ids.dof)
+
+    @property
+    def model_xml(self) -> str:
+        return self._xml
+
+    # -- configuration ----------------------------------------------------------------------------
+    @staticmethod
+    def _check_profile(profile: PatientProfile) -> None:
+        if profile.side != "right":
+            raise DeviceError(
+                "patient.side must be 'right': the cable4 model is a right-arm exoskeleton"
+            )
+
+    def _profile_of(self, patient: Mapping[str, Any]) -> PatientProfile | None:
+        if isinstance(patient, Mapping) and dict(patient) == {"id": HUMANOID_ARM}:
+            return None
+        try:
+            profile = PatientProfile.from_mapping(patient)
+        except PatientError as exc:
+            raise DeviceError(str(exc)) from None
+        self._check_profile(profile)
+        return profile
+
+    def validate_patient(self, patient: Mapping[str, Any]) -> None:
+        self._profile_of(patient)
+
+    def set_patient(self, patient: Mapping[str, Any]) -> None:
+        self.patient = self._profile_of(patient)
+        self._build()
+
+    def validate_exercise(self, exercise: Mapping[str, Any]) -> None:
+        self._plan_of(exercise)
+
+    def select_exercise(self, exercise: Mapping[str, Any]) -> None:
+        self._plan = self._plan_of(exercise)
+        self._exercise = dict(exercise)
+        self._sampler = _PathSampler(self._plan.path)
+
+    def _plan_of(self, exercise: Mapping[str, Any]) -> ExercisePlan:
+        """Plan and check ``exercise`` (cached: the engine validates twice before it selects)."""
+        try:
+            key = json.dumps(exercise, sort_keys=True)
+        except (TypeError, ValueError):
+            raise DeviceError("exercise must be an object of numbers, text and lists") from None
+        cached = self._plans.get(key)
+        if cached is None:
+            try:
+                cached = plan_exercise(exercise)
+                check_plan(cached, self.workspace, self.control_dt_s)
+            except DeviceError as exc:
+                cached = exc
+            if len(self._plans) > 16:
+                self._plans.clear()
+            self._plans[key] = cached
+        if isinstance(cached, DeviceError):
+            raise DeviceError(str(cached))
+        return cached
+
+    @property
+    def plan(self) -> ExercisePlan:
+        """The selected exercise's path and windows."""
+        return self._plan
+
+    @property
+    def exercise_time_s(self) -> float:
+        return self._exercise_time
+
+    def status_extra(self) -> dict[str, Any]:
+        return {
+            "exercise": self._exercise,
+            "exercise_duration_s": self._plan.duration_s,
+            "windows": [asdict(w) for w in self._plan.windows],
+            "wearer": HUMANOID_ARM if self.patient is None else "person",
+            "patient_profile": None if self.patient is None else self.patient.to_dict(),
+            "slack_cables": [n for n, s in zip(CABLE_NAMES, self._slack, strict=True) if s],
+            "qp_fault": self._qp_fault_text,
+            "closure": self._closure_reason,
+            "faults": {CABLE_NAMES[i]: k for i, k in self._faults.items()},
+        }
+
+    # -- fault injection (console training, tests) -----------------------------------------------------
+    def inject_fault(self, kind: str, cable: str) -> None:
+        """Make one cable's sensor fail from the next tick: ``kind`` in ("load_cell_nan",
+        "encoder_nan"). Cleared by ``clear_faults`` or ``reset``."""
+        if kind not in _FAULT_KINDS:
+            raise DeviceError(f"fault kind must be one of {list(_FAULT_KINDS)}, got {kind!r}")
+        if cable not in CABLE_NAMES:
+            raise DeviceError(f"cable must be one of {list(CABLE_NAMES)}, got {cable!r}")
+        self._faults[CABLE_NAMES.index(cable)] = kind
+
+    def clear_faults(self) -> None:
+        self._faults.clear()
+
+    # -- lifecycle --------------------------------------------------------------------------------
+    def reset(self, seed: int) -> None:
+        m, d = self.model, self.data
+        seeds = np.random.SeedSequence(seed).spawn(3)
+        self._load_rng = np.random.default_rng(seeds[0])
+        self._imu_rng = np.random.default_rng(seeds[1])
+        mujoco.mj_resetData(m, d)
+        d.qpos[self._qpos] = REST_Q
+        mujoco.mj_forward(m, d)
+        self._faults.clear()
+        self.select_exercise(self._exercise)
+        self.drives.reset()
+        dt = self.control_dt_s
+        self._speed_alpha = 1.0 - math.exp(-2.0 * math.pi * CABLE_SPEED_FILTER_HZ * dt)
+        self._monitor_alpha = 1.0 - math.exp(-2.0 * math.pi * TENSION_MONITOR_HZ * dt)
+        self._adc_lsb = 2.0 * LOAD_CELL_FULL_SCALE_N / 2**LOAD_CELL_ADC_BITS
+        self._lengths0 = d.ten_length[self._tendon].copy()
+        self._length_meas = self._lengths0.copy()
+        self._speed_meas = np.zeros(N_CABLES)
+        self._tension_true = np.zeros(N_CABLES)
+        self._tension_meas = np.zeros(N_CABLES)
+        self._tension_filtered = np.zeros(N_CABLES)
+        self._expected_filtered = np.zeros(N_CABLES)
+        self._tension_cmd = np.zeros(N_CABLES)
+        self.control_time_s = 0.0
+        self._q_meas = REST_Q.copy()
+        self._imu_next_s = 0.0
+        self._closure_reason: str | None = None
+        self._closure_outside_s = 0.0
+        self._running = False
+        self._exercise_time = 0.0
+        self._q_ref, self._qd_ref, self._qdd_ref = REST_Q.copy(), np.zeros(4), np.zeros(4)
+        self._controller = Cable4Controller(self.fitted.routing, self.estimated_dynamics)
+        self._gains_in_use = (self.params["kp_n_m"], self.params["kd_ns_m"])
+        self._controller.set_gains(Cable4Gains.uniform(*self._gains_in_use))
+        self._command: Cable4Command | None = None
+        self._qp_us = 0.0
+        self._qp_fault = False
+        self._qp_fault_text: str | None = None
+        self._slack = np.zeros(N_CABLES, dtype=bool)
+        self._reset_counters()
+        self.qp_time_total_s = 0.0
+        """Wall time spent in the tension QP since reset [s] (benchmarks)."""
+        self._wearer: VolitionalTorque | None = None
+        self._tau_b = np.zeros(N_JOINTS)
+        if self.patient is not None:
+            arm = self.true_arm
+            shoulder_scale = GRAVITY_M_S2 * arm.mass_kg * arm.extended_com_m
+            fore, hand = arm.forearm, arm.hand
+            elbow_scale = GRAVITY_M_S2 * (
+                fore.mass_kg * fore.com_m + hand.mass_kg * (fore.length_m + hand.com_m)
+            )
+            self._wearer = VolitionalTorque(
+                self._wearer_inertia,
+                self.patient.impairment,
+                self.control_dt_s,
+                np.random.default_rng(seeds[2]),
+                gravity_scale_nm=(shoulder_scale,) * 3 + (elbow_scale,),
+            )
+            self._wearer.reset(tuple(REST_Q), (0.0,) * N_JOINTS)
+            self._anticipation_s = self._wearer.params.anticipation_error_s
+        d.qfrc_applied[:] = 0.0
+
+    def _reset_counters(self) -> None:
+        self.tension_violation_ticks = 0
+        self.saturated_ticks = 0
+        self.slack_ticks = 0
+        self.qp_fault_ticks = 0
+
+    def activate(self) -> None:
+        self._running = True
+        self._exercise_time = 0.0
+        self._controller.reset()
+        self._reset_counters()
+
+    def deactivate(self) -> None:
+        self._running = False
+        self._controller.reset()
+
+    # -- the tick -----------------------------------------------------------------------------------
+    def sense(self, t_s: float) -> None:
+        d = self.data
+        # Load cells: the delivered tension, noise, the card's quantisation.
+        raw = self._tension_true + self.load_cell_noise_n * self._load_rng.standard_normal(N_CABLES)
+        lsb = self._adc_lsb
+        meas = np.clip(np.round(raw / lsb) * lsb, -LOAD_CELL_FULL_SCALE_N, LOAD_CELL_FULL_SCALE_N)
+        # Encoders: cable paid out from the spool (span + slack), whole counts.
+        paid_out = d.ten_length[self._tendon] + self.drives.slack_m
+        counts = np.floor((paid_out - self._lengths0) * ENCODER_COUNTS_PER_M)
+        length = self._lengths0 + counts / ENCODER_COUNTS_PER_M
+        for i, kind in self._faults.items():
+            if kind == "load_cell_nan":
+                meas[i] = math.nan
+            else:
+                length[i] = math.nan
+        rate = (length - self._length_meas) / self.control_dt_s
+        self._speed_meas += self._speed_alpha * (rate - self._speed_meas)
+        self._length_meas = length
+        self._tension_meas = meas
+        filtered = self._tension_filtered
+        filtered += self._monitor_alpha * (meas - filtered)
+        # What the drives are producing, through the same filter: slack is a load cell far
+        # below it, not the start-up lag of a tension that is still rising.
+        expected = self._expected_filtered
+        expected += self._monitor_alpha * (self.drives.loop_n - expected)
+        # A sensor back from a fault restarts its filters from the present reading.
+        for x, y in ((filtered, meas), (self._speed_meas, np.zeros(N_CABLES))):
+            broken = ~np.isfinite(x) & np.isfinite(y)
+            x[broken] = y[broken]
+        if t_s + 1e-9 >= self._imu_next_s:
+            self._imu_next_s += IMU_PERIOD_S
+            self._sample_imus()
+
+    def _sample_imus(self) -> None:
+        d, ids = self.data, self.ids
+        base = d.xmat[ids.base].reshape(3, 3)
+        rots = []
+        for body in (ids.upper_arm, ids.forearm):
+            r = base.T @ d.xmat[body].reshape(3, 3)
+            noise = self.imu_noise_rad * self._imu_rng.standard_normal(3)
+            rots.append(r @ _rotation_exp(noise))
+        # The prior is the plan (the rest posture while idle): see imu_joint_angles.
+        self._q_meas = imu_joint_angles(
+            rots[0], rots[1], self._q_ref, self.fitted.dh, self._imu_weight
+        )
+        self._closure_reason = self.workspace.refusal(self._q_meas)
+        if self._closure_reason is None:
+            self._closure_outside_s = 0.0
+        else:
+            self._closure_outside_s += IMU_PERIOD_S
+
+    def drive_wearer(self, t_s: float) -> None:
+        if self._running:
+            self._exercise_time += self.control_dt_s
+            self._q_ref, self._qd_ref, self._qdd_ref = self._sampler.at(self._exercise_time)
+        else:
+            self._q_ref, self._qd_ref, self._qdd_ref = REST_Q, np.zeros(4), np.zeros(4)
+        if self._wearer is None:
+            return
+        d = self.data
+        if self._running:
+            plan = self._sampler.at(max(0.0, self._exercise_time - self._anticipation_s))
+        else:
+            plan = (REST_Q, np.zeros(4), np.zeros(4))
+        target = plan[0]
+        gravity = self._true_loads.gravity(chain_frames(target, self.fitted.dh)).joint_torque_nm
+        tau = self._wearer.step(
+            d.qpos[self._qpos], d.qvel[self._dof], target, plan[1], plan[2], gravity
+        )
+        self._tau_b = np.asarray(tau)
+        d.qfrc_applied[self._dof] = self._tau_b
+
+    def _update_gains(self) -> None:
+        gains = (self.params["kp_n_m"], self.params["kd_ns_m"])
+        if gains != self._gains_in_use:
+            self._controller.set_gains(Cable4Gains.uniform(*gains))
+            self._gains_in_use = gains
+
+    def control(self, t_s: float, running: bool) -> ActuatorCommand:
+        if not running:
+            self._command = None
+            self._qp_us = 0.0
+            self._qp_fault = False
+            return _IDLE_COMMAND
+        self._update_gains()
+        reference = JointReference(self._q_ref, self._qd_ref, self._qdd_ref)
+        try:
+            measurement = CableMeasurement(self._length_meas, self._speed_meas)
+        except Cable4ControlError:
+            # A broken encoder: hand the supervisor a command its NaN guard refuses.
+            self._command = None
+            return ActuatorCommand((math.nan,) * N_CABLES, ("effort",) * N_CABLES, enabled=True)
+        start = time.perf_counter()
+        command = self._controller.compute(reference, measurement)
+        self._qp_us = self._controller.qp_time_s * 1e6
+        self.qp_time_total_s += self._controller.qp_time_s
+        self.control_time_s = time.perf_counter() - start
+        ff = command.feedforward
+        self._command = command
+        self._qp_fault = not ff.feasible
+        if self._qp_fault:
+            self.qp_fault_ticks += 1
+            self._qp_fault_text = ff.shoulder_fault or ff.elbow_fault
+        if bool(command.saturated.any()):
+            self.saturated_ticks += 1
+        return ActuatorCommand(tuple(command.tensions_n.tolist()), ("effort",) * N_CABLES, True)
+
+    def safety_readings(self) -> tuple[SafetyReading, ...]:
+        filtered = self._tension_filtered
+        i = (
+            int(np.argmax(filtered))
+            if np.all(np.isfinite(filtered))
+            else int(np.argmax(~np.isfinite(filtered)))
+        )
+        readings = [
+            SafetyReading(
+                f"tension of cable {CABLE_NAMES[i]} (load cell, {TENSION_MONITOR_HZ:g} Hz low-pass)",
+                float(filtered[i]),
+                self.params["tension_trip_n"],
+                "N",
+            )
+        ]
+        q_deg = np.degrees(self._q_meas)
+        lo, hi = np.degrees(TABLE_II.lower_rad), np.degrees(TABLE_II.upper_rad)
+        excess = np.maximum(lo - q_deg, q_deg - hi)
+        j = int(np.argmax(excess))
+        readings.append(
+            SafetyReading(
+                f"q{j + 1} ({JOINT_LABELS[j]}) = {q_deg[j]:.1f} deg outside its Table II range "
+                f"[{lo[j]:g}, {hi[j]:g}] deg by",
+                max(0.0, float(excess[j])),
+                self.params["workspace_tolerance_deg"],
+                "deg",
+            )
+        )
+        why = self._closure_reason or "inside"
+        readings.append(
+            SafetyReading(
+                f"pose outside the force-closure workspace ({why}) for",
+                self._closure_outside_s * 1e3,
+                CLOSURE_DEBOUNCE_S * 1e3,
+                "ms",
+            )
+        )
+        planned = (
+            self._command.feedforward.length_m if self._command is not None else self._lengths0
+        )
+        error_mm = np.abs(self._length_meas - planned) * 1e3
+        k = int(np.argmax(np.where(np.isfinite(error_mm), error_mm, np.inf)))
+        readings.append(
+            SafetyReading(
+                f"length error of cable {CABLE_NAMES[k]} (encoder vs plan)",
+                float(error_mm[k]),
+                LENGTH_ERROR_TRIP_MM,
+                "mm",
+            )
+        )
+        return tuple(readings)
+
+    def actuate(self, command: ActuatorCommand) -> None:
+        values = np.asarray(command.values, dtype=float)
+        self.drives.set_command(values, command.enabled)
+        self._tension_cmd = self.drives.command_n.copy()
+        commanded = self._tension_cmd
+        self._slack = (
+            (commanded >= F_MIN_N)
+            & (self._expected_filtered >= F_MIN_N)
+            & (self._tension_filtered < SLACK_REPORT_N)
+            if command.enabled
+            else np.zeros(N_CABLES, dtype=bool)
+        )
+        if self._running:
+            if bool(np.any((commanded < F_MIN_N) | (commanded > F_MAX_N))):
+                self.tension_violation_ticks += 1
+            if bool(self._slack.any()):
+                self.slack_ticks += 1
+
+    def advance(self) -> None:
+        m, d = self.model, self.data
+        for _ in range(self._substeps):
+            tension = self.drives.tension_n()
+            d.ctrl[self._act] = tension
+            mujoco.mj_step(m, d)
+            self.drives.take_up(d.ten_velocity[self._tendon])
+        self._tension_true = tension
+
+    def applied_efforts(self) -> tuple[float, ...]:
+        """Tension each cable delivered in the last period [N]."""
+        return tuple(self._tension_true.tolist())
+
+    def signals(self) -> dict[str, float]:
+        d = self.data
+        out = dict(zip(JOINT_SIGNALS, self._q_meas.tolist(), strict=True))
+        out.update(zip(JOINT_REF_SIGNALS, np.asarray(self._q_ref).tolist(), strict=True))
+        out.update(zip(JOINT_TRUE_SIGNALS, d.qpos[self._qpos].tolist(), strict=True))
+        out.update(zip(TENSION_SIGNALS, self._tension_meas.tolist(), strict=True))
+        out.update(zip(TENSION_CMD_SIGNALS, self._tension_cmd.tolist(), strict=True))
+        out.update(zip(TENSION_TRUE_SIGNALS, self._tension_true.tolist(), strict=True))
+        out["qp_solve_us"] = self._qp_us
+        out["qp_fault"] = float(self._qp_fault)
+        out["exercise_time_s"] = self._exercise_time
+        out["slack_cables"] = float(self._slack.sum())
+        out["slack_count"] = float(self.slack_ticks)
+        out["saturated_count"] = float(self.saturated_ticks)
+        out["tension_violations_count"] = float(self.tension_violation_ticks)
+        out["closure_outside"] = float(self._closure_reason is not None)
+        return out
+
+    def qpos(self) -> np.ndarray:
+        return self.data.qpos.copy()
