@@ -229,7 +229,8 @@ class RaupexAnalysis:
         if by_speed:
             summary = {
                 f"speed_{j}": {
-                    key: _mean([row.get(key) for row in runs]) for key in ("AE_1", "AE_2", "IF_1", "IF_2")
+                    key: _mean([row.get(key) for row in runs])
+                    for key in ("AE_1", "AE_2", "IF_1", "IF_2")
                 }
                 | {"n_runs": len(runs)}
                 for j, runs in sorted(by_speed.items())
@@ -487,11 +488,15 @@ def _table_4_section(active: list[Any], out: Path, checks: list) -> list[str]:
                 )
             )
     if not full:
-        checks.append(("AE grows with speed level j", None, "no participant ran one complexity at all three speeds"))
+        checks.append(
+            (
+                "AE grows with speed level j",
+                None,
+                "no participant ran one complexity at all three speeds",
+            )
+        )
     for cuff in ("upper", "lower"):
-        ratios = [
-            (r.condition.id, r.metrics.get(f"transition_peak_ratio_{cuff}")) for r in active
-        ]
+        ratios = [(r.condition.id, r.metrics.get(f"transition_peak_ratio_{cuff}")) for r in active]
         known = [(cid, v) for cid, v in ratios if v is not None]
         if known:
             holds = all(v > 1.0 for _, v in known)
@@ -566,7 +571,9 @@ def _table_5_section(passive: list[Any], active: list[Any], out: Path, checks: l
                 )
             )
     else:
-        checks.append(("passive-mode AE well below active-mode AE", None, "no active run in this protocol"))
+        checks.append(
+            ("passive-mode AE well below active-mode AE", None, "no active run in this protocol")
+        )
     _plot_passive(passive, out)
     lines += ["![passive mode](passive_mode.png)", ""]
     return lines
@@ -625,8 +632,15 @@ def _plot_active(active: list[Any], out: Path) -> None:
     for col, joint, cuff in ((0, "shoulder", "upper"), (1, "elbow", "lower")):
         ax = axes[col]
         ax.plot(t, np.degrees(s[f"setpoint_{joint}_rad"][mask]), "k--", lw=0.8, label="set point")
-        ax.plot(t, np.degrees(s[f"theta_robot_{joint}_rad"][mask]), lw=0.9, label="RAUPEX (encoder)")
-        ax.plot(t, np.degrees(s[f"theta_wearer_{joint}_rad"][mask]), lw=0.9, label="operator (inclinometer)")
+        ax.plot(
+            t, np.degrees(s[f"theta_robot_{joint}_rad"][mask]), lw=0.9, label="RAUPEX (encoder)"
+        )
+        ax.plot(
+            t,
+            np.degrees(s[f"theta_wearer_{joint}_rad"][mask]),
+            lw=0.9,
+            label="operator (inclinometer)",
+        )
         ax.set_ylabel(f"{joint} angle [deg]")
         ax.set_title(f"{chosen.condition.id}: {joint} (cf. Fig. {7 + col})")
         ax.legend(fontsize=8)
@@ -639,7 +653,11 @@ def _plot_active(active: list[Any], out: Path) -> None:
 
 def _plot_passive(passive: list[Any], out: Path) -> None:
     chosen = next(
-        (r for r in passive if r.condition.participant and _operator(r.condition.participant.id) == "B"),
+        (
+            r
+            for r in passive
+            if r.condition.participant and _operator(r.condition.participant.id) == "B"
+        ),
         passive[0],
     )
     s = chosen.signals
@@ -648,7 +666,9 @@ def _plot_passive(passive: list[Any], out: Path) -> None:
     for col, joint, cuff in ((0, "shoulder", "upper"), (1, "elbow", "lower")):
         ax = axes[col]
         ax.plot(t, np.degrees(s[f"intention_{joint}_rad"]), "k:", lw=0.8, label="operator's plan")
-        ax.plot(t, np.degrees(s[f"theta_wearer_{joint}_rad"]), lw=0.9, label="operator (inclinometer)")
+        ax.plot(
+            t, np.degrees(s[f"theta_wearer_{joint}_rad"]), lw=0.9, label="operator (inclinometer)"
+        )
         ax.plot(t, np.degrees(s[f"theta_robot_{joint}_rad"]), lw=0.9, label="RAUPEX (encoder)")
         ax.set_ylabel(f"{joint} angle [deg]")
         ax.set_title(f"{chosen.condition.id}: {joint} (cf. Fig. {9 + col})")

@@ -30,7 +30,7 @@ from console.profiles import ProfileStore
 from console.serve import Services, start_services
 from console.ui.app import banner_html
 from console.ui.control import ControlArbiter
-from console.ui.exercises import GridEditor
+from console.ui.exercises import GridEditor, SegmentEditor
 from console.ui.inputs import InputError, format_number, parse_number
 from console.ui.metrics import metric_specs, reference_pairs, session_metrics
 from console.ui.panels import history_table, slider_step
@@ -280,7 +280,7 @@ def test_charts_are_chosen_from_signal_names():
         "elbow_torque_nm",
         "rate_rad_s",
     ]
-    generic = charts_for("cable4", names)
+    generic = charts_for("some_new_device", names)
     assert [c.title for c in generic] == ["Joint angles [deg]", "Forces [N]", "Torques [N m]"]
     assert generic[1].signals == tuple(f"tension_{i}_n" for i in range(1, 7))
     assert "rate_rad_s" not in [s for c in generic for s in c.signals]
@@ -344,8 +344,13 @@ def test_slider_steps_are_round_and_fine():
     assert slider_step(ParamSpec("c", 1, 0, 445, "N", "")) == 5.0
 
 
-def test_grid_labels_map_to_exercises():
+def test_grid_and_segment_labels_map_to_exercises():
     assert GridEditor.exercise_of("Ex_32") == {"kind": "Ex", "complexity": 3, "speed": 2}
+    assert SegmentEditor.exercise_of("q2") == {"kind": "cubic", "segment": "q2"}
+    assert SegmentEditor.exercise_of("all four") == {
+        "kind": "cubic",
+        "segments": ["q1", "q2", "q3", "q4"],
+    }
 
 
 def test_history_table_lists_metrics():

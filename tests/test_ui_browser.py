@@ -402,6 +402,12 @@ def test_second_browser_observes_and_can_only_press_the_estop(browser, operator,
 # -- the other devices ---------------------------------------------------------------------------
 
 
+EXERCISE_BUTTON = {
+    "raupex": ("Ex_12", {"complexity": 1, "speed": 2}),
+    "cable4": ("q2", {"segment": "q2"}),
+}
+
+
 @pytest.mark.parametrize("device", ["raupex", "cable4"])
 def test_other_device_runs_and_is_shown(operator, services, device):
     if device not in available_devices():
@@ -411,23 +417,29 @@ def test_other_device_runs_and_is_shown(operator, services, device):
     wait_until(lambda: services.engine.run_state == "running", what="running")
     choose(page, panel.device_dd, device)  # refused while running
     expect_notification(page, "select_device refused")
+    assert services.engine.device.name != device
     page.get_by_role("button", name="Stop", exact=True).click()
     wait_until(lambda: services.engine.run_state == "idle", what="stopped")
     choose(page, panel.device_dd, device)
     wait_until(
         lambda: (
-            services.app.scene_view is not None
-            and services.app.board is not None
-            and services.app._device == device
+            services.app._device == device and panel.mode_dd.value in services.engine.device.modes
         ),
         what=f"{device} built",
     )
     expect(page.locator(f"[id='{element_id(panel.mode_dd)}']")).to_have_value(
         services.engine.device.mode
     )
+    label, expected = EXERCISE_BUTTON[device]
+    page.get_by_role("button", name=label, exact=True).click()
+    wait_until(
+        lambda: expected.items() <= services.engine.status()["exercise"].items(),
+        what=f"{device} exercise {label}",
+    )
     page.get_by_role("button", name="Start").click()
     wait_until(lambda: services.engine.run_state == "running", what=f"{device} running")
-    time.sleep(2.0)
+    mark = services.recorder.seq
+    wait_until(lambda: services.recorder.seq > mark + 2500, what="2.5 s of motion")
     page.screenshot(path=str(SCREENSHOTS / f"{device}.png"))
     page.get_by_role("button", name="Stop", exact=True).click()
     wait_until(lambda: services.engine.run_state == "idle", what="stopped")

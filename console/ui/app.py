@@ -109,7 +109,7 @@ class ConsoleApp:
         self._plot_panel = self.server.gui.add_panel()
         self._plot_tab = self._plot_panel.add_tab("Live plots", viser.Icon.CHART_LINE)
         self._plot_panel.dock_left()
-        self._plot_panel.set_width(460)
+        self._plot_panel.set_width(420)
         self.board: PlotBoard | None = None
         self.scene_view: SceneView | None = None
         self._device: str | None = None

@@ -140,6 +140,40 @@ class GridEditor(ExerciseEditor):
         self.selected.content = self._text(exercise)
 
 
+class SegmentEditor(ExerciseEditor):
+    """Cable exoskeleton: the experiment's cubic segments (one joint each), or all four.
+
+    The exercise object is ``{"kind": "cubic", "segment": "q2"}`` or, for all of them,
+    ``{"kind": "cubic", "segments": ["q1", "q2", "q3", "q4"]}``.
+    """
+
+    SEGMENTS = ("q1", "q2", "q3", "q4")
+    ALL = "all four"
+
+    def build(self, current: dict[str, Any]) -> None:
+        self.selected = self.gui.add_markdown(self._text(current))
+        self.group = self.gui.add_button_group("Cubic segment", (*self.SEGMENTS, self.ALL))
+        self.controls.append(self.group)
+        self.wire(self.group, lambda: self.submit(self.exercise_of(self.group.value)), None)
+
+    @classmethod
+    def exercise_of(cls, label: str) -> dict[str, Any]:
+        if label == cls.ALL:
+            return {"kind": "cubic", "segments": list(cls.SEGMENTS)}
+        return {"kind": "cubic", "segment": label}
+
+    @staticmethod
+    def _text(exercise: Mapping[str, Any]) -> str:
+        if "segment" in exercise:
+            return f"In force: segment **{exercise['segment']}**"
+        if "segments" in exercise:
+            return f"In force: segments **{', '.join(map(str, exercise['segments']))}**"
+        return "In force: (custom path)"
+
+    def show(self, exercise: Mapping[str, Any]) -> None:
+        self.selected.content = self._text(exercise)
+
+
 class JsonEditor(ExerciseEditor):
     """Any other device: the exercise object as JSON text."""
 
@@ -167,7 +201,11 @@ class JsonEditor(ExerciseEditor):
         self.text.value = self.accepted
 
 
-EDITORS: dict[str, type[ExerciseEditor]] = {"myoshirt": SineEditor, "raupex": GridEditor}
+EDITORS: dict[str, type[ExerciseEditor]] = {
+    "myoshirt": SineEditor,
+    "raupex": GridEditor,
+    "cable4": SegmentEditor,
+}
 
 
 def editor_for(device: str) -> type[ExerciseEditor]:

@@ -4,7 +4,8 @@ Two sources of metrics, both computed by ``protocols.metrics``:
 
 - a device's own table (``DEVICE_METRICS``): RAUPEX's AE and IF of its eq. 7 per joint, the
   operator's (wearer's) measured angle as the reference and the robot's as the response, and
-  the interaction force at the cuff normalised by the operator's angle [N^2/rad^2];
+  the interaction force at the cuff normalised by the operator's angle [N^2/rad^2]; the cable
+  exoskeleton's RMSE of measured against commanded tension per cable;
 - the naming rule every device follows (unit suffix last): a reference ``<stem>_ref_<unit>``
   is compared with ``<stem>_meas_<unit>`` (what the sensors report, as the papers evaluate)
   or, without one, ``<stem>_<unit>``, giving an RMSE (Myoshirt paper eq. 19), angles in
@@ -48,7 +49,14 @@ def _if(force: np.ndarray, theta: np.ndarray) -> float:
     return interaction_force_index(force, theta)
 
 
+_CABLES = ("shoulder_1", "shoulder_2", "shoulder_3", "shoulder_4", "elbow_flexor", "elbow_extensor")
+
 DEVICE_METRICS: dict[str, tuple[MetricSpec, ...]] = {
+    # Cable exoskeleton: how well each cable delivers the tension the QP asked for (eq. 7-8).
+    "cable4": tuple(
+        MetricSpec(f"tension_{c}_rmse_n", (f"tension_cmd_{c}_n", f"tension_{c}_n"), rmse)
+        for c in _CABLES
+    ),
     "raupex": (
         MetricSpec(
             "ae_shoulder", ("theta_wearer_shoulder_rad", "theta_robot_shoulder_rad"), absolute_error

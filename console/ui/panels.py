@@ -240,6 +240,8 @@ class ClientPanel:
                 for name, spec in device.params.specs.items():
                     if name != SUPPORT_PARAM:
                         self._add_param_slider(spec, name)
+        devices = available_devices()
+        self.device_dd.options = devices if device.name in devices else (device.name, *devices)
         self.device_dd.value = device.name
         self.set_role(self._is_operator)
 

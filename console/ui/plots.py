@@ -73,6 +73,27 @@ DEVICE_CHARTS: dict[str, tuple[Chart, ...]] = {
         _chart("Interaction forces [N]", ("interaction_upper_n", "interaction_lower_n")),
         _chart("Joint torques [N m]", ("tau_cmd_shoulder_nm", "tau_cmd_elbow_nm")),
     ),
+    "cable4": (
+        _chart(
+            "Joint angles [deg]",
+            tuple(f"q{j}{kind}_rad" for j in range(1, 5) for kind in ("_ref", "")),
+            _DEG,
+        ),
+        _chart(
+            "Cable tensions [N]",
+            tuple(
+                f"tension_{name}_n"
+                for name in (
+                    "shoulder_1",
+                    "shoulder_2",
+                    "shoulder_3",
+                    "shoulder_4",
+                    "elbow_flexor",
+                    "elbow_extensor",
+                )
+            ),
+        ),
+    ),
 }
 
 # (suffix, chart title, scale); the order is the chart order. "_rad_s" etc. are rates and

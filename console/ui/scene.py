@@ -26,6 +26,12 @@ TARGET_SIGNALS: dict[str, dict[str, str]] = {
         "setpoint_shoulder_rad": "raupex/shoulder_flexion",
         "setpoint_elbow_rad": "raupex/elbow_flexion",
     },
+    "cable4": {
+        "q1_ref_rad": "q1_shoulder_flexion",
+        "q2_ref_rad": "q2_shoulder_adduction",
+        "q3_ref_rad": "q3_shoulder_rotation",
+        "q4_ref_rad": "q4_elbow_flexion",
+    },
 }
 """device -> {reference signal [rad] -> joint name}."""
 

@@ -38,7 +38,7 @@ class ConsoleServer(viser.ViserServer):
                 websock.unregister_handler(message_cls)
         websock.register_handler(_messages.ShareUrlRequest, self._refuse_share_message)
         websock.register_handler(_messages.ShareUrlDisconnect, lambda client_id, msg: None)
-        self.gui.configure_theme(show_share_button=False, show_logo=False, control_width="large")
+        self.gui.configure_theme(show_share_button=False, show_logo=False, control_width="medium")
 
     def _refuse_share_message(self, client_id: int, message: object) -> None:
         log.warning("share URL requested by client %s: refused (sharing is disabled)", client_id)

@@ -505,7 +505,7 @@ class PatientOrientedController:
         s = smoothstep(self._w)
 
         setpoint: ExerciseSetpoint | None = None
-        tau_active = np.zeros(2)
+        tau_active: FloatArray | None = None
         if s < 1.0:
             if not self._active_running:
                 self._fsm.resync(meas.theta_robot_rad, meas.dtheta_robot_rad_s)
@@ -518,7 +518,7 @@ class PatientOrientedController:
             self._active_running = False
 
         imp: ImpedanceOutput | None = None
-        tau_passive = np.zeros(2)
+        tau_passive: FloatArray | None = None
         if s > 0.0:
             if not self._passive_running:
                 self._impedance.start(meas)
@@ -528,8 +528,14 @@ class PatientOrientedController:
         else:
             self._passive_running = False
 
+        if tau_passive is None:
+            torque = tau_active
+        elif tau_active is None:
+            torque = tau_passive.copy()
+        else:
+            torque = (1.0 - s) * tau_active + s * tau_passive
         return RaupexCommand(
-            torque_nm=(1.0 - s) * tau_active + s * tau_passive,
+            torque_nm=torque,  # type: ignore[arg-type]
             mode=mode,
             passive_weight=s,
             mean_force_n=self._selector.mean_force_n,

@@ -54,12 +54,14 @@ the sample, its time and the range):
   cubic transition stroke wherever one segment does not start where the last ended;
 * ``{"waypoints_deg": [[q1, q2, q3, q4], ...], "durations_s": [...]}``: rest-to-rest cubics
   through the waypoints (>= 2 of them, one duration 0.5..600 s per stroke);
+* ``{"kind": "rest"}``: hold the rest posture with the preload on;
 * optional ``joint_signs`` (four of +1/-1, default all +1) for the paper segments: each printed
   angle is multiplied by its joint's sign before it is checked and played, for a sign convention
   that differs from the model's (assets/cable4/README.md: the experiment's q4 0 -> -38 deg is
   elbow flexion, +38 deg in the model's convention, in which Table II's [0, 70] deg is given).
 
-A path that does not start at rest gets a lead-in stroke from the rest posture (q = 0, the arm
+Every exercise begins with ``PRETENSION_S`` at rest (the drives take up their preload); a path
+that does not start at rest gets a lead-in stroke from the rest posture (q = 0, the arm
 hanging) and one back at the end; both are checked like the rest. The whole path is sampled at
 the control period against Table II (``check_trajectory``) and every distinct stroke at
 ``WORKSPACE_CHECK_DT_S`` against the force-closure workspace (``ForceClosureWorkspace``).
@@ -176,6 +178,10 @@ LENGTH_ERROR_TRIP_MM = 100.0
 DEADLINE_S = 0.010
 """A tick this late trips torque off [s]: the drives hold their last tension meanwhile, and ten
 periods is where the loop's fastest mode (about 200 1/s) would have acted twice unobserved."""
+PRETENSION_S = 0.5
+"""Every exercise starts with this long a hold at rest [s]: the drives, off until start, take
+up the 2 N preload (their 5 ms lag) before the first stroke, as a real device pretensions its
+cables before it moves the arm."""
 WORKSPACE_CHECK_DT_S = 0.02
 """Spacing of the force-closure check along an exercise before it is played [s] (0.5 deg at the
 fastest stroke of the paper's experiment)."""
@@ -205,6 +211,8 @@ _EXERCISE_KEYS = (
     "stroke_s",
     "joint_signs",
 )
+REST_EXERCISE: dict[str, Any] = {"kind": "rest"}
+"""Hold at rest with the preload on (what a device plays when its exercise was refused)."""
 HUMANOID_ARM = "humanoid_arm"
 """``set_patient({"id": "humanoid_arm"})`` puts the passive humanoid arm back in."""
 
@@ -363,6 +371,54 @@ def imu_joint_angles(
     return q
 
 
+def table_ii_distance(
+    upper_arm_rot: np.ndarray, q_rad: np.ndarray, dh: Any, iterations: int = 6
+) -> float:
+    """Rotation angle from a measured R_3 to the nearest shoulder pose inside Table II [rad].
+
+    Table II bounds the exoskeleton's mechanism, i.e. the cuff's pose, not the angles one
+    parametrisation gives it: near q2 = 0 a measured pose fixes little more than q1 + q3, and
+    the estimated split scatters with the IMU noise (std about noise / |sin q2|). So a pose
+    counts as inside if some q1..q3 within Table II reproduces it. From the estimate ``q_rad``
+    (q3 clipped into its range with q1 taking the difference, which keeps the pose at q2 = 0):
+    damped Gauss-Newton steps on the joints not pressed against a bound, clipped into the box.
+    Every iterate lies in the box, so the smallest residual angle is an upper bound on the
+    distance (within the IMU noise of it inside Table II, tested).
+    """
+    lo = np.asarray(TABLE_II.lower_rad[:3])
+    hi = np.asarray(TABLE_II.upper_rad[:3])
+    q = np.array(q_rad, dtype=float)
+    q3 = min(max(q[2], lo[2]), hi[2])
+    q[0] += (q[2] - q3) * math.cos(q[1])
+    q[2] = q3
+    q[:3] = np.clip(q[:3], lo, hi)
+    best = math.inf
+    for k in range(iterations + 1):
+        frames = chain_frames(q, dh)
+        residual = _rotation_log(upper_arm_rot @ frames.rotations[2].T)
+        best = min(best, math.sqrt(float(residual @ residual)))
+        if k == iterations:
+            break
+        e = frames.axes[:3].T
+        free = np.ones(3, dtype=bool)
+        step = np.zeros(3)
+        for _ in range(3):
+            ef = e[:, free]
+            step[:] = 0.0
+            step[free] = np.linalg.solve(
+                ef.T @ ef + 4e-4 * np.eye(int(free.sum())), ef.T @ residual
+            )
+            blocked = ((q[:3] <= lo) & (step < 0.0)) | ((q[:3] >= hi) & (step > 0.0))
+            if not (blocked & free).any():
+                break
+            free &= ~blocked
+            if not free.any():
+                step[:] = 0.0
+                break
+        q[:3] = np.clip(q[:3] + step, lo, hi)
+    return best
+
+
 # -- exercises ---------------------------------------------------------------------------------------
 
 
@@ -371,7 +427,8 @@ class ExerciseWindow:
     """One labelled stretch of an exercise.
 
     Attributes:
-        label: "q1".."q4" for a paper segment, "waypoints", "lead-in to q3", "return to rest".
+        label: "q1".."q4" for a paper segment, "waypoints", "pretension", "lead-in to q3",
+            "return to rest".
         start_s, end_s: exercise-time bounds [s].
         joint: the joint a paper segment moves (0..3), None otherwise.
         start_deg, end_deg: that joint's planned start and end as played [deg] (None otherwise).
@@ -388,8 +445,8 @@ class ExerciseWindow:
 
     @property
     def is_motion(self) -> bool:
-        """True for a paper segment or waypoint path (not a lead-in or return)."""
-        return not (self.label.startswith("lead-in") or self.label.startswith("return"))
+        """True for a paper segment or waypoint path (not pretension, lead-in or return)."""
+        return self.label in SEGMENT_LABELS or self.label == "waypoints"
 
 
 @dataclass(frozen=True, eq=False)
@@ -526,8 +583,14 @@ def plan_exercise(ex: Mapping[str, Any]) -> ExercisePlan:
     unknown = sorted(set(ex) - set(_EXERCISE_KEYS))
     if unknown:
         raise DeviceError(f"unknown exercise field(s) {unknown}; valid: {list(_EXERCISE_KEYS)}")
-    if ex.get("kind", "cubic") != "cubic":
-        raise DeviceError(f"exercise.kind must be 'cubic' for cable4, got {ex.get('kind')!r}")
+    kind = ex.get("kind", "cubic")
+    if kind not in ("cubic", "rest"):
+        raise DeviceError(f"exercise.kind must be 'cubic' or 'rest' for cable4, got {kind!r}")
+    if kind == "rest":
+        if set(ex) != {"kind"}:
+            raise DeviceError("exercise kind 'rest' takes no other fields")
+        path = CubicPath(np.array([REST_Q, REST_Q]), [PRETENSION_S])
+        return ExercisePlan(path, (ExerciseWindow("pretension", 0.0, PRETENSION_S),), dict(ex))
     forms = [k for k in ("segment", "segments", "waypoints_deg") if k in ex]
     if len(forms) != 1:
         raise DeviceError(
@@ -535,9 +598,10 @@ def plan_exercise(ex: Mapping[str, Any]) -> ExercisePlan:
             f"got {forms or 'none'}"
         )
     stroke = _number(ex, "stroke_s", EXPERIMENT_STROKE_S, 0.5, 60.0)
-    points: list[np.ndarray] = [REST_Q.copy()]
-    durations: list[float] = []
-    windows: list[ExerciseWindow] = []
+    # Hold at rest while the drives take up their preload, before the first stroke.
+    points: list[np.ndarray] = [REST_Q.copy(), REST_Q.copy()]
+    durations: list[float] = [PRETENSION_S]
+    windows: list[ExerciseWindow] = [ExerciseWindow("pretension", 0.0, PRETENSION_S)]
 
     def clock() -> float:
         return float(sum(durations))
@@ -567,7 +631,7 @@ def plan_exercise(ex: Mapping[str, Any]) -> ExercisePlan:
             printed = PAPER_SEGMENTS[SEGMENT_LABELS.index(label)]
             j = printed.joint
             segment = ExperimentSegment(
-                j, signs[j] * printed.start_deg, signs[j] * printed.end_deg, stroke
+                j, signs[j] * printed.start_deg + 0.0, signs[j] * printed.end_deg + 0.0, stroke
             )
             path = experiment_path(segment, repetitions)
             move_to(path.segments[0].position(0.0), f"lead-in to {label}")
@@ -624,9 +688,17 @@ def check_plan(plan: ExercisePlan, workspace: ForceClosureWorkspace, dt_s: float
 
 def _refuse(plan: ExercisePlan, sample: int, t_s: float, message: str) -> None:
     detail = message.split(": ", 1)[1] if message.startswith("sample ") else message
-    window = next((w.label for w in plan.windows if w.start_s <= t_s <= w.end_s + 1e-9), "exercise")
+    window = next((w for w in plan.windows if w.start_s <= t_s <= w.end_s + 1e-9), None)
+    label = window.label if window is not None else "exercise"
+    context = ""
+    if window is not None and window.joint is not None:
+        context = (
+            f" (segment {label} runs q{window.joint + 1} {window.start_deg:g} -> "
+            f"{window.end_deg:g} deg)"
+        )
     raise DeviceError(
-        f"exercise refused before motion: {window}: sample {sample} (t = {t_s:.3f} s): {detail}"
+        f"exercise refused before motion: {label}: sample {sample} (t = {t_s:.3f} s): "
+        f"{detail}{context}"
     )
 
 
@@ -807,6 +879,7 @@ class Cable4(Device):
         return {
             "exercise": self._exercise,
             "exercise_duration_s": self._plan.duration_s,
+            "exercise_note": self.exercise_note,
             "windows": [asdict(w) for w in self._plan.windows],
             "wearer": HUMANOID_ARM if self.patient is None else "person",
             "patient_profile": None if self.patient is None else self.patient.to_dict(),
@@ -839,7 +912,13 @@ class Cable4(Device):
         d.qpos[self._qpos] = REST_Q
         mujoco.mj_forward(m, d)
         self._faults.clear()
-        self.select_exercise(self._exercise)
+        self.exercise_note: str | None = None
+        try:
+            self.select_exercise(self._exercise)
+        except DeviceError as exc:
+            # A new wearer's workspace may not admit the old exercise: hold at rest instead.
+            self.exercise_note = f"exercise {self._exercise} dropped at reset: {exc}"
+            self.select_exercise(REST_EXERCISE)
         self.drives.reset()
         dt = self.control_dt_s
         self._speed_alpha = 1.0 - math.exp(-2.0 * math.pi * CABLE_SPEED_FILTER_HZ * dt)
@@ -856,6 +935,10 @@ class Cable4(Device):
         self.control_time_s = 0.0
         self._q_meas = REST_Q.copy()
         self._imu_next_s = 0.0
+        self._rom_lo_deg = np.degrees(TABLE_II.lower_rad)
+        self._rom_hi_deg = np.degrees(TABLE_II.upper_rad)
+        self._rom_joint = 0
+        self._rom_excess_deg = 0.0
         self._closure_reason: str | None = None
         self._closure_outside_s = 0.0
         self._running = False
@@ -954,6 +1037,16 @@ class Cable4(Device):
         self._q_meas = imu_joint_angles(
             rots[0], rots[1], self._q_ref, self.fitted.dh, self._imu_weight
         )
+        q_deg = np.degrees(self._q_meas)
+        excess = np.maximum(self._rom_lo_deg - q_deg, q_deg - self._rom_hi_deg)
+        self._rom_joint = int(np.argmax(excess))
+        if excess[3] > 0.0 and self._rom_joint == 3:
+            self._rom_excess_deg = float(excess[3])
+        elif np.any(excess[:3] > 0.0):
+            distance = math.degrees(table_ii_distance(rots[0], self._q_meas, self.fitted.dh))
+            self._rom_excess_deg = max(distance, float(excess[3]), 0.0)
+        else:
+            self._rom_excess_deg = max(0.0, float(excess[3]))
         self._closure_reason = self.workspace.refusal(self._q_meas)
         if self._closure_reason is None:
             self._closure_outside_s = 0.0
@@ -1031,15 +1124,13 @@ class Cable4(Device):
                 "N",
             )
         ]
-        q_deg = np.degrees(self._q_meas)
-        lo, hi = np.degrees(TABLE_II.lower_rad), np.degrees(TABLE_II.upper_rad)
-        excess = np.maximum(lo - q_deg, q_deg - hi)
-        j = int(np.argmax(excess))
+        j = self._rom_joint
+        lo, hi = self._rom_lo_deg[j], self._rom_hi_deg[j]
         readings.append(
             SafetyReading(
-                f"q{j + 1} ({JOINT_LABELS[j]}) = {q_deg[j]:.1f} deg outside its Table II range "
-                f"[{lo[j]:g}, {hi[j]:g}] deg by",
-                max(0.0, float(excess[j])),
+                f"measured pose outside Table II (q{j + 1} {JOINT_LABELS[j]} = "
+                f"{math.degrees(self._q_meas[j]):.1f} deg, range [{lo:g}, {hi:g}] deg) by",
+                self._rom_excess_deg,
                 self.params["workspace_tolerance_deg"],
                 "deg",
             )
@@ -1114,6 +1205,7 @@ class Cable4(Device):
         out["slack_count"] = float(self.slack_ticks)
         out["saturated_count"] = float(self.saturated_ticks)
         out["tension_violations_count"] = float(self.tension_violation_ticks)
+        out["qp_fault_count"] = float(self.qp_fault_ticks)
         out["closure_outside"] = float(self._closure_reason is not None)
         return out
 

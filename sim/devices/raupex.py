@@ -29,6 +29,9 @@ the active mode carries it. With some voluntary torque the person follows a plan
 sinusoid-like intention of the passive test (the robot follows them), or the set point the state
 machine shows (as a participant follows a display). A ``relaxed`` exercise makes the wearer
 relax whatever their capacity (healthy operators playing a complete-injury patient, sec. 4.1).
+The law runs in the arm's acceleration coordinates and is mapped through its inertia matrix, and
+the wearer is familiarised with the device (no weight torque, feed-forward with the inertia they
+feel through the impedance law): :meth:`Raupex._make_wearer`, :meth:`Raupex._volitional_torque`.
 
 Exercises (``select_exercise``; the engine validates first, :meth:`Raupex.validate_exercise`
 raises :class:`~sim.devices.base.DeviceError` naming the field):
@@ -53,8 +56,8 @@ within one tick is recognised as such and does not restart the controller.
 
 Parameters (:class:`sim.params.ParamTable`, the console shows them): the impedance J, D, K per
 joint and the inner force-loop gains (eq. 6, ranges from
-:data:`~sim.control.raupex_impedance.IMPEDANCE_PARAM_SPECS`), the mode threshold and the
-interaction-force limit. The ParamTable ramps live changes (J, D, K over 2 s for a full-range
+:data:`~sim.control.raupex_impedance.IMPEDANCE_PARAM_SPECS`), the mode threshold, the
+tracking-error limit and the interaction-force limit. The ParamTable ramps live changes (J, D, K over 2 s for a full-range
 change); the impedance controller's own ramp is switched off, so values are ramped once and the
 value in force the snapshot shows is the one the controller uses.
 
@@ -325,7 +328,9 @@ class RandomIntention:
                 index = i
         return index
 
-    def kinematics(self, t_s: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+    def kinematics(
+        self, t_s: float
+    ) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
         """(angles [rad], rates [rad/s], accelerations [rad/s^2]) of (shoulder, elbow) at ``t_s``."""
         rep = self.repetition_at(t_s)
         tau0 = t_s - self.starts_s[rep]
@@ -363,8 +368,8 @@ class ExercisePlan:
 def _fsm_duration_s(exercise: Exercise, start: tuple[float, float] = (0.0, 0.0)) -> float:
     """Nominal duration of an exercise [s]: trapezoidal ramps of the slowest joint per state.
 
-    Adds 0.25 s per state for the measured joints to come within the transition tolerance (the
-    tracking lag of the PD law at arrival, a few tens of ms, with margin).
+    Adds 0.1 s per state for the measured joints to come within the transition tolerance (the
+    tracking lag of the PD law at arrival is a few tens of ms).
     """
     v, a = exercise.joint_speed_rad_s, exercise.joint_acceleration_rad_s2
     total, previous = 0.0, start
@@ -374,7 +379,7 @@ def _fsm_duration_s(exercise: Exercise, start: tuple[float, float] = (0.0, 0.0))
             for d in (abs(t - p) for t, p in zip(state.target_rad, previous, strict=True)):
                 t = 2.0 * math.sqrt(d / a) if d <= v * v / a else d / v + v / a
                 longest = max(longest, t)
-            total += longest + state.hold_s + 0.25
+            total += longest + state.hold_s + 0.1
             previous = state.target_rad
     return total
 
@@ -565,7 +570,11 @@ class Raupex(Device):
                 raise DeviceError(f"model has no {name!r}")
             return i
 
-        joint, act, sensor = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_ACTUATOR, mujoco.mjtObj.mjOBJ_SENSOR
+        joint, act, sensor = (
+            mujoco.mjtObj.mjOBJ_JOINT,
+            mujoco.mjtObj.mjOBJ_ACTUATOR,
+            mujoco.mjtObj.mjOBJ_SENSOR,
+        )
         robot = [ident(joint, j) for j in rm.ACTUATED_JOINTS]
         wearer = [ident(joint, j) for j in rm.WEARER_FLEXION_JOINTS]
         self._robot_qpos = tuple(int(m.jnt_qposadr[j]) for j in robot)
@@ -617,8 +626,11 @@ class Raupex(Device):
             math.radians(hi_e) - sw,
             math.radians(lo_e) + sw,
         )
-        self._soft_deg = (lo_s + SOFT_LIMIT_MARGIN_DEG, hi_s - SOFT_LIMIT_MARGIN_DEG,
-                          hi_e - SOFT_LIMIT_MARGIN_DEG)
+        self._soft_deg = (
+            lo_s + SOFT_LIMIT_MARGIN_DEG,
+            hi_s - SOFT_LIMIT_MARGIN_DEG,
+            hi_e - SOFT_LIMIT_MARGIN_DEG,
+        )
 
     @property
     def model_xml(self) -> str:
@@ -727,7 +739,9 @@ class Raupex(Device):
             for key, levels in (("complexity", COMPLEXITY_LEVELS), ("speed", SPEED_LEVELS)):
                 value = ex.get(key)
                 if isinstance(value, bool) or value not in levels:
-                    raise DeviceError(f"exercise.{key} must be one of {list(levels)}, got {value!r}")
+                    raise DeviceError(
+                        f"exercise.{key} must be one of {list(levels)}, got {value!r}"
+                    )
             names = [f"Ex_{ex['complexity']}{ex['speed']}"]
         out = []
         for n in names:
@@ -740,10 +754,14 @@ class Raupex(Device):
     def _random_plan(self, ex: Mapping[str, Any], repetitions: int, relaxed: bool) -> ExercisePlan:
         def number(key: str, default: float, lo: float, hi: float) -> float:
             value = ex.get(key, default)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                lo <= value <= hi
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not (lo <= value <= hi)
             ):
-                raise DeviceError(f"exercise.{key} must be a number within {lo}..{hi}, got {value!r}")
+                raise DeviceError(
+                    f"exercise.{key} must be a number within {lo}..{hi}, got {value!r}"
+                )
             return float(value)
 
         v_lo = number("speed_min_rad_s", 1.2, 0.2, 3.0 * math.pi / 2.0)
@@ -969,8 +987,12 @@ class Raupex(Device):
         raw = [k * float(sd[u]), k * float(sd[u + 2]), k * float(sd[f]), k * float(sd[f + 2])]
         if noise:
             n = rng.standard_normal(4).tolist()
-            raw = [raw[0] + TIFS_NOISE_N * n[0], raw[1] + TIFS_NOISE_N * n[1],
-                   raw[2] + TIFS_NOISE_N * n[2], raw[3] + TIFS_NOISE_N * n[3]]
+            raw = [
+                raw[0] + TIFS_NOISE_N * n[0],
+                raw[1] + TIFS_NOISE_N * n[1],
+                raw[2] + TIFS_NOISE_N * n[2],
+                raw[3] + TIFS_NOISE_N * n[3],
+            ]
         self._cuff_raw = ((raw[0], raw[1]), (raw[2], raw[3]))
         self._theta_r_arr = np.array(self._theta_r)
         self._dtheta_r_arr = np.array(rate)
@@ -1128,7 +1150,10 @@ class Raupex(Device):
                     self._poc.set_exercise(self._fsm_sequence[self._seq_index])
                 elif self._plan.intention is None:
                     self._finished = True
-        if self._plan.intention is not None and self._exercise_time >= self._plan.intention.duration_s:
+        if (
+            self._plan.intention is not None
+            and self._exercise_time >= self._plan.intention.duration_s
+        ):
             self._finished = True
         tau0, tau1 = cmd.torque_nm.tolist()
         self._tau_cmd = (tau0, tau1)
@@ -1299,4 +1324,3 @@ class Raupex(Device):
 
 
 __all__ = ["ExercisePlan", "JointMove", "RandomIntention", "Raupex"]
-

@@ -1,0 +1,166 @@
+"""RAUPEX protocols: the shipped files match Tables 4-5; a shortened run end to end and its orderings."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jsonschema
+import pytest
+
+from protocols.runner import run_protocol
+from protocols.schema import load_protocol
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(__file__).parent / "data"
+RESULTS_SCHEMA = json.loads((ROOT / "protocols" / "results.schema.json").read_text())
+METRICS = (
+    "AE_1",
+    "AE_2",
+    "IF_1",
+    "IF_2",
+    "peak_interaction_upper_N",
+    "peak_interaction_lower_N",
+    "max_tracking_error_deg",
+    "overshoot_pct",
+)
+# Table 4 / 5: operator -> (sex, mass [kg], height [m], l1 [m], l2 [m]).
+OPERATORS = {
+    "A": ("male", 72.0, 1.70, 0.292, 0.240),
+    "B": ("female", 62.0, 1.61, 0.272, 0.220),
+    "C": ("male", 68.5, 1.66, 0.285, 0.231),
+    "D": ("male", 74.0, 1.72, 0.308, 0.255),
+}
+TABLE_4_EXERCISES = {
+    "A": ("Ex_32", "Ex_22", "Ex_13"),
+    "B": ("Ex_12", "Ex_31", "Ex_41"),
+    "C": ("Ex_23", "Ex_41", "Ex_33"),
+    "D": ("Ex_41", "Ex_53", "Ex_22"),
+}
+
+
+@pytest.fixture(scope="module")
+def active_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("raupex_active")
+    return out, run_protocol(DATA / "raupex_active_short.toml", out)
+
+
+@pytest.fixture(scope="module")
+def passive_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("raupex_passive")
+    return out, run_protocol(DATA / "raupex_passive_short.toml", out, jobs=2)
+
+
+def _condition(document: dict, cid: str) -> dict:
+    return next(c for c in document["conditions"] if c["id"] == cid)
+
+
+# -- shipped protocol files ---------------------------------------------------------------------
+def _profiles(protocol) -> dict:
+    return {c.participant.id: c.participant for c in protocol.conditions if c.participant}
+
+
+def test_active_protocol_is_table_4() -> None:
+    protocol = load_protocol(ROOT / "protocols" / "raupex_active.toml")
+    people = _profiles(protocol)
+    assert {c.test for c in protocol.conditions} == {"active"}
+    assert {c.controller for c in protocol.conditions} == {"fsm"}
+    for pid, (sex, mass, height, l1, l2) in OPERATORS.items():
+        p = people[pid]
+        assert (p.profile.sex, p.profile.mass_kg, p.profile.height_m) == (sex, mass, height)
+        assert (p.profile.upper_arm_m, p.profile.forearm_m) == (l1, l2)
+        assert p.exercises == TABLE_4_EXERCISES[pid] and p.repetitions == 3
+        assert p.profile.impairment == 1.0  # complete motor injury: the FSM carries the arm
+    assert people["A-speed"].exercises == ("Ex_31", "Ex_32", "Ex_33")
+
+
+def test_passive_protocol_is_table_5() -> None:
+    protocol = load_protocol(ROOT / "protocols" / "raupex_passive.toml")
+    people = _profiles(protocol)
+    assert set(people) == set(OPERATORS)
+    for pid, (sex, mass, height, l1, l2) in OPERATORS.items():
+        p = people[pid].profile
+        assert (p.sex, p.mass_kg, p.height_m, p.upper_arm_m, p.forearm_m) == (
+            sex,
+            mass,
+            height,
+            l1,
+            l2,
+        )
+        assert 0.0 < p.impairment < 1.0  # incomplete: some voluntary torque
+        assert people[pid].repetitions == 6
+    passive = [c for c in protocol.conditions if c.test == "passive"]
+    assert len(passive) == 4 and {c.controller for c in passive} == {"impedance"}
+    assert all(c.exercise == {"kind": "random"} for c in passive)
+
+
+# -- end to end ----------------------------------------------------------------------------------
+def test_results_report_and_recording(
+    active_run: tuple[Path, dict], passive_run: tuple[Path, dict]
+) -> None:
+    for out, document in (active_run, passive_run):
+        on_disk = json.loads((out / "results.json").read_text())
+        assert on_disk == json.loads(json.dumps(document))
+        jsonschema.validate(on_disk, RESULTS_SCHEMA)
+        report = (out / "report.md").read_text()
+        assert "What must hold" in report and "Where and why" in report
+        assert (out / "recording.mcap").stat().st_size > 0
+    active = _condition(active_run[1], "active/fsm/A")
+    assert (active["test"], active["controller"], active["participant"]) == ("active", "fsm", "A")
+    passive = _condition(passive_run[1], "passive/impedance/B")
+    assert (passive["test"], passive["controller"]) == ("passive", "impedance")
+    for metrics in (active["metrics"], passive["metrics"]):
+        for key in METRICS:
+            assert isinstance(metrics[key], float), key
+        assert metrics["completed"] and "safety_trip" not in metrics
+    assert [row["exercise"] for row in active["metrics"]["exercises"]] == [
+        "Ex_11",
+        "Ex_12",
+        "Ex_13",
+    ]
+    assert (active_run[0] / "active_mode.png").read_bytes()[:4] == b"\x89PNG"
+    assert (passive_run[0] / "passive_mode.png").read_bytes()[:4] == b"\x89PNG"
+    assert "Table 4" in (active_run[0] / "report.md").read_text()
+    assert "Table 5" in (passive_run[0] / "report.md").read_text()
+
+
+def test_physical_plausibility(
+    active_run: tuple[Path, dict], passive_run: tuple[Path, dict]
+) -> None:
+    active = _condition(active_run[1], "active/fsm/A")["metrics"]
+    passive = _condition(passive_run[1], "passive/impedance/B")["metrics"]
+    for m in (active, passive):
+        assert 0.0 < m["AE_1"] < 0.05 and 0.0 < m["AE_2"] < 0.1
+        assert m["max_tracking_error_deg"] < 10.0  # the safety interrupt never fired
+        assert 0.5 < m["peak_interaction_upper_N"] < 40.0
+    assert active["overshoot_pct"] < 20.0
+
+
+# -- the paper's orderings (sec. 4.2-4.3), on the shortened protocols -----------------------------
+def test_ae_grows_with_the_speed_level(active_run: tuple[Path, dict]) -> None:
+    rows = _condition(active_run[1], "active/fsm/A")["metrics"]["exercises"]
+    assert [r["speed_level"] for r in rows] == [1, 2, 3]
+    for key in ("AE_1", "AE_2"):
+        values = [r[key] for r in rows]
+        assert values[0] < values[1] < values[2], (key, values)
+    assert "does NOT hold" not in _check_rows(active_run[0], "grows with speed")
+
+
+def test_interaction_force_peaks_at_state_transitions(active_run: tuple[Path, dict]) -> None:
+    metrics = _condition(active_run[1], "active/fsm/A")["metrics"]
+    assert metrics["transition_peak_ratio_upper"] > 1.0
+    assert metrics["transition_peak_ratio_lower"] > 1.0
+
+
+def test_passive_elbow_ae_well_below_active(passive_run: tuple[Path, dict]) -> None:
+    passive = _condition(passive_run[1], "passive/impedance/B")["metrics"]
+    active = _condition(passive_run[1], "active/fsm/B")["metrics"]
+    assert passive["AE_2"] < 0.5 * active["AE_2"]
+    # The shoulder check is reported either way, with its evidence.
+    assert "passive-mode AE_1" in _check_rows(passive_run[0], "AE_1")
+
+
+def _check_rows(out: Path, fragment: str) -> str:
+    report = (out / "report.md").read_text()
+    section = report.split("## What must hold", 1)[1]
+    return "\n".join(line for line in section.splitlines() if fragment in line)
