@@ -10,6 +10,7 @@ real-time factor of a headless run, and the peak resident memory of this process
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import time
 
@@ -30,17 +31,20 @@ def bare_step_rate(model_xml: str, seconds: float) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def engine_tick_rate(device_name: str, seconds: float, **kwargs: object) -> tuple[float, float]:
-    """(ticks per wall second, mj_step substeps per tick) of the full loop, running."""
+def engine_tick_rate(
+    device_name: str, seconds: float, **kwargs: object
+) -> tuple[float, float, float]:
+    """(ticks per wall second, ticks per CPU second, mj_step substeps per tick) of the full loop."""
     device = make_device(device_name, **kwargs)
     engine = Engine(device, seed=1)
     engine.submit({"op": "start"})
     ticks = int(seconds / engine.dt_s)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     engine.run(seconds)
     rate = ticks / (time.perf_counter() - start)
+    cpu_rate = ticks / (time.process_time() - cpu)
     substeps = engine.dt_s / mujoco.MjModel.from_xml_string(device.model_xml).opt.timestep
-    return rate, substeps
+    return rate, cpu_rate, substeps
 
 
 def main() -> None:
@@ -54,7 +58,7 @@ def main() -> None:
     for name in names:
         device = make_device(name)
         bare = bare_step_rate(device.model_xml, args.seconds)
-        ticks, substeps = engine_tick_rate(name, args.seconds)
+        ticks, cpu_ticks, substeps = engine_tick_rate(name, args.seconds)
         sim_per_wall_bare = bare * mujoco.MjModel.from_xml_string(device.model_xml).opt.timestep
         sim_per_wall_engine = ticks * device.control_dt_s
         print(f"[{name}]")
@@ -79,6 +83,7 @@ def main() -> None:
             f"[myoshirt testbench protocol] {len(doc['conditions'])} conditions, "
             f"{sim_s:.0f} s simulated in {wall:.1f} s wall (one process) = {sim_s / wall:.1f}x real time"
         )
+    print(f"load average during the run: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak RSS: {peak_mib:.0f} MiB")
 
