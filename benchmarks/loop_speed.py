@@ -67,6 +67,10 @@ def main() -> None:
             f"  full engine tick:    {ticks:10.0f} ticks/s  = {sim_per_wall_engine:6.1f}x real time ({substeps:.0f} substeps/tick)"
         )
         print(
+            f"  full engine, CPU time: {cpu_ticks * device.control_dt_s:6.1f}x real time"
+            " (one core's work, unaffected by other load)"
+        )
+        print(
             f"  engine / bare (sim time per wall second): {sim_per_wall_engine / sim_per_wall_bare:.3f}"
         )
     if "myoshirt" in names:
