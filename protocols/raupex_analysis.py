@@ -123,6 +123,26 @@ _LOGGED = (
     "tau_cmd_elbow_nm",
 )
 
+# Why an ordering of the paper may fail in simulation (physics the report states with the check).
+_WHY_NOT = {
+    "speed_1": "The shoulder error is mostly the arm's static sag in the cuffs, which depends on "
+    "posture, not speed: the forearm cuff, 0.4 m from the axis, couples the shoulder stiffly (about "
+    "390 N m/rad), so the arm's inertia adds only about 0.01 rad at the ramp's 10 rad/s^2, and "
+    "which postures a run dwells in (it changes with speed) decides",
+    "speed_2": "The elbow error is dominated by the forearm's lag and ringing at the ramp's "
+    "accelerations; without growth here those are smaller than the static sag and misalignment",
+    "transition_upper": "The upper-arm cuff sits 0.15 m from the shoulder axis; its "
+    "quasi-interaction force is a torque residual divided by that short lever, and in flexed "
+    "postures the static residual of the relaxed-arm load model (sag, and the elbow misalignment "
+    "where a wearer's upper arm exceeds the slider) exceeds the transients",
+    "transition_lower": "In flexed postures the static residual of the relaxed-arm load model "
+    "(sag, misalignment) exceeds the transients",
+    "passive_1": "The device carries the arm's weight in both modes, so the arm sags in the cuffs "
+    "the same way in both and the shoulder error is mostly that sag; the paper's gap is not "
+    "reproduced at the shoulder",
+    "passive_2": "The elbow error is the forearm's static sag and misalignment in both modes",
+}
+
 _METRIC_KEYS = (
     "AE_1",
     "AE_2",
@@ -480,11 +500,14 @@ def _table_4_section(active: list[Any], out: Path, checks: list) -> list[str]:
                 continue
             grows = values[0] < values[1] < values[2]
             joint = "shoulder" if k == 1 else "elbow"
+            evidence = "j = 1, 2, 3: " + ", ".join(_fmt(v) for v in values)
+            if not grows:
+                evidence += f". {_WHY_NOT[f'speed_{k}']}"
             checks.append(
                 (
                     f"AE_{k} ({joint}) grows with speed level j (participant {pid}, Ex_{complexity}1..3)",
                     grows,
-                    " < ".join(_fmt(v) for v in values),
+                    evidence,
                 )
             )
     if not full:
@@ -500,12 +523,16 @@ def _table_4_section(active: list[Any], out: Path, checks: list) -> list[str]:
         known = [(cid, v) for cid, v in ratios if v is not None]
         if known:
             holds = all(v > 1.0 for _, v in known)
+            evidence = "peak in transition windows / peak outside: " + ", ".join(
+                f"{cid.split('/')[-1]} {v:.2f}" for cid, v in known
+            )
+            if not holds:
+                evidence += f". {_WHY_NOT[f'transition_{cuff}']}"
             checks.append(
                 (
                     f"{cuff}-cuff interaction force peaks at state transitions (active)",
                     holds,
-                    "peak in transition windows / peak outside: "
-                    + ", ".join(f"{cid.split('/')[-1]} {v:.2f}" for cid, v in known),
+                    evidence,
                 )
             )
     _plot_active(active, out)
@@ -562,13 +589,13 @@ def _table_5_section(passive: list[Any], active: list[Any], out: Path, checks: l
             p = _mean([r.metrics.get(f"AE_{k}") for r in passive])
             if a is None or p is None:
                 continue
+            holds = p < 0.5 * a
+            paper = PAPER_TABLE_5["A"][k * 2 - 2] * 1e-3 / PAPER_TABLE_4["A"]["Ex_32"][k * 2 - 2]
+            evidence = f"passive {_fmt(p)} vs active {_fmt(a)} (ratio {p / a:.2f}; paper {paper:.2f} for A)"
+            if not holds:
+                evidence += f". {_WHY_NOT[f'passive_{k}']}"
             checks.append(
-                (
-                    f"passive-mode AE_{k} well below active-mode AE_{k} (< 0.5 x)",
-                    p < 0.5 * a,
-                    f"passive {_fmt(p)} vs active {_fmt(a)} (ratio {p / a:.2f}; paper "
-                    f"{PAPER_TABLE_5['A'][k * 2 - 2] * 1e-3 / PAPER_TABLE_4['A']['Ex_32'][k * 2 - 2]:.2f} for A)",
-                )
+                (f"passive-mode AE_{k} well below active-mode AE_{k} (< 0.5 x)", holds, evidence)
             )
     else:
         checks.append(
@@ -593,10 +620,18 @@ def _differences_section(active: list[Any], passive: list[Any]) -> list[str]:
         "inclinometer mounting, backlash, manufacturing error named in its conclusion) are not "
         "modelled, so the simulated shoulder AE is one to two orders of magnitude smaller; the "
         "elbow, where the misalignment acts, comes closer.",
-        "- **IF's unit**: eq. 7 divides a squared force by a squared angle; with theta in radians "
-        "the simulated IF is larger than the paper's by about the square of the force ratio, with "
-        "degrees smaller; neither reading reproduces the paper's 10^-3 magnitudes for the forces the "
-        "paper reports (both columns are shown).",
+        "- **IF's unit**: eq. 7 divides a squared force by a squared angle. With theta in degrees "
+        "the simulated IF is of the paper's 10^-3 order (passive shoulder about 8-18e-3 against "
+        "the paper's 9-10e-3); in radians it is (180/pi)^2 = 3283 times larger. The degree "
+        "reading is therefore the likelier one (docs/metrics.md); both columns are shown.",
+        "- **Peak interaction forces** are 2-4 times the paper's 7.75 N (active) and 4.75 N "
+        "(passive). The simulated TIFS signal is the cuff force minus a model of the relaxed "
+        "arm's load; its residuals (the arm's lag in the cuffs, the 10 Hz acceleration estimate "
+        "the model uses, misalignment) are what the paper calls the 'representative change', and "
+        "the paper's belts measured only part of the force (sec. 3.1).",
+        "- **Overshoot**: 2-5 % at the slowest speed as in sec. 4.2, about 10-13 % at the faster "
+        "speeds: the tracking gains (3-4.5 Hz, damping 0.6-0.8, raupex_mode.TrackingGains) and "
+        "the 600 deg/s^2 ramp are the model's estimates, not the paper's unpublished tuning.",
         "- **Interaction forces** are the TIFS quasi-interaction forces: the cuff force minus the "
         "modelled load of the relaxed arm (the controllers' signal). Their peaks at transitions come "
         "from the arm's inertia in the cuffs and from the 10 Hz acceleration estimate the load "
@@ -608,9 +643,11 @@ def _differences_section(active: list[Any], passive: list[Any]) -> list[str]:
         "raupex_impedance.py), so what they move is heavier than their arm and their delayed "
         "feedback is slow against it. The robot follows the wearer closely regardless, which is "
         "what AE measures.",
-        "- **Safety trips** (listed above, if any) are the paper's 10 deg operator-robot "
-        "interrupt acting on physics the paper's operators did not show; they are reported, not "
-        "tuned away.",
+        "- **Safety trips** (listed above, if any) are reported, not tuned away. Operator D's "
+        "upper arm exceeds the slider range, and the misalignment plus sag reaches the 10 deg "
+        "robot-wearer interrupt in flexed states. In passive mode the impedance law cancels k_p of "
+        "the wearer's braking effort too, so robot and arm coast past the plan near its peaks "
+        "(the forearm flung by the decelerating upper arm) and can reach a soft joint limit.",
         "",
     ]
 

@@ -92,12 +92,13 @@ def test_winch_lag_and_slack_by_hand() -> None:
     drives = WinchDrives(time_constant_s=0.005, reel_speed_m_s=0.1, dt_s=0.001)
     drives.set_command(np.full(6, 10.0), enabled=True)
     alpha = 1.0 - math.exp(-0.2)
-    np.testing.assert_allclose(drives.tension_n(), 10.0 * alpha)  # one lag step
+    np.testing.assert_allclose(drives.step_tension(), 10.0 * alpha)  # one lag step
     # A span shortening at 0.3 m/s against a 0.1 m/s winch: 0.2 mm of slack per millisecond.
     rate = np.array([-0.3, 0.0, 0.0, 0.0, 0.0, 0.0])
     drives.take_up(rate)
     assert drives.slack_m[0] == pytest.approx(0.2e-3)
-    assert drives.tension_n()[0] == 0.0 and drives.tension_n()[1] > 0.0
+    tension = drives.step_tension()
+    assert tension[0] == 0.0 and tension[1] > 0.0
     for _ in range(2):  # at rest the winch reels the slack in at 0.1 m/s
         drives.take_up(np.zeros(6))
     assert drives.slack_m[0] == 0.0
@@ -279,9 +280,11 @@ def test_estop_commands_zero_within_one_tick_and_the_tension_decays() -> None:
     assert engine.submit({"op": "estop"}).ok
     snap = engine.tick()
     assert max(_commanded(snap)) == 0.0 and snap.safety.state == "estop"
+    assert snap.safety.reason == "emergency stop pressed"
     engine.run(0.05)  # ten lag time constants
     assert max(engine.last_snapshot.actuators.values()) < 0.01  # type: ignore[union-attr]
-    assert _trip_event(events).data["state"] == "estop"
+    event = _trip_event(events)
+    assert (event.data["state"], event.data["reason"]) == ("estop", snap.safety.reason)
 
 
 def test_over_tension_trips_torque_off() -> None:
@@ -340,7 +343,8 @@ def test_a_measured_joint_outside_table_ii_trips() -> None:
     reason = tripped[0].safety.reason or ""
     assert "outside Table II" in reason and "q2" in reason and "[-45, 45]" in reason
     assert max(_commanded(tripped[0])) == 0.0
-    assert _trip_event(events).data["category"] == "torque_off"
+    event = _trip_event(events)
+    assert (event.data["category"], event.data["reason"]) == ("torque_off", reason)
 
 
 def test_a_measured_pose_outside_the_closure_workspace_trips() -> None:
@@ -379,7 +383,7 @@ def test_nan_encoder_never_reaches_a_drive() -> None:
     snap = engine.tick()
     assert snap.safety.state == "tripped" and "non-finite command" in (snap.safety.reason or "")
     assert max(_commanded(snap)) == 0.0
-    assert _trip_event(events).kind == "safety_trip"
+    assert _trip_event(events).data["reason"] == snap.safety.reason
 
 
 def test_a_late_tick_trips() -> None:

@@ -35,6 +35,10 @@ class ExerciseEditor(ABC):
         wire: registers guarded callbacks (see ``Wire``).
     """
 
+    follows_engine: bool = False
+    """True if ``show`` only displays (so the operator's editor may follow the engine too);
+    False if it would overwrite what the operator is typing."""
+
     def __init__(
         self, gui: viser.GuiApi, current: Mapping[str, Any], submit: Submit, wire: Wire
     ) -> None:
@@ -113,6 +117,7 @@ class GridEditor(ExerciseEditor):
 
     ROWS = 5
     COLUMNS = 3
+    follows_engine = True
 
     def build(self, current: dict[str, Any]) -> None:
         self.selected = self.gui.add_markdown(self._text(current))
@@ -149,6 +154,7 @@ class SegmentEditor(ExerciseEditor):
 
     SEGMENTS = ("q1", "q2", "q3", "q4")
     ALL = "all four"
+    follows_engine = True
 
     def build(self, current: dict[str, Any]) -> None:
         self.selected = self.gui.add_markdown(self._text(current))

@@ -544,6 +544,8 @@ class ClientPanel:
                 )
         if not self._is_operator:
             self.sync_controls()
+        elif self.editor is not None and self.editor.follows_engine:
+            self.editor.show(self.app.engine.status().get("exercise") or {})
 
     def sync_controls(self) -> None:
         """Put every setting widget to the engine's present value."""

@@ -427,11 +427,10 @@ def positive_spanning(a: np.ndarray, rtol: float = 1e-9) -> ClosureResult:
     n, m = a.shape
     if m != n + 1:
         raise RoutingError(f"structure matrix must be (n, n+1), got {a.shape}")
-    s_full = np.linalg.svd(a, compute_uv=False)
+    _, s_full, vt = np.linalg.svd(a)  # one decomposition: singular values and null vector
     rank = int(np.sum(s_full > rtol * max(s_full[0], 1e-300)))
     if rank < n:
         return ClosureResult(False, rank, None, -1.0)
-    _, _, vt = np.linalg.svd(a)
     v = vt[-1]
     if v.sum() < 0.0:
         v = -v

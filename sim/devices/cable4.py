@@ -36,13 +36,15 @@ Sensors (each with its rate and noise, the controller sees only these):
 * two IMUs on the upper-arm and forearm cuffs (``IMU_*``), as in sec. IV-A: cuff orientation
   with white rotation noise at 100 Hz. The joint angles q1..q4 (signals, safety, the figures)
   follow from Table I's inverse kinematics of the two orientations (:func:`imu_joint_angles`):
-  damped Newton steps on the shoulder's Z-Y-Z angles from a seed (the planned angles while an
-  exercise runs, else the previous estimate), q4 in closed form. At q2 = 0 the cuff orientation
-  fixes only q1 + q3 (Table I's gimbal), so no pose sensor can tell how the humanoid's hinges
-  share a rotation about that axis (the simulated hinges do share it, and drift apart along it
-  with nothing but joint damping to stop them); the damped steps leave that direction at the
-  seed's value, i.e. the plan's split, and put the whole pose error in the observable
-  directions. Away from q2 = 0 the solution is the unique one near the seed.
+  the maximum a-posteriori shoulder angles under the IMU noise and a Gaussian prior at the plan
+  (``IMU_PRIOR_DEG``; the rest posture while idle), q4 in closed form. At q2 = 0 the cuff
+  orientation fixes only q1 + q3 (Table I's gimbal), so no pose sensor can tell how the
+  humanoid's hinges share a rotation about that axis (the simulated hinges do share it, and
+  drift apart along it with nothing but joint damping to stop them); the estimate keeps the
+  plan's split there and puts the pose error in the observable directions. Away from q2 = 0 it
+  is the pose's own angles (the prior shifts them by a fraction (noise / prior / sin q2)^2).
+  The Table II safety test is therefore on the pose (:func:`table_ii_distance`), not on the
+  split.
 
 Exercises (``select_exercise``; validated before anything moves, DeviceError names the joint,
 the sample, its time and the range):
@@ -81,7 +83,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
@@ -167,8 +168,9 @@ SLACK_REPORT_N = 1.0
 """A cable commanded at least the 2 N preload whose filtered load cell reads below this [N] is
 reported slack (half the preload: five sigma of the filtered noise below it)."""
 WORKSPACE_TOLERANCE_DEG = 2.0
-"""A measured joint this far outside Table II trips [deg] (ten sigma of the IMU angle noise; the
-paper's segments end up to 2 deg from a limit)."""
+"""A measured pose this far (rotation angle) from the nearest pose inside Table II trips [deg]:
+ten sigma of the IMU noise; the noisy rest pose, on two Table II limits at once, stays within
+0.8 deg (tested)."""
 CLOSURE_DEBOUNCE_S = 0.02
 """A measured pose outside the force-closure workspace for longer than this trips [s] (two IMU
 samples, so one noisy sample at the boundary does not)."""
@@ -294,8 +296,8 @@ class WinchDrives:
         else:
             self.command_n[:] = 0.0
 
-    def tension_n(self) -> np.ndarray:
-        """Tension each cable delivers now [N] (6,), after one lag step towards the command."""
+    def step_tension(self) -> np.ndarray:
+        """Advance the tension loops one physics step; the tension each cable delivers [N] (6,)."""
         self.loop_n += self.alpha * (self.command_n - self.loop_n)
         return np.where(self.slack_m > self.SLACK_M, 0.0, self.loop_n)
 
@@ -932,7 +934,6 @@ class Cable4(Device):
         self._tension_filtered = np.zeros(N_CABLES)
         self._expected_filtered = np.zeros(N_CABLES)
         self._tension_cmd = np.zeros(N_CABLES)
-        self.control_time_s = 0.0
         self._q_meas = REST_Q.copy()
         self._imu_next_s = 0.0
         self._rom_lo_deg = np.degrees(TABLE_II.lower_rad)
@@ -1094,11 +1095,9 @@ class Cable4(Device):
             # A broken encoder: hand the supervisor a command its NaN guard refuses.
             self._command = None
             return ActuatorCommand((math.nan,) * N_CABLES, ("effort",) * N_CABLES, enabled=True)
-        start = time.perf_counter()
         command = self._controller.compute(reference, measurement)
         self._qp_us = self._controller.qp_time_s * 1e6
         self.qp_time_total_s += self._controller.qp_time_s
-        self.control_time_s = time.perf_counter() - start
         ff = command.feedforward
         self._command = command
         self._qp_fault = not ff.feasible
@@ -1180,7 +1179,7 @@ class Cable4(Device):
     def advance(self) -> None:
         m, d = self.model, self.data
         for _ in range(self._substeps):
-            tension = self.drives.tension_n()
+            tension = self.drives.step_tension()
             d.ctrl[self._act] = tension
             mujoco.mj_step(m, d)
             self.drives.take_up(d.ten_velocity[self._tendon])
