@@ -264,6 +264,8 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
         for controller in controllers:
             for participant in participants if use_participants else [None]:
                 cid = f"{test}/{controller}" + (f"/{participant.id}" if participant else "")
+                if any(existing.id == cid for existing in conditions):
+                    raise c.fail(where, f"a test and controller listed once (condition {cid!r} repeats)")
                 conditions.append(
                     Condition(
                         id=cid,

@@ -93,6 +93,11 @@ BAD_FILES = {
         ":5: field 'tests[0].test'",
     ),
     "syntax": ("[protocol\nname='x'\n", "not valid TOML"),
+    "duplicate_condition": (
+        "[protocol]\nname='x'\ndevice='myoshirt'\nvariant='testbench'\n[[tests]]\ntest='ramp'\ncontrollers=['IF']\n"
+        "[[tests]]\ntest='ramp'\ncontrollers=['IF']\n",
+        "condition 'ramp/IF' repeats",
+    ),
 }
 
 
