@@ -16,11 +16,20 @@ from typing import Any, ClassVar
 import numpy as np
 
 from sim.params import ParamTable
+from sim.patient import PatientError, PatientProfile
 from sim.safety import ActuatorCommand, SafetyLimits, SafetyReading
 
 
 class DeviceError(ValueError):
     """A request the device cannot take; the message says why and what is valid."""
+
+
+def parse_patient(patient: Mapping[str, Any]) -> PatientProfile:
+    """A PatientProfile from a command's mapping; DeviceError names the bad field."""
+    try:
+        return PatientProfile.from_mapping(patient)
+    except PatientError as exc:
+        raise DeviceError(str(exc)) from None
 
 
 class Device(ABC):
@@ -55,9 +64,9 @@ class Device(ABC):
     def select_exercise(self, exercise: Mapping[str, Any]) -> None:
         """Choose the reference the wearer follows / the device plays (validated first)."""
 
-    @abstractmethod
     def validate_patient(self, patient: Mapping[str, Any]) -> None:
         """Raise DeviceError naming the field if ``patient`` is not a valid profile."""
+        parse_patient(patient)
 
     @abstractmethod
     def set_patient(self, patient: Mapping[str, Any]) -> None:

@@ -42,9 +42,9 @@ from sim.control.myoshirt import (
     IndirectForce,
 )
 from sim.devices import myoshirt_model as mdl
-from sim.devices.base import Device, DeviceError
+from sim.devices.base import Device, DeviceError, parse_patient
 from sim.params import ParamSpec, ParamTable
-from sim.patient import PatientError, PatientProfile, VolitionalTorque
+from sim.patient import PatientProfile, VolitionalTorque
 from sim.references import RampProfile, SineSweep, StepProfile, elevation_sweep, force_sine_sweep
 from sim.safety import ActuatorCommand, SafetyLimits, SafetyReading
 
@@ -229,17 +229,8 @@ class Myoshirt(Device):
         return self._xml
 
     # -- configuration ----------------------------------------------------------------------------
-    def validate_patient(self, patient: Mapping[str, Any]) -> None:
-        try:
-            PatientProfile.from_mapping(patient)
-        except PatientError as exc:
-            raise DeviceError(str(exc)) from None
-
     def set_patient(self, patient: Mapping[str, Any]) -> None:
-        try:
-            self.patient = PatientProfile.from_mapping(patient)
-        except PatientError as exc:
-            raise DeviceError(str(exc)) from None
+        self.patient = parse_patient(patient)
         self._build()
         self.set_mode(self.mode)
 
