@@ -23,10 +23,10 @@ quasi-interaction forces (normal component at each cuff):
   at least 5 deg; sec. 4.2 reports 2-5 %);
   passive: the largest excess of the robot's peak over the operator's peak in a movement, in %
   of the operator's peak;
-* ``transition_peak_ratio_upper`` / ``_lower`` (active): largest |f_O| within the state
-  transitions' windows over the largest outside them. A window spans the set point's
-  acceleration phase on both sides of a transition (v / a of the exercise, the ramp's
-  acceleration time) plus 0.1 s for the arm to follow in the cuffs;
+* ``transition_peak_ratio_upper`` / ``_lower`` (active): largest |f_O| near transitions over
+  the largest elsewhere. A transition is a joint leaving or reaching a limit point: the windows
+  are where a joint's set point accelerates or brakes, widened by 0.1 s for the arm to settle in
+  the cuffs; elsewhere the set points cruise or hold;
 * ``intention_error_rms_deg`` (passive): how closely the simulated wearer follows their own plan.
 
 A run cut short by a safety trip is scored on the part before the trip (``partial_metrics``).
@@ -131,12 +131,10 @@ _WHY_NOT = {
     "which postures a run dwells in (it changes with speed) decides",
     "speed_2": "The elbow error is dominated by the forearm's lag and ringing at the ramp's "
     "accelerations; without growth here those are smaller than the static sag and misalignment",
-    "transition_upper": "The upper-arm cuff sits 0.15 m from the shoulder axis; its "
-    "quasi-interaction force is a torque residual divided by that short lever, and in flexed "
-    "postures the static residual of the relaxed-arm load model (sag, and the elbow misalignment "
-    "where a wearer's upper arm exceeds the slider) exceeds the transients",
-    "transition_lower": "In flexed postures the static residual of the relaxed-arm load model "
-    "(sag, misalignment) exceeds the transients",
+    "transition_upper": "The largest force away from the set points' acceleration phases is "
+    "then a cruise or hold force larger than the transients (see the recording)",
+    "transition_lower": "The largest force away from the set points' acceleration phases is "
+    "then a cruise or hold force larger than the transients (see the recording)",
     "passive_1": "The device carries the arm's weight in both modes, so the arm sags in the cuffs "
     "the same way in both and the shoulder error is mostly that sag; the paper's gap is not "
     "reproduced at the shoulder",
@@ -398,20 +396,27 @@ def _follower_overshoot_pct(s: dict[str, np.ndarray]) -> float | None:
 
 
 def _transition_windows(s: dict[str, np.ndarray], sequence: Any) -> np.ndarray:
-    """Boolean mask of the samples near a state transition (see module docstring)."""
-    state, index = s["fsm_state"], s["exercise_index"]
-    n = len(state)
-    mask = np.zeros(n, dtype=bool)
-    changes = np.flatnonzero((np.diff(state) != 0.0) | (np.diff(index) != 0.0)) + 1
-    for c in changes:
-        k = int(index[c]) if len(sequence) else 0
-        exercise = sequence[min(k, len(sequence) - 1)] if len(sequence) else None
-        accel_s = (
-            exercise.joint_speed_rad_s / exercise.joint_acceleration_rad_s2 if exercise else 0.0
-        )
-        half = round((accel_s + TRANSITION_FOLLOW_S) * LOG_HZ)
-        mask[max(0, c - half) : min(n, c + half + 1)] = True
-    return mask
+    """Boolean mask of the samples near a transition (see module docstring).
+
+    A transition is where a joint's set point changes its rate: leaving a limit point and
+    arriving at the next (sec. 3.3: "transitions are triggered by limit points on the desired
+    trajectories"). In a two-joint state the joint with the shorter way arrives before the state
+    ends, so the state machine's own state changes miss half of them. The ramp accelerates at
+    +-a or not at all; samples with more than a quarter of it, widened by the arm's settling
+    time in the cuffs, are the windows.
+    """
+    n = len(s["fsm_state"])
+    if not len(sequence) or n < 3:
+        return np.zeros(n, dtype=bool)
+    a_max = max(e.joint_acceleration_rad_s2 for e in sequence)
+    dt = 1.0 / LOG_HZ
+    accelerating = np.zeros(n, dtype=bool)
+    for joint in ("shoulder", "elbow"):
+        rate = np.gradient(s[f"setpoint_{joint}_rad"], dt)
+        accelerating |= np.abs(np.gradient(rate, dt)) > 0.25 * a_max
+    half = round(TRANSITION_FOLLOW_S * LOG_HZ)
+    kernel = np.ones(2 * half + 1)
+    return np.convolve(accelerating.astype(float), kernel, mode="same") > 0.0
 
 
 def _peak_ratio(force: np.ndarray, windows: np.ndarray) -> float | None:
@@ -629,6 +634,11 @@ def _differences_section(active: list[Any], passive: list[Any]) -> list[str]:
         "arm's load; its residuals (the arm's lag in the cuffs, the 10 Hz acceleration estimate "
         "the model uses, misalignment) are what the paper calls the 'representative change', and "
         "the paper's belts measured only part of the force (sec. 3.1).",
+        "- **Transition windows**: a transition is a joint leaving or reaching a limit point "
+        "(its set point accelerating or braking). Taken as the state machine's state changes "
+        "instead, the upper-cuff check failed for operators A, B and D (ratios 1.02, 1.07, 0.88): "
+        "in a two-joint state the joint with the shorter way arrives mid-state, and its braking "
+        "peak then fell outside; the recording shows those peaks at the per-joint arrivals.",
         "- **Overshoot**: 2-5 % at the slowest speed as in sec. 4.2, about 10-13 % at the faster "
         "speeds: the tracking gains (3-4.5 Hz, damping 0.6-0.8, raupex_mode.TrackingGains) and "
         "the 600 deg/s^2 ramp are the model's estimates, not the paper's unpublished tuning.",
