@@ -273,6 +273,7 @@ class Engine:
         device.drive_wearer(self.t_s)
         command = device.control(self.t_s, running)
         was_ok = self.supervisor.status.ok
+        was_category = self.supervisor.status.category
         gated, status = self.supervisor.filter(
             command, device.safety_readings(), late_s, device.hold_command()
         )
@@ -280,6 +281,10 @@ class Engine:
             device.deactivate()
             if self.run_state == "running":
                 self.run_state = "paused"
+            self._emit(
+                "safety_trip", state=status.state, reason=status.reason, category=status.category
+            )
+        elif was_category == "hold" and status.category == "torque_off":
             self._emit(
                 "safety_trip", state=status.state, reason=status.reason, category=status.category
             )

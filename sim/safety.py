@@ -151,6 +151,8 @@ class SafetySupervisor:
         """
         if self._status.ok:
             self._check(command, readings, late_s)
+        elif self._status.category == "hold":
+            self._escalate(readings)
         if not self._status.ok:
             if self._status.category == "hold" and hold_command is not None:
                 return self._clamp(hold_command)
@@ -180,6 +182,22 @@ class SafetySupervisor:
                 f"control tick {late_s * 1e3:.1f} ms late (deadline {self.limits.deadline_s * 1e3:.1f} ms)",
                 self.limits.deadline_category,
             )
+
+    def _escalate(self, readings: tuple[SafetyReading, ...]) -> None:
+        """While holding, a torque-off reading beyond its limit still turns torque off."""
+        for reading in readings:
+            if reading.category != "torque_off":
+                continue
+            if not math.isfinite(reading.value) or abs(reading.value) > reading.limit:
+                self._status = SafetyStatus(
+                    "tripped",
+                    f"{self._status.reason}; then {reading.name} {reading.value:.1f} "
+                    f"{reading.unit} beyond limit {reading.limit:.1f} {reading.unit}".replace(
+                        "  ", " "
+                    ),
+                    "torque_off",
+                )
+                return
 
     def _clamp(self, command: ActuatorCommand) -> tuple[ActuatorCommand, SafetyStatus]:
         clamped: list[str] = []

@@ -184,3 +184,14 @@ def test_hold_trips_use_the_hold_command() -> None:
     supervisor.estop()
     out, _ = supervisor.filter(ActuatorCommand((5.0,), ("effort",)), (), 0.0, hold)
     assert not out.enabled, "the e-stop overrides a hold"
+
+
+def test_a_hold_escalates_to_torque_off_when_a_torque_off_limit_is_crossed() -> None:
+    supervisor = SafetySupervisor(("a",), SafetyLimits((10.0,), (1.0,)))
+    hold = ActuatorCommand((2.0,), ("effort",))
+    soft = SafetyReading("soft limit margin", 0.1, 0.05, "rad", category="hold")
+    supervisor.filter(ActuatorCommand((5.0,), ("effort",)), (soft,), 0.0, hold)
+    switch = SafetyReading("limit switch", 1.0, 0.5, "", category="torque_off")
+    out, status = supervisor.filter(ActuatorCommand((5.0,), ("effort",)), (switch,), 0.0, hold)
+    assert not out.enabled and status.category == "torque_off"
+    assert "soft limit margin" in (status.reason or "") and "limit switch" in (status.reason or "")

@@ -296,7 +296,13 @@ def test_robot_wearer_error_trips_to_a_posture_hold() -> None:
     engine, device, snaps, events = _running(seconds=1.5)
     # A spasm: 12 N m of elbow flexion by the wearer's own muscles.
     device.data.qfrc_applied[_dof(device, rm.WEARER_ELBOW_JOINT)] = 12.0
-    engine.run(1.0)
+    for _ in range(1000):
+        if not engine.tick().safety.ok:
+            break
+    # The spasm passes; a spasm that went on would push the cuff past its force limit and
+    # escalate the hold to torque off (tested in test_engine_safety).
+    device.data.qfrc_applied[_dof(device, rm.WEARER_ELBOW_JOINT)] = 0.0
+    engine.run(0.5)
     first = _first_tripped(snaps)
     assert "elbow robot-wearer error" in (snaps[first].safety.reason or "")
     assert _trip(events).data["category"] == "hold"
