@@ -383,9 +383,14 @@ def _op_of(raw: object) -> str | None:
 
 
 def _sleep_until(due: float) -> None:
-    """Sleep coarsely, then spin the last fraction of a millisecond for a tight schedule."""
+    """Sleep coarsely, then spin the last fraction of a millisecond for a tight schedule.
+
+    The spin yields the interpreter lock on every turn (``time.sleep(0)``), so observer threads
+    (the bus publisher, the console) run within microseconds instead of waiting for Python's
+    5 ms thread-switch interval.
+    """
     remaining = due - time.perf_counter()
     if remaining > 0.0015:
         time.sleep(remaining - 0.001)
     while time.perf_counter() < due:
-        pass
+        time.sleep(0)
