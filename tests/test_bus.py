@@ -12,10 +12,8 @@ import contextlib
 import itertools
 import json
 import queue
-import shutil
-import socket
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -32,42 +30,14 @@ from console.bus.schemas import load_schema
 from console.bus.station import BusStartError
 from sim.devices import make_device
 from sim.engine import Engine, Snapshot
+from tests.bus_support import EXAMPLES, free_port, secure_config, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = ROOT / "docs" / "zenoh"
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-def wait_for(condition: Callable[[], bool], timeout_s: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.01)
-    return condition()
 
 
 def plain_config(tmp_path: Path, port: int) -> Path:
     path = tmp_path / "station.json5"
     path.write_text(json.dumps({"listen": {"endpoints": [f"tcp/127.0.0.1:{port}"]}}))
-    return path
-
-
-def secure_config(tmp_path: Path, port: int) -> Path:
-    """The shipped station example on a free port (credentials copied beside it)."""
-    text = (
-        (EXAMPLES / "station.json5")
-        .read_text()
-        .replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}")
-    )
-    path = tmp_path / "station.json5"
-    path.write_text(text)
-    shutil.copy(EXAMPLES / "credentials.txt", tmp_path / "credentials.txt")
     return path
 
 

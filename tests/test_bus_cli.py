@@ -8,9 +8,7 @@ import json
 import os
 import queue
 import selectors
-import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -34,16 +32,10 @@ from console.bus.schemas import load_schema
 from console.cli import main
 from sim.devices import make_device
 from sim.engine import Engine
+from tests.bus_support import EXAMPLES, free_port, secure_config, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = ROOT / "docs" / "zenoh"
 THERAPIST = str(EXAMPLES / "therapist.json5")
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def read_line(stream: IO[str], timeout_s: float) -> str:
@@ -61,13 +53,6 @@ def rehab(*args: str, **kwargs: Any) -> subprocess.Popen[str]:
     )
 
 
-def wait_for(condition: Any, timeout_s: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline and not condition():
-        time.sleep(0.01)
-    return bool(condition())
-
-
 @pytest.fixture
 def engine() -> Engine:
     return Engine(make_device("myoshirt"), seed=0)
@@ -77,16 +62,8 @@ def engine() -> Engine:
 def station(engine: Engine, tmp_path: Path) -> Iterator[tuple[BusStation, str]]:
     """Station ``bench1`` with the shipped secure configuration (commands on) on a free port."""
     port = free_port()
-    text = (
-        (EXAMPLES / "station.json5")
-        .read_text()
-        .replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}")
-    )
-    (tmp_path / "station.json5").write_text(text)
-    shutil.copy(EXAMPLES / "credentials.txt", tmp_path / "credentials.txt")
-    bus = BusStation(
-        engine, "bench1", zenoh_config=str(tmp_path / "station.json5"), commands_enabled=True
-    )
+    config = secure_config(tmp_path, port)
+    bus = BusStation(engine, "bench1", zenoh_config=str(config), commands_enabled=True)
     bus.start()
     yield bus, f"tcp/127.0.0.1:{port}"
     bus.close()

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import json
 import queue
-import shutil
-import socket
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -26,14 +24,7 @@ from console.bus.client import (
 )
 from sim.devices import make_device
 from sim.engine import Engine
-
-EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "zenoh"
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
+from tests.bus_support import EXAMPLES, free_port, secure_config
 
 
 @pytest.fixture
@@ -45,16 +36,8 @@ def engine() -> Engine:
 def secured(engine: Engine, tmp_path: Path) -> Iterator[tuple[BusStation, str]]:
     """The shipped station.json5 with commands on, on a free port."""
     port = free_port()
-    text = (
-        (EXAMPLES / "station.json5")
-        .read_text()
-        .replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}")
-    )
-    (tmp_path / "station.json5").write_text(text)
-    shutil.copy(EXAMPLES / "credentials.txt", tmp_path / "credentials.txt")
-    bus = BusStation(
-        engine, "ward3", zenoh_config=str(tmp_path / "station.json5"), commands_enabled=True
-    )
+    config = secure_config(tmp_path, port)
+    bus = BusStation(engine, "ward3", zenoh_config=str(config), commands_enabled=True)
     bus.start()
     yield bus, f"tcp/127.0.0.1:{port}"
     bus.close()

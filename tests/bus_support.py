@@ -1,0 +1,41 @@
+"""Helpers shared by the bus tests: free ports, waiting, the shipped secure station config."""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "zenoh"
+
+
+def free_port() -> int:
+    """A TCP port on loopback that nothing listens on right now."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def wait_for(condition: Callable[[], bool], timeout_s: float = 5.0) -> bool:
+    """Poll ``condition`` until it holds or ``timeout_s`` passes; its last value."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.01)
+    return bool(condition())
+
+
+def secure_config(tmp_path: Path, port: int) -> Path:
+    """The shipped station example on ``port`` (credentials copied beside it)."""
+    text = (
+        (EXAMPLES / "station.json5")
+        .read_text()
+        .replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}")
+    )
+    path = tmp_path / "station.json5"
+    path.write_text(text)
+    shutil.copy(EXAMPLES / "credentials.txt", tmp_path / "credentials.txt")
+    return path
