@@ -352,7 +352,8 @@ class MyoshirtAnalysis:
             ax.set_title(f"{test} response (testbench)")
             ax.set_xlabel("time [s]")
             ax.set_ylabel("force [N]")
-            ax.legend(loc="upper right", fontsize=8)
+            if ax.get_lines():
+                ax.legend(loc="upper right", fontsize=8)
         save(fig, out / "testbench_responses.png")
         lines += ["", "![testbench responses](testbench_responses.png)", ""]
         lines += [
