@@ -7,6 +7,10 @@ update frames per second each client receives (scene and plot updates arrive in 
 and the server's resident memory at the start and the end of a ``--soak`` period.
 
     python benchmarks/console_load.py [--clients 3] [--duration 60] [--soak 600] [--device myoshirt]
+
+The clients run on the same machine as the server and render the 3D scene in software
+(no GPU), so on a small machine they compete with the loop for CPU; ``--clients 0`` gives the
+server's own baseline.
 """
 
 from __future__ import annotations
@@ -104,6 +108,8 @@ def main() -> None:
             while time.monotonic() - t0 < args.duration:
                 for page in pages:
                     page.wait_for_timeout(50)  # keep Playwright's event loop serving callbacks
+                if not pages:
+                    time.sleep(0.05)
             probe.recording = False
             elapsed = time.monotonic() - t0
             with lock:
@@ -119,6 +125,8 @@ def main() -> None:
             while time.monotonic() - t1 < soak_left:
                 for page in pages:
                     page.wait_for_timeout(200)
+                if not pages:
+                    time.sleep(0.2)
             rss_end = process.memory_info().rss
             print(
                 f"server RSS: {rss_start / 2**20:.0f} MiB with the clients connected, "
