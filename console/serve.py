@@ -115,63 +115,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=_serve)
 
 
-REANCHOR_LATE_S = 0.1
-"""A tick this late re-anchors the schedule after it is reported (as ``Engine.run`` does), so
-one stall is one late tick for the supervisor, not a burst of catch-up ticks."""
-
-
-class SleepPacer:
-    """Runs ``engine.tick`` once per control period on its own thread, paced to the wall clock.
-
-    The same tick as ``Engine.run(realtime=True)``, with the same lateness report to the
-    supervisor and the same re-anchoring; the difference is how it waits. ``Engine.run``
-    spins for the last millisecond before each tick, which at a 1 ms period means it spins
-    all the time and holds the interpreter lock: every other thread of the process (the
-    console's websocket loop, the bus) then waits up to a switch interval for each step it
-    takes (a browser round trip measured ~1 s instead of ~10 ms). This pacer sleeps until a
-    tick is due (Linux wakes a sleeper ~0.1 ms late, far inside the supervisor's deadline),
-    leaving the lock free ~85 % of each period.
-
-    Args:
-        engine: the engine to tick.
-        name: thread name.
-    """
-
-    def __init__(self, engine: Engine, name: str = "engine") -> None:
-        self.engine = engine
-        self.name = name
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def start(self) -> None:
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
-        self._thread.start()
-
-    def stop(self) -> None:
-        """End after the present tick and join the thread."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5)
-            self._thread = None
-
-    def _run(self) -> None:
-        engine, dt = self.engine, self.engine.dt_s
-        start = time.perf_counter()
-        done = 0
-        while not self._stop.is_set():
-            due = start + done * dt
-            now = time.perf_counter()
-            if now < due:
-                time.sleep(due - now)
-                now = time.perf_counter()
-            late = now - due
-            if late > REANCHOR_LATE_S:
-                start = now - done * dt
-            engine.tick(late)
-            done += 1
-
-
 @dataclass
 class Services:
     """Everything ``rehab serve`` runs, for an orderly shutdown (and for tests)."""
@@ -179,7 +122,6 @@ class Services:
     engine: Engine
     store: ProfileStore
     sessions: SessionManager
-    pacer: SleepPacer | None = None
     app: Any = None
     bus: Any = None
 
@@ -205,8 +147,6 @@ class Services:
             except Exception:
                 log.exception("closing the bus failed")
         self.sessions.flush(timeout_s=2.0)
-        if self.pacer is not None:
-            self.pacer.stop()
         self.engine.stop_loop()
         self.sessions.close("shutdown")
         self.store.close()
@@ -241,12 +181,11 @@ def start_services(
             services.app = ConsoleApp(
                 engine, store, sessions, host=host, port=port, station=station
             )
+        # Sleeping right up to each tick (no spin) leaves the interpreter lock to the
+        # console's websocket loop and the bus for most of every period.
+        engine.start_thread(realtime=realtime, spin_s=0.0)
         if realtime:
-            services.pacer = SleepPacer(engine)
-            services.pacer.start()
             _raise_priority("engine", ENGINE_NICE)
-        else:
-            engine.start_thread(realtime=False)
         if ui:
             services.app.start()
         if bus:

@@ -314,7 +314,9 @@ class Engine:
             observer(snapshot)
         return snapshot
 
-    def run(self, duration_s: float | None = None, realtime: bool = False) -> None:
+    def run(
+        self, duration_s: float | None = None, realtime: bool = False, spin_s: float = 0.001
+    ) -> None:
         """Tick for ``duration_s`` of simulated time (forever if None) or until ``stop_loop``.
 
         With ``realtime`` the loop sleeps to its schedule and passes each tick's lateness to
@@ -331,7 +333,7 @@ class Engine:
                 due = start + done * self.dt_s
                 now = time.perf_counter()
                 if now < due:
-                    _sleep_until(due)
+                    _sleep_until(due, spin_s)
                     now = time.perf_counter()
                 late = now - due
                 if late > 0.1:
@@ -339,10 +341,13 @@ class Engine:
             self.tick(late)
             done += 1
 
-    def start_thread(self, realtime: bool = True) -> None:
-        """Run the loop on a background thread."""
+    def start_thread(self, realtime: bool = True, spin_s: float = 0.001) -> None:
+        """Run the loop on a background thread named "engine"."""
         self._thread = threading.Thread(
-            target=self.run, kwargs={"realtime": realtime}, daemon=True, name="engine"
+            target=self.run,
+            kwargs={"realtime": realtime, "spin_s": spin_s},
+            daemon=True,
+            name="engine",
         )
         self._thread.start()
 
@@ -382,7 +387,7 @@ def _op_of(raw: object) -> str | None:
     return None
 
 
-def _sleep_until(due: float) -> None:
+def _sleep_until(due: float, spin_s: float) -> None:
     """Sleep coarsely, then spin the last fraction of a millisecond for a tight schedule.
 
     The spin yields the interpreter lock on every turn (``time.sleep(0)``), so observer threads
@@ -390,7 +395,7 @@ def _sleep_until(due: float) -> None:
     5 ms thread-switch interval.
     """
     remaining = due - time.perf_counter()
-    if remaining > 0.0015:
-        time.sleep(remaining - 0.001)
+    if remaining > spin_s:
+        time.sleep(remaining - spin_s)
     while time.perf_counter() < due:
         time.sleep(0)
