@@ -5,8 +5,12 @@ from __future__ import annotations
 import shutil
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
+
+from console.bus.station import BusStation
+from sim.engine import Engine
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "zenoh"
 
@@ -39,3 +43,20 @@ def secure_config(tmp_path: Path, port: int) -> Path:
     path.write_text(text)
     shutil.copy(EXAMPLES / "credentials.txt", tmp_path / "credentials.txt")
     return path
+
+
+@contextmanager
+def running_secure_station(
+    engine: Engine, name: str, tmp_path: Path
+) -> Iterator[tuple[BusStation, str]]:
+    """Station ``name`` with the shipped secure configuration (commands on) on a free port;
+    yields the station and the endpoint clients connect to."""
+    port = free_port()
+    bus = BusStation(
+        engine, name, zenoh_config=str(secure_config(tmp_path, port)), commands_enabled=True
+    )
+    bus.start()
+    try:
+        yield bus, f"tcp/127.0.0.1:{port}"
+    finally:
+        bus.close()

@@ -32,7 +32,7 @@ from console.bus.schemas import load_schema
 from console.cli import main
 from sim.devices import make_device
 from sim.engine import Engine
-from tests.bus_support import EXAMPLES, free_port, secure_config, wait_for
+from tests.bus_support import EXAMPLES, free_port, running_secure_station, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 THERAPIST = str(EXAMPLES / "therapist.json5")
@@ -61,12 +61,8 @@ def engine() -> Engine:
 @pytest.fixture
 def station(engine: Engine, tmp_path: Path) -> Iterator[tuple[BusStation, str]]:
     """Station ``bench1`` with the shipped secure configuration (commands on) on a free port."""
-    port = free_port()
-    config = secure_config(tmp_path, port)
-    bus = BusStation(engine, "bench1", zenoh_config=str(config), commands_enabled=True)
-    bus.start()
-    yield bus, f"tcp/127.0.0.1:{port}"
-    bus.close()
+    with running_secure_station(engine, "bench1", tmp_path) as running:
+        yield running
 
 
 # -- cmd --------------------------------------------------------------------------------------------

@@ -24,7 +24,7 @@ from console.bus.client import (
 )
 from sim.devices import make_device
 from sim.engine import Engine
-from tests.bus_support import EXAMPLES, free_port, secure_config
+from tests.bus_support import EXAMPLES, running_secure_station
 
 
 @pytest.fixture
@@ -35,12 +35,8 @@ def engine() -> Engine:
 @pytest.fixture
 def secured(engine: Engine, tmp_path: Path) -> Iterator[tuple[BusStation, str]]:
     """The shipped station.json5 with commands on, on a free port."""
-    port = free_port()
-    config = secure_config(tmp_path, port)
-    bus = BusStation(engine, "ward3", zenoh_config=str(config), commands_enabled=True)
-    bus.start()
-    yield bus, f"tcp/127.0.0.1:{port}"
-    bus.close()
+    with running_secure_station(engine, "ward3", tmp_path) as running:
+        yield running
 
 
 def role(name: str, endpoint: str) -> zenoh.Session:
