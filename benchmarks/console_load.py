@@ -1,42 +1,52 @@
 """Console under load: tick lateness of the 1 kHz loop with browser clients, their update rates, memory.
 
-Starts what ``rehab serve`` runs (in this process, bus off), starts a session, connects N headless
-Chromium clients (Debian's ``/usr/bin/chromium`` through Playwright) with the plots running, then
-prints the loop's tick lateness (p50, p99, max) over ``--duration`` seconds, the websocket
-update frames per second each client receives (scene and plot updates arrive in these frames),
-and the server's resident memory at the start and the end of a ``--soak`` period.
+Starts what ``rehab serve`` runs (in this process, bus off), starts a session, and connects N
+headless Chromium clients (Debian's ``/usr/bin/chromium`` through Playwright) with the plots
+running. It then prints the loop's tick lateness (p50, p99, max) over ``--duration`` seconds,
+the websocket update frames per second each client receives (scene and plot updates arrive in
+these frames), and the server's resident memory with the clients connected and its growth over
+``--soak`` seconds.
 
     python benchmarks/console_load.py [--clients 3] [--duration 60] [--soak 600] [--device myoshirt]
+                                      [--client-nice 0]
 
-The clients run on the same machine as the server and render the 3D scene in software
-(no GPU), so on a small machine they compete with the loop for CPU; ``--clients 0`` gives the
-server's own baseline.
+The clients are driven from a separate process, as a browser on another machine would be:
+Playwright's Python side handles every websocket frame event, and in the server's interpreter
+that work would compete for its lock and be counted as the server's lateness. The browsers
+still run on this machine and render the 3D scene in software (no GPU), so on a small machine
+they compete with the loop for CPU; ``--client-nice N`` starts them at scheduling priority N,
+and ``--clients 0`` gives the server's own baseline. To tell the server's share of the lateness
+from the machine's, a separate process runs a bare 1 kHz sleep loop (no Python threads, no GIL,
+at the engine thread's priority) through the same window; its lateness is the floor any loop on
+this machine sees under this load, printed beside the engine's.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
+import os
+import select
 import socket
+import stat
+import subprocess
+import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import psutil
-from playwright.sync_api import sync_playwright
 
-from console.serve import start_services
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--no-first-run",
-    "--disable-sync",
-]
+from console.browser import CHROMIUM, CHROMIUM_ARGS  # noqa: E402
+
+LOAD_TIME_S = 5.0
+"""Time the clients get to load the page, the scene and the plots before measuring [s]."""
 
 
 def _free_port() -> int:
@@ -46,7 +56,7 @@ def _free_port() -> int:
 
 
 class LatenessProbe:
-    """Wraps ``engine.tick`` to record the lateness the pacer hands it [s]."""
+    """Wraps ``engine.tick`` to record the lateness the real-time loop hands it [s]."""
 
     def __init__(self, engine: object, capacity: int) -> None:
         self.values = np.zeros(capacity)
@@ -67,75 +77,194 @@ class LatenessProbe:
         return float(np.percentile(v, 50)), float(np.percentile(v, 99)), float(v.max())
 
 
+def _chromium_executable(nice: int, scratch: Path) -> str:
+    """Debian's chromium, or a wrapper that starts it (and so every renderer) at ``nice``."""
+    if nice == 0:
+        return str(CHROMIUM)
+    wrapper = scratch / "chromium-niced"
+    wrapper.write_text(f'#!/bin/sh\nexec nice -n {nice} {CHROMIUM} "$@"\n')
+    wrapper.chmod(wrapper.stat().st_mode | stat.S_IXUSR)
+    return str(wrapper)
+
+
+def sleep_floor(duration_s: float, nice: int) -> None:
+    """The floor process: a bare 1 kHz sleep loop; prints its lateness p50, p99, max [ms] as JSON."""
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+    late = np.zeros(round(duration_s * 1000))
+    start = time.perf_counter()
+    for i in range(late.size):
+        due = start + (i + 1) * 1e-3
+        remaining = due - time.perf_counter()
+        if remaining > 0:
+            time.sleep(remaining)
+        late[i] = time.perf_counter() - due
+    late *= 1e3
+    summary = [float(np.percentile(late, 50)), float(np.percentile(late, 99)), float(late.max())]
+    print(json.dumps({"floor_ms": summary, "nice": os.getpriority(os.PRIO_PROCESS, 0)}), flush=True)
+
+
+def run_clients(url: str, count: int, duration_s: float, nice: int) -> None:
+    """The client process: open ``count`` pages, report "ready", count frames, hold the pages.
+
+    Protocol on stdout, one JSON object per line: ``{"ready": true}`` once the pages have
+    loaded, then ``{"frames_per_s": [...]}`` after ``duration_s``; the pages stay open until
+    stdin closes.
+    """
+    from playwright.sync_api import sync_playwright
+
+    frames = [0] * count
+    with sync_playwright() as pw:
+        executable = _chromium_executable(nice, Path(tempfile.mkdtemp(prefix="rehab-bench-")))
+        browser = pw.chromium.launch(executable_path=executable, args=list(CHROMIUM_ARGS))
+        pages = []
+        for i in range(count):
+
+            def on_ws(ws, index=i):  # type: ignore[no-untyped-def]
+                def on_frame(_payload):  # type: ignore[no-untyped-def]
+                    frames[index] += 1
+
+                ws.on("framereceived", on_frame)
+
+            page = browser.new_context().new_page()
+            page.on("websocket", on_ws)
+            page.goto(url)
+            pages.append(page)
+        pages[0].wait_for_timeout(LOAD_TIME_S * 1e3)
+        print(json.dumps({"ready": True}), flush=True)
+        start = list(frames)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < duration_s:
+            for page in pages:
+                page.wait_for_timeout(50)  # serve Playwright's callbacks
+        elapsed = time.monotonic() - t0
+        rates = [(f - s) / elapsed for f, s in zip(frames, start, strict=True)]
+        print(json.dumps({"frames_per_s": rates}), flush=True)
+        # Keep the clients connected (and receiving) until the server side is done.
+        while not select.select([sys.stdin], [], [], 0)[0]:  # readable at end of input
+            for page in pages:
+                page.wait_for_timeout(200)
+        browser.close()
+
+
+def _read_message(child: subprocess.Popen[str], key: str) -> object:
+    assert child.stdout is not None
+    for line in child.stdout:
+        line = line.strip()
+        if line.startswith("{"):
+            message = json.loads(line)
+            if key in message:
+                return message[key]
+    raise RuntimeError(f"client process ended without sending {key!r} (exit {child.wait()})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clients", type=int, default=3)
     parser.add_argument("--duration", type=float, default=60.0, help="lateness window [s]")
     parser.add_argument("--soak", type=float, default=600.0, help="memory growth window [s]")
     parser.add_argument("--device", default="myoshirt")
+    parser.add_argument(
+        "--client-nice",
+        type=int,
+        default=0,
+        choices=range(0, 20),
+        metavar="0..19",
+        help="scheduling niceness of the browser clients (0: same priority as the server)",
+    )
+    parser.add_argument("--client-process", metavar="URL", help=argparse.SUPPRESS)
+    parser.add_argument("--floor-process", type=int, metavar="NICE", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.client_process:
+        run_clients(args.client_process, args.clients, args.duration, args.client_nice)
+        return
+    if args.floor_process is not None:
+        sleep_floor(args.duration, args.floor_process)
+        return
+
+    from console.serve import ENGINE_NICE, start_services
 
     data_dir = Path(tempfile.mkdtemp(prefix="rehab-bench-"))
     services = start_services(device=args.device, port=_free_port(), data_dir=data_dir, bus=False)
     process = psutil.Process()
     probe = LatenessProbe(services.engine, int(args.duration * 1000) + 1000)
-    frames = [0] * args.clients
-    lock = threading.Lock()
+    child = None
     try:
         services.engine.submit({"op": "start"}, source="benchmark")
-        with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
-            pages = []
-            for i in range(args.clients):
-
-                def on_ws(ws, index=i):  # type: ignore[no-untyped-def]
-                    def on_frame(_payload):  # type: ignore[no-untyped-def]
-                        with lock:
-                            frames[index] += 1
-
-                    ws.on("framereceived", on_frame)
-
-                page = browser.new_context().new_page()
-                page.on("websocket", on_ws)
-                page.goto(services.url or "")
-                pages.append(page)
-            time.sleep(5.0)  # clients load the scene and the plots
-            rss_start = process.memory_info().rss
-            with lock:
-                start_frames = list(frames)
-            probe.recording = True
-            t0 = time.monotonic()
-            while time.monotonic() - t0 < args.duration:
-                for page in pages:
-                    page.wait_for_timeout(50)  # keep Playwright's event loop serving callbacks
-                if not pages:
-                    time.sleep(0.05)
-            probe.recording = False
-            elapsed = time.monotonic() - t0
-            with lock:
-                rates = [(f - s) / elapsed for f, s in zip(frames, start_frames, strict=True)]
-            p50, p99, worst = probe.summary_ms()
-            print(f"device {args.device}, {args.clients} browser clients, {elapsed:.0f} s")
-            print(
-                f"tick lateness: p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {worst:.3f} ms ({probe.count} ticks)"
+        if args.clients > 0:
+            child = subprocess.Popen(
+                [
+                    sys.executable,
+                    __file__,
+                    *("--client-process", services.url or ""),
+                    *("--clients", str(args.clients), "--duration", str(args.duration)),
+                    *("--client-nice", str(args.client_nice)),
+                ],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                text=True,
             )
-            print("update frames per client [1/s]: " + ", ".join(f"{r:.1f}" for r in rates))
-            soak_left = max(0.0, args.soak - args.duration)
-            t1 = time.monotonic()
-            while time.monotonic() - t1 < soak_left:
-                for page in pages:
-                    page.wait_for_timeout(200)
-                if not pages:
-                    time.sleep(0.2)
-            rss_end = process.memory_info().rss
-            print(
-                f"server RSS: {rss_start / 2**20:.0f} MiB with the clients connected, "
-                f"{rss_end / 2**20:.0f} MiB after {args.soak:.0f} s "
-                f"(growth {(rss_end - rss_start) / 2**20:+.1f} MiB)"
-            )
-            print(f"load average: {psutil.getloadavg()[0]:.1f} on {psutil.cpu_count()} cores")
-            browser.close()
+            _read_message(child, "ready")
+        else:
+            time.sleep(LOAD_TIME_S)
+        rss_start = process.memory_info().rss
+        floor = subprocess.Popen(
+            [
+                sys.executable,
+                __file__,
+                *("--floor-process", str(ENGINE_NICE), "--duration", str(args.duration)),
+            ],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        scene_view = services.app.scene_view if services.app is not None else None
+        scene_start = scene_view.frames if scene_view is not None else 0
+        probe.recording = True
+        t0 = time.monotonic()
+        if child is not None:
+            rates = list(_read_message(child, "frames_per_s"))  # type: ignore[call-overload]
+        else:
+            time.sleep(args.duration)
+            rates = []
+        floor_message = _read_message(floor, "floor_ms")
+        probe.recording = False
+        elapsed = time.monotonic() - t0
+        p50, p99, worst = probe.summary_ms()
+        f50, f99, fmax = floor_message  # type: ignore[misc]
+        scene_rate = (scene_view.frames - scene_start) / elapsed if scene_view is not None else 0.0
+        print(
+            f"device {args.device}, {args.clients} browser clients in their own process at nice "
+            f"{args.client_nice} (server at nice {os.nice(0)}), {elapsed:.0f} s"
+        )
+        print(
+            f"tick lateness: p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {worst:.3f} ms "
+            f"({probe.count} ticks)"
+        )
+        print(
+            f"machine floor (bare sleep loop, own process, same window): p50 {f50:.3f} ms, "
+            f"p99 {f99:.3f} ms, max {fmax:.3f} ms; engine p99 / floor p99 = {p99 / f99:.1f}"
+        )
+        print(f"scene updates sent [1/s]: {scene_rate:.1f}")
+        print(
+            "websocket frames received per client [1/s]: "
+            + (", ".join(f"{r:.1f}" for r in rates) or "-")
+        )
+        time.sleep(max(0.0, args.soak - args.duration))
+        rss_end = process.memory_info().rss
+        print(
+            f"server RSS: {rss_start / 2**20:.0f} MiB with the clients connected, "
+            f"{rss_end / 2**20:.0f} MiB after {args.soak:.0f} s "
+            f"(growth {(rss_end - rss_start) / 2**20:+.1f} MiB)"
+        )
+        print(f"load average: {psutil.getloadavg()[0]:.1f} on {psutil.cpu_count()} cores")
     finally:
+        if child is not None:
+            assert child.stdin is not None
+            child.stdin.close()
+            try:
+                child.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                child.kill()
         services.close()
 
 

@@ -28,7 +28,7 @@ import websockets
 from console.cli import build_parser
 from console.profiles import ProfileStore
 from console.serve import Services, start_services
-from console.ui.app import banner_html
+from console.ui.app import SCENE_HZ, _advance, banner_html
 from console.ui.control import ControlArbiter
 from console.ui.exercises import GridEditor, SegmentEditor
 from console.ui.inputs import InputError, format_number, parse_number
@@ -507,3 +507,22 @@ def test_rehab_serve_stops_cleanly_on_a_signal(tmp_path, sig):
     assert proc.returncode == 0, "".join(lines) + rest
     assert "stopping..." in rest
     assert _port_is_free(port)
+
+
+def test_scene_schedule_keeps_its_rate_under_polling_jitter() -> None:
+    """A therapist's 3D view gets the nominal update rate, not the rate rounded down to polls."""
+    rng = np.random.default_rng(3)
+    due = {"scene": 0.0}
+    now, updates = 100.0, 0
+    while now < 160.0:  # one minute of an 80 Hz poll with up to 5 ms of jitter
+        updates += _advance(due, "scene", now, SCENE_HZ)
+        now += 1 / 80 + rng.uniform(0.0, 0.005)
+    assert updates / 60.0 == pytest.approx(SCENE_HZ, rel=0.01)
+
+
+def test_scene_schedule_skips_a_stall_instead_of_bursting() -> None:
+    due = {"scene": 0.0}
+    assert _advance(due, "scene", 10.0, SCENE_HZ)
+    assert not _advance(due, "scene", 10.01, SCENE_HZ)
+    assert _advance(due, "scene", 12.0, SCENE_HZ)  # two seconds stalled
+    assert not _advance(due, "scene", 12.01, SCENE_HZ)  # no catch-up burst

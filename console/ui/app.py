@@ -42,6 +42,22 @@ its WebGL view, in software on machines without a GPU); the snapshot rate is 1 k
 PLOT_HZ = 10.0
 PANEL_HZ = 5.0
 LOOP_HZ = 80.0
+"""The console thread's polling rate [Hz]; the update rates above are kept on average by
+advancing each schedule by its own period, so polling granularity does not lower them."""
+
+
+def _advance(due: dict[str, float], key: str, now: float, rate_hz: float) -> bool:
+    """True when ``key`` is due at ``now``; then moves its due time on by one period.
+
+    Adding the period to the due time (not to ``now``) keeps the average rate at ``rate_hz``
+    whatever the polling jitter; a schedule that fell more than a period behind (a stall)
+    restarts from ``now`` instead of bursting to catch up.
+    """
+    if now < due[key]:
+        return False
+    period = 1.0 / rate_hz
+    due[key] = now + period if now - due[key] > period else due[key] + period
+    return True
 
 
 def banner_html(snapshot: Snapshot | None) -> str:
@@ -244,14 +260,11 @@ class ConsoleApp:
             sample = self._samples.popleft()
             if board is not None and sample.device == self._device:
                 board.add_sample(sample.t_s, sample.signals)
-        if scene_view is not None and now >= due["scene"]:
-            due["scene"] = now + 1.0 / SCENE_HZ
+        if scene_view is not None and _advance(due, "scene", now, SCENE_HZ):
             scene_view.update(snapshot.qpos, snapshot.signals)
-        if board is not None and now >= due["plot"]:
-            due["plot"] = now + 1.0 / PLOT_HZ
+        if board is not None and _advance(due, "plot", now, PLOT_HZ):
             board.redraw()
-        if now >= due["panel"]:
-            due["panel"] = now + 1.0 / PANEL_HZ
+        if _advance(due, "panel", now, PANEL_HZ):
             text = banner_html(snapshot)
             if text != self._banner_text:
                 self._banner_text = text
