@@ -38,6 +38,7 @@ from console.ui.plots import RollingWindow, charts_for
 from console.ui.server import ConsoleServer
 from console.ui.session import SessionManager
 from protocols.recording import read_messages
+from sim.devices import make_device
 from sim.devices.base import Device, DeviceError
 from sim.engine import Engine
 from sim.params import ParamSpec, ParamTable
@@ -344,13 +345,33 @@ def test_slider_steps_are_round_and_fine():
     assert slider_step(ParamSpec("c", 1, 0, 445, "N", "")) == 5.0
 
 
-def test_grid_and_segment_labels_map_to_exercises():
+def test_grid_labels_map_to_exercises():
     assert GridEditor.exercise_of("Ex_32") == {"kind": "Ex", "complexity": 3, "speed": 2}
-    assert SegmentEditor.exercise_of("q2") == {"kind": "cubic", "segment": "q2"}
-    assert SegmentEditor.exercise_of("all four") == {
-        "kind": "cubic",
-        "segments": ["q1", "q2", "q3", "q4"],
-    }
+
+
+def test_segment_editor_offers_only_what_the_exoskeleton_plays():
+    """Every segment button the therapist sees plays; the refused q3 is listed with its reason."""
+    device = make_device("cable4")
+
+    def refusal(exercise: dict[str, Any]) -> str | None:
+        try:
+            device.validate_exercise(exercise)
+        except DeviceError as exc:
+            return str(exc)
+        return None
+
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        editor = SegmentEditor(server.gui, {}, lambda _e: None, lambda *_a: None, refusal)
+        assert editor.offered == ("q1", "q2", "q4")
+        assert editor.group.options == ("q1", "q2", "q4", "all")
+        for label in editor.group.options:
+            assert refusal(editor.exercise_of(label)) is None, label
+        assert editor.exercise_of("all")["segments"] == ["q1", "q2", "q4"]
+        assert editor.withheld is not None
+        assert "q3" in editor.withheld.content and "Table II" in editor.withheld.content
+    finally:
+        server.stop()
 
 
 def test_history_table_lists_metrics():

@@ -395,7 +395,8 @@ def test_second_browser_observes_and_can_only_press_the_estop(browser, operator,
 
 EXERCISE_BUTTON = {
     "raupex": ("Ex_12", {"complexity": 1, "speed": 2}),
-    "cable4": ("q2", {"segment": "q2"}),
+    # q4 is played with the experiment's sign (elbow flexion); printed as is it is refused.
+    "cable4": ("q4", {"segment": "q4", "joint_signs": [1, 1, 1, -1]}),
 }
 
 

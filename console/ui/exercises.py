@@ -15,9 +15,12 @@ from typing import Any
 import viser
 
 from console.ui.inputs import InputError, format_number, parse_number
+from sim.devices.cable4 import EXPERIMENT_JOINT_SIGNS, SEGMENT_LABELS
 
 Submit = Callable[[dict[str, Any]], None]
 """Called with a candidate exercise (not yet validated by the device)."""
+Validate = Callable[[dict[str, Any]], str | None]
+"""The device's verdict on an exercise: None if it would play it, else the reason it refuses."""
 Wire = Callable[[Any, Callable[[], None], Callable[[], None] | None], None]
 """wire(handle, action, revert): run ``action`` on the operator's use of ``handle``; on an
 InputError or an observer's use, notify and call ``revert``."""
@@ -33,6 +36,8 @@ class ExerciseEditor(ABC):
         current: the exercise in force (from the engine's status), may be empty.
         submit: called with the candidate exercise when the operator applies it.
         wire: registers guarded callbacks (see ``Wire``).
+        validate: the device's check (see ``Validate``), for editors that offer a fixed set
+            of exercises and should offer only those the device plays; None offers them all.
     """
 
     follows_engine: bool = False
@@ -40,11 +45,17 @@ class ExerciseEditor(ABC):
     False if it would overwrite what the operator is typing."""
 
     def __init__(
-        self, gui: viser.GuiApi, current: Mapping[str, Any], submit: Submit, wire: Wire
+        self,
+        gui: viser.GuiApi,
+        current: Mapping[str, Any],
+        submit: Submit,
+        wire: Wire,
+        validate: Validate | None = None,
     ) -> None:
         self.gui = gui
         self.submit = submit
         self.wire = wire
+        self.validate: Validate = validate or (lambda _exercise: None)
         self.controls: list[Any] = []
         self.build(dict(current))
 
@@ -146,27 +157,42 @@ class GridEditor(ExerciseEditor):
 
 
 class SegmentEditor(ExerciseEditor):
-    """Cable exoskeleton: the experiment's cubic segments (one joint each), or all four.
+    """Cable exoskeleton: the experiment's cubic segments (one joint each), or all of them.
 
-    The exercise object is ``{"kind": "cubic", "segment": "q2"}`` or, for all of them,
-    ``{"kind": "cubic", "segments": ["q1", "q2", "q3", "q4"]}``.
+    The exercise object is ``{"kind": "cubic", "segment": "q2", "joint_signs": [...]}`` or, for
+    several, ``{"kind": "cubic", "segments": ["q1", "q2", "q4"], "joint_signs": [...]}``, with
+    the signs that play the printed segments in the model's convention
+    (``EXPERIMENT_JOINT_SIGNS``). Only the segments the device plays are offered; those it
+    refuses (the printed q3 leaves Table II's range) are listed with its reason, so a therapist
+    never meets a button that can only be refused.
     """
 
-    SEGMENTS = ("q1", "q2", "q3", "q4")
-    ALL = "all four"
+    SEGMENTS = SEGMENT_LABELS
+    ALL = "all"
     follows_engine = True
 
     def build(self, current: dict[str, Any]) -> None:
         self.selected = self.gui.add_markdown(self._text(current))
-        self.group = self.gui.add_button_group("Cubic segment", (*self.SEGMENTS, self.ALL))
+        refused = {label: self.validate(self.exercise_of(label)) for label in self.SEGMENTS}
+        self.offered = tuple(label for label in self.SEGMENTS if refused[label] is None)
+        withheld = [f"- **{label}**: {why}" for label, why in refused.items() if why is not None]
+        self.withheld = (
+            self.gui.add_markdown("Not offered (the device refuses them):\n" + "\n".join(withheld))
+            if withheld
+            else None
+        )
+        if not self.offered:
+            return
+        options = self.offered + ((self.ALL,) if len(self.offered) > 1 else ())
+        self.group = self.gui.add_button_group("Cubic segment", options)
         self.controls.append(self.group)
         self.wire(self.group, lambda: self.submit(self.exercise_of(self.group.value)), None)
 
-    @classmethod
-    def exercise_of(cls, label: str) -> dict[str, Any]:
-        if label == cls.ALL:
-            return {"kind": "cubic", "segments": list(cls.SEGMENTS)}
-        return {"kind": "cubic", "segment": label}
+    def exercise_of(self, label: str) -> dict[str, Any]:
+        signs = list(EXPERIMENT_JOINT_SIGNS)
+        if label == self.ALL:
+            return {"kind": "cubic", "segments": list(self.offered), "joint_signs": signs}
+        return {"kind": "cubic", "segment": label, "joint_signs": signs}
 
     @staticmethod
     def _text(exercise: Mapping[str, Any]) -> str:

@@ -231,7 +231,11 @@ class ClientPanel:
             self._device_containers.append(exercise_folder)
             with exercise_folder:
                 self.editor = editor_for(device.name)(
-                    gui, status.get("exercise") or {}, self._select_exercise, self.wire
+                    gui,
+                    status.get("exercise") or {},
+                    self._select_exercise,
+                    self.wire,
+                    self._exercise_refusal,
                 )
                 self._device_controls += self.editor.controls
             params_folder = gui.add_folder("Parameters", order=3.0)
@@ -341,6 +345,13 @@ class ClientPanel:
         target = self.app.engine.device.params.targets().get(name)
         if target is not None:
             slider.value = float(target)
+
+    def _exercise_refusal(self, exercise: dict[str, Any]) -> str | None:
+        try:
+            self.app.engine.device.validate_exercise(exercise)
+        except DeviceError as exc:
+            return str(exc)
+        return None
 
     def _select_exercise(self, exercise: dict[str, Any]) -> None:
         try:

@@ -192,6 +192,10 @@ CONTROL_PERIODS_S = (0.001, 0.002)
 """Control periods the device runs at [s]: 1 kHz (default) or 500 Hz."""
 
 SEGMENT_LABELS: tuple[str, ...] = tuple(f"q{s.joint + 1}" for s in PAPER_SEGMENTS)
+EXPERIMENT_JOINT_SIGNS: tuple[int, ...] = (1, 1, 1, -1)
+"""``joint_signs`` that play the experiment's printed segments in the model's convention: the
+printed q4 0 -> -38 deg is elbow flexion, +38 deg here (assets/cable4/README.md). q1..q3 are
+printed in the model's convention."""
 REST_Q = np.zeros(N_JOINTS)
 """The rest posture [rad]: arm hanging (the passive arm's equilibrium with the drives off)."""
 
