@@ -265,7 +265,9 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
             for participant in participants if use_participants else [None]:
                 cid = f"{test}/{controller}" + (f"/{participant.id}" if participant else "")
                 if any(existing.id == cid for existing in conditions):
-                    raise c.fail(where, f"a test and controller listed once (condition {cid!r} repeats)")
+                    raise c.fail(
+                        where, f"a test and controller listed once (condition {cid!r} repeats)"
+                    )
                 conditions.append(
                     Condition(
                         id=cid,
