@@ -310,7 +310,30 @@ def test_session_metrics_pair_references_with_measurements():
         "theta_meas_rad": t + math.radians(2.0),
     }
     metrics = session_metrics(metric_specs("myoshirt", list(samples)), samples)
-    assert metrics == pytest.approx({"force_rmse_n": 3.0, "theta_rmse_deg": 2.0})
+    rmses = {k: v for k, v in metrics.items() if "rmse" in k}
+    assert rmses == pytest.approx({"force_rmse_n": 3.0, "theta_rmse_deg": 2.0})
+
+
+def test_myoshirt_sessions_rate_a_jerky_movement_less_smooth():
+    """SPARC in the session summary: a tremor on the same elevation lowers it (more negative)."""
+    t = np.arange(0, 20, 1 / 200)
+    smooth = np.radians(50 + 40 * np.sin(2 * np.pi * 0.25 * t))
+    jerky = smooth + np.radians(1.5) * np.sin(2 * np.pi * 6.0 * t)
+    force = 50 + 20 * np.sin(2 * np.pi * 0.25 * t)
+
+    def summary(theta: np.ndarray) -> dict[str, float]:
+        samples = {
+            "theta_ref_rad": smooth,
+            "theta_meas_rad": theta,
+            "force_ref_n": force,
+            "force_meas_n": force,
+        }
+        return session_metrics(metric_specs("myoshirt", list(samples)), samples)
+
+    calm, shaky = summary(smooth), summary(jerky)
+    assert calm["pos_sparc"] < 0 and calm["force_sparc"] < 0
+    assert shaky["pos_sparc"] < calm["pos_sparc"] - 1.0
+    assert shaky["force_sparc"] == pytest.approx(calm["force_sparc"])
 
 
 def test_raupex_sessions_get_ae_and_if_of_eq7():

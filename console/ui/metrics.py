@@ -2,10 +2,12 @@
 
 Two sources of metrics, both computed by ``protocols.metrics``:
 
-- a device's own table (``DEVICE_METRICS``): RAUPEX's AE and IF of its eq. 7 per joint, the
-  operator's (wearer's) measured angle as the reference and the robot's as the response, and
-  the interaction force at the cuff normalised by the operator's angle [N^2/rad^2]; the cable
-  exoskeleton's RMSE of measured against commanded tension per cable;
+- a device's own table (``DEVICE_METRICS``): the Myoshirt's SPARC of the measured elevation
+  and force (its paper's smoothness measure, II-G, after the 10 Hz Butterworth filter);
+  RAUPEX's AE and IF of its eq. 7 per joint, the operator's (wearer's) measured angle as the
+  reference and the robot's as the response, and the interaction force at the cuff normalised
+  by the operator's angle [N^2/rad^2]; the cable exoskeleton's RMSE of measured against
+  commanded tension per cable;
 - the naming rule every device follows (unit suffix last): a reference ``<stem>_ref_<unit>``
   is compared with ``<stem>_meas_<unit>`` (what the sensors report, as the papers evaluate)
   or, without one, ``<stem>_<unit>``, giving an RMSE (Myoshirt paper eq. 19), angles in
@@ -20,8 +22,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocols.metrics import MetricsError, absolute_error, interaction_force_index, rmse
+from protocols.metrics import (
+    MetricsError,
+    absolute_error,
+    butter_lowpass,
+    interaction_force_index,
+    rmse,
+    sparc_of_signal,
+)
 
+SAMPLE_RATE_HZ = 200.0
+"""Rate of the samples a session keeps for its metrics (and records) [Hz]: the Myoshirt paper's
+logging rate (II-G)."""
 UNITS = ("_rad", "_nm", "_n", "_m")
 _DEG = 180.0 / math.pi
 
@@ -49,9 +61,20 @@ def _if(force: np.ndarray, theta: np.ndarray) -> float:
     return interaction_force_index(force, theta)
 
 
+def _sparc_of_response(_reference: np.ndarray, response: np.ndarray) -> float:
+    """SPARC of the measured signal, filtered as the Myoshirt paper's analysis (II-G)."""
+    return sparc_of_signal(butter_lowpass(response, SAMPLE_RATE_HZ), SAMPLE_RATE_HZ)
+
+
 _CABLES = ("shoulder_1", "shoulder_2", "shoulder_3", "shoulder_4", "elbow_flexor", "elbow_extensor")
 
 DEVICE_METRICS: dict[str, tuple[MetricSpec, ...]] = {
+    # Myoshirt: smoothness of the movement and of the assistance (the tracking protocol's
+    # pos_sparc and force_sparc); the reference is named only to pair the signals.
+    "myoshirt": (
+        MetricSpec("pos_sparc", ("theta_ref_rad", "theta_meas_rad"), _sparc_of_response),
+        MetricSpec("force_sparc", ("force_ref_n", "force_meas_n"), _sparc_of_response),
+    ),
     # Cable exoskeleton: how well each cable delivers the tension the QP asked for (eq. 7-8).
     "cable4": tuple(
         MetricSpec(f"tension_{c}_rmse_n", (f"tension_cmd_{c}_n", f"tension_{c}_n"), rmse)

@@ -28,7 +28,13 @@ from typing import Any
 import numpy as np
 
 from console.profiles import ProfileStore, ProfileStoreError, SessionRecord
-from console.ui.metrics import MetricSpec, metric_specs, needed_signals, session_metrics
+from console.ui.metrics import (
+    SAMPLE_RATE_HZ,
+    MetricSpec,
+    metric_specs,
+    needed_signals,
+    session_metrics,
+)
 from sim.engine import Engine, Event, Snapshot
 
 try:
@@ -38,7 +44,7 @@ except ImportError:  # recording not part of this build: sessions are stored wit
 
 log = logging.getLogger(__name__)
 
-RECORD_PERIOD_S = 0.005
+RECORD_PERIOD_S = 1.0 / SAMPLE_RATE_HZ
 """Snapshot period of recordings and metrics [s]: 200 Hz, the Myoshirt paper's logging rate (II-G)."""
 
 SessionListener = Callable[[SessionRecord], None]
