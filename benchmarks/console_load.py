@@ -45,6 +45,8 @@ if str(ROOT) not in sys.path:
 
 from console.browser import CHROMIUM, CHROMIUM_ARGS  # noqa: E402
 
+RSS_SAMPLE_S = 60.0
+"""Sampling period of the server's resident memory during the soak [s]."""
 LOAD_TIME_S = 5.0
 """Time the clients get to load the page, the scene and the plots before measuring [s]."""
 
@@ -75,6 +77,23 @@ class LatenessProbe:
     def summary_ms(self) -> tuple[float, float, float]:
         v = self.values[: self.count] * 1e3
         return float(np.percentile(v, 50)), float(np.percentile(v, 99)), float(v.max())
+
+
+def _cpu_seconds(
+    server: psutil.Process, clients: subprocess.Popen[str] | None
+) -> tuple[float, float]:
+    """CPU time [s] used so far by this process and by the client process tree."""
+    times = server.cpu_times()
+    own = times.user + times.system
+    if clients is None:
+        return own, 0.0
+    tree = psutil.Process(clients.pid)
+    total = 0.0
+    for proc in [tree, *tree.children(recursive=True)]:
+        with contextlib.suppress(psutil.Error):
+            t = proc.cpu_times()
+            total += t.user + t.system + t.children_user + t.children_system
+    return own, total
 
 
 def _chromium_executable(nice: int, scratch: Path) -> str:
@@ -219,6 +238,7 @@ def main() -> None:
         )
         scene_view = services.app.scene_view if services.app is not None else None
         scene_start = scene_view.frames if scene_view is not None else 0
+        cpu_start = _cpu_seconds(process, child)
         probe.recording = True
         t0 = time.monotonic()
         if child is not None:
@@ -229,6 +249,10 @@ def main() -> None:
         floor_message = _read_message(floor, "floor_ms")
         probe.recording = False
         elapsed = time.monotonic() - t0
+        server_cpu, clients_cpu = (
+            (end - start) / elapsed
+            for start, end in zip(cpu_start, _cpu_seconds(process, child), strict=True)
+        )
         p50, p99, worst = probe.summary_ms()
         f50, f99, fmax = floor_message  # type: ignore[misc]
         scene_rate = (scene_view.frames - scene_start) / elapsed if scene_view is not None else 0.0
@@ -244,17 +268,26 @@ def main() -> None:
             f"machine floor (bare sleep loop, own process, same window): p50 {f50:.3f} ms, "
             f"p99 {f99:.3f} ms, max {fmax:.3f} ms; engine p99 / floor p99 = {p99 / f99:.1f}"
         )
+        print(
+            f"CPU over the window, in cores: server {server_cpu:.2f}, browser clients "
+            f"{clients_cpu:.2f} (of {psutil.cpu_count()})"
+        )
         print(f"scene updates sent [1/s]: {scene_rate:.1f}")
         print(
             "websocket frames received per client [1/s]: "
             + (", ".join(f"{r:.1f}" for r in rates) or "-")
         )
-        time.sleep(max(0.0, args.soak - args.duration))
-        rss_end = process.memory_info().rss
+        rss = [process.memory_info().rss]
+        soak_start = time.monotonic() - elapsed
+        while time.monotonic() - soak_start < args.soak:
+            time.sleep(min(RSS_SAMPLE_S, max(0.0, args.soak - (time.monotonic() - soak_start))))
+            rss.append(process.memory_info().rss)
+        rss_end = rss[-1]
         print(
             f"server RSS: {rss_start / 2**20:.0f} MiB with the clients connected, "
             f"{rss_end / 2**20:.0f} MiB after {args.soak:.0f} s "
-            f"(growth {(rss_end - rss_start) / 2**20:+.1f} MiB)"
+            f"(growth {(rss_end - rss_start) / 2**20:+.1f} MiB); every {RSS_SAMPLE_S:.0f} s: "
+            + " ".join(f"{r / 2**20:.1f}" for r in rss)
         )
         print(f"load average: {psutil.getloadavg()[0]:.1f} on {psutil.cpu_count()} cores")
     finally:
