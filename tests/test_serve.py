@@ -28,7 +28,7 @@ import websockets
 from console.cli import build_parser
 from console.profiles import ProfileStore
 from console.serve import Services, start_services
-from console.ui.app import SCENE_HZ, _advance, banner_html
+from console.ui.app import SCENE_HZ, _advance, _is_viser_event_race, banner_html
 from console.ui.control import ControlArbiter
 from console.ui.exercises import GridEditor, SegmentEditor
 from console.ui.inputs import InputError, format_number, parse_number
@@ -570,3 +570,19 @@ def test_scene_schedule_skips_a_stall_instead_of_bursting() -> None:
     assert not _advance(due, "scene", 10.01, SCENE_HZ)
     assert _advance(due, "scene", 12.0, SCENE_HZ)  # two seconds stalled
     assert not _advance(due, "scene", 12.01, SCENE_HZ)  # no catch-up burst
+
+
+def _raised_in(filename: str, message: str) -> RuntimeError:
+    try:
+        exec(compile(f"raise RuntimeError({message!r})", filename, "exec"))
+    except RuntimeError as exc:
+        return exc
+    raise AssertionError("not raised")
+
+
+def test_only_viser_event_race_is_taken_for_it():
+    """The console keeps logging real failures; only viser's known race is quietened."""
+    race = "deque mutated during iteration"
+    assert _is_viser_event_race(_raised_in("/site-packages/viser/infra/_buffer.py", race))
+    assert not _is_viser_event_race(_raised_in("/work/console/ui/scene.py", race))
+    assert not _is_viser_event_race(_raised_in("/site-packages/viser/x.py", "other failure"))
