@@ -376,6 +376,40 @@ def test_interaction_force_limit_turns_torque_off() -> None:
     assert "cuff force" in _trip(events).data["reason"]
 
 
+def test_joint_speed_limit_trips_to_a_posture_hold() -> None:
+    """Faster than the therapist's speed limit: the robot stops and holds where it is."""
+    engine, device, snaps, events = _engine(exercise={"complexity": 2, "speed": 2})
+    assert engine.submit({"op": "set_params", "params": {"joint_speed_limit_deg_s": 90.0}}).ok
+    engine.submit({"op": "start"})
+    engine.run(4.0)  # Ex_22 moves at 5 pi / 8 rad/s = 112.5 deg/s
+    first = _first_tripped(snaps)
+    trip = snaps[first]
+    assert "speed" in (trip.safety.reason or "") and "beyond limit 90.0 deg/s" in trip.safety.reason
+    assert trip.safety.category == "hold" and _trip(events).data["category"] == "hold"
+    held = device.hold_command()
+    assert held is not None
+    assert snaps[-1].actuators["shoulder_motor"] == pytest.approx(held.values[0])
+    # Braked from full speed, the robot comes to rest within a few degrees of the trip.
+    tail = snaps[-200:]
+    for joint in ("shoulder", "elbow"):
+        speeds = [abs(s.signals[f"dtheta_robot_{joint}_rad_s"]) for s in tail]
+        assert max(speeds) < math.radians(2.0), joint
+        drift = abs(
+            tail[-1].signals[f"theta_robot_{joint}_true_rad"]
+            - trip.signals[f"theta_robot_{joint}_true_rad"]
+        )
+        assert math.degrees(drift) < 8.0, joint
+
+
+def test_default_speed_limit_lets_the_fastest_exercise_run() -> None:
+    engine, _, snaps, _ = _engine(exercise={"complexity": 5, "speed": 3})
+    engine.submit({"op": "start"})
+    engine.run(8.0)
+    peak = max(abs(s.signals["dtheta_robot_shoulder_rad_s"]) for s in snaps)
+    assert peak > math.radians(200.0)  # it did move fast ...
+    assert all(s.safety.ok for s in snaps)  # ... and nothing tripped
+
+
 def test_drive_limits_are_clamped_and_reported() -> None:
     engine, device, snaps, _ = _running(seconds=1.0)
     # A load the shoulder cannot hold: the PD asks for more than 44.8 N m.

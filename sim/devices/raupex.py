@@ -148,6 +148,12 @@ INTERACTION_FORCE_LIMIT_N = 80.0
 """Default trip level of the raw cuff force [N] (stated estimate): about three times the static
 load of a large adult's arm held horizontally on the forearm cuff (25-30 N), well below cuff
 forces reported as painful (> 100 N) in exoskeleton interface studies."""
+JOINT_SPEED_LIMIT_DEG_S = 360.0
+"""Default trip level of either joint's encoder speed [deg/s] (stated estimate): a third above
+the fastest exercise speed (3 pi / 2 rad/s = 270 deg/s, sec. 3.3) and three times the
+passive-mode movements of sec. 4.3 (1.2-2 rad/s). Beyond it the robot is running away (a
+controller fault, or robot and arm coasting together in passive mode, where eq. 6 leaves no
+damping to ground) faster than anything the exercises ask for."""
 DEADLINE_S = 0.005
 """Response timeout (sec. 3.2): five missed 1 kHz periods (stated estimate)."""
 BLEND_TIME_S = 0.5
@@ -229,6 +235,15 @@ def _param_specs() -> list[ParamSpec]:
             200.0,
             "N",
             "trip level of the measured force at either cuff (torque off)",
+            0.0,
+        ),
+        ParamSpec(
+            "joint_speed_limit_deg_s",
+            JOINT_SPEED_LIMIT_DEG_S,
+            30.0,
+            720.0,
+            "deg/s",
+            "trip level of either joint's encoder speed (hold)",
             0.0,
         ),
     ]
@@ -1227,9 +1242,16 @@ class Raupex(Device):
             if abs(e0) >= abs(e1)
             else SafetyReading("elbow robot-wearer error", e1, limit_deg, "deg", "hold")
         )
+        v0, v1 = (math.degrees(v) for v in self._dtheta_r)
+        limit_speed = self.params["joint_speed_limit_deg_s"]
+        speed = (
+            SafetyReading("shoulder speed", v0, limit_speed, "deg/s", "hold")
+            if abs(v0) >= abs(v1)
+            else SafetyReading("elbow speed", v1, limit_speed, "deg/s", "hold")
+        )
         cmd = self._command
         if not (self._running and cmd is not None and cmd.setpoint is not None):
-            return (switch, force, soft, wearer)
+            return (switch, force, soft, wearer, speed)
         sp0, sp1 = cmd.setpoint.theta_rad.tolist()
         s0, s1 = math.degrees(sp0) - t0, math.degrees(sp1) - t1
         setpoint = (
@@ -1237,7 +1259,7 @@ class Raupex(Device):
             if abs(s0) >= abs(s1)
             else SafetyReading("elbow set-point error", s1, limit_deg, "deg", "hold")
         )
-        return (switch, force, soft, wearer, setpoint)
+        return (switch, force, soft, wearer, speed, setpoint)
 
     def actuate(self, command: ActuatorCommand) -> None:
         d = self.data
