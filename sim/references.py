@@ -1,8 +1,9 @@
 """Reference profiles of the Myoshirt protocols (paper 000 eq. 15-18), pure functions of time.
 
 Each profile is a frozen dataclass with ``value(t_s)``, ``rate(t_s)`` and ``accel(t_s)`` where
-they matter (the simulated wearer plans its limb dynamics from them), and ``duration_s``, so a
-protocol, the console and the tests use the same definition.
+they matter (the simulated wearer plans its limb dynamics from them), ``duration_s`` and
+``repetitions(t_s)`` (cycles completed by then: what a session summary counts), so a protocol,
+the console and the tests use the same definition.
 """
 
 from __future__ import annotations
@@ -33,6 +34,10 @@ class StepProfile:
     def duration_s(self) -> float:
         return self.periods / self.frequency_hz
 
+    def repetitions(self, t_s: float) -> int:
+        """High/low cycles completed by ``t_s`` [s]."""
+        return min(self.periods, max(0, math.floor(t_s * self.frequency_hz + 1e-9)))
+
     def value(self, t_s: float) -> float:
         if t_s <= 0.0 or t_s >= self.duration_s:
             return 0.0
@@ -57,6 +62,10 @@ class RampProfile:
     @property
     def duration_s(self) -> float:
         return self.hold_until_s + self.tail_s
+
+    def repetitions(self, t_s: float) -> int:
+        """1 once the ramp, plateau and drop have been played (at ``hold_until_s``), else 0."""
+        return int(t_s > self.hold_until_s)
 
     def value(self, t_s: float) -> float:
         ramp_end = self.plateau_n / self.slope_n_s
@@ -126,6 +135,15 @@ class SineSweep:
     @property
     def duration_s(self) -> float:
         return self.segments[-1].end_s if self.segments else self.lead_in_s
+
+    def repetitions(self, t_s: float) -> int:
+        """Whole periods completed by ``t_s`` [s], over every segment so far."""
+        done = 0
+        for seg in self.segments:
+            if t_s <= seg.start_s:
+                break
+            done += math.floor((min(t_s, seg.end_s) - seg.start_s) * seg.frequency_hz + 1e-9)
+        return done
 
     def _segment(self, t_s: float) -> SineSegment | None:
         i = bisect.bisect_right(self._starts, t_s) - 1  # type: ignore[attr-defined]

@@ -38,7 +38,7 @@ from console.ui.plots import RollingWindow, charts_for
 from console.ui.server import ConsoleServer
 from console.ui.session import SessionManager
 from protocols.recording import read_messages
-from sim.devices import make_device
+from sim.devices import available_devices, make_device
 from sim.devices.base import Device, DeviceError
 from sim.engine import Engine
 from sim.params import ParamSpec, ParamTable
@@ -433,6 +433,66 @@ def test_session_is_stored_with_metrics_and_a_readable_recording(tmp_path):
     finally:
         sessions.close()
         store.close()
+
+
+def test_session_summary_counts_the_repetitions_done(tmp_path):
+    """A 1 Hz arm movement for 3.5 s, paused, resumed for 1.2 s more: 4 whole periods."""
+    engine = Engine(make_device("myoshirt"))
+    store = ProfileStore(tmp_path)
+    sessions = SessionManager(engine, store, tmp_path, "bench", record=False)
+    sessions.start()
+    try:
+        exercise = {"kind": "sine", "frequency_hz": 1.0, "amplitude_deg": 20.0}
+        assert engine.submit({"op": "select_exercise", "exercise": exercise}).ok
+        engine.tick()
+        assert engine.submit({"op": "start"}).ok
+        engine.run(3.5)
+        assert engine.submit({"op": "pause"}).ok
+        engine.run(0.5)
+        assert engine.submit({"op": "start"}).ok  # the Myoshirt's exercise goes on
+        engine.run(1.2)
+        assert engine.submit({"op": "stop"}).ok
+        engine.tick()
+        assert sessions.flush()
+        record = sessions.last_closed
+        assert record is not None and record.end_reason == "stop"
+        assert record.metrics["repetitions"] == 4
+    finally:
+        sessions.close()
+        store.close()
+
+
+def test_repetitions_add_up_when_a_start_replays_the_exercise(tmp_path):
+    """The cable exoskeleton replays its exercise from the start after a pause."""
+    engine = Engine(make_device("cable4"))
+    store = ProfileStore(tmp_path)
+    sessions = SessionManager(engine, store, tmp_path, "bench", record=False)
+    sessions.start()
+    try:
+        exercise = {"kind": "cubic", "segment": "q1", "repetitions": 20, "stroke_s": 1.5}
+        assert engine.submit({"op": "select_exercise", "exercise": exercise}).ok
+        engine.tick()
+        counts = []
+        for _ in range(2):
+            assert engine.submit({"op": "start"}).ok
+            engine.run(9.0)
+            counts.append(engine.last_snapshot.signals["repetitions"])
+            assert engine.submit({"op": "pause"}).ok
+            engine.run(0.2)
+        assert engine.submit({"op": "stop"}).ok
+        engine.tick()
+        assert sessions.flush()
+        assert counts[0] >= 2 and counts[1] >= 2
+        assert sessions.last_closed.metrics["repetitions"] == counts[0] + counts[1]
+    finally:
+        sessions.close()
+        store.close()
+
+
+def test_every_device_counts_repetitions_of_its_exercise():
+    for name in available_devices():
+        engine = Engine(make_device(name))
+        assert engine.tick().signals["repetitions"] == 0.0, name
 
 
 def test_reset_after_estop_closes_the_session_with_the_trip(tmp_path):

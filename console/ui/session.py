@@ -15,6 +15,7 @@ a slow disk never delays a control tick.
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import re
 import threading
@@ -60,6 +61,8 @@ class _Open:
     samples: dict[str, array] = field(default_factory=dict)
     running_samples: int = 0
     trip: str | None = None
+    repetitions: int = 0
+    last_repetition_count: float | None = None
 
 
 class SessionManager:
@@ -189,6 +192,14 @@ class SessionManager:
         for name in current.keep:
             current.samples[name].append(float(signals.get(name, float("nan"))))
         current.running_samples += 1
+        count = signals.get("repetitions")
+        if count is not None and math.isfinite(count):
+            # The device's count restarts with its exercise (a start after a pause replays
+            # it): the session adds up what was completed between restarts.
+            last = current.last_repetition_count
+            if last is not None and count > last:
+                current.repetitions += round(count - last)
+            current.last_repetition_count = count
 
     def _begin(self) -> None:
         engine = self.engine
@@ -243,6 +254,8 @@ class SessionManager:
         metrics = (
             session_metrics(current.specs or (), samples) if current.running_samples >= 2 else {}
         )
+        if current.last_repetition_count is not None:
+            metrics["repetitions"] = float(current.repetitions)
         record = self.store.close_session(
             current.id, duration_s=duration_s, metrics=metrics, end_reason=reason
         )

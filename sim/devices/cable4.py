@@ -439,6 +439,9 @@ class ExerciseWindow:
         joint: the joint a paper segment moves (0..3), None otherwise.
         start_deg, end_deg: that joint's planned start and end as played [deg] (None otherwise).
         printed_deg: the paper's printed (start, end) before ``joint_signs`` (None otherwise).
+        repetition_s: duration of one repetition within the window [s]: an out-and-back
+            stroke pair of a paper segment, the whole pass of a waypoint path; None for
+            pretension, lead-ins and the return.
     """
 
     label: str
@@ -448,6 +451,7 @@ class ExerciseWindow:
     start_deg: float | None = None
     end_deg: float | None = None
     printed_deg: tuple[float, float] | None = None
+    repetition_s: float | None = None
 
     @property
     def is_motion(self) -> bool:
@@ -627,7 +631,7 @@ def plan_exercise(ex: Mapping[str, Any]) -> ExercisePlan:
         start = clock()
         points.extend(way[1:])
         durations.extend(stroke_durations)
-        windows.append(ExerciseWindow("waypoints", start, clock()))
+        windows.append(ExerciseWindow("waypoints", start, clock(), repetition_s=clock() - start))
     else:
         if "durations_s" in ex:
             raise DeviceError("exercise.durations_s applies to waypoints_deg only")
@@ -654,6 +658,7 @@ def plan_exercise(ex: Mapping[str, Any]) -> ExercisePlan:
                     segment.start_deg,
                     segment.end_deg,
                     (printed.start_deg, printed.end_deg),
+                    2.0 * stroke,
                 )
             )
     move_to(REST_Q, "return to rest")
@@ -662,6 +667,17 @@ def plan_exercise(ex: Mapping[str, Any]) -> ExercisePlan:
     except TrajectoryError as exc:
         raise DeviceError(f"exercise: {exc}") from None
     return ExercisePlan(cubic, tuple(windows), dict(ex))
+
+
+def completed_repetitions(plan: ExercisePlan, t_s: float) -> int:
+    """Repetitions of ``plan`` completed by exercise time ``t_s`` [s], over all its windows."""
+    done = 0
+    for w in plan.windows:
+        if w.repetition_s is None or t_s <= w.start_s:
+            continue
+        elapsed = min(t_s, w.end_s) - w.start_s
+        done += int((elapsed + 1e-9) // w.repetition_s)
+    return done
 
 
 def check_plan(plan: ExercisePlan, workspace: ForceClosureWorkspace, dt_s: float) -> None:
@@ -1210,6 +1226,7 @@ class Cable4(Device):
         out["tension_violations_count"] = float(self.tension_violation_ticks)
         out["qp_fault_count"] = float(self.qp_fault_ticks)
         out["closure_outside"] = float(self._closure_reason is not None)
+        out["repetitions"] = float(completed_repetitions(self._plan, self._exercise_time))
         return out
 
     def qpos(self) -> np.ndarray:

@@ -570,6 +570,7 @@ class Myoshirt(Device):
             "motor_current_a": current,
             "drive_request": self._request.value,
             "exercise_time_s": self._exercise_time,
+            "repetitions": float(self._reference.repetitions(self._exercise_time)),
         }
         if self.variant == "wearable":
             theta = float(d.qpos[self._shoulder_qpos])

@@ -1174,6 +1174,13 @@ class Raupex(Device):
         self._tau_cmd = (tau0, tau1)
         return ActuatorCommand((tau0, tau1), _EFFORT, enabled=True)
 
+    def _repetitions_done(self) -> int:
+        """Runs of the exercise completed: state machines played to their end (each entry of
+        the sequence is one repetition), or, for the random intention, 1 once it is over."""
+        if self._plan.intention is not None:
+            return int(self._finished)
+        return self._seq_index + int(self._finished)
+
     def _update_params(self) -> None:
         # The ParamTable hands out the same view until a value changes.
         view = self.params.in_force()
@@ -1321,6 +1328,7 @@ class Raupex(Device):
                 else self._plan.intention.repetition_at(self._exercise_time)
             ),
             "exercise_index": float(self._seq_index),
+            "repetitions": float(self._repetitions_done()),
             "exercise_finished": 1.0 if self._finished else 0.0,
             "exercise_time_s": self._exercise_time,
             "mode_active": 1.0 if self._poc.selector.mode == "active" else 0.0,
