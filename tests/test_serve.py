@@ -7,6 +7,7 @@ real devices' physics; the browser tests (tests/test_ui_browser.py) use the real
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import os
 import signal
@@ -15,7 +16,7 @@ import subprocess
 import sys
 import time
 import types
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -435,13 +436,23 @@ def test_session_is_stored_with_metrics_and_a_readable_recording(tmp_path):
         store.close()
 
 
-def test_session_summary_counts_the_repetitions_done(tmp_path):
-    """A 1 Hz arm movement for 3.5 s, paused, resumed for 1.2 s more: 4 whole periods."""
-    engine = Engine(make_device("myoshirt"))
+@contextlib.contextmanager
+def _sessions_of(engine: Engine, tmp_path: Path) -> Iterator[SessionManager]:
+    """A running session manager (no recordings) on ``engine``, closed afterwards."""
     store = ProfileStore(tmp_path)
     sessions = SessionManager(engine, store, tmp_path, "bench", record=False)
     sessions.start()
     try:
+        yield sessions
+    finally:
+        sessions.close()
+        store.close()
+
+
+def test_session_summary_counts_the_repetitions_done(tmp_path):
+    """A 1 Hz arm movement for 3.5 s, paused, resumed for 1.2 s more: 4 whole periods."""
+    engine = Engine(make_device("myoshirt"))
+    with _sessions_of(engine, tmp_path) as sessions:
         exercise = {"kind": "sine", "frequency_hz": 1.0, "amplitude_deg": 20.0}
         assert engine.submit({"op": "select_exercise", "exercise": exercise}).ok
         engine.tick()
@@ -457,18 +468,12 @@ def test_session_summary_counts_the_repetitions_done(tmp_path):
         record = sessions.last_closed
         assert record is not None and record.end_reason == "stop"
         assert record.metrics["repetitions"] == 4
-    finally:
-        sessions.close()
-        store.close()
 
 
 def test_repetitions_add_up_when_a_start_replays_the_exercise(tmp_path):
     """The cable exoskeleton replays its exercise from the start after a pause."""
     engine = Engine(make_device("cable4"))
-    store = ProfileStore(tmp_path)
-    sessions = SessionManager(engine, store, tmp_path, "bench", record=False)
-    sessions.start()
-    try:
+    with _sessions_of(engine, tmp_path) as sessions:
         exercise = {"kind": "cubic", "segment": "q1", "repetitions": 20, "stroke_s": 1.5}
         assert engine.submit({"op": "select_exercise", "exercise": exercise}).ok
         engine.tick()
@@ -484,9 +489,6 @@ def test_repetitions_add_up_when_a_start_replays_the_exercise(tmp_path):
         assert sessions.flush()
         assert counts[0] >= 2 and counts[1] >= 2
         assert sessions.last_closed.metrics["repetitions"] == counts[0] + counts[1]
-    finally:
-        sessions.close()
-        store.close()
 
 
 def test_every_device_counts_repetitions_of_its_exercise():
