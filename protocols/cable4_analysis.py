@@ -48,12 +48,11 @@ from sim.devices.base import DeviceError
 from sim.devices.cable4 import (
     JOINT_REF_SIGNALS,
     JOINT_SIGNALS,
-    SEGMENT_LABELS,
     TENSION_CMD_SIGNALS,
     TENSION_SIGNALS,
     Cable4,
-    ExerciseWindow,
 )
+from sim.devices.cable4_exercise import SEGMENT_LABELS, ExerciseWindow
 
 LOG_HZ = 200.0
 NOISE_FILTER_HZ = 10.0

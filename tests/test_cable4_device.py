@@ -23,15 +23,14 @@ from sim.control.cable4_kinematics import (
 from sim.devices import make_device
 from sim.devices.base import DeviceError
 from sim.devices.cable4 import (
-    PRETENSION_S,
     TENSION_CMD_SIGNALS,
     Cable4,
     WinchDrives,
     _rotation_exp,
     imu_joint_angles,
-    plan_exercise,
     table_ii_distance,
 )
+from sim.devices.cable4_exercise import PRETENSION_S, plan_exercise
 from sim.devices.cable4_model import fit
 from sim.engine import Engine, Event, Snapshot
 from sim.patient import PatientProfile

@@ -15,7 +15,7 @@ from typing import Any
 import viser
 
 from console.ui.inputs import InputError, format_number, parse_number
-from sim.devices.cable4 import EXPERIMENT_JOINT_SIGNS, SEGMENT_LABELS
+from sim.devices.cable4_exercise import EXPERIMENT_JOINT_SIGNS, SEGMENT_LABELS
 
 Submit = Callable[[dict[str, Any]], None]
 """Called with a candidate exercise (not yet validated by the device)."""
