@@ -37,9 +37,12 @@ from sim.engine import CommandResult, Engine, Event, Snapshot
 
 log = logging.getLogger(__name__)
 
-SCENE_HZ = 30.0
+SCENE_HZ = 33.0
 """3D view update rate [Hz] while something moves (each update makes every browser redraw
-its WebGL view, in software on machines without a GPU); the snapshot rate is 1 kHz."""
+its WebGL view, in software on machines without a GPU); the snapshot rate is 1 kHz. The view
+must get at least 30 updates/s; a schedule aimed exactly at 30 delivers fewer whenever the
+console thread stalls for more than a period on a loaded machine (measured: 28-29/s with three
+local browsers), so it aims a tenth above."""
 PLOT_HZ = 10.0
 PANEL_HZ = 5.0
 LOOP_HZ = 80.0
