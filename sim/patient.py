@@ -14,6 +14,10 @@ Mussa-Ivaldi 1994), so where a joint carries the limb's weight the person learns
 that weight (which also covers gravity assistance, a load shaped like the weight); a joint
 without a weight to scale learns a constant load through an integral.
 
+The law is per joint (``VolitionalTorque``). On a limb with a coupled inertia matrix (a
+two-link arm) it runs in computed-torque form (``ComputedTorqueVolition``): with unit inertia
+per joint, its output a joint acceleration command, mapped through the limb's inertia matrix.
+
 All numbers are stated estimates from the motor-control literature, chosen once for every device
 and every controller (see ``MotorControl``); none is tuned to a result.
 """
@@ -22,8 +26,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields
-from typing import Any, Literal
+from dataclasses import dataclass, fields, replace
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -341,3 +345,161 @@ class VolitionalTorque:
             self._torque[i] = torque
             out.append(torque)
         return tuple(out)
+
+
+class ComputedTorqueVolition:
+    """Voluntary torques of a multi-joint limb: :class:`VolitionalTorque` in computed-torque form.
+
+    :class:`VolitionalTorque` is a per-joint law, its gains sized on one inertia per joint. On a
+    limb whose inertia matrix is strongly coupled (a two-link arm: M12 about twice M22) per-joint
+    gains with the feedback delay make the free limb unstable. A practised mover's internal
+    model is the limb's full dynamics, so here the law runs with unit inertia per joint, its
+    output u is a joint acceleration command [rad/s^2] (feed-forward, delayed feedback,
+    adaptation), and the torque is
+
+        tau = M(theta) u, each joint clipped to strength_nm x capacity,
+
+    so every term is M-weighted and each joint's loop has the law's design bandwidth
+    (``MotorControl.natural_frequency_hz``) whatever the coupling.
+
+    The law's own strength clip is set to its largest accepted value
+    (``ACCELERATION_CEILING_RAD_S2``, never reached): strength is a torque, clipped after the
+    inertia map. The motor noise, a torque in ``params``, is referred to the acceleration law
+    through ``noise_inertia_kgm2``: a joint of that inertia gets ``params.noise_nm``.
+
+    Args:
+        n: number of joints.
+        impairment: 0..1, scales strength and every voluntary term down to nothing.
+        dt_s: control period [s].
+        rng: random generator (seeded by the caller).
+        params: the person's motor-control parameters (torque units, as for the per-joint law).
+        noise_inertia_kgm2: inertia the torque noise is referred to [kg m^2] (e.g. the distal
+            joint's, whose inertia changes least with posture).
+        gravity_scale_rad_s2: (n,) each joint's largest gravity acceleration [rad/s^2] (its
+            largest gravity torque over its inertia), the law's gravity-adaptation normaliser;
+            None, or 0 for a joint, makes that joint adapt through the integral.
+
+    Attributes:
+        law: the unit-inertia :class:`VolitionalTorque` (acceleration units).
+        params: the person's parameters as given (torque units).
+        capacity: 1 - impairment [-].
+        strength_nm: largest voluntary torque per joint [N m]: ``params.strength_nm`` x capacity.
+    """
+
+    ACCELERATION_CEILING_RAD_S2: ClassVar[float] = _MOTOR_CONTROL_RANGES["strength_nm"][1]
+    """The law's strength in acceleration units [rad/s^2]: the largest it accepts."""
+
+    def __init__(
+        self,
+        n: int,
+        impairment: float,
+        dt_s: float,
+        rng: np.random.Generator,
+        params: MotorControl | None = None,
+        *,
+        noise_inertia_kgm2: float,
+        gravity_scale_rad_s2: Sequence[float] | None = None,
+    ) -> None:
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise PatientError(f"n must be a positive number of joints, got {n!r}")
+        self.params = params or MotorControl()
+        _check_range("noise_inertia_kgm2", noise_inertia_kgm2, 1e-4, 100.0)
+        if gravity_scale_rad_s2 is not None:
+            # Checked here so that an error names this argument, not the law's.
+            if len(gravity_scale_rad_s2) != n:
+                raise PatientError(
+                    f"gravity_scale_rad_s2 must have {n} entries, got {len(gravity_scale_rad_s2)}"
+                )
+            for value in gravity_scale_rad_s2:
+                _check_range("gravity_scale_rad_s2", value, 0.0, 1000.0)
+        law_params = replace(
+            self.params,
+            strength_nm=self.ACCELERATION_CEILING_RAD_S2,
+            noise_nm=self.params.noise_nm / noise_inertia_kgm2,
+        )
+        self.law = VolitionalTorque(
+            (1.0,) * n,
+            impairment,
+            dt_s,
+            rng,
+            law_params,
+            gravity_scale_nm=gravity_scale_rad_s2,
+        )
+        self.n = self.law.n
+        self.capacity = self.law.capacity
+        self.strength_nm = self.params.strength_nm * (1.0 - impairment)
+        self._acceleration: tuple[float, ...] = (0.0,) * self.n
+
+    def reset(self, theta: Sequence[float], gravity_rad_s2: Sequence[float] | None = None) -> None:
+        """Start at rest at ``theta`` [rad], holding the limb against ``gravity_rad_s2``.
+
+        ``gravity_rad_s2`` is the limb's weight in acceleration units, M^-1 G [rad/s^2]; None
+        starts from zero torque (as :meth:`VolitionalTorque.reset`).
+        """
+        self.law.reset(theta, gravity_rad_s2)
+        self._acceleration = (0.0,) * self.n
+
+    @property
+    def acceleration(self) -> tuple[float, ...]:
+        """The last acceleration command u [rad/s^2] (zeros after reset)."""
+        return self._acceleration
+
+    def acceleration_command(
+        self,
+        theta: Sequence[float],
+        dtheta: Sequence[float],
+        target: Sequence[float],
+        dtarget: Sequence[float],
+        ddtarget: Sequence[float],
+        gravity_rad_s2: Sequence[float] | None = None,
+    ) -> tuple[float, ...]:
+        """Advance the law one tick; its acceleration command u [rad/s^2], one per joint.
+
+        For a caller that maps u itself (see :meth:`step` for the arguments); ``gravity_rad_s2``
+        is the limb's weight in acceleration units, M^-1 G [rad/s^2] (None: no weight torque).
+        """
+        gravity = (0.0,) * self.n if gravity_rad_s2 is None else gravity_rad_s2
+        self._acceleration = self.law.step(theta, dtheta, target, dtarget, ddtarget, gravity)
+        return self._acceleration
+
+    def clip(self, torque_nm: Sequence[float]) -> tuple[float, ...]:
+        """``torque_nm`` [N m] with each joint clipped to +-``strength_nm``."""
+        limit = self.strength_nm
+        return tuple(max(-limit, min(limit, t)) for t in torque_nm)
+
+    def torque(
+        self, mass_matrix: Sequence[Sequence[float]], acceleration: Sequence[float]
+    ) -> tuple[float, ...]:
+        """M u [N m], clipped to strength, for an (n, n) inertia matrix [kg m^2]."""
+        out = []
+        for row in mass_matrix:
+            # Summed left to right in plain floats: the same rounding as a hand-written M u.
+            tau = row[0] * acceleration[0]
+            for m_ij, u_j in zip(row[1:], acceleration[1:], strict=True):
+                tau += m_ij * u_j
+            out.append(tau)
+        if len(out) != self.n:
+            raise PatientError(f"mass_matrix must have {self.n} rows, got {len(out)}")
+        return self.clip(out)
+
+    def step(
+        self,
+        mass_matrix: Sequence[Sequence[float]],
+        theta: Sequence[float],
+        dtheta: Sequence[float],
+        target: Sequence[float],
+        dtarget: Sequence[float],
+        ddtarget: Sequence[float],
+        gravity_rad_s2: Sequence[float] | None = None,
+    ) -> tuple[float, ...]:
+        """The voluntary joint torques for this tick [N m]: M(theta) u, clipped to strength.
+
+        Args:
+            mass_matrix: (n, n) the limb's inertia matrix at ``theta`` [kg m^2].
+            theta, dtheta: true joint angles [rad] and rates [rad/s].
+            target, dtarget, ddtarget: the person's plan [rad], [rad/s], [rad/s^2].
+            gravity_rad_s2: the limb's weight at the planned posture in acceleration units,
+                M^-1 G [rad/s^2]; None issues no weight torque (a device carries the weight).
+        """
+        u = self.acceleration_command(theta, dtheta, target, dtarget, ddtarget, gravity_rad_s2)
+        return self.torque(mass_matrix, u)

@@ -9,7 +9,13 @@ import pytest
 
 from sim.devices.myoshirt import Myoshirt
 from sim.engine import Engine
-from sim.patient import MotorControl, PatientError, PatientProfile, VolitionalTorque
+from sim.patient import (
+    ComputedTorqueVolition,
+    MotorControl,
+    PatientError,
+    PatientProfile,
+    VolitionalTorque,
+)
 
 DT = 0.001
 QUIET = MotorControl(noise_nm=0.0, signal_noise_fraction=0.0)
@@ -106,6 +112,97 @@ def test_gravity_gain_learns_a_posture_dependent_load() -> None:
     without = _wearer(params=QUIET)
     _run(without, 1500, error=0.05)
     assert without.gravity_gain[0] == 0.0  # no scale: a constant load is learned instead
+
+
+# -- computed-torque form ------------------------------------------------------------------------
+M = ((2.0, 0.5), (0.5, 1.0))
+"""A coupled two-joint inertia matrix [kg m^2]."""
+
+
+def _limb(
+    seed: int = 0, impairment: float = 0.0, params: MotorControl | None = QUIET
+) -> ComputedTorqueVolition:
+    rng = np.random.default_rng(seed)
+    return ComputedTorqueVolition(2, impairment, DT, rng, params, noise_inertia_kgm2=0.5)
+
+
+def _accelerate(
+    limb: ComputedTorqueVolition, n: int, accel: tuple[float, float]
+) -> list[tuple[float, ...]]:
+    """n ticks of a constant-acceleration plan from rest, the arm exactly on it."""
+    out = []
+    for i in range(n):
+        t = i * DT
+        q = (0.5 * accel[0] * t * t, 0.5 * accel[1] * t * t)
+        v = (accel[0] * t, accel[1] * t)
+        out.append(limb.step(M, q, v, q, v, accel))
+    return out
+
+
+def test_computed_torque_is_the_inertia_matrix_times_the_acceleration_command() -> None:
+    """No noise, on the plan: u settles to (1 + eps) ddtheta_plan = 1.05 (1, -2) rad/s^2, so
+    tau = M u = (2 x 1.05 - 0.5 x 2.1, 0.5 x 1.05 - 2.1) = (1.05, -1.575) N m."""
+    limb = _limb()
+    torques = _accelerate(limb, 1000, (1.0, -2.0))
+    assert limb.acceleration == pytest.approx((1.05, -2.1), abs=1e-9)
+    assert torques[-1] == pytest.approx((1.05, -1.575), abs=1e-9)
+
+
+def test_computed_torque_maps_the_unit_inertia_law_exactly() -> None:
+    """With noise: the same seed gives the unit-inertia law's output, mapped by M; the torque
+    noise is referred to the law through noise_inertia_kgm2 (0.15 N m / 0.5 kg m^2)."""
+    limb = _limb(seed=3, params=None)
+    base = MotorControl()
+    law = VolitionalTorque(
+        (1.0, 1.0),
+        0.0,
+        DT,
+        np.random.default_rng(3),
+        MotorControl(strength_nm=500.0, noise_nm=base.noise_nm / 0.5),
+    )
+    assert limb.law.params.noise_nm == pytest.approx(0.3)
+    for i in range(300):
+        theta = (0.1 * math.sin(i * DT), 0.2)
+        plan = ((0.3, 0.4), (0.0, 0.0), (0.0, 0.0))
+        tau = limb.step(M, theta, (0.0, 0.0), *plan)
+        u = law.step(theta, (0.0, 0.0), *plan, (0.0, 0.0))
+        assert limb.acceleration == u
+        assert tau == (2.0 * u[0] + 0.5 * u[1], 0.5 * u[0] + 1.0 * u[1])
+
+
+def test_computed_torque_is_clipped_to_strength_times_capacity() -> None:
+    limb = _limb(impairment=0.5)  # 50 N m healthy: 25 N m left
+    assert limb.strength_nm == 25.0
+    assert limb.clip((30.0, -10.0)) == (25.0, -10.0)
+    # 100 rad/s^2 on M: about 260 N m asked at the shoulder, far beyond the 25 N m.
+    torques = _accelerate(limb, 200, (100.0, 100.0))
+    assert torques[-1] == (25.0, 25.0)
+    assert limb.torque(M, (-100.0, 0.0)) == (-25.0, -25.0)
+
+
+def test_computed_torque_with_full_impairment_is_zero() -> None:
+    limb = _limb(impairment=1.0)
+    assert limb.capacity == 0.0 and limb.strength_nm == 0.0
+    torques = _accelerate(limb, 200, (50.0, -50.0))
+    assert all(t == (0.0, 0.0) for t in torques)
+
+
+def test_computed_torque_arguments_are_validated() -> None:
+    with pytest.raises(PatientError, match="noise_inertia_kgm2"):
+        ComputedTorqueVolition(2, 0.0, DT, np.random.default_rng(0), noise_inertia_kgm2=0.0)
+    with pytest.raises(PatientError, match="n must be"):
+        ComputedTorqueVolition(0, 0.0, DT, np.random.default_rng(0), noise_inertia_kgm2=1.0)
+    with pytest.raises(PatientError, match="gravity_scale_rad_s2"):
+        ComputedTorqueVolition(
+            2,
+            0.0,
+            DT,
+            np.random.default_rng(0),
+            noise_inertia_kgm2=1.0,
+            gravity_scale_rad_s2=(1.0,),
+        )
+    with pytest.raises(PatientError, match="mass_matrix"):
+        _limb().torque(((1.0, 0.0),), (0.0, 0.0))
 
 
 # -- on the Myoshirt, unpowered ----------------------------------------------------------------------

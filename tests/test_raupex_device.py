@@ -11,7 +11,8 @@ import pytest
 from sim.devices import make_device
 from sim.devices import raupex_model as rm
 from sim.devices.base import DeviceError
-from sim.devices.raupex import ENCODER_PULSES_PER_REV, ENCODER_QUADRATURE, RandomIntention, Raupex
+from sim.devices.raupex import ENCODER_PULSES_PER_REV, ENCODER_QUADRATURE, Raupex
+from sim.devices.raupex_exercise import RandomIntention
 from sim.engine import Engine, Event, Snapshot
 from sim.patient import PatientProfile
 

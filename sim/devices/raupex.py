@@ -23,31 +23,15 @@ measurements of sec. 3.1:
   shoulder extension and flexion and elbow flexion (safety trips) and at elbow extension, which
   is the zero position the switch homes (not a trip: the arm hangs there at rest).
 
-The wearer is :class:`sim.patient.VolitionalTorque` on the wearer's shoulder and elbow hinges.
-Impairment 1 (complete motor injury) gives no voluntary torque: the arm hangs in the cuffs and
-the active mode carries it. With some voluntary torque the person follows a plan: the random
-sinusoid-like intention of the passive test (the robot follows them), or the set point the state
-machine shows (as a participant follows a display). A ``relaxed`` exercise makes the wearer
-relax whatever their capacity (healthy operators playing a complete-injury patient, sec. 4.1).
-The law runs in the arm's acceleration coordinates and is mapped through its inertia matrix, and
-the wearer is familiarised with the device (no weight torque, feed-forward with the inertia they
-feel through the impedance law): :meth:`Raupex._make_wearer`, :meth:`Raupex._volitional_torque`.
+The simulated wearer (their arm's dynamics and voluntary torques, a person familiarised with
+the device) is :mod:`sim.devices.raupex_wearer`; every tick the device drives the wearer's
+shoulder and elbow hinges with it, towards the set point the state machine shows or the
+wearer's own random intention, and keeps them relaxed in a ``relaxed`` exercise.
 
 Exercises (``select_exercise``; the engine validates first, :meth:`Raupex.validate_exercise`
-raises :class:`~sim.devices.base.DeviceError` naming the field):
-
-* ``{"name": "Ex_13"}`` or ``{"complexity": 1, "speed": 3}`` (``"kind": "Ex"`` optional, the
-  console's form): one state-machine exercise Ex_ij from assets/raupex/exercises.toml;
-* ``{"sequence": ["Ex_32", "Ex_22", "Ex_13"]}``: several, played back to back (a participant's
-  list of Table 4);
-* ``{"kind": "random"}``: the wearer's random sinusoid-like intention (:class:`RandomIntention`)
-  with optional ``speed_min_rad_s``, ``speed_max_rad_s`` (peak joint speed range, default
-  1.2..2.0 rad/s after sec. 4.3), ``rest_s`` (pause at rest between repetitions, default 1 s) and
-  ``seed`` (integer >= 0; default: drawn from the device's seed at reset). The state-machine
-  exercise of the active mode stays what it was (default Ex_11).
-
-Common optional fields: ``repetitions`` (1..100; Ex_ij default from the file, 3; random 6, sec.
-4.3), ``relaxed`` (bool, default false).
+raises :class:`~sim.devices.base.DeviceError` naming the field): the request forms, the random
+intention and the parsing into an :class:`~sim.devices.raupex_exercise.ExercisePlan` are
+:mod:`sim.devices.raupex_exercise`; the device keeps the selected plan and plays it back.
 
 Modes: "automatic" (selection by the windowed mean cuff force, Fig. 5), "active" (fixed FSM) and
 "passive" (fixed impedance); ``controller_name`` is the law selected: "fsm" or "impedance". A mode
@@ -72,31 +56,25 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 import mujoco
 import numpy as np
 
-from sim.anthropometry import Arm, Segment, arm_of, scaled_arm
+from sim.anthropometry import scaled_arm
 from sim.control.filters import LowPass
 from sim.control.kalman import ConstantVelocityKalman, KalmanConfig
 from sim.control.raupex_dynamics import (
     ACTUATED_RANGE_DEG,
-    GRAVITY_M_S2,
     JOINT_GEAR_RATIO,
     JOINT_TORQUE_LIMIT_NM,
-    ChainParams,
     FrictionParams,
     gravity_torque_pair,
     quasi_interaction_force,
 )
 from sim.control.raupex_exercises import (
-    COMPLEXITY_LEVELS,
     DEFAULT_EXERCISE_FILE,
-    SPEED_LEVELS,
-    Exercise,
     ExerciseError,
     ExerciseLibrary,
     load_exercises,
@@ -115,8 +93,10 @@ from sim.control.raupex_mode import (
 )
 from sim.devices import raupex_model as rm
 from sim.devices.base import Device, DeviceError
+from sim.devices.raupex_exercise import ExercisePlan, fsm_duration_s, plan_exercise
+from sim.devices.raupex_wearer import ArmDynamics, make_volition, measured_arm, volitional_torque
 from sim.params import ParamSpec, ParamTable
-from sim.patient import MotorControl, PatientError, PatientProfile, VolitionalTorque
+from sim.patient import ComputedTorqueVolition, PatientError, PatientProfile
 from sim.safety import ActuatorCommand, SafetyLimits, SafetyReading
 
 # --- sensors (sec. 3.1) ------------------------------------------------------------------------
@@ -160,7 +140,6 @@ BLEND_TIME_S = 0.5
 """Duration of a bumpless mode blend (the controller default, raupex_mode.py)."""
 DEFAULT_EXERCISE = "Ex_11"
 _TWO_PI = 2.0 * math.pi
-_ACCEL_CEILING = 500.0
 _EFFORT: tuple[Literal["effort"], Literal["effort"]] = ("effort", "effort")
 _DISABLED = ActuatorCommand((0.0, 0.0), _EFFORT, enabled=False)
 _SWITCH_OPEN = SafetyReading("limit switch", 0.0, 0.5, "", "torque_off")
@@ -168,12 +147,6 @@ _SWITCH_CLOSED = tuple(
     SafetyReading(f"{where} limit switch", 1.0, 0.5, "", "torque_off")
     for where in ("shoulder extension", "shoulder flexion", "elbow flexion")
 )
-_MAX_FELT_INERTIA_FACTOR = 10.0
-"""Cap of 1 / (1 - k_p) in the wearer's learned inertia (k_p -> 1 leaves only the virtual
-coupling, which no inertia model describes)."""
-"""Ceiling of the volitional law in acceleration units [rad/s^2] (its largest accepted
-strength): never reached; strength is clipped in torque after the inertia map."""
-
 _ACTIVE_MODE = {"automatic": "automatic", "active": "active", "passive": "passive"}
 _CONTROLLER_OF = {"active": "fsm", "passive": "impedance"}
 # Degrees at the edge: soft limits and switches of each joint end (lower, upper).
@@ -259,250 +232,6 @@ _OPTIONS: dict[str, type | tuple[type, ...]] = {
 }
 
 
-# --- the wearer's intention --------------------------------------------------------------------
-@dataclass(frozen=True)
-class JointMove:
-    """One raised-cosine excursion of a joint from rest and back: A (1 - cos(2 pi tau / T)) / 2.
-
-    Attributes:
-        delay_s: start after the repetition's start [s].
-        period_s: duration T [s]; the peak rate is pi A / T.
-        amplitude_rad: peak angle A [rad].
-    """
-
-    delay_s: float
-    period_s: float
-    amplitude_rad: float
-
-
-@dataclass(frozen=True)
-class RandomIntention:
-    """The wearer's own random sinusoid-like movement in the passive test (sec. 4.3).
-
-    Each repetition moves shoulder and elbow from rest (0, 0) through a raised cosine each, with
-    random peak angle and peak speed, the elbow starting a random fraction of the shoulder's
-    period later; a rest follows. The movement is continuous in angle and rate (the sinusoid's
-    shape), and stays inside the ranges of ``amplitude_range_deg``, which keep at least 25 deg
-    from every end stop.
-
-    Attributes:
-        moves: per repetition, (shoulder, elbow) moves.
-        starts_s: start of each repetition [s].
-        rest_s: rest after each repetition [s].
-    """
-
-    moves: tuple[tuple[JointMove, JointMove], ...]
-    starts_s: tuple[float, ...]
-    rest_s: float
-
-    amplitude_range_deg: ClassVar[tuple[tuple[float, float], tuple[float, float]]] = (
-        (40.0, 110.0),
-        (30.0, 100.0),
-    )
-
-    @classmethod
-    def draw(
-        cls,
-        rng: np.random.Generator,
-        repetitions: int,
-        speed_range_rad_s: tuple[float, float] = (1.2, 2.0),
-        rest_s: float = 1.0,
-    ) -> RandomIntention:
-        """A seeded intention of ``repetitions`` movements.
-
-        Args:
-            rng: the random stream (seeded by the caller).
-            repetitions: number of movements, >= 1.
-            speed_range_rad_s: peak joint speed range [rad/s] (sec. 4.3: about 1.2 to 2.0).
-            rest_s: pause at rest after each movement [s], >= 0.
-        """
-        moves, starts, t = [], [], 0.0
-        for _ in range(repetitions):
-            rep = []
-            for k, (lo, hi) in enumerate(cls.amplitude_range_deg):
-                amplitude = math.radians(rng.uniform(lo, hi))
-                speed = rng.uniform(*speed_range_rad_s)
-                period = math.pi * amplitude / speed
-                delay = 0.0 if k == 0 else rng.uniform(0.0, 0.3) * rep[0].period_s
-                rep.append(JointMove(delay, period, amplitude))
-            moves.append((rep[0], rep[1]))
-            starts.append(t)
-            t += max(m.delay_s + m.period_s for m in rep) + rest_s
-        return cls(tuple(moves), tuple(starts), rest_s)
-
-    @property
-    def duration_s(self) -> float:
-        last = self.moves[-1]
-        return self.starts_s[-1] + max(m.delay_s + m.period_s for m in last) + self.rest_s
-
-    def repetition_at(self, t_s: float) -> int:
-        """0-based repetition under way at ``t_s`` (the last one after the end)."""
-        index = 0
-        for i, start in enumerate(self.starts_s):
-            if t_s >= start:
-                index = i
-        return index
-
-    def kinematics(
-        self, t_s: float
-    ) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
-        """(angles [rad], rates [rad/s], accelerations [rad/s^2]) of (shoulder, elbow) at ``t_s``."""
-        rep = self.repetition_at(t_s)
-        tau0 = t_s - self.starts_s[rep]
-        out = ([0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
-        for k, move in enumerate(self.moves[rep]):
-            tau = tau0 - move.delay_s
-            if 0.0 < tau < move.period_s:
-                w = 2.0 * math.pi / move.period_s
-                half = 0.5 * move.amplitude_rad
-                out[0][k] = half * (1.0 - math.cos(w * tau))
-                out[1][k] = half * w * math.sin(w * tau)
-                out[2][k] = half * w * w * math.cos(w * tau)
-        return (out[0][0], out[0][1]), (out[1][0], out[1][1]), (out[2][0], out[2][1])
-
-
-# --- exercise selection ------------------------------------------------------------------------
-@dataclass(frozen=True)
-class ExercisePlan:
-    """A validated exercise selection.
-
-    Attributes:
-        sequence: the state-machine exercises in order (None for a random intention: the active
-            mode keeps what it had).
-        intention: the wearer's own movement (random kind), else None.
-        relaxed: the wearer relaxes (no voluntary torque) whatever their capacity.
-        description: the selection as the status shows it.
-    """
-
-    sequence: tuple[Exercise, ...] | None
-    intention: RandomIntention | None
-    relaxed: bool
-    description: dict[str, Any]
-
-
-def _fsm_duration_s(exercise: Exercise, start: tuple[float, float] = (0.0, 0.0)) -> float:
-    """Nominal duration of an exercise [s]: trapezoidal ramps of the slowest joint per state.
-
-    Adds 0.1 s per state for the measured joints to come within the transition tolerance (the
-    tracking lag of the PD law at arrival is a few tens of ms).
-    """
-    v, a = exercise.joint_speed_rad_s, exercise.joint_acceleration_rad_s2
-    total, previous = 0.0, start
-    for _ in range(exercise.repetitions):
-        for state in exercise.states:
-            longest = 0.0
-            for d in (abs(t - p) for t, p in zip(state.target_rad, previous, strict=True)):
-                t = 2.0 * math.sqrt(d / a) if d <= v * v / a else d / v + v / a
-                longest = max(longest, t)
-            total += longest + state.hold_s + 0.1
-            previous = state.target_rad
-    return total
-
-
-def _measured_arm(profile: PatientProfile) -> Arm:
-    """De Leva's segments of ``profile``, upper arm and forearm stretched to measured lengths.
-
-    Where a length was measured (RAUPEX operators A-D, Table 4) it replaces the table's; mass
-    stays the table's share of body mass, the CoM keeps its fraction of the length, the moments
-    of inertia scale with length squared (same radii of gyration in % of length).
-    """
-    arm = arm_of(profile.person)
-
-    def stretched(seg: Segment, length: float | None) -> Segment:
-        if length is None:
-            return seg
-        f = length / seg.length_m
-        return Segment(
-            seg.mass_kg,
-            length,
-            seg.com_m * f,
-            tuple(i * f * f for i in seg.inertia_kgm2),  # type: ignore[arg-type]
-        )
-
-    return Arm(
-        stretched(arm.upper_arm, profile.upper_arm_m),
-        stretched(arm.forearm, profile.forearm_m),
-        arm.hand,
-    )
-
-
-@dataclass(frozen=True)
-class ArmDynamics:
-    """A two-link chain's inertia (eq. 2) and an arm's gravity (eq. 4), scalar for per-tick use.
-
-    M(th) = [[alpha + 2 beta cos th2, gamma + beta cos th2], [gamma + beta cos th2, delta]],
-    g1 = a1 sin th1 + a2 sin(th1 + th2), g2 = a2 sin(th1 + th2).
-
-    Attributes:
-        alpha, beta, gamma, delta: inertia constants [kg m^2] (delta = gamma for a bare arm;
-            a reflected rotor inertia adds to alpha and delta only).
-        a1, a2: gravity constants [N m].
-    """
-
-    alpha: float
-    beta: float
-    gamma: float
-    delta: float
-    a1: float
-    a2: float
-
-    @classmethod
-    def of(cls, arm: Arm) -> ArmDynamics:
-        ua, fa, hd = arm.upper_arm, arm.forearm, arm.hand
-        m2 = fa.mass_kg + hd.mass_kg
-        lc2 = (fa.mass_kg * fa.com_m + hd.mass_kg * (fa.length_m + hd.com_m)) / m2
-        i2 = (
-            fa.inertia_kgm2[1]
-            + fa.mass_kg * (fa.com_m - lc2) ** 2
-            + hd.inertia_kgm2[1]
-            + hd.mass_kg * (fa.length_m + hd.com_m - lc2) ** 2
-        )
-        l1 = ua.length_m
-        gamma = m2 * lc2**2 + i2
-        g = GRAVITY_M_S2
-        return cls(
-            alpha=ua.inertia_kgm2[1] + ua.mass_kg * ua.com_m**2 + m2 * l1**2 + gamma,
-            beta=m2 * l1 * lc2,
-            gamma=gamma,
-            delta=gamma,
-            a1=g * (ua.mass_kg * ua.com_m + m2 * l1),
-            a2=g * m2 * lc2,
-        )
-
-    def plus_inertia(self, chain: ChainParams) -> ArmDynamics:
-        """This gravity with the inertia of ``chain`` (eq. 2, reflected rotor inertia included) added."""
-        l1, m2 = chain.l1_m, chain.link2.mass_kg
-        lc2 = chain.link2.com_m
-        gamma = m2 * lc2**2 + chain.link2.inertia_kgm2
-        alpha = chain.link1.mass_kg * chain.link1.com_m**2 + chain.link1.inertia_kgm2
-        alpha += m2 * l1**2 + gamma
-        r1, r2 = chain.rotor_inertia_kgm2
-        return dataclasses.replace(
-            self,
-            alpha=self.alpha + alpha + r1,
-            beta=self.beta + m2 * l1 * lc2,
-            gamma=self.gamma + gamma,
-            delta=self.delta + gamma + r2,
-        )
-
-    def mass_matrix(self, th2: float) -> tuple[float, float, float]:
-        """(M11, M12, M22) [kg m^2] at elbow angle ``th2`` [rad]."""
-        c = self.beta * math.cos(th2)
-        return self.alpha + 2.0 * c, self.gamma + c, self.delta
-
-    def gravity(self, th1: float, th2: float) -> tuple[float, float]:
-        """(g1, g2) [N m] of eq. 4 for the arm."""
-        s12 = self.a2 * math.sin(th1 + th2)
-        return self.a1 * math.sin(th1) + s12, s12
-
-    def gravity_acceleration(self, th1: float, th2: float) -> tuple[float, float]:
-        """M^-1 G [rad/s^2]: the joint accelerations the arm's weight alone would cause."""
-        m11, m12, m22 = self.mass_matrix(th2)
-        g1, g2 = self.gravity(th1, th2)
-        det = m11 * m22 - m12 * m12
-        return (m22 * g1 - m12 * g2) / det, (m11 * g2 - m12 * g1) / det
-
-
 class Raupex(Device):
     """RAUPEX worn by a simulated person.
 
@@ -551,7 +280,7 @@ class Raupex(Device):
         self.patient = patient or PatientProfile()
         self._reset_seed = 0
         self._request: dict[str, Any] = {"name": DEFAULT_EXERCISE}
-        self._plan = self._plan_of(self._request)
+        self._plan = plan_exercise(self._request, self.library, self._reset_seed)
         self._fsm_sequence = self._plan.sequence or ()
         self._build()
         self.set_mode(mode)
@@ -559,7 +288,7 @@ class Raupex(Device):
 
     # -- model --------------------------------------------------------------------------------------
     def _build(self) -> None:
-        estimate = _measured_arm(self.patient)
+        estimate = measured_arm(self.patient)
         self.estimated_arm = estimate
         self.true_arm = scaled_arm(estimate, 1.0 + self.patient.body_error, 1.0)
         if self._options.get("fit_links", True):
@@ -666,151 +395,20 @@ class Raupex(Device):
         self._build()
 
     def validate_exercise(self, exercise: Mapping[str, Any]) -> None:
-        self._plan_of(exercise)
+        plan_exercise(exercise, self.library, self._reset_seed)
 
     def select_exercise(self, exercise: Mapping[str, Any]) -> None:
-        self._plan = self._plan_of(exercise)
+        self._plan = plan_exercise(exercise, self.library, self._reset_seed)
         self._request = dict(exercise)
         if self._plan.sequence is not None:
             self._fsm_sequence = self._plan.sequence
         self._start_exercise()
 
-    def _plan_of(self, ex: Mapping[str, Any]) -> ExercisePlan:
-        if not isinstance(ex, Mapping):
-            raise DeviceError("exercise must be an object")
-        kind = ex.get("kind", "Ex")
-        if kind not in ("Ex", "random"):
-            raise DeviceError(f"exercise.kind must be one of ['Ex', 'random'], got {kind!r}")
-        common = {"kind", "repetitions", "relaxed"}
-        allowed = (
-            common | {"name", "complexity", "speed", "sequence"}
-            if kind == "Ex"
-            else common | {"speed_min_rad_s", "speed_max_rad_s", "rest_s", "seed"}
-        )
-        for key in ex:
-            if key not in allowed:
-                raise DeviceError(
-                    f"exercise.{key} is not a field of a {kind!r} exercise; valid: {sorted(allowed)}"
-                )
-        relaxed = ex.get("relaxed", False)
-        if not isinstance(relaxed, bool):
-            raise DeviceError(f"exercise.relaxed must be true or false, got {relaxed!r}")
-        repetitions = ex.get("repetitions")
-        if repetitions is not None and (
-            isinstance(repetitions, bool)
-            or not isinstance(repetitions, int)
-            or not 1 <= repetitions <= 100
-        ):
-            raise DeviceError(
-                f"exercise.repetitions must be an integer within 1..100, got {repetitions!r}"
-            )
-        if kind == "random":
-            return self._random_plan(ex, repetitions or 6, relaxed)
-        sequence = self._sequence_of(ex, repetitions)
-        names = [e.name for e in sequence]
-        description: dict[str, Any] = {"kind": "Ex"}
-        if len(sequence) == 1:
-            description.update(
-                name=names[0], complexity=sequence[0].complexity, speed=sequence[0].speed_level
-            )
-        else:
-            description["sequence"] = names
-        description["repetitions"] = sequence[0].repetitions
-        if relaxed:
-            description["relaxed"] = True
-        return ExercisePlan(sequence, None, relaxed, description)
-
-    def _sequence_of(self, ex: Mapping[str, Any], repetitions: int | None) -> tuple[Exercise, ...]:
-        forms = [k for k in ("name", "sequence") if k in ex]
-        if "complexity" in ex or "speed" in ex:
-            forms.append("complexity/speed")
-        if forms == ["name", "complexity/speed"] and ex["name"] == (
-            f"Ex_{ex.get('complexity')}{ex.get('speed')}"
-        ):
-            forms = ["name"]  # the status form names it both ways
-        if len(forms) != 1:
-            raise DeviceError(
-                "exercise needs exactly one of exercise.name (e.g. 'Ex_13'), "
-                "exercise.complexity with exercise.speed, or exercise.sequence; "
-                f"got {forms or 'none'}"
-            )
-        if "sequence" in ex:
-            names = ex["sequence"]
-            if not isinstance(names, list) or not names or len(names) > 50:
-                raise DeviceError("exercise.sequence must be a list of 1..50 exercise names")
-            for n in names:
-                if not isinstance(n, str) or n not in self.library.names:
-                    raise DeviceError(
-                        f"exercise.sequence entries must be one of {list(self.library.names)}, got {n!r}"
-                    )
-        elif "name" in ex:
-            name = ex["name"]
-            if not isinstance(name, str) or name not in self.library.names:
-                raise DeviceError(
-                    f"exercise.name must be one of {list(self.library.names)}, got {name!r}"
-                )
-            names = [name]
-        else:
-            for key, levels in (("complexity", COMPLEXITY_LEVELS), ("speed", SPEED_LEVELS)):
-                value = ex.get(key)
-                if isinstance(value, bool) or value not in levels:
-                    raise DeviceError(
-                        f"exercise.{key} must be one of {list(levels)}, got {value!r}"
-                    )
-            names = [f"Ex_{ex['complexity']}{ex['speed']}"]
-        out = []
-        for n in names:
-            exercise = self.library[n]
-            if repetitions is not None:
-                exercise = dataclasses.replace(exercise, repetitions=repetitions)
-            out.append(exercise)
-        return tuple(out)
-
-    def _random_plan(self, ex: Mapping[str, Any], repetitions: int, relaxed: bool) -> ExercisePlan:
-        def number(key: str, default: float, lo: float, hi: float) -> float:
-            value = ex.get(key, default)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, (int, float))
-                or not (lo <= value <= hi)
-            ):
-                raise DeviceError(
-                    f"exercise.{key} must be a number within {lo}..{hi}, got {value!r}"
-                )
-            return float(value)
-
-        v_lo = number("speed_min_rad_s", 1.2, 0.2, 3.0 * math.pi / 2.0)
-        v_hi = number("speed_max_rad_s", 2.0, 0.2, 3.0 * math.pi / 2.0)
-        if v_hi < v_lo:
-            raise DeviceError(
-                f"exercise.speed_max_rad_s must be >= speed_min_rad_s ({v_lo}), got {v_hi}"
-            )
-        rest = number("rest_s", 1.0, 0.0, 30.0)
-        seed = ex.get("seed")
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-            raise DeviceError(f"exercise.seed must be an integer >= 0, got {seed!r}")
-        stream = np.random.default_rng(
-            np.random.SeedSequence([self._reset_seed, 7]) if seed is None else seed
-        )
-        intention = RandomIntention.draw(stream, repetitions, (v_lo, v_hi), rest)
-        description: dict[str, Any] = {
-            "kind": "random",
-            "repetitions": repetitions,
-            "speed_min_rad_s": v_lo,
-            "speed_max_rad_s": v_hi,
-            "rest_s": rest,
-        }
-        if seed is not None:
-            description["seed"] = seed
-        if relaxed:
-            description["relaxed"] = True
-        return ExercisePlan(None, intention, relaxed, description)
-
     def planned_duration_s(self) -> float:
         """Nominal duration of the selected exercise [s] (the state machine's from its ramps)."""
         if self._plan.intention is not None:
             return self._plan.intention.duration_s
-        return sum(_fsm_duration_s(e) for e in self._fsm_sequence)
+        return sum(fsm_duration_s(e) for e in self._fsm_sequence)
 
     @property
     def exercise_plan(self) -> ExercisePlan:
@@ -864,7 +462,12 @@ class Raupex(Device):
             blend_time_s=BLEND_TIME_S,
             impedance_ramp_time_constant_s=0.0,
         )
-        self.wearer = self._make_wearer(np.random.default_rng(streams[1]))
+        self.wearer: ComputedTorqueVolition = make_volition(
+            self.wearer_model,
+            self.patient.impairment,
+            self.control_dt_s,
+            np.random.default_rng(streams[1]),
+        )
         self._kalman = (
             ConstantVelocityKalman(INCLINOMETER_CONFIG),
             ConstantVelocityKalman(INCLINOMETER_CONFIG),
@@ -886,45 +489,11 @@ class Raupex(Device):
         self._applied = (0.0, 0.0)
         self._tau_wearer = (0.0, 0.0)
         # A random intention without its own seed is redrawn from the new seed.
-        self._plan = self._plan_of(self._request)
+        self._plan = plan_exercise(self._request, self.library, self._reset_seed)
         if self._plan.sequence is not None:
             self._fsm_sequence = self._plan.sequence
         self._start_exercise()
         self._sense_now(first=True)
-
-    def _make_wearer(self, rng: np.random.Generator) -> VolitionalTorque:
-        """The volitional model in the arm's acceleration coordinates (computed-torque form).
-
-        :class:`~sim.patient.VolitionalTorque` is a per-joint law (gains from one inertia per
-        joint). On the two-joint arm the inertia matrix is strongly coupled (M12 is about twice
-        M22: the elbow is three times more mobile when the shoulder moves too), and per-joint
-        gains sized on M11 and M22 with the 40 ms feedback delay make the free arm unstable
-        (a simulated arm holding a posture diverges within two seconds). A practised mover's
-        internal model is the limb's full dynamics: the law runs with unit inertia per joint,
-        its output is a joint acceleration, and the torque is M(theta) times it
-        (:meth:`drive_wearer`), so feed-forward, feedback and the gravity model are all
-        M-weighted and each joint's loop has the law's 1 Hz design bandwidth. Strength is then
-        clipped in torque (50 N m x capacity), motor noise set so the elbow gets the law's
-        0.15 N m, and the gravity-adaptation normalisers are the arm's largest gravity torques
-        divided by the diagonal inertia with the elbow at 90 deg.
-        """
-        base = MotorControl()
-        dyn = self.wearer_model
-        m11, _, m22 = dyn.mass_matrix(math.pi / 2.0)
-        params = dataclasses.replace(
-            base, strength_nm=_ACCEL_CEILING, noise_nm=base.noise_nm / dyn.delta
-        )
-        self._strength_nm = base.strength_nm * (1.0 - self.patient.impairment)
-        wearer = VolitionalTorque(
-            (1.0, 1.0),
-            self.patient.impairment,
-            self.control_dt_s,
-            rng,
-            params,
-            gravity_scale_nm=((dyn.a1 + dyn.a2) / m11, dyn.a2 / m22),
-        )
-        wearer.reset((0.0, 0.0), (0.0, 0.0))
-        return wearer
 
     def _start_exercise(self) -> None:
         """Exercise back to its beginning: time zero, first state machine exercise, wearer at rest."""
@@ -1081,59 +650,23 @@ class Raupex(Device):
         dtheta = (float(qvel[self._wearer_dof[0]]), float(qvel[self._wearer_dof[1]]))
         tau = (0.0, 0.0)
         if not self._relaxed and self.wearer.capacity > 0.0:
-            tau = self._volitional_torque(theta, dtheta, target, rate, accel)
+            cmd = self._command
+            weight = cmd.passive_weight if (self._running and cmd is not None) else 0.0
+            tau = volitional_torque(
+                self.wearer,
+                self.wearer_model,
+                self.worn_model,
+                theta,
+                dtheta,
+                target,
+                rate,
+                accel,
+                weight,
+                self.params["force_kp"],
+            )
         self._tau_wearer = tau
         d.ctrl[self._act_wearer[0]] = tau[0]
         d.ctrl[self._act_wearer[1]] = tau[1]
-
-    def _volitional_torque(
-        self,
-        theta: tuple[float, float],
-        dtheta: tuple[float, float],
-        target: tuple[float, float],
-        rate: tuple[float, float],
-        accel: tuple[float, float],
-    ) -> tuple[float, float]:
-        """The familiarised wearer's joint torques [N m] (see :meth:`_make_wearer`).
-
-        The device carries the arm's weight in both modes (eq. 4 on the combined chain), so a
-        familiarised wearer issues no weight torque (the law's integral learns what is left).
-        What they have learned is the inertia they drive, M_ff: their arm's M_O in active mode
-        (the robot moves itself); in passive mode, with the cuffs stiff against the impedance
-        law, robot and arm move as (M_O + M_R) ddtheta = (1 - k_p) tau_wearer + k_p tau_I
-        (raupex_impedance.py's closed loop with the cuff torque eliminated), so the wearer
-        feels (M_O + M_R) / (1 - k_p); M_ff blends the two with the passive weight.
-
-        Torque = M_fb u + (M_ff - M_fb) ddtheta_plan, u the volitional law's acceleration
-        command (feed-forward, delayed feedback, integral). The feedback map M_fb is M_ff
-        scaled so that its elbow entry is the bare arm's: it has the coupling of the plant the
-        wearer drives (so a shoulder correction does not move the elbow), and the loop gain
-        the law was designed for at the joint whose arm-in-cuff resonance (several Hz) is
-        nearest the 75 ms of feedback delay and activation; scaled to the felt inertia
-        instead, the delayed feedback destabilises that resonance when the robot holds still.
-        """
-        dyn = self.wearer_model
-        u = self.wearer.step(theta, dtheta, target, rate, accel, (0.0, 0.0))
-        o11, o12, o22 = dyn.mass_matrix(theta[1])
-        cmd = self._command
-        weight = cmd.passive_weight if (self._running and cmd is not None) else 0.0
-        if weight > 0.0:
-            felt = 1.0 / max(1.0 - self.params["force_kp"], 1.0 / _MAX_FELT_INERTIA_FACTOR)
-            w11, w12, w22 = self.worn_model.mass_matrix(theta[1])
-            f11 = o11 + weight * (felt * w11 - o11)
-            f12 = o12 + weight * (felt * w12 - o12)
-            f22 = o22 + weight * (felt * w22 - o22)
-            c = o22 / f22
-            b11, b12, b22 = c * f11, c * f12, o22
-            gain = self.wearer.capacity * (1.0 + self.wearer.params.internal_model_error)
-            e11, e12, e22 = gain * (f11 - b11), gain * (f12 - b12), gain * (f22 - b22)
-            tau0 = b11 * u[0] + b12 * u[1] + e11 * accel[0] + e12 * accel[1]
-            tau1 = b12 * u[0] + b22 * u[1] + e12 * accel[0] + e22 * accel[1]
-        else:
-            tau0 = o11 * u[0] + o12 * u[1]
-            tau1 = o12 * u[0] + o22 * u[1]
-        limit = self._strength_nm
-        return max(-limit, min(limit, tau0)), max(-limit, min(limit, tau1))
 
     def _measurement(self) -> RaupexMeasurement:
         return RaupexMeasurement(
@@ -1353,4 +886,4 @@ class Raupex(Device):
         return self.data.qpos.copy()
 
 
-__all__ = ["ExercisePlan", "JointMove", "RandomIntention", "Raupex"]
+__all__ = ["Raupex"]

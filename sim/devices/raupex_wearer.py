@@ -1,0 +1,257 @@
+"""The simulated wearer of RAUPEX: their arm's dynamics and their voluntary joint torques.
+
+The wearer is :class:`sim.patient.ComputedTorqueVolition` (the volitional law of
+:class:`sim.patient.VolitionalTorque` in the arm's acceleration coordinates, mapped through its
+inertia matrix) on the wearer's shoulder and elbow hinges. Impairment 1 (complete motor injury)
+gives no voluntary torque: the arm hangs in the cuffs and the active mode carries it. With some
+voluntary torque the person follows a plan: the random sinusoid-like intention of the passive
+test (the robot follows them, :class:`~sim.devices.raupex_exercise.RandomIntention`), or the set
+point the state machine shows (as a participant follows a display). A ``relaxed`` exercise
+makes the wearer relax whatever their capacity (healthy operators playing a complete-injury
+patient, sec. 4.1); the device decides that.
+
+Here: the arm's segments at the measured lengths (:func:`measured_arm`), the arm's scalar
+two-link dynamics for per-tick use (:class:`ArmDynamics`), the wearer's law sized on that arm
+(:func:`make_volition`), and the torques of a wearer familiarised with the device (no weight
+torque, feed-forward with the inertia they feel through the impedance law,
+:func:`volitional_torque`). Everything but the law's state is pure; the device keeps the law.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.anthropometry import Arm, Segment, arm_of
+from sim.control.raupex_dynamics import GRAVITY_M_S2, ChainParams
+from sim.patient import ComputedTorqueVolition, MotorControl, PatientProfile
+
+MAX_FELT_INERTIA_FACTOR = 10.0
+"""Cap of 1 / (1 - k_p) in the wearer's learned inertia (k_p -> 1 leaves only the virtual
+coupling, which no inertia model describes)."""
+
+
+def measured_arm(profile: PatientProfile) -> Arm:
+    """De Leva's segments of ``profile``, upper arm and forearm stretched to measured lengths.
+
+    Where a length was measured (RAUPEX operators A-D, Table 4) it replaces the table's; mass
+    stays the table's share of body mass, the CoM keeps its fraction of the length, the moments
+    of inertia scale with length squared (same radii of gyration in % of length).
+    """
+    arm = arm_of(profile.person)
+
+    def stretched(seg: Segment, length: float | None) -> Segment:
+        if length is None:
+            return seg
+        f = length / seg.length_m
+        return Segment(
+            seg.mass_kg,
+            length,
+            seg.com_m * f,
+            tuple(i * f * f for i in seg.inertia_kgm2),  # type: ignore[arg-type]
+        )
+
+    return Arm(
+        stretched(arm.upper_arm, profile.upper_arm_m),
+        stretched(arm.forearm, profile.forearm_m),
+        arm.hand,
+    )
+
+
+@dataclass(frozen=True)
+class ArmDynamics:
+    """A two-link chain's inertia (eq. 2) and an arm's gravity (eq. 4), scalar for per-tick use.
+
+    M(th) = [[alpha + 2 beta cos th2, gamma + beta cos th2], [gamma + beta cos th2, delta]],
+    g1 = a1 sin th1 + a2 sin(th1 + th2), g2 = a2 sin(th1 + th2).
+
+    Attributes:
+        alpha, beta, gamma, delta: inertia constants [kg m^2] (delta = gamma for a bare arm;
+            a reflected rotor inertia adds to alpha and delta only).
+        a1, a2: gravity constants [N m].
+    """
+
+    alpha: float
+    beta: float
+    gamma: float
+    delta: float
+    a1: float
+    a2: float
+
+    @classmethod
+    def of(cls, arm: Arm) -> ArmDynamics:
+        ua, fa, hd = arm.upper_arm, arm.forearm, arm.hand
+        m2 = fa.mass_kg + hd.mass_kg
+        lc2 = (fa.mass_kg * fa.com_m + hd.mass_kg * (fa.length_m + hd.com_m)) / m2
+        i2 = (
+            fa.inertia_kgm2[1]
+            + fa.mass_kg * (fa.com_m - lc2) ** 2
+            + hd.inertia_kgm2[1]
+            + hd.mass_kg * (fa.length_m + hd.com_m - lc2) ** 2
+        )
+        l1 = ua.length_m
+        gamma = m2 * lc2**2 + i2
+        g = GRAVITY_M_S2
+        return cls(
+            alpha=ua.inertia_kgm2[1] + ua.mass_kg * ua.com_m**2 + m2 * l1**2 + gamma,
+            beta=m2 * l1 * lc2,
+            gamma=gamma,
+            delta=gamma,
+            a1=g * (ua.mass_kg * ua.com_m + m2 * l1),
+            a2=g * m2 * lc2,
+        )
+
+    def plus_inertia(self, chain: ChainParams) -> ArmDynamics:
+        """This gravity with the inertia of ``chain`` (eq. 2, reflected rotor inertia included) added."""
+        l1, m2 = chain.l1_m, chain.link2.mass_kg
+        lc2 = chain.link2.com_m
+        gamma = m2 * lc2**2 + chain.link2.inertia_kgm2
+        alpha = chain.link1.mass_kg * chain.link1.com_m**2 + chain.link1.inertia_kgm2
+        alpha += m2 * l1**2 + gamma
+        r1, r2 = chain.rotor_inertia_kgm2
+        return dataclasses.replace(
+            self,
+            alpha=self.alpha + alpha + r1,
+            beta=self.beta + m2 * l1 * lc2,
+            gamma=self.gamma + gamma,
+            delta=self.delta + gamma + r2,
+        )
+
+    def mass_matrix(self, th2: float) -> tuple[float, float, float]:
+        """(M11, M12, M22) [kg m^2] at elbow angle ``th2`` [rad]."""
+        c = self.beta * math.cos(th2)
+        return self.alpha + 2.0 * c, self.gamma + c, self.delta
+
+    def gravity(self, th1: float, th2: float) -> tuple[float, float]:
+        """(g1, g2) [N m] of eq. 4 for the arm."""
+        s12 = self.a2 * math.sin(th1 + th2)
+        return self.a1 * math.sin(th1) + s12, s12
+
+    def gravity_acceleration(self, th1: float, th2: float) -> tuple[float, float]:
+        """M^-1 G [rad/s^2]: the joint accelerations the arm's weight alone would cause."""
+        m11, m12, m22 = self.mass_matrix(th2)
+        g1, g2 = self.gravity(th1, th2)
+        det = m11 * m22 - m12 * m12
+        return (m22 * g1 - m12 * g2) / det, (m11 * g2 - m12 * g1) / det
+
+
+def make_volition(
+    arm: ArmDynamics, impairment: float, dt_s: float, rng: np.random.Generator
+) -> ComputedTorqueVolition:
+    """The wearer's volitional law on ``arm``, at rest at (0, 0) (computed-torque form).
+
+    On the two-joint arm the inertia matrix is strongly coupled (M12 is about twice M22: the
+    elbow is three times more mobile when the shoulder moves too), and per-joint gains sized on
+    M11 and M22 with the 40 ms feedback delay make the free arm unstable (a simulated arm
+    holding a posture diverges within two seconds), so the law runs with unit inertia per joint
+    and its acceleration command is mapped through the arm's inertia matrix
+    (:class:`~sim.patient.ComputedTorqueVolition`, :func:`volitional_torque`): feed-forward,
+    feedback and the gravity model are all M-weighted and each joint's loop has the law's 1 Hz
+    design bandwidth. Strength is clipped in torque (50 N m x capacity), motor noise set so the
+    elbow gets the law's 0.15 N m (referred to its inertia, delta), and the gravity-adaptation
+    normalisers are the arm's largest gravity torques divided by the diagonal inertia with the
+    elbow at 90 deg. With a gravity scale a joint adapts through its gravity gain only (no
+    integral), and :func:`volitional_torque` gives the law no gravity, so as configured the
+    wearer does not adapt.
+
+    Args:
+        arm: the wearer's true arm.
+        impairment: 0..1 (the patient profile's).
+        dt_s: control period [s].
+        rng: the wearer's random stream (seeded by the device).
+    """
+    m11, _, m22 = arm.mass_matrix(math.pi / 2.0)
+    volition = ComputedTorqueVolition(
+        2,
+        impairment,
+        dt_s,
+        rng,
+        MotorControl(),
+        noise_inertia_kgm2=arm.delta,
+        gravity_scale_rad_s2=((arm.a1 + arm.a2) / m11, arm.a2 / m22),
+    )
+    volition.reset((0.0, 0.0), (0.0, 0.0))
+    return volition
+
+
+def felt_inertia_factor(force_kp: float) -> float:
+    """1 / (1 - k_p) [-], capped at ``MAX_FELT_INERTIA_FACTOR``: how much heavier than robot and
+    arm together the impedance law's inner force loop (gain ``force_kp``) makes them feel."""
+    return 1.0 / max(1.0 - force_kp, 1.0 / MAX_FELT_INERTIA_FACTOR)
+
+
+def volitional_torque(
+    volition: ComputedTorqueVolition,
+    arm: ArmDynamics,
+    worn: ArmDynamics,
+    theta: tuple[float, float],
+    dtheta: tuple[float, float],
+    target: tuple[float, float],
+    rate: tuple[float, float],
+    accel: tuple[float, float],
+    passive_weight: float,
+    force_kp: float,
+) -> tuple[float, float]:
+    """The familiarised wearer's joint torques [N m]; advances ``volition`` one tick.
+
+    The device carries the arm's weight in both modes (eq. 4 on the combined chain), so a
+    familiarised wearer issues no weight torque (the law is given no gravity).
+    What they have learned is the inertia they drive, M_ff: their arm's M_O in active mode
+    (the robot moves itself); in passive mode, with the cuffs stiff against the impedance
+    law, robot and arm move as (M_O + M_R) ddtheta = (1 - k_p) tau_wearer + k_p tau_I
+    (raupex_impedance.py's closed loop with the cuff torque eliminated), so the wearer
+    feels (M_O + M_R) / (1 - k_p); M_ff blends the two with the passive weight.
+
+    Torque = M_fb u + (M_ff - M_fb) ddtheta_plan, u the volitional law's acceleration
+    command (feed-forward and delayed feedback). The feedback map M_fb is M_ff
+    scaled so that its elbow entry is the bare arm's: it has the coupling of the plant the
+    wearer drives (so a shoulder correction does not move the elbow), and the loop gain
+    the law was designed for at the joint whose arm-in-cuff resonance (several Hz) is
+    nearest the 75 ms of feedback delay and activation; scaled to the felt inertia
+    instead, the delayed feedback destabilises that resonance when the robot holds still.
+    With no passive weight M_ff = M_fb = M_O: the plain computed-torque map.
+
+    Args:
+        volition: the wearer's law (:func:`make_volition`).
+        arm: the wearer's own arm (M_O).
+        worn: arm plus device (M_O + M_R, :meth:`ArmDynamics.plus_inertia`).
+        theta, dtheta: the wearer's true joint angles [rad] and rates [rad/s].
+        target, rate, accel: the wearer's plan [rad], [rad/s], [rad/s^2].
+        passive_weight: 0..1, the controller's blend towards the passive mode (0 when the
+            device is not running).
+        force_kp: the impedance law's inner force-loop gain k_p [-] (used when
+            ``passive_weight`` > 0).
+    """
+    u = volition.acceleration_command(theta, dtheta, target, rate, accel)
+    o11, o12, o22 = arm.mass_matrix(theta[1])
+    if passive_weight > 0.0:
+        felt = felt_inertia_factor(force_kp)
+        w11, w12, w22 = worn.mass_matrix(theta[1])
+        f11 = o11 + passive_weight * (felt * w11 - o11)
+        f12 = o12 + passive_weight * (felt * w12 - o12)
+        f22 = o22 + passive_weight * (felt * w22 - o22)
+        c = o22 / f22
+        b11, b12, b22 = c * f11, c * f12, o22
+        # u's feed-forward is capacity (1 + eps) ddtheta_plan (eps: the law's internal-model
+        # error), so the inertia M_ff - M_fb that M_fb u leaves out gets the same factor.
+        gain = volition.capacity * (1.0 + volition.params.internal_model_error)
+        e11, e12, e22 = gain * (f11 - b11), gain * (f12 - b12), gain * (f22 - b22)
+        tau0 = b11 * u[0] + b12 * u[1] + e11 * accel[0] + e12 * accel[1]
+        tau1 = b12 * u[0] + b22 * u[1] + e12 * accel[0] + e22 * accel[1]
+        tau0, tau1 = volition.clip((tau0, tau1))
+    else:
+        tau0, tau1 = volition.torque(((o11, o12), (o12, o22)), u)
+    return tau0, tau1
+
+
+__all__ = [
+    "MAX_FELT_INERTIA_FACTOR",
+    "ArmDynamics",
+    "felt_inertia_factor",
+    "make_volition",
+    "measured_arm",
+    "volitional_torque",
+]
