@@ -576,6 +576,50 @@ def test_console_serves_and_frees_its_port_on_close(tmp_path, monkeypatch):
     assert services.engine.run_state == "idle"
 
 
+def test_view_is_drawn_only_while_a_browser_watches(tmp_path):
+    """No CPU on the 3D view for nobody; a browser that connects gets it updated."""
+    port = _free_port()
+    services: Services = start_services(data_dir=tmp_path, port=port, bus=False)
+    try:
+        assert services.engine.submit({"op": "start"}).ok
+        time.sleep(1.0)
+        view = services.app.scene_view
+        assert view is not None and view.frames == 0
+
+        async def watch(seconds: float) -> int:
+            uri = f"ws://127.0.0.1:{port}"
+            async with websockets.connect(uri, subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+                # A viewer counts as connected once it reports its camera, as a browser does
+                # when the page has loaded.
+                camera = {
+                    "type": "ViewerCameraMessage",
+                    "wxyz": (1.0, 0.0, 0.0, 0.0),
+                    "position": (1.0, -1.0, 1.0),
+                    "fov": 1.0,
+                    "near": 0.01,
+                    "far": 100.0,
+                    "image_height": 600,
+                    "image_width": 800,
+                    "look_at": (0.0, 0.0, 1.0),
+                    "up_direction": (0.0, 0.0, 1.0),
+                }
+                await ws.send(msgspec.msgpack.encode(camera))
+                start = services.app.scene_view.frames
+                end = time.monotonic() + seconds
+                while time.monotonic() < end:  # read what the server sends, as a browser does
+                    with contextlib.suppress(TimeoutError):
+                        await asyncio.wait_for(ws.recv(), 0.05)
+                return services.app.scene_view.frames - start
+
+        assert asyncio.run(watch(1.5)) > 10  # the Myoshirt's arm moves: ~33 updates/s
+        time.sleep(0.5)  # the browser has gone
+        idle = services.app.scene_view.frames
+        time.sleep(1.0)
+        assert services.app.scene_view.frames == idle
+    finally:
+        services.close()
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_rehab_serve_stops_cleanly_on_a_signal(tmp_path, sig):
     port = _free_port()

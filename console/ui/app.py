@@ -281,9 +281,12 @@ class ConsoleApp:
             sample = self._samples.popleft()
             if board is not None and sample.device == self._device:
                 board.add_sample(sample.t_s, sample.signals)
-        if scene_view is not None and _advance(due, "scene", now, SCENE_HZ):
+        # Nobody watching: the scene (1-2 ms of Python per update) and the plots wait. The
+        # samples above still fill the window, so a browser that connects sees the last 10 s.
+        watched = bool(self.server.get_clients())
+        if watched and scene_view is not None and _advance(due, "scene", now, SCENE_HZ):
             scene_view.update(snapshot.qpos, snapshot.signals)
-        if board is not None and _advance(due, "plot", now, PLOT_HZ):
+        if watched and board is not None and _advance(due, "plot", now, PLOT_HZ):
             board.redraw()
         if _advance(due, "panel", now, PANEL_HZ):
             text = banner_html(snapshot)
