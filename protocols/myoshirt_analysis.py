@@ -89,9 +89,12 @@ WHY_NOT = {
         "DF's cut-off would have to lie below 0.67 Hz; see the Bode plot for where its magnitude crosses +3 dB."
     ),
     "DF position RMSE close to unpowered (within 1.5 deg or 40 %)": (
-        "The simulated person tracks with modest stiffness and does not co-contract against "
-        "unexpected forces, so DF's friction-driven force errors of 15-20 N move the arm by a few "
-        "degrees; participants in the paper stiffened and kept their position error unchanged."
+        "Two factors, both in the line on the position cost of force errors above: the simulated "
+        "person is displaced more per newton of assistance error than the paper's participants "
+        "(they stiffen against unexpected forces; the simulated person tracks with the same "
+        "modest stiffness whatever the device does), and DF's force error is larger than the "
+        "paper's, mostly the capstan share of the Bowden friction, which flips sign with the "
+        "direction of movement."
     ),
     "IF force RMSE well below DF (< 0.7 x)": "",
     "ramp RMSE IF < DF < DFF": "",
@@ -404,6 +407,8 @@ class MyoshirtAnalysis:
             ["controller", "position RMSE deg", "position SPARC", "force RMSE N", "force SPARC"],
             table,
         )
+        if "unpowered" in medians:
+            lines += ["", *_displacement_lines(medians)]
         cut = {
             c["controller"]: (c["metrics"]["cutoff_hz"], c["metrics"].get("cutoff_status"))
             for c in document["conditions"]
@@ -553,6 +558,42 @@ def _fmt(value: Any, none_text: str = "-") -> str:
 
 def _pair(sim: Any, paper: Any, none_text: str = "-") -> str:
     return f"{_fmt(sim, none_text)} / {_fmt(paper, none_text)}"
+
+
+def excess_deg_per_newton(
+    pos_rmse_deg: float | None, unpowered_deg: float | None, force_rmse_n: float | None
+) -> float | None:
+    """Position error a controller adds over unpowered, per newton of its force error [deg/N].
+
+    The added error is taken in quadrature (independent sources add as variances):
+    sqrt(max(0, pos^2 - unpowered^2)) / force RMSE. None where an input is missing or the force
+    error is zero.
+    """
+    if pos_rmse_deg is None or unpowered_deg is None or not force_rmse_n:
+        return None
+    return math.sqrt(max(0.0, pos_rmse_deg**2 - unpowered_deg**2)) / force_rmse_n
+
+
+def _displacement_lines(medians: dict[str, dict[str, float | None]]) -> list[str]:
+    """How much each controller's force error costs in position, simulated against the paper."""
+    base = medians["unpowered"]["pos_rmse_deg"]
+    paper_base = PAPER_FIG5_MEDIANS["unpowered"]["pos_rmse_deg"]
+    parts = []
+    for c in ("DF", "IF"):
+        if c not in medians:
+            continue
+        sim = excess_deg_per_newton(medians[c]["pos_rmse_deg"], base, medians[c]["force_rmse_N"])
+        paper = PAPER_FIG5_MEDIANS[c]
+        ref = excess_deg_per_newton(paper["pos_rmse_deg"], paper_base, paper["force_rmse_N"])
+        parts.append(f"{c} {_fmt(sim)} / {_fmt(ref)}")
+    if not parts:
+        return []
+    return [
+        "Position cost of force errors (median position RMSE added over unpowered, in "
+        "quadrature, per newton of median force RMSE), simulated / paper [deg/N]: "
+        + ", ".join(parts)
+        + "."
+    ]
 
 
 def _meets_bool(cutoff: float | None, status: str | None = "crossed") -> bool:

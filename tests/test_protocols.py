@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +11,7 @@ from pathlib import Path
 import jsonschema
 import pytest
 
+from protocols.myoshirt_analysis import excess_deg_per_newton
 from protocols.recording import read_messages
 from protocols.runner import run_protocol
 from protocols.schema import ProtocolError, load_protocol
@@ -177,6 +179,23 @@ def test_testbench_orderings(bench_run: tuple[Path, dict]) -> None:
     _, doc = bench_run
     ramp = {c: _metrics(doc, "ramp", c)["rmse_N"] for c in ("DF", "DFF", "IF")}
     assert ramp["IF"] < ramp["DF"] < ramp["DFF"], ramp
+
+
+def test_position_cost_of_force_errors_from_the_papers_medians() -> None:
+    # Paper Fig. 5: DF 3.9 deg with 10.4 N against 3.7 deg unpowered; IF below unpowered.
+    assert excess_deg_per_newton(3.9, 3.7, 10.4) == pytest.approx(math.sqrt(3.9**2 - 3.7**2) / 10.4)
+    assert excess_deg_per_newton(3.4, 3.7, 3.4) == 0.0
+    assert excess_deg_per_newton(3.4, None, 3.4) is None
+    assert excess_deg_per_newton(3.4, 3.7, 0.0) is None
+
+
+def test_tracking_report_shows_the_position_cost_of_force_errors(
+    tracking_run: tuple[Path, dict],
+) -> None:
+    out, _ = tracking_run
+    report = (out / "report.md").read_text()
+    line = next(x for x in report.splitlines() if x.startswith("Position cost of force errors"))
+    assert "DF " in line and "IF " in line and "/ 0.119" in line  # the paper's DF value
 
 
 def test_tracking_orderings(tracking_run: tuple[Path, dict]) -> None:
