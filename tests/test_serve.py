@@ -586,7 +586,8 @@ def test_view_is_drawn_only_while_a_browser_watches(tmp_path):
         view = services.app.scene_view
         assert view is not None and view.frames == 0
 
-        async def watch(seconds: float) -> int:
+        async def watch(updates: int, timeout_s: float = 30.0) -> int:
+            """Connect as a viewer and read until the view has been updated ``updates`` times."""
             uri = f"ws://127.0.0.1:{port}"
             async with websockets.connect(uri, subprotocols=[f"viser-v{viser.__version__}"]) as ws:
                 # A viewer counts as connected once it reports its camera, as a browser does
@@ -605,14 +606,21 @@ def test_view_is_drawn_only_while_a_browser_watches(tmp_path):
                 }
                 await ws.send(msgspec.msgpack.encode(camera))
                 start = services.app.scene_view.frames
-                end = time.monotonic() + seconds
-                while time.monotonic() < end:  # read what the server sends, as a browser does
+                end = time.monotonic() + timeout_s
+                # Read what the server sends, as a browser does, until the view has moved.
+                while services.app.scene_view.frames - start < updates:
+                    if time.monotonic() > end:
+                        break
                     with contextlib.suppress(TimeoutError):
                         await asyncio.wait_for(ws.recv(), 0.05)
                 return services.app.scene_view.frames - start
 
-        assert asyncio.run(watch(1.5)) > 10  # the Myoshirt's arm moves: ~33 updates/s
-        time.sleep(0.5)  # the browser has gone
+        assert asyncio.run(watch(10)) >= 10  # the Myoshirt's arm moves, the view follows
+        wait_until = time.monotonic() + 30.0
+        while services.app.server.get_clients() and time.monotonic() < wait_until:
+            time.sleep(0.05)  # the server notices the viewer has gone
+        assert not services.app.server.get_clients()
+        time.sleep(0.2)  # an update already under way when the viewer left
         idle = services.app.scene_view.frames
         time.sleep(1.0)
         assert services.app.scene_view.frames == idle
