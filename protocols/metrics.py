@@ -167,6 +167,31 @@ def butter_lowpass(
 # --------------------------------------------------------------------------- tracking error
 
 
+def zero_phase_pre_echo_s(
+    fs_hz: float, cutoff_hz: float = 10.0, order: int = 2, level: float = 0.01
+) -> float:
+    """How far ahead of a step `butter_lowpass` already moves its output [s].
+
+    A zero-phase (forward-backward) filter is acausal: its output starts to change before a
+    step in the input, by more than ``level`` of the step this long before it. A window that
+    ends at the next edge of a square wave (eq. 15) therefore sees that edge early; a step
+    metric must leave this much out at the window's end.
+
+    Args:
+        fs_hz: sampling rate [Hz], > 0.
+        cutoff_hz, order: as in `butter_lowpass`.
+        level: fraction of the step that counts as a departure, 0 < level < 1.
+    """
+    fs = _positive("fs_hz", fs_hz)
+    if not (0.0 < level < 1.0):
+        raise MetricsError(f"level must be within (0, 1), got {level}")
+    n = max(64, math.ceil(20.0 * fs / _positive("cutoff_hz", cutoff_hz)))
+    step = np.concatenate([np.zeros(n), np.ones(n)])
+    response = butter_lowpass(step, fs, cutoff_hz, order)
+    early = np.flatnonzero(np.abs(response[:n]) > level)
+    return 0.0 if early.size == 0 else float(n - early[0]) / fs
+
+
 def rmse(ref: ArrayLike, measured: ArrayLike) -> float:
     """Root mean square tracking error, [M] eq. 19.
 
@@ -619,6 +644,7 @@ def step_response(
     from_value: float,
     to_value: float,
     band_abs: float = 0.0,
+    end_guard_s: float = 0.0,
 ) -> StepMetrics:
     """Overshoot, 10-90 % rise time and 5 % settling time of one step ([M] II-E, Table I).
 
@@ -644,6 +670,10 @@ def step_response(
         band_abs: smallest half-width of the settling band [unit of measured]; the band is
             the wider of +/-5 % of the step and this (a controller with a deadband cannot be
             asked to settle inside it).
+        end_guard_s: time left out at the window's end [s], >= 0: where ``measured`` was
+            filtered zero-phase, the next edge already shows this early
+            (`zero_phase_pre_echo_s`) and would read as leaving the band. Ignored if it would
+            leave fewer than 2 samples.
 
     Returns:
         StepMetrics; nan fields as described, never an exception for a poor response.
@@ -659,6 +689,11 @@ def step_response(
             raise MetricsError(f"{name} must be finite, got {value}")
     if y1 == y0:
         raise MetricsError("to_value must differ from from_value (the step size is zero)")
+    guard = float(end_guard_s)
+    if not (math.isfinite(guard) and guard >= 0.0):
+        raise MetricsError(f"end_guard_s must be a finite time >= 0 s, got {end_guard_s}")
+    if np.count_nonzero((t >= t0) & (t <= t1 - guard)) >= 2:
+        t1 -= guard
     window = (t >= t0) & (t <= t1)
     if np.count_nonzero(window) < 2:
         raise MetricsError(f"the window {t0}..{t1} s must hold at least 2 samples")
@@ -701,6 +736,7 @@ def step_summary(
     include_falling: bool = False,
     min_step: float | None = None,
     band_abs: float = 0.0,
+    end_guard_s: float = 0.0,
 ) -> dict[str, float | int]:
     """Mean and sd of the step metrics over the steps of a record ([M] Table I, "mean | sd").
 
@@ -721,7 +757,7 @@ def step_summary(
         measured: measured samples, shape (n,), filtered if noisy.
         include_falling: also include steps towards a smaller magnitude.
         min_step: as in step_segments.
-        band_abs: as in step_response.
+        band_abs, end_guard_s: as in step_response.
 
     Returns:
         dict with "n_steps" (steps analysed), "n_rise_nan", "n_settling_nan" (steps without
@@ -739,7 +775,7 @@ def step_summary(
             continue
         if t1 <= t0:  # a step on the very last sample has no response to analyse
             continue
-        results.append(step_response(t, r, m, t0, t1, y0, y1, band_abs))
+        results.append(step_response(t, r, m, t0, t1, y0, y1, band_abs, end_guard_s))
     summary: dict[str, float | int] = {
         "n_steps": len(results),
         "n_rise_nan": sum(1 for s in results if not math.isfinite(s.rise_time_s)),

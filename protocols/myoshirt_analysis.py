@@ -76,8 +76,10 @@ WHY_NOT = {
         "(0.63 s) implies a slower current path on the hardware that the paper does not describe."
     ),
     "IF settles faster than DF": (
-        "As for the rise time: DF's force-source step rings on the spool/tendon resonance, IF "
-        "approaches through its outer loop; which settles first depends on that resonance's damping."
+        "DF's force-source step reaches its level at once and rings out on the spool/tendon "
+        "resonance within a few tenths of a second. IF overshoots by 10-18 % (the paper: 18.6 %) "
+        "and comes back only as fast as its outer loop's integral, which the 3 N deadband stops "
+        "short of the reference: it settles in about a second."
     ),
     "IF meets the 0.67 Hz bandwidth requirement": (
         "On the wearer the series stiffness of tendon, Bowden sheath, cuff and soft tissue (about "
@@ -150,7 +152,13 @@ class MyoshirtAnalysis:
         force = mx.butter_lowpass(signals["force_meas_n"], LOG_HZ, FILTER_HZ)
         if condition.test == "step":
             # Settling is judged in a band no narrower than the controllers' 3 N deadband.
-            s = mx.step_summary(t, ref, force, band_abs=DEADBAND_N)
+            s = mx.step_summary(
+                t,
+                ref,
+                force,
+                band_abs=DEADBAND_N,
+                end_guard_s=mx.zero_phase_pre_echo_s(LOG_HZ, FILTER_HZ),
+            )
             return {
                 "overshoot_pct": s["overshoot_pct_mean"],
                 "rise_time_s": s["rise_time_s_mean"],

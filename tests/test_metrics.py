@@ -28,6 +28,7 @@ from protocols.metrics import (
     step_segments,
     step_summary,
     sweep_gains,
+    zero_phase_pre_echo_s,
 )
 
 FS_HZ = 200.0  # Myoshirt logging rate, [M] II-G
@@ -371,6 +372,24 @@ def test_step_response_of_second_order_system() -> None:
     assert m.overshoot_pct == pytest.approx(overshoot, abs=0.05)
     assert m.rise_time_s == pytest.approx(rise, abs=0.002)
     assert m.settling_time_s == pytest.approx(settle, abs=0.002)
+
+
+def test_filtered_square_wave_settles_when_the_next_edge_is_left_out() -> None:
+    """Eq. 15's square wave through the analysis' zero-phase filter: the next edge shows early."""
+    fs = 200.0
+    t = np.arange(0.0, 8.0, 1.0 / fs)
+    ref = np.where((t >= 0.0) & (t < 4.0), 105.0, 0.0)
+    # A response that settles within 0.5 s at 2.4 N above the reference (inside the band).
+    response = np.where(t < 4.0, 107.4 * (1.0 - np.exp(-t / 0.1)), 0.0)
+    filtered = butter_lowpass(response, fs, 10.0)
+    end = 4.0 - 1.0 / fs  # the window ends on the last sample before the falling edge
+    guard = zero_phase_pre_echo_s(fs, 10.0)
+    assert 0.05 < guard < 0.15
+    blind = step_response(t, ref, filtered, 0.0, end, 0.0, 105.0, band_abs=3.0)
+    guarded = step_response(t, ref, filtered, 0.0, end, 0.0, 105.0, 3.0, guard)
+    assert math.isnan(blind.settling_time_s)  # the filter's pre-echo of the edge leaves the band
+    # It enters the band (105 +- 5.25 N) from below where 107.4 (1 - exp(-t / 0.1)) = 99.75 N.
+    assert guarded.settling_time_s == pytest.approx(0.1 * math.log(107.4 / 7.65), abs=0.01)
 
 
 def test_step_response_falling_step_mirrors_rising() -> None:
