@@ -635,6 +635,28 @@ def _first_crossing_time(t: FloatArray, y: FloatArray, level: float) -> float:
     return float(t[i - 1] + (level - y0) / (y1 - y0) * (t[i] - t[i - 1]))
 
 
+def _rise_start_time(
+    t: FloatArray, r: FloatArray, t_step: float, t_search: float, t90: float
+) -> float:
+    """The 10 % crossing that begins the rise to ``t90`` [s], searched from ``t_search``.
+
+    It is the last upward crossing of 10 % before ``t90`` (interpolated), so a residual
+    above 10 % from the phase before does not count as the start of this rise. A response
+    already above 10 % from ``t_search`` to ``t90`` starts its rise at the step, ``t_step``.
+    """
+    if not math.isfinite(t90):
+        return math.nan
+    span = np.flatnonzero((t >= t_search) & (t <= t90))
+    below = span[r[span] < RISE_LOW_FRACTION]
+    if below.size == 0:
+        return float(t_step)
+    j = int(below[-1])
+    if j + 1 >= t.size:
+        return math.nan
+    r0, r1 = r[j], r[j + 1]
+    return float(t[j] + (RISE_LOW_FRACTION - r0) / (r1 - r0) * (t[j + 1] - t[j]))
+
+
 def step_response(
     t_s: ArrayLike,
     ref: ArrayLike,
@@ -645,6 +667,7 @@ def step_response(
     to_value: float,
     band_abs: float = 0.0,
     end_guard_s: float = 0.0,
+    start_guard_s: float = 0.0,
 ) -> StepMetrics:
     """Overshoot, 10-90 % rise time and 5 % settling time of one step ([M] II-E, Table I).
 
@@ -674,6 +697,10 @@ def step_response(
             filtered zero-phase, the next edge already shows this early
             (`zero_phase_pre_echo_s`) and would read as leaving the band. Ignored if it would
             leave fewer than 2 samples.
+        start_guard_s: how far before ``t_start`` the 10 % crossing of the rise may lie [s],
+            >= 0: a zero-phase filter already moves this early before the step itself, and
+            its output is halfway up at the step instant, so a fast response's rise begins
+            before the window. Overshoot and settling stay within the window.
 
     Returns:
         StepMetrics; nan fields as described, never an exception for a poor response.
@@ -690,8 +717,10 @@ def step_response(
     if y1 == y0:
         raise MetricsError("to_value must differ from from_value (the step size is zero)")
     guard = float(end_guard_s)
-    if not (math.isfinite(guard) and guard >= 0.0):
-        raise MetricsError(f"end_guard_s must be a finite time >= 0 s, got {end_guard_s}")
+    lead = float(start_guard_s)
+    for name, value in (("end_guard_s", guard), ("start_guard_s", lead)):
+        if not (math.isfinite(value) and value >= 0.0):
+            raise MetricsError(f"{name} must be a finite time >= 0 s, got {value}")
     if np.count_nonzero((t >= t0) & (t <= t1 - guard)) >= 2:
         t1 -= guard
     window = (t >= t0) & (t <= t1)
@@ -702,8 +731,8 @@ def step_response(
 
     overshoot = max(0.0, float(np.max(r)) - 1.0) * 100.0
 
-    t10 = _first_crossing_time(tw, r, RISE_LOW_FRACTION)
     t90 = _first_crossing_time(tw, r, RISE_HIGH_FRACTION)
+    t10 = _rise_start_time(t, (m - y0) / (y1 - y0), t0, t0 - lead, t90)
     rise = t90 - t10 if math.isfinite(t10) and math.isfinite(t90) else math.nan
 
     band = max(SETTLING_BAND_FRACTION, abs(float(band_abs)) / abs(y1 - y0))
@@ -737,6 +766,7 @@ def step_summary(
     min_step: float | None = None,
     band_abs: float = 0.0,
     end_guard_s: float = 0.0,
+    start_guard_s: float = 0.0,
 ) -> dict[str, float | int]:
     """Mean and sd of the step metrics over the steps of a record ([M] Table I, "mean | sd").
 
@@ -757,7 +787,7 @@ def step_summary(
         measured: measured samples, shape (n,), filtered if noisy.
         include_falling: also include steps towards a smaller magnitude.
         min_step: as in step_segments.
-        band_abs, end_guard_s: as in step_response.
+        band_abs, end_guard_s, start_guard_s: as in step_response.
 
     Returns:
         dict with "n_steps" (steps analysed), "n_rise_nan", "n_settling_nan" (steps without
@@ -775,7 +805,7 @@ def step_summary(
             continue
         if t1 <= t0:  # a step on the very last sample has no response to analyse
             continue
-        results.append(step_response(t, r, m, t0, t1, y0, y1, band_abs, end_guard_s))
+        results.append(step_response(t, r, m, t0, t1, y0, y1, band_abs, end_guard_s, start_guard_s))
     summary: dict[str, float | int] = {
         "n_steps": len(results),
         "n_rise_nan": sum(1 for s in results if not math.isfinite(s.rise_time_s)),

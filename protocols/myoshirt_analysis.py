@@ -152,12 +152,14 @@ class MyoshirtAnalysis:
         force = mx.butter_lowpass(signals["force_meas_n"], LOG_HZ, FILTER_HZ)
         if condition.test == "step":
             # Settling is judged in a band no narrower than the controllers' 3 N deadband.
+            pre_echo_s = mx.zero_phase_pre_echo_s(LOG_HZ, FILTER_HZ)
             s = mx.step_summary(
                 t,
                 ref,
                 force,
                 band_abs=DEADBAND_N,
-                end_guard_s=mx.zero_phase_pre_echo_s(LOG_HZ, FILTER_HZ),
+                end_guard_s=pre_echo_s,
+                start_guard_s=pre_echo_s,
             )
             return {
                 "overshoot_pct": s["overshoot_pct_mean"],

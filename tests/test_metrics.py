@@ -392,6 +392,34 @@ def test_filtered_square_wave_settles_when_the_next_edge_is_left_out() -> None:
     assert guarded.settling_time_s == pytest.approx(0.1 * math.log(107.4 / 7.65), abs=0.01)
 
 
+def test_rise_of_a_filtered_instant_step_is_the_filters_own() -> None:
+    """The zero-phase filter is halfway up at the step: its rise starts before the window."""
+    fs = 200.0
+    t = np.arange(0.0, 4.0, 1.0 / fs)
+    ref = np.where(t >= 2.0, 50.0, 0.0)
+    filtered = butter_lowpass(ref, fs, 10.0)
+    # The filter's own 10-90 % rise, found on the whole record.
+    t10 = t[np.argmax(filtered >= 5.0)]
+    t90 = t[np.argmax(filtered >= 45.0)]
+    lead = zero_phase_pre_echo_s(fs, 10.0)
+    truncated = step_response(t, ref, filtered, 2.0, t[-1], 0.0, 50.0)
+    full = step_response(t, ref, filtered, 2.0, t[-1], 0.0, 50.0, start_guard_s=lead)
+    assert full.rise_time_s == pytest.approx(t90 - t10, abs=1.5 / fs)
+    assert truncated.rise_time_s < 0.6 * full.rise_time_s  # cut at the window start
+    assert full.overshoot_pct == truncated.overshoot_pct
+
+
+def test_rise_does_not_start_in_a_residual_of_the_phase_before() -> None:
+    """A tendon still held at 20 % of the next step by stiction: the rise starts at the step."""
+    fs = 200.0
+    t = np.arange(0.0, 4.0, 1.0 / fs)
+    ref = np.where(t >= 2.0, 50.0, 0.0)
+    measured = np.where(t >= 2.0, 10.0 + 40.0 * (1.0 - np.exp(-(t - 2.0) / 0.05)), 10.0)
+    m = step_response(t, ref, measured, 2.0, t[-1], 0.0, 50.0, start_guard_s=0.085)
+    t90 = 2.0 - 0.05 * math.log(1.0 - 35.0 / 40.0)  # 10 + 40 (1 - e^(-x / 0.05)) = 45 N
+    assert m.rise_time_s == pytest.approx(t90 - 2.0, abs=1.0 / fs)
+
+
 def test_step_response_falling_step_mirrors_rising() -> None:
     t = np.arange(0.0, 3.0, 1.0 / FS_HZ)
     ref = np.where(t >= 0.0, 0.0, 30.0)
