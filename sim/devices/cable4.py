@@ -99,7 +99,7 @@ from sim.devices.cable4_exercise import (
     REST_EXERCISE,
     REST_Q,
     ExercisePlan,
-    _PathSampler,
+    PathSampler,
     check_plan,
     completed_repetitions,
     plan_exercise,
@@ -524,7 +524,7 @@ class Cable4(Device):
     def select_exercise(self, exercise: Mapping[str, Any]) -> None:
         self._plan = self._plan_of(exercise)
         self._exercise = dict(exercise)
-        self._sampler = _PathSampler(self._plan.path)
+        self._sampler = PathSampler(self._plan.path)
 
     def _plan_of(self, exercise: Mapping[str, Any]) -> ExercisePlan:
         """Plan and check ``exercise`` (cached: the engine validates twice before it selects)."""

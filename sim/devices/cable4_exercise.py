@@ -134,7 +134,7 @@ class ExercisePlan:
         return self.path.duration_s
 
 
-class _PathSampler:
+class PathSampler:
     """Position, velocity and acceleration of a ``CubicPath`` at one time, from cached
     coefficients (the same values as its methods, without rebuilding them every tick)."""
 
@@ -353,7 +353,7 @@ def check_plan(plan: ExercisePlan, workspace: ForceClosureWorkspace, dt_s: float
         DeviceError: "exercise refused before motion: <window>: sample k (t = ... s): <why>",
             naming the joint, its value and range for Table II.
     """
-    sampler = _PathSampler(plan.path)
+    sampler = PathSampler(plan.path)
     times = np.append(np.arange(0.0, plan.duration_s, dt_s), plan.duration_s)
     refusal = check_trajectory(sampler.positions(times), TABLE_II)
     if refusal is not None:
