@@ -14,6 +14,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import types
 from collections.abc import Iterator, Mapping
@@ -25,11 +26,12 @@ import numpy as np
 import pytest
 import viser
 import websockets
+from viser.infra._async_message_buffer import AsyncMessageBuffer
 
 from console.cli import build_parser
 from console.profiles import ProfileStore
 from console.serve import Services, start_services
-from console.ui.app import SCENE_HZ, _advance, _is_viser_event_race, banner_html
+from console.ui.app import SCENE_HZ, _advance, banner_html
 from console.ui.control import ControlArbiter
 from console.ui.exercises import GridEditor, SegmentEditor
 from console.ui.inputs import InputError, format_number, parse_number
@@ -686,17 +688,35 @@ def test_scene_schedule_skips_a_stall_instead_of_bursting() -> None:
     assert not _advance(due, "scene", 12.01, SCENE_HZ)  # no catch-up burst
 
 
-def _raised_in(filename: str, message: str) -> RuntimeError:
+def test_viewer_updates_pushed_from_another_thread_always_wake_the_sender():
+    """viser's message event, set from the console's thread, is set by the loop itself.
+
+    A plain asyncio.Event set from a foreign thread can race the loop adding a waiter: the
+    event ends up set with that waiter asleep for good, and the browser it serves receives no
+    more updates (seen as an e-stop banner that stayed "ok"). The console's buffers hand such
+    a set() to the loop, so setting and waiting never interleave.
+    """
+    server = ConsoleServer(host="127.0.0.1", port=0, verbose=False)
     try:
-        exec(compile(f"raise RuntimeError({message!r})", filename, "exec"))
-    except RuntimeError as exc:
-        return exc
-    raise AssertionError("not raised")
+        loop = asyncio.new_event_loop()
+        buffer = AsyncMessageBuffer(loop, persistent_messages=False)  # as viser makes them
+        event = buffer.message_event
+        loop_busy, release = threading.Event(), threading.Event()
+        woken = threading.Event()
 
+        async def consumer() -> None:
+            loop.call_soon(lambda: (loop_busy.set(), release.wait(10.0)))
+            await event.wait()
+            woken.set()
 
-def test_only_viser_event_race_is_taken_for_it():
-    """The console keeps logging real failures; only viser's known race is quietened."""
-    race = "deque mutated during iteration"
-    assert _is_viser_event_race(_raised_in("/site-packages/viser/infra/_buffer.py", race))
-    assert not _is_viser_event_race(_raised_in("/work/console/ui/scene.py", race))
-    assert not _is_viser_event_race(_raised_in("/site-packages/viser/x.py", "other failure"))
+        runner = threading.Thread(target=loop.run_until_complete, args=(consumer(),))
+        runner.start()
+        assert loop_busy.wait(10.0)  # the loop is inside a callback, its waiter registered
+        event.set()  # from this thread, as the console's updates are
+        assert not event.is_set()  # handed to the loop, not done here
+        release.set()
+        assert woken.wait(10.0)  # the loop set it and woke its waiter
+        runner.join(10.0)
+        loop.close()
+    finally:
+        server.stop()

@@ -20,7 +20,6 @@ import html
 import logging
 import threading
 import time
-import traceback
 from collections import deque
 from typing import Any
 
@@ -48,14 +47,6 @@ PANEL_HZ = 5.0
 LOOP_HZ = 80.0
 """The console thread's polling rate [Hz]; the update rates above are kept on average by
 advancing each schedule by its own period, so polling granularity does not lower them."""
-
-
-def _is_viser_event_race(exc: RuntimeError) -> bool:
-    """True for viser's cross-thread asyncio.Event race (see ``ConsoleApp._run``)."""
-    frames = traceback.extract_tb(exc.__traceback__)
-    return "deque mutated during iteration" in str(exc) and any(
-        "viser" in frame.filename for frame in frames
-    )
 
 
 def _advance(due: dict[str, float], key: str, now: float, rate_hz: float) -> bool:
@@ -252,15 +243,6 @@ class ConsoleApp:
         while not self._stop.is_set():
             try:
                 self._step(time.monotonic(), due)
-            except RuntimeError as exc:
-                if _is_viser_event_race(exc):
-                    # viser 1.1 sets an asyncio.Event from the caller's thread as well as
-                    # through the event loop; rarely (about once in five minutes with three
-                    # browsers) the loop adds a waiter during the set. The update was queued
-                    # before the error and the next one goes out normally: nothing is lost.
-                    log.debug("viser event race on a GUI update; continuing", exc_info=True)
-                else:
-                    log.exception("console update failed")
             except Exception:
                 log.exception("console update failed")
             self._stop.wait(1.0 / LOOP_HZ)

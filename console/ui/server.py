@@ -6,18 +6,73 @@ must not become reachable from outside the station by one click, so this server 
 viser's handlers for the share messages, answers each request with "no share URL", and
 overrides ``request_share_url`` so no other path (the deprecated ``share=True`` argument, a
 call from code) can open a tunnel either. The share button is hidden as well.
+
+It also closes a cross-thread race in viser 1.1 (``_LoopSafeEvent``): a GUI or scene update
+made from the console's own thread could leave one browser's update stream asleep for good
+(observed: the e-stop banner of an open page stayed "ok").
 """
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
+import functools
 import logging
 import threading
 from typing import Any
 
 import viser
 from viser import _messages
+from viser.infra import _async_message_buffer
 
 log = logging.getLogger(__name__)
+
+
+class _LoopSafeEvent(asyncio.Event):
+    """An ``asyncio.Event`` that may be set from any thread.
+
+    viser's ``AsyncMessageBuffer.push`` calls ``message_event.set()`` directly from whatever
+    thread pushes an update, and again through ``call_soon_threadsafe``. ``asyncio.Event`` is
+    not thread-safe: when the event loop adds a waiter while a foreign thread is inside
+    ``set()``, ``set()`` raises "deque mutated during iteration" after it has already marked
+    the event set but before it has woken that waiter. Every later ``set()`` then returns at
+    once (the event already reads as set), the connection's sender never wakes again, and
+    that browser receives nothing more. Here a ``set()`` from another thread is handed to the
+    loop, where setting and waiting cannot interleave; set from the loop's own thread it acts
+    at once, as before. Nothing in viser reads the event outside the loop.
+    """
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        super().__init__()
+        self._owner_loop = loop
+
+    def set(self) -> None:
+        try:
+            running = asyncio.get_running_loop()
+        except RuntimeError:
+            running = None
+        if running is self._owner_loop:
+            super().set()
+            return
+        # A closed loop has no consumer left to wake.
+        with contextlib.suppress(RuntimeError):
+            self._owner_loop.call_soon_threadsafe(super().set)
+
+
+def _install_loop_safe_events() -> None:
+    """Give every viser message buffer a ``_LoopSafeEvent`` (once per process)."""
+    buffer_cls = _async_message_buffer.AsyncMessageBuffer
+    if getattr(buffer_cls, "_rehab_loop_safe", False):
+        return
+    original_init = buffer_cls.__init__
+
+    @functools.wraps(original_init)
+    def init(self: Any, *args: Any, **kwargs: Any) -> None:
+        original_init(self, *args, **kwargs)
+        self.message_event = _LoopSafeEvent(self.event_loop)
+
+    buffer_cls.__init__ = init  # type: ignore[method-assign]
+    buffer_cls._rehab_loop_safe = True  # type: ignore[attr-defined]
 
 
 class ConsoleServer(viser.ViserServer):
@@ -28,6 +83,7 @@ class ConsoleServer(viser.ViserServer):
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
+        _install_loop_safe_events()
         kwargs.pop("share", None)
         self.share_requests_refused = 0
         self._refusal_lock = threading.Lock()
