@@ -105,6 +105,8 @@ _LOGGED = (
     "theta_wearer_elbow_true_rad",
     "setpoint_shoulder_rad",
     "setpoint_elbow_rad",
+    "setpoint_rate_shoulder_rad_s",
+    "setpoint_rate_elbow_rad_s",
     "target_shoulder_rad",
     "target_elbow_rad",
     "intention_shoulder_rad",
@@ -220,6 +222,8 @@ class RaupexAnalysis:
                 "speed_level": exercise.speed_level,
                 **_indices(sub),
                 "overshoot_pct": _fsm_overshoot_pct(sub),
+                "speed_level_deg_s": math.degrees(exercise.joint_speed_rad_s),
+                "peak_setpoint_speed_deg_s": _peak_setpoint_speed_deg_s(sub),
             }
             w = windows[part]
             row["transition_peak_ratio_upper"] = _peak_ratio(sub["interaction_upper_n"], w)
@@ -419,6 +423,18 @@ def _transition_windows(s: dict[str, np.ndarray], sequence: Any) -> np.ndarray:
     return np.convolve(accelerating.astype(float), kernel, mode="same") > 0.0
 
 
+def _peak_setpoint_speed_deg_s(s: dict[str, np.ndarray]) -> float | None:
+    """Fastest set-point speed [deg/s] of either joint: what the speed level delivered.
+
+    Taken from the ramp's own rate, not from differencing the set point, which would read the
+    re-synchronisation to the measured arm at an exercise's start as a speed.
+    """
+    rates = [np.abs(s[f"setpoint_rate_{joint}_rad_s"]) for joint in ("shoulder", "elbow")]
+    if not len(rates[0]):
+        return None
+    return float(math.degrees(float(max(np.max(r) for r in rates))))
+
+
 def _peak_ratio(force: np.ndarray, windows: np.ndarray) -> float | None:
     inside, outside = np.abs(force[windows]), np.abs(force[~windows])
     if not len(inside) or not len(outside) or float(np.max(outside)) == 0.0:
@@ -469,6 +485,8 @@ def _table_4_section(active: list[Any], out: Path, checks: list) -> list[str]:
                     f"{_fmt(row['peak_interaction_upper_N'])} / {_fmt(row['peak_interaction_lower_N'])}",
                     _fmt(row["max_tracking_error_deg"]),
                     _fmt(row["overshoot_pct"]),
+                    f"{_fmt(row.get('peak_setpoint_speed_deg_s'))} / "
+                    f"{_fmt(row.get('speed_level_deg_s'))}",
                 ]
             )
     lines += markdown_table(
@@ -482,6 +500,7 @@ def _table_4_section(active: list[Any], out: Path, checks: list) -> list[str]:
             "peak f upper / lower N",
             "max error deg",
             "overshoot %",
+            "set-point speed reached / level deg/s",
         ],
         rows,
     )
@@ -634,6 +653,16 @@ def _differences_section(active: list[Any], passive: list[Any]) -> list[str]:
         "arm's load; its residuals (the arm's lag in the cuffs, the 10 Hz acceleration estimate "
         "the model uses, misalignment) are what the paper calls the 'representative change', and "
         "the paper's belts measured only part of the force (sec. 3.1).",
+        "- **Speed levels**: the set point ramps with an acceleration limit (600 deg/s^2, "
+        "assets/raupex/exercises.toml), so a move reaches its level's speed only if it is at "
+        "least speed^2 / acceleration long: 3.4 deg at level 1, 21 deg at level 2, 121 deg at "
+        "level 3. Of the library's 58 moves all reach level 1, 53 reach level 2 and none reaches "
+        "level 3's 270 deg/s: level 3 peaks at 125-165 deg/s on average over a sequence and at "
+        "268 deg/s at most (Ex_53; last column of the table: the fastest set point measured). Raising the limit until "
+        "Ex_3j's 30 -> 90 deg move reaches 270 deg/s (1350 deg/s^2, a 0.2 s ramp) made operator "
+        "A's Ex_33 trip the 10 deg robot-wearer interrupt at the elbow (10.1 deg; the forearm "
+        "lags in its cuff), so the fast level stays acceleration-limited and the table says what "
+        "it delivered.",
         "- **Transition windows**: a transition is a joint leaving or reaching a limit point "
         "(its set point accelerating or braking). Taken as the state machine's state changes "
         "instead, the upper-cuff check failed for operators A, B and D (ratios 1.02, 1.07, 0.88): "

@@ -22,6 +22,7 @@ from sim.control.raupex_exercises import (
     ExerciseState,
     ExerciseStateMachine,
     load_exercises,
+    peak_ramp_speed_rad_s,
     ramp_step,
 )
 from sim.control.raupex_impedance import (
@@ -432,6 +433,36 @@ def test_ramp_is_acceleration_limited_and_lands_exactly():
         p, v = p_new, v_new
     assert np.array_equal(p, target) and np.array_equal(v, np.zeros(2))
     assert dv_max <= 2.0 * a * dt
+
+
+def test_peak_ramp_speed_trapezoid_and_triangle():
+    # 2 rad/s at 10 rad/s^2 needs 0.4 rad to reach full speed.
+    assert peak_ramp_speed_rad_s(1.0, 2.0, 10.0) == 2.0
+    assert peak_ramp_speed_rad_s(0.4, 2.0, 10.0) == pytest.approx(2.0)
+    assert peak_ramp_speed_rad_s(0.1, 2.0, 10.0) == pytest.approx(1.0)  # sqrt(10 * 0.1)
+    assert peak_ramp_speed_rad_s(0.0, 2.0, 10.0) == 0.0
+    with pytest.raises(ExerciseError):
+        peak_ramp_speed_rad_s(0.1, 0.0, 10.0)
+
+
+def test_state_machine_reaches_the_planned_move_speeds():
+    # Shoulder 60 deg alone, then both joints (shoulder 60 -> 30, elbow 0 -> 90), then home:
+    # at 270 deg/s and 600 deg/s^2 no move is long enough (121 deg) to reach the speed.
+    accel, speed = math.radians(600.0), math.radians(270.0)
+    ex = _exercise([(60.0, 0.0), (30.0, 90.0), (0.0, 0.0)], repetitions=1, speed=speed, accel=accel)
+    assert ex.move_distances_rad() == pytest.approx(
+        [math.radians(d) for d in (60.0, 30.0, 90.0, 30.0, 90.0)]
+    )
+    planned = ex.move_peak_speeds_rad_s()
+    assert planned[0] == pytest.approx(math.sqrt(accel * math.radians(60.0)))
+    assert max(planned) < speed
+    fsm = ExerciseStateMachine(ex)
+    out, fastest, dt = fsm.step([0.0, 0.0], 0.001), [0.0, 0.0], 0.001
+    while not out.finished:
+        out = fsm.step(out.theta_rad, dt)
+        fastest = [max(f, abs(float(r))) for f, r in zip(fastest, out.dtheta_rad_s, strict=True)]
+    assert fastest[0] == pytest.approx(planned[0], rel=0.01)
+    assert fastest[1] == pytest.approx(planned[2], rel=0.01)
 
 
 def test_exercise_validation():

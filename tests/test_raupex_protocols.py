@@ -146,6 +146,22 @@ def test_ae_grows_with_the_speed_level(active_run: tuple[Path, dict]) -> None:
     assert "does NOT hold" not in _check_rows(active_run[0], "grows with speed")
 
 
+def test_rows_state_the_set_point_speed_each_level_delivered(
+    active_run: tuple[Path, dict],
+) -> None:
+    rows = _condition(active_run[1], "active/fsm/A")["metrics"]["exercises"]
+    reached = [r["peak_setpoint_speed_deg_s"] for r in rows]
+    levels = [r["speed_level_deg_s"] for r in rows]
+    assert levels == pytest.approx([45.0, 112.5, 270.0])
+    # Levels 1 and 2 reach their speed on Ex_1's longer moves; the 600 deg/s^2 ramp keeps
+    # level 3 well short of 270 deg/s on moves of 30 deg (sqrt(600 * 30) = 134 deg/s; the
+    # first move starts from the arm's sag, a degree or two below zero, so a little more).
+    assert reached[0] == pytest.approx(45.0, rel=0.01)
+    assert reached[1] == pytest.approx(112.5, rel=0.01)
+    assert 134.0 <= reached[2] <= 140.0
+    assert "set-point speed reached / level" in (active_run[0] / "report.md").read_text()
+
+
 def test_interaction_force_peaks_at_state_transitions(active_run: tuple[Path, dict]) -> None:
     metrics = _condition(active_run[1], "active/fsm/A")["metrics"]
     assert metrics["transition_peak_ratio_upper"] > 1.0

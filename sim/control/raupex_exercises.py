@@ -177,6 +177,28 @@ class Exercise:
         """ "Ex_ij", as on the RAUPEX control panel."""
         return f"Ex_{self.complexity}{self.speed_level}"
 
+    def move_distances_rad(self) -> tuple[float, ...]:
+        """Distance [rad] of every joint move of one repetition, in state order (shoulder
+        first within a state); a joint that keeps its target in a state makes no move."""
+        previous = (0.0, 0.0)
+        moves = []
+        for state in self.states:
+            for joint in (0, 1):
+                distance = abs(state.target_rad[joint] - previous[joint])
+                if distance > 0.0:
+                    moves.append(distance)
+            previous = state.target_rad
+        return tuple(moves)
+
+    def move_peak_speeds_rad_s(self) -> tuple[float, ...]:
+        """Peak set-point speed [rad/s] of every move (:meth:`move_distances_rad`): the level's
+        speed where the move is long enough to reach it, else the acceleration-limited peak
+        (:func:`peak_ramp_speed_rad_s`)."""
+        return tuple(
+            peak_ramp_speed_rad_s(d, self.joint_speed_rad_s, self.joint_acceleration_rad_s2)
+            for d in self.move_distances_rad()
+        )
+
 
 @dataclass(frozen=True)
 class ExerciseLibrary:
@@ -485,6 +507,21 @@ def ramp_step(
     p = position + v * dt_s
     done = (target - p) * err <= 0.0
     return np.where(done, target, p), np.where(done, 0.0, v)
+
+
+def peak_ramp_speed_rad_s(
+    distance_rad: float, speed_rad_s: float, acceleration_rad_s2: float
+) -> float:
+    """Peak speed [rad/s] of a rest-to-rest ramp over ``distance_rad`` [rad] with speed limit
+    ``speed_rad_s`` and acceleration limit ``acceleration_rad_s2`` [rad/s^2]: the speed limit
+    when the move is at least speed^2 / acceleration long (trapezoid), else sqrt(a d) (triangle).
+    """
+    if distance_rad < 0.0 or speed_rad_s <= 0.0 or acceleration_rad_s2 <= 0.0:
+        raise ExerciseError(
+            "distance must be >= 0 and speed and acceleration > 0, got "
+            f"{distance_rad}, {speed_rad_s}, {acceleration_rad_s2}"
+        )
+    return min(speed_rad_s, math.sqrt(acceleration_rad_s2 * distance_rad))
 
 
 def _ramp_step_joint(

@@ -845,6 +845,8 @@ class Raupex(Device):
             "dtheta_robot_elbow_rad_s": self._dtheta_r[1],
             "setpoint_shoulder_rad": self._last_setpoint[0],
             "setpoint_elbow_rad": self._last_setpoint[1],
+            "setpoint_rate_shoulder_rad_s": self._last_setpoint_rate[0],
+            "setpoint_rate_elbow_rad_s": self._last_setpoint_rate[1],
             "target_shoulder_rad": target[0],
             "target_elbow_rad": target[1],
             "intention_shoulder_rad": self._plan_target[0],
