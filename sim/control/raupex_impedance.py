@@ -33,12 +33,16 @@ eq. 1; cuff torque tau_O,phys = k_c Delta theta):
   so the coupling is stable whatever the (unknown) cuff stiffness; that is why k_p stops at 1.
   The other sign (e = tau_O - tau_I, "regulate the felt force") pushes the robot away when the
   wearer sags in the cuffs under their own weight and drifts to the end stop.
-* Effort: holding a posture the wearer supplies the fraction
-  k_p K / (k_p K + (1 - k_p) k_c) of their arm's gravity torque. k_p = 1 is a pure virtual
-  coupling (the robot follows but carries none of the arm); k_p = 0 is transparent with full
-  weight support and no impedance. Default 0.5: with K = 30 N m/rad and this model's cuffs
-  (k_c about 400 N m/rad at the shoulder, 40 N m/rad at the elbow) the wearer carries about 7 %
-  (shoulder) and 40 % (elbow) of the arm while K, D, J still shape the following.
+* Statics: holding a posture, both balances fix the deviation whatever the wearer does:
+  Delta theta = -(k_p / (1 - k_p) K + K_c)^-1 G_O, with K_c the coupled 2x2 joint-space cuff
+  stiffness (in this model about [[400, 110], [110, 40]] N m/rad) and G_O the arm's gravity
+  torque; the wearer supplies tau_w = G_O + K_c Delta theta. k_p = 1 is a pure virtual coupling
+  (the robot follows but carries none of the arm); k_p = 0 is transparent with full weight
+  support and no impedance. Default 0.5 with K = 30 N m/rad: K is small against the shoulder's
+  K_c, so the shoulder sags about as far as a relaxed arm held by a stiff robot, while the
+  elbow's soft mode is taken up. Measured in static holds: the wearer supplies 3-11 % of the
+  shoulder's gravity torque and -10 to +13 % of the elbow's; the predicted Delta theta is met
+  within about 0.2 deg for k_p = 0.2, 0.5 and 0.8.
 * A completely relaxed arm sags in the cuffs, reads as Delta theta < 0 and is slowly lowered
   towards the hanging rest posture (the safe direction); the active mode is the one for such
   patients.

@@ -197,8 +197,10 @@ def volitional_torque(
 ) -> tuple[float, float]:
     """The familiarised wearer's joint torques [N m]; advances ``volition`` one tick.
 
-    The device carries the arm's weight in both modes (eq. 4 on the combined chain), so a
-    familiarised wearer issues no weight torque (the law is given no gravity).
+    The device compensates the arm's weight in both modes (eq. 4 on the combined chain), so a
+    familiarised wearer is given no weight torque (the law gets no gravity). The share of the
+    weight the impedance law leaves them in passive mode (raupex_impedance.py, Statics) comes
+    from their delayed feedback alone, which is one reason they fall short of their plan.
     What they have learned is the inertia they drive, M_ff: their arm's M_O in active mode
     (the robot moves itself); in passive mode, with the cuffs stiff against the impedance
     law, robot and arm move as (M_O + M_R) ddtheta = (1 - k_p) tau_wearer + k_p tau_I
