@@ -82,10 +82,11 @@ WHY_NOT = {
         "short of the reference: it settles in about a second."
     ),
     "IF meets the 0.67 Hz bandwidth requirement": (
-        "On the wearer the series stiffness of tendon, Bowden sheath, cuff and soft tissue (about "
-        "4 kN/m) is a fifth of the testbench's, so IF's outer loop crosses over below 1 Hz there, and "
-        "the fixed velocity feed-forward K_s (the paper's single gain, sized for a mid-size wearer) "
-        "over- or under-winds for the others: the force magnitude passes +3 dB earlier than in the paper."
+        "IF's force error on the wearer is mostly what its velocity feed-forward K_s theta_a dot "
+        "leaves: any lag in the elevation rate, and the single K_s (the paper's one gain) against "
+        "a posture-dependent ideal of 3.8-5.0. On the soft wearer (about 4 kN/m) the outer loop "
+        "crosses over below 1 Hz and corrects little of it, so the force magnitude passes +3 dB "
+        "early (assets/myoshirt/README.md, elevation rate)."
     ),
     "DF does not meet the 0.67 Hz requirement": (
         "DF's cut-off would have to lie below 0.67 Hz; see the Bode plot for where its magnitude crosses +3 dB."

@@ -11,7 +11,7 @@ import pytest
 
 from sim.anthropometry import Person, arm_of
 from sim.control import filters, ga_estimator, myoshirt
-from sim.control.filters import FilterError, LowPass, RateEstimator
+from sim.control.filters import FilterError, LowPass
 from sim.control.ga_estimator import (
     AnchorGeometry,
     GaEstimator,
@@ -212,13 +212,6 @@ def test_low_pass_step_response_is_exact() -> None:
 def test_filter_arguments_are_validated() -> None:
     with pytest.raises(FilterError, match="cutoff_hz"):
         LowPass(0.0, DT)
-
-
-def test_rate_estimator_differentiates_over_the_true_sample_interval() -> None:
-    est = RateEstimator(1000.0, DT)
-    samples = [(round(i / 2.5) * 2.5e-3) for i in range(50)]  # 400 Hz samples held at 1 kHz
-    rates = [est.step(2.0 * t, t) for t in samples]
-    assert rates[-1] == pytest.approx(2.0, rel=1e-3)
 
 
 def test_sine_sweep_acceleration_is_the_second_derivative() -> None:

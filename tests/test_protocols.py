@@ -173,8 +173,8 @@ def test_same_seed_same_results(tmp_path: Path) -> None:
 
 # -- the paper's orderings (section 8) that the simulated physics reproduces, on shortened protocols.
 # Not asserted, because the simulation does not reproduce them (the report's "What must hold" table
-# says so and why): IF rising faster than DF on the testbench, and the movement cut-offs against
-# the 0.67 Hz requirement.
+# says so and why): IF rising and settling faster than DF on the testbench, and DF's position RMSE
+# staying close to unpowered.
 def test_testbench_orderings(bench_run: tuple[Path, dict]) -> None:
     _, doc = bench_run
     ramp = {c: _metrics(doc, "ramp", c)["rmse_N"] for c in ("DF", "DFF", "IF")}
@@ -205,6 +205,19 @@ def test_tracking_orderings(tracking_run: tuple[Path, dict]) -> None:
         for c in ("DF", "IF")
     }
     assert sum(force["IF"]) < 0.7 * sum(force["DF"]), force
+    # The inverted +3 dB criterion over participants (paper III-B): IF meets the 0.67 Hz
+    # requirement (below +3 dB at 0.3 Hz, crossing between 0.3 and 1 Hz no earlier than
+    # 0.67 Hz, or never); DF is past +3 dB already at 0.3 Hz.
+    cutoff = {
+        c["controller"]: c["metrics"]
+        for c in doc["conditions"]
+        if c["test"] == "tracking" and c["participant"] is None
+    }
+    if_cut = cutoff["IF"]
+    assert if_cut["cutoff_status"] == "not_reached" or (
+        if_cut["cutoff_status"] == "crossed" and if_cut["cutoff_hz"] >= 0.67
+    ), if_cut
+    assert cutoff["DF"]["cutoff_status"] == "already_past", cutoff["DF"]
     for participant in ("A", "B"):
         unpowered = _metrics(doc, "tracking", "unpowered", participant)
         powered = _metrics(doc, "tracking", "IF", participant)

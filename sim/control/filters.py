@@ -33,37 +33,3 @@ class LowPass:
         """Filtered value after input ``x`` [unit of x]."""
         self.value += self.alpha * (x - self.value)
         return self.value
-
-
-class RateEstimator:
-    """Derivative of a sampled signal from its new samples, low-pass filtered.
-
-    A sensor that updates slower than the control tick (the 400 Hz IMU in a 1 kHz loop) is
-    differentiated only when a new sample arrives, over the true sample interval, so held
-    samples do not produce zero-then-spike rates.
-
-    Args:
-        cutoff_hz: corner of the low-pass on the raw difference quotient [Hz].
-        dt_s: control period at which ``step`` is called [s].
-    """
-
-    def __init__(self, cutoff_hz: float, dt_s: float) -> None:
-        self.filter = LowPass(cutoff_hz, dt_s)
-        self.dt_s = dt_s
-        self._last_value: float | None = None
-        self._last_time = 0.0
-        self._raw = 0.0
-
-    def reset(self) -> None:
-        self.filter.reset()
-        self._last_value = None
-        self._raw = 0.0
-
-    def step(self, value: float, sample_time_s: float) -> float:
-        """Rate [unit/s] given the latest sample and the time it was taken."""
-        if self._last_value is None:
-            self._last_value, self._last_time = value, sample_time_s
-        elif sample_time_s > self._last_time:
-            self._raw = (value - self._last_value) / (sample_time_s - self._last_time)
-            self._last_value, self._last_time = value, sample_time_s
-        return self.filter.step(self._raw)

@@ -3,7 +3,7 @@
 Variants: ``wearable`` (the suit on a simulated person following an elevation reference, the
 force reference from the GA estimator) and ``testbench`` (anchors on a rigid frame, the force
 reference a profile of eq. 15-17). Controllers see only the measurements: the load cell (every
-1 kHz tick), the IMU elevation (every 2.5 ms, 400 Hz) and the motor encoder.
+1 kHz tick), the IMU elevation and angular rate (every 2.5 ms, 400 Hz) and the motor encoder.
 
 Each tick the device applies the tendon's viscous part (tension-only Kelvin-Voigt: the
 damping force acts only while the tendon is taut and never makes the total tension negative)
@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 
 from sim.anthropometry import Arm, arm_of, scaled_arm
-from sim.control.filters import LowPass, RateEstimator
+from sim.control.filters import LowPass
 from sim.control.ga_estimator import (
     AnchorGeometry,
     GaEstimator,
@@ -70,8 +70,12 @@ absolute accuracy."""
 IMU_PERIOD_S = 1.0 / 400.0
 ENCODER_COUNTS_PER_MOTOR_REV = 2048
 """512-line encoder, quadrature (stated estimate for the EC-i 40 with an MILE/ENX encoder)."""
-RATE_FILTER_HZ = 10.0
-"""IMU-derived elevation rate low-pass, the paper's 10 Hz analysis corner."""
+GYRO_NOISE_RAD_S = math.radians(0.2)
+"""Per-sample noise of the IMU's angular rate (stated estimate): a consumer MEMS gyroscope's
+noise density of about 0.014 deg/s/sqrt(Hz) over the 200 Hz bandwidth of 400 Hz samples.
+The controller's elevation rate (eq. 14's theta_a dot) is this rate, sampled with each IMU
+sample and held; the paper's 10 Hz filter is its offline analysis filter (II-G), not part of
+the control loop."""
 SPOOL_SPEED_FILTER_HZ = 100.0
 """Low-pass on the encoder's 1 ms difference quotient (for eq. 11 and the signals)."""
 TENDON_FORCE_LIMIT_N = 300.0
@@ -340,9 +344,7 @@ class Myoshirt(Device):
         self._exercise_time = 0.0
         self._running = False
         self._imu_next_s = 0.0
-        self._imu_sample_s = 0.0
         self._theta_meas = theta0
-        self._rate = RateEstimator(RATE_FILTER_HZ, self.control_dt_s)
         self._spool_speed = LowPass(SPOOL_SPEED_FILTER_HZ, self.control_dt_s)
         self._encoder_last: int | None = None
         self._force_meas = 0.0
@@ -428,13 +430,12 @@ class Myoshirt(Device):
         cable_rate = (counts - self._encoder_last) / self._counts_per_m / self.control_dt_s
         self._encoder_last = counts
         self._spool_velocity_meas = self._spool_speed.step(cable_rate / self.plant.spool_radius_m)
-        if self.variant == "wearable":
-            if t_s + 1e-9 >= self._imu_next_s:
-                noise = IMU_NOISE_RAD * rng.standard_normal()
-                self._theta_meas = float(d.qpos[self._shoulder_qpos]) + noise
-                self._imu_sample_s = t_s
-                self._imu_next_s += IMU_PERIOD_S
-            self._rate_meas = self._rate.step(self._theta_meas, self._imu_sample_s)
+        if self.variant == "wearable" and t_s + 1e-9 >= self._imu_next_s:
+            noise = IMU_NOISE_RAD * rng.standard_normal()
+            self._theta_meas = float(d.qpos[self._shoulder_qpos]) + noise
+            rate_noise = GYRO_NOISE_RAD_S * rng.standard_normal()
+            self._rate_meas = float(d.qvel[self._shoulder_dof]) + rate_noise
+            self._imu_next_s += IMU_PERIOD_S
 
     def drive_wearer(self, t_s: float) -> None:
         if self._running:
