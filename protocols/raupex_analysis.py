@@ -45,6 +45,7 @@ from protocols import metrics as mx
 from protocols.report_util import figure, markdown_table, save
 from protocols.schema import Condition
 from protocols.schema import Protocol as ProtocolFile
+from sim.control.raupex_exercises import DEFAULT_EXERCISE_FILE, load_exercises
 from sim.devices.raupex import Raupex
 from sim.patient import PatientProfile
 
@@ -630,6 +631,38 @@ def _table_5_section(passive: list[Any], active: list[Any], out: Path, checks: l
     return lines
 
 
+def _speed_levels_text() -> str:
+    """What the set-point ramp lets each speed level reach on the shipped exercise library."""
+    library = load_exercises(DEFAULT_EXERCISE_FILE)
+    levels = sorted({e.speed_level for e in library.exercises})
+    one_level = [e for e in library.exercises if e.speed_level == levels[0]]
+    n_moves = sum(len(e.move_distances_rad()) for e in one_level)
+    accel = max(e.joint_acceleration_rad_s2 for e in library.exercises)
+    needed, reached = [], []
+    for j in levels:
+        runs = [e for e in library.exercises if e.speed_level == j]
+        v = runs[0].joint_speed_rad_s
+        needed.append(f"{math.degrees(v * v / accel):.3g} deg at level {j}")
+        count = sum(p >= v * (1.0 - 1e-9) for e in runs for p in e.move_peak_speeds_rad_s())
+        reached.append(f"{count} reach level {j}")
+    top = [e for e in library.exercises if e.speed_level == levels[-1]]
+    means = [math.degrees(float(np.mean(e.move_peak_speeds_rad_s()))) for e in top]
+    fastest = max(top, key=lambda e: max(e.move_peak_speeds_rad_s()))
+    return (
+        f"- **Speed levels**: the set point ramps with an acceleration limit "
+        f"({math.degrees(accel):.0f} deg/s^2, assets/raupex/exercises.toml), so a move reaches its "
+        f"level's speed only if it is at least speed^2 / acceleration long: {', '.join(needed)}. "
+        f"Of the library's {n_moves} moves {', '.join(reached)}; the top level peaks at "
+        f"{min(means):.0f}-{max(means):.0f} deg/s on average over a sequence and at "
+        f"{math.degrees(max(fastest.move_peak_speeds_rad_s())):.0f} deg/s at most "
+        f"({fastest.name}; last column of the table: the fastest set point measured). Measured "
+        "with a 0.2 s ramp instead (1350 deg/s^2 at level 3, enough for Ex_3j's 30 -> 90 deg "
+        "move): operator A's Ex_33 tripped the 10 deg robot-wearer interrupt at the elbow "
+        "(10.1 deg; the forearm lags in its cuff), so the fast level stays acceleration-limited "
+        "and the table says what it delivered."
+    )
+
+
 def _differences_section(active: list[Any], passive: list[Any]) -> list[str]:
     return [
         "## Where and why the simulation differs from the paper",
@@ -653,16 +686,7 @@ def _differences_section(active: list[Any], passive: list[Any]) -> list[str]:
         "arm's load; its residuals (the arm's lag in the cuffs, the 10 Hz acceleration estimate "
         "the model uses, misalignment) are what the paper calls the 'representative change', and "
         "the paper's belts measured only part of the force (sec. 3.1).",
-        "- **Speed levels**: the set point ramps with an acceleration limit (600 deg/s^2, "
-        "assets/raupex/exercises.toml), so a move reaches its level's speed only if it is at "
-        "least speed^2 / acceleration long: 3.4 deg at level 1, 21 deg at level 2, 121 deg at "
-        "level 3. Of the library's 58 moves all reach level 1, 53 reach level 2 and none reaches "
-        "level 3's 270 deg/s: level 3 peaks at 125-165 deg/s on average over a sequence and at "
-        "268 deg/s at most (Ex_53; last column of the table: the fastest set point measured). Raising the limit until "
-        "Ex_3j's 30 -> 90 deg move reaches 270 deg/s (1350 deg/s^2, a 0.2 s ramp) made operator "
-        "A's Ex_33 trip the 10 deg robot-wearer interrupt at the elbow (10.1 deg; the forearm "
-        "lags in its cuff), so the fast level stays acceleration-limited and the table says what "
-        "it delivered.",
+        _speed_levels_text(),
         "- **Transition windows**: a transition is a joint leaving or reaching a limit point "
         "(its set point accelerating or braking). Taken as the state machine's state changes "
         "instead, the upper-cuff check failed for operators A, B and D (ratios 1.02, 1.07, 0.88): "

@@ -447,7 +447,7 @@ def test_peak_ramp_speed_trapezoid_and_triangle():
 
 def test_state_machine_reaches_the_planned_move_speeds():
     # Shoulder 60 deg alone, then both joints (shoulder 60 -> 30, elbow 0 -> 90), then home:
-    # at 270 deg/s and 600 deg/s^2 no move is long enough (121 deg) to reach the speed.
+    # at 270 deg/s and 600 deg/s^2 no move is long enough (122 deg) to reach the speed.
     accel, speed = math.radians(600.0), math.radians(270.0)
     ex = _exercise([(60.0, 0.0), (30.0, 90.0), (0.0, 0.0)], repetitions=1, speed=speed, accel=accel)
     assert ex.move_distances_rad() == pytest.approx(

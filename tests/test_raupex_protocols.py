@@ -159,7 +159,9 @@ def test_rows_state_the_set_point_speed_each_level_delivered(
     assert reached[0] == pytest.approx(45.0, rel=0.01)
     assert reached[1] == pytest.approx(112.5, rel=0.01)
     assert 134.0 <= reached[2] <= 140.0
-    assert "set-point speed reached / level" in (active_run[0] / "report.md").read_text()
+    report = (active_run[0] / "report.md").read_text()
+    assert "set-point speed reached / level" in report
+    assert "0 reach level 3" in report  # derived from the shipped library, not written by hand
 
 
 def test_interaction_force_peaks_at_state_transitions(active_run: tuple[Path, dict]) -> None:
