@@ -130,6 +130,19 @@ def test_if_does_not_pay_out_slack_cable() -> None:
     assert slack.value == 0.0
 
 
+def test_if_is_deactivated_inside_the_deadband() -> None:
+    # Paper Fig. 5: inside the 3 N deadband the controller is deactivated. IF's integral is a
+    # spool speed, so a held one would go on winding; inside the band only K_s remains.
+    controller = IndirectForce(ForceGains(1.2, 3.0), feedforward_gain=4.0, speed_limit_rad_s=30.0)
+    for _ in range(200):
+        controller.step(_x(100.0, 80.0), DT)  # 20 N short: the integral winds up
+    assert controller.pi.integral > 0.0
+    inside = controller.step(_x(100.0, 98.0, rate=0.25), DT)
+    assert inside.value == pytest.approx(4.0 * 0.25)
+    still = controller.step(_x(100.0, 98.0), DT)
+    assert still.value == 0.0  # the spool holds: the force stays where it entered the band
+
+
 def test_controllers_are_pure() -> None:
     """sim/control never imports the simulator; controllers see only ForceInput numbers."""
     for module in (myoshirt, ga_estimator, filters):

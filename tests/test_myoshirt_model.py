@@ -155,6 +155,10 @@ def test_plant_derived_values_by_hand() -> None:
     assert plant.speed_integral_gain == pytest.approx(j * omega**2 / 4)
     assert plant.damping_n_s_m("wearable") == pytest.approx(0.1 * 3950.0 / (2 * math.pi))
     assert plant.capstan_factor("testbench") == pytest.approx(math.exp(0.05 * math.pi) - 1)
+    # Paying out, the arm end is the high-tension end: T_drive = T_arm e^(-mu beta).
+    assert plant.capstan_factor_paying_out("testbench") == pytest.approx(
+        1 - math.exp(-0.05 * math.pi)
+    )
     static, kinetic = plant.friction_base_n("testbench")
     assert static - kinetic == pytest.approx(20.0 - 10.6)
 

@@ -267,12 +267,17 @@ class IndirectForce:
     def step(self, x: ForceInput, dt_s: float) -> DriveRequest:
         """Spool speed set point for this tick [rad/s].
 
-        Anti-windup on the tendon's own bound: tension cannot fall below zero, so while the
-        load cell reads less than the deadband an unwinding integral is cleared. Otherwise
-        the integrator, frozen inside the deadband, would keep paying out slack cable at its
-        last speed for as long as the reference stays at zero.
+        Inside the 3 N deadband the controller is deactivated (paper, Fig. 5): the error is
+        zero there and the integral is cleared, because IF's integral is a spool *speed*; held,
+        it would keep winding the tendon inside the band (at the band's edge the error is
+        continuous, so leaving the band starts from zero speed feedback). The same clearing
+        is the anti-windup on the tendon's own bound: tension cannot fall below zero, so while
+        the load cell reads less than the deadband an unwinding integral is cleared, or it
+        would keep paying out slack for as long as the reference stays at zero.
         """
         if x.measured_n < DEADBAND_N and self.pi.integral < 0.0:
+            self.pi.integral = 0.0
+        if abs(x.reference_n - x.measured_n) <= DEADBAND_N:
             self.pi.integral = 0.0
         torque_error = x.lever_arm_m * deadband(x.reference_n - x.measured_n)
         feedforward = self.feedforward_gain * x.elevation_rate_rad_s

@@ -223,6 +223,7 @@ class Myoshirt(Device):
             self._shoulder_dof = int(m.jnt_dofadr[shoulder])
             self._act_human = actuator(mdl.HUMAN_SHOULDER)
         self._capstan = self.plant.capstan_factor(self.variant)
+        self._capstan_paying_out = self.plant.capstan_factor_paying_out(self.variant)
         self._stiction_base, self._coulomb_base = self.plant.friction_base_n(self.variant)
         self._stiction_speed = self.plant.stiction_speed_rad_s
         self._estimator: GaEstimator | None = None
@@ -543,9 +544,12 @@ class Myoshirt(Device):
             mujoco.mj_step2(m, d)
             # Stribeck and capstan friction of the sheath for the next step, from the tension
             # of the step just taken (the constraint is assembled in mj_step1).
-            speed = abs(d.qvel[self._spool_dof]) / self.plant.spool_radius_m
+            velocity = d.qvel[self._spool_dof]
+            speed = abs(velocity) / self.plant.spool_radius_m
             base = self._stiction_base if speed <= self._stiction_speed else self._coulomb_base
-            m.dof_frictionloss[self._spool_dof] = base + self._tension * self._capstan
+            # The capstan law depends on which end is the high-tension one (winding: the drive).
+            capstan = self._capstan if velocity >= 0.0 else self._capstan_paying_out
+            m.dof_frictionloss[self._spool_dof] = base + self._tension * capstan
             mujoco.mj_step1(m, d)
             self._tension = self._tension_now()
 

@@ -207,9 +207,20 @@ class Plant:
         return eta * self.stiffness_n_m(variant) / (2.0 * math.pi * self.loss_reference_hz)
 
     def capstan_factor(self, variant: str) -> float:
-        """e^(mu wrap) - 1: sheath friction per newton of tendon tension [-]."""
+        """e^(mu wrap) - 1: sheath friction per newton of arm-side tension while winding [-].
+
+        Winding, the drive side is the high-tension side: T_drive = T_arm e^(mu wrap).
+        """
         wrap = self.wrap_wearable_rad if variant == "wearable" else self.wrap_testbench_rad
         return math.exp(self.friction_coefficient * wrap) - 1.0
+
+    def capstan_factor_paying_out(self, variant: str) -> float:
+        """1 - e^(-mu wrap): the same per newton of arm-side tension while paying out [-].
+
+        Paying out, the arm side is the high-tension side: T_drive = T_arm e^(-mu wrap).
+        """
+        wrap = self.wrap_wearable_rad if variant == "wearable" else self.wrap_testbench_rad
+        return 1.0 - math.exp(-self.friction_coefficient * wrap)
 
     def friction_base_n(self, variant: str) -> tuple[float, float]:
         """Tension-independent (static, kinetic) friction [N].
