@@ -791,8 +791,8 @@ def step_summary(
 
     Returns:
         dict with "n_steps" (steps analysed), "n_rise_nan", "n_settling_nan" (steps without
-        a value) and "<metric>_mean" / "<metric>_sd" for overshoot_pct, rise_time_s and
-        settling_time_s.
+        a value) and "<metric>_mean" / "<metric>_sd" / "<metric>_median" for overshoot_pct,
+        rise_time_s and settling_time_s (the median shows when a few steps carry the mean).
     """
     t = _times("t_s", t_s)
     r = _as_signal("ref", ref)
@@ -812,9 +812,12 @@ def step_summary(
         "n_settling_nan": sum(1 for s in results if not math.isfinite(s.settling_time_s)),
     }
     for field in ("overshoot_pct", "rise_time_s", "settling_time_s"):
-        mean, sd = _mean_sd([getattr(s, field) for s in results])
+        values = [getattr(s, field) for s in results]
+        mean, sd = _mean_sd(values)
+        finite = [v for v in values if math.isfinite(v)]
         summary[f"{field}_mean"] = mean
         summary[f"{field}_sd"] = sd
+        summary[f"{field}_median"] = float(np.median(finite)) if finite else math.nan
     return summary
 
 

@@ -72,14 +72,14 @@ WHY_NOT = {
         "DF applies each step as motor current at once: the spool's reflected inertia "
         "(about 15 kg at the cable) on the stiff testbench tendon reaches the new force within a "
         "quarter period of that resonance (tens of ms) and overshoots, while IF's rise is set by "
-        "its outer force loop, designed a decade below the speed loop. The paper's slow DF rise "
-        "(0.63 s) implies a slower current path on the hardware that the paper does not describe."
+        "its outer force loop, designed a decade below the speed loop. DF's mean is slow only "
+        "where stiction holds a step until DF's integral breaks it loose (see the medians)."
     ),
     "IF settles faster than DF": (
         "DF's force-source step reaches its level at once and rings out on the spool/tendon "
-        "resonance within a few tenths of a second. IF overshoots by 10-18 % (the paper: 18.6 %) "
-        "and comes back only as fast as its outer loop's integral, which the 3 N deadband stops "
-        "short of the reference: it settles in about a second."
+        "resonance within a few tenths of a second. IF settles as soon as it enters its 3 N "
+        "deadband, where it is deactivated; anything that makes it overshoot past the band "
+        "leaves it to come back through its outer loop's integral."
     ),
     "IF meets the 0.67 Hz bandwidth requirement": (
         "IF's force error on the wearer is mostly what its velocity feed-forward K_s theta_a dot "
@@ -150,7 +150,13 @@ class MyoshirtAnalysis:
     ) -> dict[str, Any]:
         t = signals["exercise_time_s"]
         ref = signals["force_ref_n"]
-        force = mx.butter_lowpass(signals["force_meas_n"], LOG_HZ, FILTER_HZ)
+        measured = signals["force_meas_n"]
+        if condition.test == "step":
+            # Eq. 15 jumps to 15 N at the start tick, before the first logged sample: without
+            # the state before the start (reference 0 N, tendon just taut at 0 N) that first
+            # rising step is never detected and 9 of the 10 steps are scored.
+            t, ref, measured = np.r_[0.0, t], np.r_[0.0, ref], np.r_[0.0, measured]
+        force = mx.butter_lowpass(measured, LOG_HZ, FILTER_HZ)
         if condition.test == "step":
             # Settling is judged in a band no narrower than the controllers' 3 N deadband.
             pre_echo_s = mx.zero_phase_pre_echo_s(LOG_HZ, FILTER_HZ)
@@ -169,6 +175,8 @@ class MyoshirtAnalysis:
                 "overshoot_pct_sd": s["overshoot_pct_sd"],
                 "rise_time_s_sd": s["rise_time_s_sd"],
                 "settling_time_s_sd": s["settling_time_s_sd"],
+                "rise_time_s_median": s["rise_time_s_median"],
+                "settling_time_s_median": s["settling_time_s_median"],
                 "n_steps": s["n_steps"],
             }
         if condition.test == "ramp":
@@ -280,6 +288,18 @@ class MyoshirtAnalysis:
             (c["test"], c["controller"], c["participant"]): c["metrics"]
             for c in document["conditions"]
         }
+        trips = [(r.condition.id, r.metrics.get("safety_trip")) for r in results]
+        if any(reason for _, reason in trips):
+            lines += ["## Safety trips", ""]
+            lines += markdown_table(
+                ["condition", "reason"], [[cid, reason] for cid, reason in trips if reason]
+            )
+            lines += [
+                "",
+                "A tripped condition is scored on the part before the trip; a step the trip cut "
+                "short counts with the overshoot and rise it reached.",
+                "",
+            ]
         if tests & {"step", "ramp", "sine"}:
             lines += self._testbench_section(results, by, out, checks)
         if "tracking" in tests:
@@ -351,6 +371,22 @@ class MyoshirtAnalysis:
             a, b = step_if.get(key), step_df.get(key)
             if a is not None and b is not None:
                 checks.append((f"IF {label} faster than DF", bool(a < b)))
+        medians = [
+            f"{c} rise {_fmt(m.get('rise_time_s_median'))} s, settling "
+            f"{_fmt(m.get('settling_time_s_median'))} s"
+            for c, m in (("DF", step_df), ("IF", step_if))
+            if m
+        ]
+        if medians:
+            lines += [
+                "",
+                "Medians over the steps (the table gives means, as Table I does): "
+                + "; ".join(medians)
+                + ". Where a mean and its median differ a lot, a few steps carry the mean: DF's "
+                "first, smallest step is held by stiction until its integral breaks it loose, and "
+                "the paper's DF rise time, with a standard deviation above its mean, has the same "
+                "shape.",
+            ]
         fig, axes = figure(3, 1, (10, 9))
         for ax, test in zip(axes, ("step", "ramp", "sine"), strict=True):
             for r in results:

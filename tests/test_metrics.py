@@ -465,6 +465,25 @@ def test_step_summary_over_eq15_rising_steps() -> None:
     assert step_summary(t, ref, measured, include_falling=True)["n_steps"] == 6
 
 
+def test_step_summary_median_shows_a_step_that_carries_the_mean() -> None:
+    """One of three steps stuck halfway for 1 s (stiction) moves the mean, not the median."""
+    _, rise, _ = _analytic_step_numbers()
+    t = np.arange(0.0, 24.0, 1.0 / FS_HZ)
+    ref = _eq15_step_reference(t)
+    measured = np.zeros_like(t)
+    for k, (t0, _, y0, y1) in enumerate(step_segments(t, ref)):
+        if k == 0:
+            halves = _second_order_step(t - t0, ZETA, WN) + _second_order_step(
+                t - t0 - 1.0, ZETA, WN
+            )
+            measured += (y1 - y0) * 0.5 * halves
+        else:
+            measured += (y1 - y0) * _second_order_step(t - t0, ZETA, WN)
+    summary = step_summary(t, ref, measured)
+    assert summary["rise_time_s_median"] == pytest.approx(rise, abs=0.002)
+    assert summary["rise_time_s_mean"] > rise + 0.3
+
+
 # --------------------------------------------------------------------------- RAUPEX eq. 7
 
 

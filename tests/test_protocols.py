@@ -173,12 +173,16 @@ def test_same_seed_same_results(tmp_path: Path) -> None:
 
 # -- the paper's orderings (section 8) that the simulated physics reproduces, on shortened protocols.
 # Not asserted, because the simulation does not reproduce them (the report's "What must hold" table
-# says so and why): IF rising and settling faster than DF on the testbench, and DF's position RMSE
-# staying close to unpowered.
+# says so and why): DF's position RMSE staying close to unpowered.
 def test_testbench_orderings(bench_run: tuple[Path, dict]) -> None:
     _, doc = bench_run
     ramp = {c: _metrics(doc, "ramp", c)["rmse_N"] for c in ("DF", "DFF", "IF")}
     assert ramp["IF"] < ramp["DF"] < ramp["DFF"], ramp
+    step = {c: _metrics(doc, "step", c) for c in ("DF", "IF")}
+    # Three periods of eq. 15: three rising steps, the first one at the start tick included.
+    assert [step[c]["n_steps"] for c in ("DF", "IF")] == [3, 3]
+    for key in ("rise_time_s", "settling_time_s"):
+        assert step["IF"][key] < step["DF"][key], (key, step)
 
 
 def test_position_cost_of_force_errors_from_the_papers_medians() -> None:
