@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from protocols import metrics as mx
-from protocols.report_util import figure, markdown_table, save
+from protocols.report_util import figure, markdown_table, safety_trips_section, save
 from protocols.schema import Condition
 from protocols.schema import Protocol as ProtocolFile
 from sim.control.myoshirt import DEADBAND_N
@@ -288,18 +288,11 @@ class MyoshirtAnalysis:
             (c["test"], c["controller"], c["participant"]): c["metrics"]
             for c in document["conditions"]
         }
-        trips = [(r.condition.id, r.metrics.get("safety_trip")) for r in results]
-        if any(reason for _, reason in trips):
-            lines += ["## Safety trips", ""]
-            lines += markdown_table(
-                ["condition", "reason"], [[cid, reason] for cid, reason in trips if reason]
-            )
-            lines += [
-                "",
-                "A tripped condition is scored on the part before the trip; a step the trip cut "
-                "short counts with the overshoot and rise it reached.",
-                "",
-            ]
+        lines += safety_trips_section(
+            results,
+            "A tripped condition is scored on the part before the trip; a step the trip cut "
+            "short counts with the overshoot and rise it reached.",
+        )
         if tests & {"step", "ramp", "sine"}:
             lines += self._testbench_section(results, by, out, checks)
         if "tracking" in tests:

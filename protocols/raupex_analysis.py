@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from protocols import metrics as mx
-from protocols.report_util import figure, markdown_table, save
+from protocols.report_util import figure, markdown_table, safety_trips_section, save
 from protocols.schema import Condition
 from protocols.schema import Protocol as ProtocolFile
 from sim.control.raupex_exercises import DEFAULT_EXERCISE_FILE, load_exercises
@@ -287,17 +287,10 @@ class RaupexAnalysis:
     ) -> None:
         lines = [f"# {protocol.name}", "", protocol.description, ""]
         checks: list[tuple[str, bool | None, str]] = []
-        trips = [(r.condition.id, r.metrics.get("safety_trip")) for r in results]
-        if any(t for _, t in trips):
-            lines += ["## Safety trips", ""]
-            lines += markdown_table(
-                ["condition", "reason"], [[cid, reason] for cid, reason in trips if reason]
-            )
-            lines += [
-                "",
-                "A tripped condition is scored on the part before the trip. See the discussion below.",
-                "",
-            ]
+        lines += safety_trips_section(
+            results,
+            "A tripped condition is scored on the part before the trip. See the discussion below.",
+        )
         active = [r for r in results if r.condition.test == "active"]
         passive = [r for r in results if r.condition.test == "passive"]
         if active:

@@ -29,3 +29,24 @@ def save(fig: Any, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def safety_trips_section(results: Sequence[Any], how_scored: str) -> list[str]:
+    """Report lines listing every condition a safety trip cut short, or none if none tripped.
+
+    Args:
+        results: condition results with ``condition.id`` and ``metrics["safety_trip"]``.
+        how_scored: one sentence on how the report scores a tripped condition.
+    """
+    trips = [(r.condition.id, r.metrics.get("safety_trip")) for r in results]
+    rows = [[cid, reason] for cid, reason in trips if reason]
+    if not rows:
+        return []
+    return [
+        "## Safety trips",
+        "",
+        *markdown_table(["condition", "reason"], rows),
+        "",
+        how_scored,
+        "",
+    ]
