@@ -92,12 +92,11 @@ WHY_NOT = {
         "DF's cut-off would have to lie below 0.67 Hz; see the Bode plot for where its magnitude crosses +3 dB."
     ),
     "DF position RMSE close to unpowered (within 1.5 deg or 40 %)": (
-        "Two factors, both in the line on the position cost of force errors above: the simulated "
-        "person is displaced more per newton of assistance error than the paper's participants "
-        "(they stiffen against unexpected forces; the simulated person tracks with the same "
-        "modest stiffness whatever the device does), and DF's force error is larger than the "
-        "paper's, mostly the capstan share of the Bowden friction, which flips sign with the "
-        "direction of movement."
+        "DF's force error pushes the arm: the Bowden friction, amplified by the capstan effect, "
+        "flips sign with the direction of movement and holds the spool at reversals. The "
+        "simulated person learns that push only as a viscous load (its least-squares fit, "
+        "sim/patient.py) and corrects the rest with modest, delayed feedback; see the position "
+        "cost of force errors above."
     ),
     "IF force RMSE well below DF (< 0.7 x)": "",
     "ramp RMSE IF < DF < DFF": "",
@@ -448,7 +447,7 @@ class MyoshirtAnalysis:
             table,
         )
         if "unpowered" in medians:
-            lines += ["", *_displacement_lines(medians)]
+            lines += ["", *_displacement_lines(medians), "", *_tracking_difference_lines(medians)]
         cut = {
             c["controller"]: (c["metrics"]["cutoff_hz"], c["metrics"].get("cutoff_status"))
             for c in document["conditions"]
@@ -634,6 +633,33 @@ def _displacement_lines(medians: dict[str, dict[str, float | None]]) -> list[str
         + ", ".join(parts)
         + "."
     ]
+
+
+def _tracking_difference_lines(medians: dict[str, dict[str, float | None]]) -> list[str]:
+    """Why the simulated Fig. 5 medians differ from the paper's, with this run's numbers."""
+    unpowered = medians["unpowered"]["pos_rmse_deg"]
+    paper = PAPER_FIG5_MEDIANS
+    lines = []
+    if unpowered is not None and unpowered < paper["unpowered"]["pos_rmse_deg"]:
+        lines.append(
+            f"- **Position RMSE** is below the paper's in the unpowered condition too "
+            f"({_fmt(unpowered)} against {_fmt(paper['unpowered']['pos_rmse_deg'])} deg), so the "
+            "gap is the simulated person's, not a controller's: their errors against the screen "
+            "are the 30 ms residual lag of their plan, motor noise and what their delayed feedback "
+            "leaves (sim/patient.py); visual-motor noise, attention and fatigue are not modelled. "
+            "The familiarised person has learned the device's loads, a viscous one included, "
+            "so what a controller adds over unpowered is what its force error still does to them."
+        )
+    df = medians.get("DF", {}).get("force_rmse_N")
+    if df is not None and df > paper["DF"]["force_rmse_N"]:
+        lines.append(
+            f"- **DF's force RMSE** ({_fmt(df)} against {_fmt(paper['DF']['force_rmse_N'])} N) "
+            "is mostly the Bowden friction that DF, without a model of it, leaves in the force: "
+            "eq. 11's levels plus the capstan share that grows with tension (17 % winding, "
+            "14.5 % paying out, assets/myoshirt/README.md). The paper's cable routing, and so its "
+            "wrap angle, is not given."
+        )
+    return lines
 
 
 def _meets_bool(cutoff: float | None, status: str | None = "crossed") -> bool:

@@ -12,7 +12,11 @@ learned, not known: the model adapts from the tracking error, as a participant d
 familiarisation period. Motor adaptation learns loads as functions of limb state (Shadmehr and
 Mussa-Ivaldi 1994), so where a joint carries the limb's weight the person learns a gain on
 that weight (which also covers gravity assistance, a load shaped like the weight); a joint
-without a weight to scale learns a constant load through an integral.
+without a weight to scale learns a constant load through an integral. Every joint also learns
+a load proportional to its planned velocity: the force field of Shadmehr and Mussa-Ivaldi's
+experiment was viscous, and a viscous internal model is what people form in it. It also takes
+up what the person's model lacks of their own joints' damping and, in the least-squares sense,
+a device's direction-dependent friction.
 
 The law is per joint (``VolitionalTorque``). On a limb with a coupled inertia matrix (a
 two-link arm) it runs in computed-torque form (``ComputedTorqueVolition``): with unit inertia
@@ -135,6 +139,24 @@ class MotorControl:
         adaptation_time_s: time constant of learning unmodelled loads [s]: k_i is
             k_p / adaptation_time_s, the integral's gain, and the gravity gain learns at that
             torque rate where the limb's weight is at its largest.
+        learns_velocity_loads: whether the person learns a viscous load at all (off: the
+            velocity gain stays 0).
+        velocity_adaptation_time_s: time constant of learning a viscous load [s]: the
+            velocity gain learns at the integral's torque rate over this time instead of
+            ``adaptation_time_s``. Learning a new force field takes tens of movements
+            (Shadmehr and Mussa-Ivaldi 1994), slower than re-weighting one's own arm; and the
+            rule's gradient (a forward model of the person's own feedback loop, see
+            :class:`VolitionalTorque`) is only nominal, so a fast rate diverges above the
+            feedback's bandwidth. Measured on a unit test's 1-DOF arm in a 2 N m s/rad field:
+            at 1 s the rule diverged for movements at 3 Hz; at 5 s it learns the field within
+            2 % from 0.1 to 2 Hz and stays bounded at 3 Hz (faster than anyone tracks a screen).
+        adaptation_speed_floor_rad_s: speed added (in quadrature) to the regressor's root mean
+            square [rad/s], the normalised rule's regulariser. It bounds the rate while the plan
+            is slow or just starting, when the error is not yet a field's: at 0.1 rad/s, a
+            0.5 Hz sine started from rest taught the unpowered Myoshirt wearer a gain that
+            carried the arm 3.3 deg past the reference's peak two seconds later. 0.2 rad/s
+            (11 deg/s) halves that start-up learning and slows learning at eq. 18's slowest
+            movement (0.31 rad/s rms) by 30 %.
         strength_nm: largest voluntary torque of a healthy joint [N m] (shoulder abductors
             40-60 N m in healthy adults; elbow flexors similar).
         noise_nm: standard deviation of motor noise (white, then activation-filtered) [N m].
@@ -149,6 +171,9 @@ class MotorControl:
     damping_ratio: float = 0.8
     activation_time_constant_s: float = 0.035
     adaptation_time_s: float = 1.0
+    learns_velocity_loads: bool = True
+    velocity_adaptation_time_s: float = 5.0
+    adaptation_speed_floor_rad_s: float = 0.2
     strength_nm: float = 50.0
     noise_nm: float = 0.15
     signal_noise_fraction: float = 0.02
@@ -157,6 +182,10 @@ class MotorControl:
     def __post_init__(self) -> None:
         for name, (lo, hi) in _MOTOR_CONTROL_RANGES.items():
             _check_range(name, getattr(self, name), lo, hi)
+        if not isinstance(self.learns_velocity_loads, bool):
+            raise PatientError(
+                f"learns_velocity_loads must be true or false, got {self.learns_velocity_loads!r}"
+            )
 
 
 _MOTOR_CONTROL_RANGES: dict[str, tuple[float, float]] = {
@@ -166,6 +195,8 @@ _MOTOR_CONTROL_RANGES: dict[str, tuple[float, float]] = {
     "damping_ratio": (0.05, 5.0),
     "activation_time_constant_s": (0.001, 0.5),
     "adaptation_time_s": (0.01, 1000.0),
+    "velocity_adaptation_time_s": (0.01, 1000.0),
+    "adaptation_speed_floor_rad_s": (1e-3, 10.0),
     "strength_nm": (0.0, 500.0),
     "noise_nm": (0.0, 50.0),
     "signal_noise_fraction": (0.0, 1.0),
@@ -179,14 +210,26 @@ class VolitionalTorque:
     Per joint and tick, with the plan (target, its rate and acceleration, and the limb's weight
     at the target posture) given by the caller:
 
-        tau_ff = (1 + eps) (I * target_accel + gravity) + lam * gravity   internal model
+        tau_ff = (1 + eps) (I * target_accel + gravity) + lam * gravity + b * target_rate
         u_ff   = tau_ff + tau_act * d(tau_ff)/dt            issued ahead of activation
         e      = target(t - d) - theta(t - d)               sensed with delay d
         u      = capacity (u_ff + k_p e + k_d de/dt + a) + noise, clipped to strength
         tau_b  = activation low-pass of u
 
     and the adaptation, per joint: with a gravity scale G_s, d(lam)/dt = k_i e gravity(t - d)
-    / G_s^2 and a = 0; without one, lam = 0 and a = k_i int e dt (a constant load).
+    / G_s^2 and a = 0; without one, lam = 0 and a = k_i int e dt (a constant load). The
+    velocity gain b (a viscous load) learns for every joint by normalised least mean squares
+    on a filtered regressor (the filtered-x rule of adaptive feed-forward control),
+
+        d(b)/dt = k_v e x / (<x^2> + v_0^2),    k_v = k_p / velocity_adaptation_time_s,
+
+    where x is the planned rate as the person's own limb would turn it into motion: the
+    delayed plan rate passed through a forward model of their feedback loop (unit inertia,
+    x'' = w_n^2 (v - x(t - d)) - 2 zeta w_n x'(t - d), the law's own bandwidth, damping and
+    delay), <x^2> its mean square over ``adaptation_time_s`` and v_0 =
+    ``adaptation_speed_floor_rad_s``. Correlating the error with the plan rate itself would
+    have the wrong sign above the feedback's bandwidth, where a torque moves the limb in
+    antiphase, and the learning would diverge; the forward model aligns the two.
 
     Comparing the delayed sense with the equally delayed plan is what the nervous system can
     do (an efference copy of the plan); comparing it with the present plan would read the
@@ -252,6 +295,7 @@ class VolitionalTorque:
         self._index = 0
         self._integral = list(zeros)
         self._gravity_gain = list(zeros)
+        self._viscous = _ViscousFieldLearner(self.n, self.kp, p, dt_s, self._delay)
         self._ff_last = list(zeros)
         self._torque = list(zeros)
         self.reset(zeros)
@@ -271,6 +315,7 @@ class VolitionalTorque:
         self._index = 0
         self._integral = list(zeros)
         self._gravity_gain = list(zeros)
+        self._viscous.reset()
         if len(held) != self.n:
             raise PatientError(f"gravity_nm must have {self.n} entries, got {len(held)}")
         self._ff_last = [self._model_gain * g for g in held]
@@ -280,6 +325,11 @@ class VolitionalTorque:
     def gravity_gain(self) -> tuple[float, ...]:
         """Learned correction lam of the gravity model per joint [-] (0 at reset)."""
         return tuple(self._gravity_gain)
+
+    @property
+    def velocity_gain(self) -> tuple[float, ...]:
+        """Learned viscous load b per joint [N m s/rad] (0 at reset): torque per planned rate."""
+        return tuple(self._viscous.gain)
 
     @property
     def torque(self) -> tuple[float, ...]:
@@ -332,9 +382,12 @@ class VolitionalTorque:
                 integral = self._integral[i] + self.ki[i] * error * dt
                 integral = max(-limit, min(limit, integral))
                 self._integral[i] = integral
+            viscous = self._viscous.learn(i, error, old_dtarget[i], limit)
             gain = self._gravity_gain[i]
             weight = (self._model_gain + gain) * gravity_nm[i]
-            feedforward = self._model_gain * self.inertia[i] * ddtarget[i] + weight
+            feedforward = (
+                self._model_gain * self.inertia[i] * ddtarget[i] + weight + viscous * dtarget[i]
+            )
             issued = feedforward + self._lead * (feedforward - self._ff_last[i])
             self._ff_last[i] = feedforward
             rate_error = old_dtarget[i] - old_dtheta[i]
@@ -345,6 +398,68 @@ class VolitionalTorque:
             self._torque[i] = torque
             out.append(torque)
         return tuple(out)
+
+
+class _ViscousFieldLearner:
+    """The velocity gains b of :class:`VolitionalTorque` and their filtered-x regressors.
+
+    Args:
+        n: number of joints.
+        kp: (n,) the law's feedback stiffness per joint [N m/rad]; k_v = k_p / T_v.
+        params: the person's motor-control parameters.
+        dt_s: control period [s].
+        delay_ticks: the law's feedback delay in ticks (the forward model's delay).
+    """
+
+    def __init__(
+        self, n: int, kp: Sequence[float], params: MotorControl, dt_s: float, delay_ticks: int
+    ) -> None:
+        self.n = n
+        learns = params.learns_velocity_loads
+        self.rate = tuple(k / params.velocity_adaptation_time_s if learns else 0.0 for k in kp)
+        self.floor_sq = params.adaptation_speed_floor_rad_s**2
+        self.floor = params.adaptation_speed_floor_rad_s
+        self.average = dt_s / params.adaptation_time_s
+        omega = 2.0 * math.pi * params.natural_frequency_hz
+        self.stiffness = omega * omega
+        self.damping = 2.0 * params.damping_ratio * omega
+        self.dt_s = dt_s
+        self.delay_ticks = delay_ticks
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the learned field and the forward model's state."""
+        zero = (0.0, 0.0)
+        self.gain = [0.0] * self.n
+        self.mean_square = [0.0] * self.n
+        self.state = [zero] * self.n
+        self.history = [[zero] * self.delay_ticks for _ in range(self.n)]
+        self.slot = 0
+
+    def learn(self, joint: int, error: float, planned_rate: float, limit: float) -> float:
+        """Update joint ``joint``'s gain from the sensed ``error`` [rad] and the equally delayed
+        ``planned_rate`` [rad/s]; the gain b [N m s/rad] now in force.
+
+        ``limit`` [N m] bounds the learned load at the floor speed. Call once per joint per
+        tick, joints in order.
+        """
+        dt = self.dt_s
+        position, rate = self.state[joint]
+        history = self.history[joint]
+        sensed_position, sensed_rate = history[self.slot]
+        accel = self.stiffness * (planned_rate - sensed_position) - self.damping * sensed_rate
+        rate += accel * dt
+        position += rate * dt
+        self.state[joint] = history[self.slot] = (position, rate)
+        if joint == self.n - 1:
+            self.slot = (self.slot + 1) % self.delay_ticks
+        mean_square = self.mean_square[joint]
+        mean_square += self.average * (position * position - mean_square)
+        self.mean_square[joint] = mean_square
+        step = self.rate[joint] * error * position / (mean_square + self.floor_sq) * dt
+        bound = limit / self.floor
+        self.gain[joint] = gain = max(-bound, min(bound, self.gain[joint] + step))
+        return gain
 
 
 class ComputedTorqueVolition:

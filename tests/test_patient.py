@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -112,6 +113,71 @@ def test_gravity_gain_learns_a_posture_dependent_load() -> None:
     without = _wearer(params=QUIET)
     _run(without, 1500, error=0.05)
     assert without.gravity_gain[0] == 0.0  # no scale: a constant load is learned instead
+
+
+def _arm_in_field(
+    wearer: VolitionalTorque,
+    seconds: float,
+    frequency_hz: float,
+    field_nms: float,
+    field_off_s: float = math.inf,
+) -> tuple[np.ndarray, float]:
+    """A 1-DOF arm (the wearer's 0.5 kg m^2, no weight) in a viscous field -b dtheta, tracking a
+    0.5 rad sine at ``frequency_hz``; the field is switched off at ``field_off_s``. The tracking
+    error per tick [rad] (plan minus arm) and the learned velocity gain when the field went
+    off (or at the end)."""
+    w = 2 * math.pi * frequency_hz
+    theta = rate = 0.0
+    errors = []
+    learned = math.nan
+    for i in range(round(seconds / DT)):
+        t = i * DT
+        target = 0.5 * math.sin(w * t)
+        plan_rate = 0.5 * w * math.cos(w * t)
+        tau = wearer.step((theta,), (rate,), (target,), (plan_rate,), (-w * w * target,), (0.0,))
+        if t < field_off_s:
+            field, learned = field_nms * rate, wearer.velocity_gain[0]
+        else:
+            field = 0.0
+        rate += (tau[0] - field) / 0.5 * DT
+        theta += rate * DT
+        errors.append(target - theta)
+    return np.array(errors), learned
+
+
+def _rms_per_period(errors: np.ndarray, frequency_hz: float) -> list[float]:
+    n = round(1.0 / frequency_hz / DT)
+    return [float(np.sqrt(np.mean(errors[k : k + n] ** 2))) for k in range(0, len(errors), n)]
+
+
+def test_learns_a_viscous_force_field_and_shows_its_after_effect() -> None:
+    """Shadmehr and Mussa-Ivaldi's experiment on one joint: in a 2 N m s/rad field the wearer
+    learns the field and tracks as well as without it, far better than a wearer who learns no
+    velocity load; removed, the learned field pushes the arm ahead of the plan (after-effect)."""
+    errors, learned = _arm_in_field(_wearer(params=QUIET), 34.0, 0.5, 2.0, field_off_s=30.0)
+    fixed = _wearer(params=replace(QUIET, velocity_adaptation_time_s=1000.0))
+    unlearned = _rms_per_period(_arm_in_field(fixed, 30.0, 0.5, 2.0)[0], 0.5)
+    per_period = _rms_per_period(errors, 0.5)
+    assert learned == pytest.approx(2.0, rel=0.05)
+    assert per_period[14] < 0.1 * unlearned[14]  # the last field period
+    plan_rate = np.cos(np.pi * np.arange(len(errors)) * DT)
+    lag = errors * plan_rate  # > 0: the arm behind the plan
+    assert float(np.mean(lag[:2_000])) > 0.0  # first field period: the arm lags
+    assert float(np.mean(lag[30_000:32_000])) < 0.0  # first period after: it leads
+    assert per_period[15] > 5.0 * per_period[14]
+
+
+@pytest.mark.parametrize("frequency_hz", [0.1, 1.0, 2.0])
+def test_velocity_learning_without_a_field_does_not_degrade_tracking(frequency_hz: float) -> None:
+    """No field: what the velocity gain picks up (the plan's start, the 5 % inertia error) must
+    not make tracking worse than a wearer who learns no velocity load, up to 2 Hz."""
+    learning = _wearer(params=QUIET)
+    fixed = _wearer(params=replace(QUIET, velocity_adaptation_time_s=1000.0))
+    seconds = 20.0 / min(frequency_hz, 1.0)
+    late = round(seconds / DT) - round(2.0 / frequency_hz / DT)
+    with_learning = _arm_in_field(learning, seconds, frequency_hz, field_nms=0.0)[0][late:]
+    without = _arm_in_field(fixed, seconds, frequency_hz, field_nms=0.0)[0][late:]
+    assert np.sqrt(np.mean(with_learning**2)) < 1.2 * np.sqrt(np.mean(without**2)) + 1e-3
 
 
 # -- computed-torque form ------------------------------------------------------------------------

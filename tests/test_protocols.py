@@ -171,9 +171,7 @@ def test_same_seed_same_results(tmp_path: Path) -> None:
     assert a == b
 
 
-# -- the paper's orderings (section 8) that the simulated physics reproduces, on shortened protocols.
-# Not asserted, because the simulation does not reproduce them (the report's "What must hold" table
-# says so and why): DF's position RMSE staying close to unpowered.
+# -- the paper's orderings (section 8), on shortened protocols.
 def test_testbench_orderings(bench_run: tuple[Path, dict]) -> None:
     _, doc = bench_run
     ramp = {c: _metrics(doc, "ramp", c)["rmse_N"] for c in ("DF", "DFF", "IF")}
@@ -224,7 +222,9 @@ def test_tracking_orderings(tracking_run: tuple[Path, dict]) -> None:
     assert cutoff["DF"]["cutoff_status"] == "already_past", cutoff["DF"]
     for participant in ("A", "B"):
         unpowered = _metrics(doc, "tracking", "unpowered", participant)
-        powered = _metrics(doc, "tracking", "IF", participant)
         limit = max(1.5, 0.4 * unpowered["pos_rmse_deg"])
-        assert abs(powered["pos_rmse_deg"] - unpowered["pos_rmse_deg"]) <= limit
+        for controller in ("DF", "IF"):
+            powered = _metrics(doc, "tracking", controller, participant)
+            gap = powered["pos_rmse_deg"] - unpowered["pos_rmse_deg"]
+            assert abs(gap) <= limit, (controller, participant, powered, unpowered)
         assert unpowered["force_rmse_N"] is None

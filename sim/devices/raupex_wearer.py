@@ -155,7 +155,12 @@ def make_volition(
     normalisers are the arm's largest gravity torques divided by the diagonal inertia with the
     elbow at 90 deg. With a gravity scale a joint adapts through its gravity gain only (no
     integral), and :func:`volitional_torque` gives the law no gravity, so as configured the
-    wearer does not adapt.
+    wearer does not adapt. Nor do they learn a viscous load (``learns_velocity_loads`` off):
+    the rule's gradient is a forward model of the person's own arm under their feedback, but
+    in passive mode the arm feels (M_O + M_R) / (1 - k_p) and the feedback map is not scaled
+    to it, so the gradient is wrong there. Measured with it on: the learned shoulder gain grew
+    to 16 1/s and drove robot and arm past every operator's plan into a soft joint limit
+    (passive protocol, operators A-D).
 
     Args:
         arm: the wearer's true arm.
@@ -169,7 +174,7 @@ def make_volition(
         impairment,
         dt_s,
         rng,
-        MotorControl(),
+        MotorControl(learns_velocity_loads=False),
         noise_inertia_kgm2=arm.delta,
         gravity_scale_rad_s2=((arm.a1 + arm.a2) / m11, arm.a2 / m22),
     )
