@@ -265,6 +265,17 @@ def _running(
     return engine, device, snaps, events
 
 
+def test_setpoint_rate_reads_zero_while_paused() -> None:
+    engine, _, snaps, _ = _running(exercise={"name": "Ex_23"}, seconds=0.6)
+    assert (
+        max(abs(snaps[-1].signals[f"setpoint_rate_{j}_rad_s"]) for j in ("shoulder", "elbow")) > 0.1
+    )
+    assert engine.submit({"op": "pause"}).ok
+    engine.run(0.2)
+    for joint in ("shoulder", "elbow"):
+        assert snaps[-1].signals[f"setpoint_rate_{joint}_rad_s"] == 0.0
+
+
 def test_estop_turns_torque_off_at_the_next_tick() -> None:
     engine, _, snaps, events = _running()
     assert max(abs(v) for v in snaps[-1].actuators.values()) > 1.0

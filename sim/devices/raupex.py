@@ -680,6 +680,7 @@ class Raupex(Device):
     def control(self, t_s: float, running: bool) -> ActuatorCommand:
         if not running or not self._running:
             self._tau_cmd = (0.0, 0.0)
+            self._last_setpoint_rate = (0.0, 0.0)  # the set point stands still meanwhile
             if self._idle_hold is not None:
                 hold = self._hold(self._idle_hold)
                 self._tau_cmd = hold.values
