@@ -144,19 +144,16 @@ class MotorControl:
         velocity_adaptation_time_s: time constant of learning a viscous load [s]: the
             velocity gain learns at the integral's torque rate over this time instead of
             ``adaptation_time_s``. Learning a new force field takes tens of movements
-            (Shadmehr and Mussa-Ivaldi 1994), slower than re-weighting one's own arm; and the
-            rule's gradient (a forward model of the person's own feedback loop, see
-            :class:`VolitionalTorque`) is only nominal, so a fast rate diverges above the
-            feedback's bandwidth. Measured on a unit test's 1-DOF arm in a 2 N m s/rad field:
-            at 1 s the rule diverged for movements at 3 Hz; at 5 s it learns the field within
-            2 % from 0.1 to 2 Hz and stays bounded at 3 Hz (faster than anyone tracks a screen).
+            (Shadmehr and Mussa-Ivaldi 1994), slower than re-weighting one's own arm. Measured
+            on a unit test's 1-DOF arm in a 2 N m s/rad field (tests/test_patient.py): the
+            field is learned within 1 % from 0.1 to 2 Hz; at 3 Hz, beyond what the rule's
+            nominal forward model describes, the gain drifts (to about 5) while the tracking
+            error stays that of a wearer who learns nothing.
         adaptation_speed_floor_rad_s: speed added (in quadrature) to the regressor's root mean
-            square [rad/s], the normalised rule's regulariser. It bounds the rate while the plan
-            is slow or just starting, when the error is not yet a field's: at 0.1 rad/s, a
-            0.5 Hz sine started from rest taught the unpowered Myoshirt wearer a gain that
-            carried the arm 3.3 deg past the reference's peak two seconds later. 0.2 rad/s
-            (11 deg/s) halves that start-up learning and slows learning at eq. 18's slowest
-            movement (0.31 rad/s rms) by 30 %.
+            square [rad/s], the normalised rule's regulariser: it bounds the rate while the plan
+            holds still, where a velocity load is neither felt nor learned. 0.1 rad/s
+            (6 deg/s) is well below the movements the protocols ask for (eq. 18 at 0.1 Hz:
+            0.31 rad/s rms, learning there at 90 % of the normalised rate).
         strength_nm: largest voluntary torque of a healthy joint [N m] (shoulder abductors
             40-60 N m in healthy adults; elbow flexors similar).
         noise_nm: standard deviation of motor noise (white, then activation-filtered) [N m].
@@ -173,7 +170,7 @@ class MotorControl:
     adaptation_time_s: float = 1.0
     learns_velocity_loads: bool = True
     velocity_adaptation_time_s: float = 5.0
-    adaptation_speed_floor_rad_s: float = 0.2
+    adaptation_speed_floor_rad_s: float = 0.1
     strength_nm: float = 50.0
     noise_nm: float = 0.15
     signal_noise_fraction: float = 0.02
@@ -419,7 +416,7 @@ class _ViscousFieldLearner:
         self.rate = tuple(k / params.velocity_adaptation_time_s if learns else 0.0 for k in kp)
         self.floor_sq = params.adaptation_speed_floor_rad_s**2
         self.floor = params.adaptation_speed_floor_rad_s
-        self.average = dt_s / params.adaptation_time_s
+        self.average_ticks = max(1, round(params.adaptation_time_s / dt_s))
         omega = 2.0 * math.pi * params.natural_frequency_hz
         self.stiffness = omega * omega
         self.damping = 2.0 * params.damping_ratio * omega
@@ -432,6 +429,7 @@ class _ViscousFieldLearner:
         zero = (0.0, 0.0)
         self.gain = [0.0] * self.n
         self.mean_square = [0.0] * self.n
+        self.ticks = [0] * self.n
         self.state = [zero] * self.n
         self.history = [[zero] * self.delay_ticks for _ in range(self.n)]
         self.slot = 0
@@ -453,8 +451,11 @@ class _ViscousFieldLearner:
         self.state[joint] = history[self.slot] = (position, rate)
         if joint == self.n - 1:
             self.slot = (self.slot + 1) % self.delay_ticks
+        # The running mean starts as a plain mean of what has been seen (not as an average
+        # with zeros), so the normalised rate is not inflated while the mean fills.
+        ticks = self.ticks[joint] = min(self.ticks[joint] + 1, self.average_ticks)
         mean_square = self.mean_square[joint]
-        mean_square += self.average * (position * position - mean_square)
+        mean_square += (position * position - mean_square) / ticks
         self.mean_square[joint] = mean_square
         step = self.rate[joint] * error * position / (mean_square + self.floor_sq) * dt
         bound = limit / self.floor
