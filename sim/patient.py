@@ -146,9 +146,12 @@ class MotorControl:
             ``adaptation_time_s``. Learning a new force field takes tens of movements
             (Shadmehr and Mussa-Ivaldi 1994), slower than re-weighting one's own arm. Measured
             on a unit test's 1-DOF arm in a 2 N m s/rad field (tests/test_patient.py): the
-            field is learned within 1 % from 0.1 to 2 Hz; at 3 Hz, beyond what the rule's
-            nominal forward model describes, the gain drifts (to about 5) while the tracking
-            error stays that of a wearer who learns nothing.
+            field is learned within 1 % from 0.1 to 2 Hz. At 3 Hz the plan's own inertial
+            torque (93 N m) exceeds the 50 N m strength and the learning holds (see
+            :class:`VolitionalTorque`); with ten times the strength it learns 1.88 there. With
+            impairment the loop is slower and the learned load falls short of the field at
+            the higher frequencies (impairment 0.8: 96 % at 0.5 Hz, 39 % at 1-2 Hz), yet
+            tracking never gets worse than without learning.
         adaptation_speed_floor_rad_s: speed added (in quadrature) to the regressor's root mean
             square [rad/s], the normalised rule's regulariser: it bounds the rate while the plan
             holds still, where a velocity load is neither felt nor learned. 0.1 rad/s
@@ -222,11 +225,14 @@ class VolitionalTorque:
 
     where x is the planned rate as the person's own limb would turn it into motion: the
     delayed plan rate passed through a forward model of their feedback loop (unit inertia,
-    x'' = w_n^2 (v - x(t - d)) - 2 zeta w_n x'(t - d), the law's own bandwidth, damping and
-    delay), <x^2> its mean square over ``adaptation_time_s`` and v_0 =
+    x'' = c w_n^2 (v - x(t - d)) - 2 c zeta w_n x'(t - d), the law's own bandwidth, damping
+    and delay, c the capacity), <x^2> its mean square over ``adaptation_time_s`` and v_0 =
     ``adaptation_speed_floor_rad_s``. Correlating the error with the plan rate itself would
     have the wrong sign above the feedback's bandwidth, where a torque moves the limb in
-    antiphase, and the learning would diverge; the forward model aligns the two.
+    antiphase, and the learning would diverge; the forward model aligns the two. While the
+    drive is at the strength limit, and for the feedback delay plus the activation time
+    after, the gain holds (conditional integration): that error measures the person's
+    weakness, not the load.
 
     Comparing the delayed sense with the equally delayed plan is what the nervous system can
     do (an efference copy of the plan); comparing it with the present plan would read the
@@ -287,12 +293,17 @@ class VolitionalTorque:
         self._limit = p.strength_nm * self.capacity
         self._noise_scale = p.noise_nm * math.sqrt(p.activation_time_constant_s / dt_s)
         self._delay = max(1, round(p.feedback_delay_s / dt_s))
+        # A drive reaches the sensed error after the activation lag and the feedback delay.
+        self._clip_memory = self._delay + round(p.activation_time_constant_s / dt_s)
         zeros = (0.0,) * self.n
         self._ring: list[tuple[tuple[float, ...], ...]] = []
         self._index = 0
         self._integral = list(zeros)
         self._gravity_gain = list(zeros)
-        self._viscous = _ViscousFieldLearner(self.n, self.kp, p, dt_s, self._delay)
+        self._viscous = _ViscousFieldLearner(
+            self.n, self.kp, p, dt_s, self._delay, 1.0 - impairment
+        )
+        self._since_clip = [10**9] * self.n
         self._ff_last = list(zeros)
         self._torque = list(zeros)
         self.reset(zeros)
@@ -313,6 +324,7 @@ class VolitionalTorque:
         self._integral = list(zeros)
         self._gravity_gain = list(zeros)
         self._viscous.reset()
+        self._since_clip = [10**9] * self.n
         if len(held) != self.n:
             raise PatientError(f"gravity_nm must have {self.n} entries, got {len(held)}")
         self._ff_last = [self._model_gain * g for g in held]
@@ -325,7 +337,8 @@ class VolitionalTorque:
 
     @property
     def velocity_gain(self) -> tuple[float, ...]:
-        """Learned viscous load b per joint [N m s/rad] (0 at reset): torque per planned rate."""
+        """Learned viscous load b per joint (0 at reset): torque per planned rate [N m s/rad];
+        in :class:`ComputedTorqueVolition`'s acceleration units [1/s]."""
         return tuple(self._viscous.gain)
 
     @property
@@ -379,7 +392,8 @@ class VolitionalTorque:
                 integral = self._integral[i] + self.ki[i] * error * dt
                 integral = max(-limit, min(limit, integral))
                 self._integral[i] = integral
-            viscous = self._viscous.learn(i, error, old_dtarget[i], limit)
+            held = self._since_clip[i] < self._clip_memory
+            viscous = self._viscous.learn(i, error, old_dtarget[i], limit, held)
             gain = self._gravity_gain[i]
             weight = (self._model_gain + gain) * gravity_nm[i]
             feedforward = (
@@ -390,7 +404,12 @@ class VolitionalTorque:
             rate_error = old_dtarget[i] - old_dtheta[i]
             drive = capacity * (issued + self.kp[i] * error + self.kd[i] * rate_error + integral)
             noise_std = self._noise_scale + p.signal_noise_fraction * abs(drive)
-            drive = max(-limit, min(limit, drive + noise_std * self.rng.standard_normal()))
+            drive += noise_std * self.rng.standard_normal()
+            # At full strength the error says nothing about the load: the viscous learning
+            # holds (conditional integration) until that drive has passed through the sensed
+            # error, instead of winding up.
+            self._since_clip[i] = 0 if abs(drive) >= limit else self._since_clip[i] + 1
+            drive = max(-limit, min(limit, drive))
             torque = self._torque[i] + alpha * (drive - self._torque[i])
             self._torque[i] = torque
             out.append(torque)
@@ -406,10 +425,18 @@ class _ViscousFieldLearner:
         params: the person's motor-control parameters.
         dt_s: control period [s].
         delay_ticks: the law's feedback delay in ticks (the forward model's delay).
+        capacity: 1 - impairment [-]; scales the forward model's feedback as it scales the
+            law's.
     """
 
     def __init__(
-        self, n: int, kp: Sequence[float], params: MotorControl, dt_s: float, delay_ticks: int
+        self,
+        n: int,
+        kp: Sequence[float],
+        params: MotorControl,
+        dt_s: float,
+        delay_ticks: int,
+        capacity: float,
     ) -> None:
         self.n = n
         learns = params.learns_velocity_loads
@@ -418,8 +445,10 @@ class _ViscousFieldLearner:
         self.floor = params.adaptation_speed_floor_rad_s
         self.average_ticks = max(1, round(params.adaptation_time_s / dt_s))
         omega = 2.0 * math.pi * params.natural_frequency_hz
-        self.stiffness = omega * omega
-        self.damping = 2.0 * params.damping_ratio * omega
+        # Impairment scales the feedback as well: the loop the forward model describes is
+        # capacity x k_p, capacity x k_d.
+        self.stiffness = capacity * omega * omega
+        self.damping = capacity * 2.0 * params.damping_ratio * omega
         self.dt_s = dt_s
         self.delay_ticks = delay_ticks
         self.reset()
@@ -434,12 +463,16 @@ class _ViscousFieldLearner:
         self.history = [[zero] * self.delay_ticks for _ in range(self.n)]
         self.slot = 0
 
-    def learn(self, joint: int, error: float, planned_rate: float, limit: float) -> float:
+    def learn(
+        self, joint: int, error: float, planned_rate: float, limit: float, hold: bool = False
+    ) -> float:
         """Update joint ``joint``'s gain from the sensed ``error`` [rad] and the equally delayed
-        ``planned_rate`` [rad/s]; the gain b [N m s/rad] now in force.
+        ``planned_rate`` [rad/s]; the gain b now in force [N m s/rad; 1/s in the acceleration
+        units of :class:`ComputedTorqueVolition`].
 
-        ``limit`` [N m] bounds the learned load at the floor speed. Call once per joint per
-        tick, joints in order.
+        ``limit`` (the law's strength) bounds the learned load at the floor speed; ``hold``
+        advances the forward model without learning (the drive was at its limit). Call once
+        per joint per tick, joints in order.
         """
         dt = self.dt_s
         position, rate = self.state[joint]
@@ -457,6 +490,8 @@ class _ViscousFieldLearner:
         mean_square = self.mean_square[joint]
         mean_square += (position * position - mean_square) / ticks
         self.mean_square[joint] = mean_square
+        if hold:
+            return self.gain[joint]
         step = self.rate[joint] * error * position / (mean_square + self.floor_sq) * dt
         bound = limit / self.floor
         self.gain[joint] = gain = max(-bound, min(bound, self.gain[joint] + step))

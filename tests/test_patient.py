@@ -155,7 +155,7 @@ def test_learns_a_viscous_force_field_and_shows_its_after_effect() -> None:
     learns the field and tracks as well as without it, far better than a wearer who learns no
     velocity load; removed, the learned field pushes the arm ahead of the plan (after-effect)."""
     errors, learned = _arm_in_field(_wearer(params=QUIET), 34.0, 0.5, 2.0, field_off_s=30.0)
-    fixed = _wearer(params=replace(QUIET, velocity_adaptation_time_s=1000.0))
+    fixed = _wearer(params=replace(QUIET, learns_velocity_loads=False))
     unlearned = _rms_per_period(_arm_in_field(fixed, 30.0, 0.5, 2.0)[0], 0.5)
     per_period = _rms_per_period(errors, 0.5)
     assert learned == pytest.approx(2.0, rel=0.05)
@@ -172,12 +172,66 @@ def test_velocity_learning_without_a_field_does_not_degrade_tracking(frequency_h
     """No field: what the velocity gain picks up (the plan's start, the 5 % inertia error) must
     not make tracking worse than a wearer who learns no velocity load, up to 2 Hz."""
     learning = _wearer(params=QUIET)
-    fixed = _wearer(params=replace(QUIET, velocity_adaptation_time_s=1000.0))
+    fixed = _wearer(params=replace(QUIET, learns_velocity_loads=False))
     seconds = 20.0 / min(frequency_hz, 1.0)
     late = round(seconds / DT) - round(2.0 / frequency_hz / DT)
     with_learning = _arm_in_field(learning, seconds, frequency_hz, field_nms=0.0)[0][late:]
     without = _arm_in_field(fixed, seconds, frequency_hz, field_nms=0.0)[0][late:]
     assert np.sqrt(np.mean(with_learning**2)) < 1.2 * np.sqrt(np.mean(without**2)) + 1e-3
+
+
+def test_an_impaired_wearer_learns_what_their_weaker_drive_must_add() -> None:
+    """Impairment scales the whole drive, the learned load too: at capacity 0.5 the wearer
+    needs twice the gain for the same field, and learns it."""
+    wearer = _wearer(impairment=0.5, params=replace(QUIET, strength_nm=500.0))
+    _, learned = _arm_in_field(wearer, 60.0, 0.5, 2.0)
+    assert 0.5 * learned == pytest.approx(2.0, rel=0.15)
+
+
+def test_velocity_learning_holds_while_the_drive_is_at_full_strength() -> None:
+    """At 3 Hz the plan asks more torque than the 50 N m strength: the error then says nothing
+    about the field, and the gain must not wind up (with ample strength it learns it)."""
+    _, learned_weak = _arm_in_field(_wearer(params=QUIET), 30.0, 3.0, 2.0)
+    strong = _wearer(params=replace(QUIET, strength_nm=500.0))
+    _, learned_strong = _arm_in_field(strong, 30.0, 3.0, 2.0)
+    assert abs(learned_weak) < 0.5
+    assert learned_strong == pytest.approx(2.0, rel=0.1)
+
+
+def test_two_joints_learn_as_two_single_joints() -> None:
+    """The learner keeps one delay line per joint: a two-joint wearer on two motions gives the
+    torques of two one-joint wearers on each."""
+    pair = VolitionalTorque((0.5, 0.2), 0.0, DT, np.random.default_rng(0), QUIET)
+    singles = [VolitionalTorque((i,), 0.0, DT, np.random.default_rng(0), QUIET) for i in (0.5, 0.2)]
+    lag = (0.0, 0.0)
+    for k in range(3000):
+        t = k * DT
+        plan = [(0.5 * math.sin(w * t), 0.5 * w * math.cos(w * t)) for w in (2.0, 9.0)]
+        # The arm lags its plan by a velocity-shaped error: something to learn.
+        lag = (0.02 * plan[0][1], 0.01 * plan[1][1])
+        theta = [q - e for (q, _), e in zip(plan, lag, strict=True)]
+        rates = [v for _, v in plan]
+        accels = [-(w**2) * q for (q, _), w in zip(plan, (2.0, 9.0), strict=True)]
+        both = pair.step(theta, rates, [q for q, _ in plan], rates, accels, (0.0, 0.0))
+        for j, single in enumerate(singles):
+            one = single.step(
+                (theta[j],), (rates[j],), (plan[j][0],), (rates[j],), (accels[j],), (0.0,)
+            )
+            assert both[j] == pytest.approx(one[0], abs=1e-12)
+    assert all(abs(g) > 0.01 for g in pair.velocity_gain)
+
+
+def test_reset_forgets_the_learned_field() -> None:
+    wearer = _wearer(params=QUIET)
+    _arm_in_field(wearer, 5.0, 1.0, 2.0)
+    assert wearer.velocity_gain[0] > 0.5
+    wearer.reset((0.0,))
+    assert wearer.velocity_gain == (0.0,)
+    fresh = _wearer(params=QUIET)
+    fresh.reset((0.0,))
+    assert _arm_in_field(wearer, 2.0, 1.0, 2.0)[0].tolist() == (
+        _arm_in_field(fresh, 2.0, 1.0, 2.0)[0].tolist()
+    )
 
 
 # -- computed-torque form ------------------------------------------------------------------------

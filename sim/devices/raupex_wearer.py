@@ -160,7 +160,7 @@ def make_volition(
     in passive mode the arm feels (M_O + M_R) / (1 - k_p) and the feedback map is not scaled
     to it, so the gradient is wrong there. Measured with it on: the learned shoulder gain grew
     to 16 1/s and drove robot and arm past every operator's plan into a soft joint limit
-    (passive protocol, operators A-D).
+    (passive protocol, operators A-D at impairment 0.5).
 
     Args:
         arm: the wearer's true arm.
