@@ -15,6 +15,7 @@ Trip categories (docs/safety.md):
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -107,6 +108,10 @@ class SafetySupervisor:
         self.actuator_names = actuator_names
         self.limits = limits
         self._status = OK
+        # The e-stop comes from other threads (console, bus) while the engine thread filters a
+        # command: each filter decision and the status it reports must be one atomic step, or a
+        # tick could report the e-stop beside a command it did not stop, or overwrite the latch.
+        self._lock = threading.RLock()
         self._zero = ActuatorCommand(
             values=(0.0,) * len(actuator_names),
             kinds=("effort",) * len(actuator_names),
@@ -119,19 +124,22 @@ class SafetySupervisor:
 
     def estop(self, reason: str = "emergency stop pressed") -> SafetyStatus:
         """Latch the emergency stop; overrides any other trip."""
-        self._status = SafetyStatus("estop", reason, "torque_off")
-        return self._status
+        with self._lock:
+            self._status = SafetyStatus("estop", reason, "torque_off")
+            return self._status
 
     def trip(self, reason: str, category: TripCategory = "torque_off") -> SafetyStatus:
         """Latch a trip unless one is latched already (the first reason is kept)."""
-        if self._status.ok:
-            self._status = SafetyStatus("tripped", reason, category)
-        return self._status
+        with self._lock:
+            if self._status.ok:
+                self._status = SafetyStatus("tripped", reason, category)
+            return self._status
 
     def reset(self) -> SafetyStatus:
         """Clear the latch. Motion does not restart: the engine stays idle until a start."""
-        self._status = OK
-        return self._status
+        with self._lock:
+            self._status = OK
+            return self._status
 
     def filter(
         self,
@@ -149,15 +157,16 @@ class SafetySupervisor:
             hold_command: the device's posture hold, used by ``hold`` trips; None means the
                 device has no hold and any trip turns torque off.
         """
-        if self._status.ok:
-            self._check(command, readings, late_s)
-        elif self._status.category == "hold":
-            self._escalate(readings)
-        if not self._status.ok:
-            if self._status.category == "hold" and hold_command is not None:
-                return self._clamp(hold_command)
-            return self._zero, self._status
-        return self._clamp(command)
+        with self._lock:
+            if self._status.ok:
+                self._check(command, readings, late_s)
+            elif self._status.category == "hold":
+                self._escalate(readings)
+            if not self._status.ok:
+                if self._status.category == "hold" and hold_command is not None:
+                    return self._clamp(hold_command)
+                return self._zero, self._status
+            return self._clamp(command)
 
     def _check(
         self, command: ActuatorCommand, readings: tuple[SafetyReading, ...], late_s: float

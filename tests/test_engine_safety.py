@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 import math
+import threading
 
 import pytest
 
 from sim.commands import CommandError, parse_command
 from sim.devices.myoshirt import Myoshirt
 from sim.engine import Engine, Snapshot
-from sim.safety import ActuatorCommand, SafetyLimits, SafetyReading, SafetySupervisor
+from sim.safety import (
+    ActuatorCommand,
+    SafetyLimits,
+    SafetyReading,
+    SafetyStatus,
+    SafetySupervisor,
+)
 
 
 def _running_engine(
@@ -171,6 +178,37 @@ def test_commands_beyond_the_drive_are_clamped_and_reported() -> None:
     )
     assert out.values == (10.0, -1.0)
     assert status.ok and status.clamped == ("a", "b")
+
+
+class _PressedMidDecision(SafetySupervisor):
+    """A supervisor whose e-stop button is pressed on another thread (the console's or the
+    bus's) just after a tick has decided its command, before it reports it."""
+
+    presser: threading.Thread | None = None
+
+    def _clamp(self, command: ActuatorCommand) -> tuple[ActuatorCommand, SafetyStatus]:
+        if self.presser is None:
+            self.presser = threading.Thread(target=self.estop, args=("pressed",))
+            self.presser.start()
+            self.presser.join(0.05)  # give the press every chance to land here
+        return super()._clamp(command)
+
+
+@pytest.mark.parametrize("command", [5.0, 25.0], ids=["within", "clamped"])
+def test_an_estop_from_another_thread_is_never_half_applied(command: float) -> None:
+    """A tick reports the status its command was decided under (never "estop" beside a command
+    it did not stop), and the latch is never lost (the clamped path rewrites the status)."""
+    supervisor = _PressedMidDecision(("a",), SafetyLimits((10.0,), (1.0,)))
+    out, status = supervisor.filter(ActuatorCommand((command,), ("effort",)), (), 0.0, None)
+    assert supervisor.presser is not None
+    supervisor.presser.join()
+    if status.state == "estop":
+        assert not out.enabled and out.values == (0.0,)
+    else:
+        assert status.ok and out.values == (min(command, 10.0),)
+    assert supervisor.status.state == "estop"
+    out, status = supervisor.filter(ActuatorCommand((command,), ("effort",)), (), 0.0, None)
+    assert status.state == "estop" and out.values == (0.0,)
 
 
 def test_hold_trips_use_the_hold_command() -> None:
