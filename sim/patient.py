@@ -303,7 +303,7 @@ class VolitionalTorque:
         self._viscous = _ViscousFieldLearner(
             self.n, self.kp, p, dt_s, self._delay, 1.0 - impairment
         )
-        self._since_clip = [10**9] * self.n
+        self._since_clip = [self._clip_memory] * self.n  # ticks since the drive was clipped
         self._ff_last = list(zeros)
         self._torque = list(zeros)
         self.reset(zeros)
@@ -324,7 +324,7 @@ class VolitionalTorque:
         self._integral = list(zeros)
         self._gravity_gain = list(zeros)
         self._viscous.reset()
-        self._since_clip = [10**9] * self.n
+        self._since_clip = [self._clip_memory] * self.n  # ticks since the drive was clipped
         if len(held) != self.n:
             raise PatientError(f"gravity_nm must have {self.n} entries, got {len(held)}")
         self._ff_last = [self._model_gain * g for g in held]

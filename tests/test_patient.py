@@ -203,7 +203,6 @@ def test_two_joints_learn_as_two_single_joints() -> None:
     torques of two one-joint wearers on each."""
     pair = VolitionalTorque((0.5, 0.2), 0.0, DT, np.random.default_rng(0), QUIET)
     singles = [VolitionalTorque((i,), 0.0, DT, np.random.default_rng(0), QUIET) for i in (0.5, 0.2)]
-    lag = (0.0, 0.0)
     for k in range(3000):
         t = k * DT
         plan = [(0.5 * math.sin(w * t), 0.5 * w * math.cos(w * t)) for w in (2.0, 9.0)]
