@@ -19,7 +19,8 @@ from protocols.schema import Condition
 from protocols.schema import Protocol as ProtocolFile
 from sim.control.myoshirt import DEADBAND_N
 from sim.devices.myoshirt import Myoshirt
-from sim.patient import PatientProfile
+from sim.devices.myoshirt_model import Plant
+from sim.patient import MotorControl, PatientProfile
 
 FILTER_HZ = 10.0
 LOG_HZ = 200.0
@@ -645,19 +646,24 @@ def _tracking_difference_lines(medians: dict[str, dict[str, float | None]]) -> l
             f"- **Position RMSE** is below the paper's in the unpowered condition too "
             f"({_fmt(unpowered)} against {_fmt(paper['unpowered']['pos_rmse_deg'])} deg), so the "
             "gap is the simulated person's, not a controller's: their errors against the screen "
-            "are the 30 ms residual lag of their plan, motor noise and what their delayed feedback "
-            "leaves (sim/patient.py); visual-motor noise, attention and fatigue are not modelled. "
+            f"are the {MotorControl().anticipation_error_s * 1e3:.0f} ms residual lag of their "
+            "plan, motor noise and what their delayed feedback leaves (sim/patient.py); "
+            "visual-motor noise, attention and fatigue are not modelled. "
             "The familiarised person has learned the device's loads, a viscous one included, "
             "so what a controller adds over unpowered is what its force error still does to them."
         )
     df = medians.get("DF", {}).get("force_rmse_N")
     if df is not None and df > paper["DF"]["force_rmse_N"]:
+        plant = Plant()
+        winding = 100.0 * plant.capstan_factor("wearable")
+        paying_out = 100.0 * plant.capstan_factor_paying_out("wearable")
         lines.append(
             f"- **DF's force RMSE** ({_fmt(df)} against {_fmt(paper['DF']['force_rmse_N'])} N) "
             "is mostly the Bowden friction that DF, without a model of it, leaves in the force: "
-            "eq. 11's levels plus the capstan share that grows with tension (17 % winding, "
-            "14.5 % paying out, assets/myoshirt/README.md). The paper's cable routing, and so its "
-            "wrap angle, is not given."
+            "eq. 11's levels plus the capstan share that grows with tension "
+            f"({winding:.1f} % of the tension winding, {paying_out:.1f} % paying out, "
+            "assets/myoshirt/README.md). The paper's cable routing, and so its wrap angle, is "
+            "not given."
         )
     return lines
 

@@ -671,7 +671,8 @@ def _differences_section(active: list[Any], passive: list[Any]) -> list[str]:
         "modelled, so the simulated shoulder AE is one to two orders of magnitude smaller; the "
         "elbow, where the misalignment acts, comes closer. The inclinometers' accelerometers, "
         "which read the limb's linear acceleration as tilt, are not the source either: "
-        "modelled, they raised passive AE more than active (assets/raupex/README.md, Sensors as the controllers see them).",
+        "modelled, they raised passive AE more than active (assets/raupex/README.md, "
+        "Sensors as the controllers see them).",
         "- **IF's unit**: eq. 7 divides a squared force by a squared angle. With theta in degrees "
         "the simulated IF is of the paper's 10^-3 order (passive shoulder about 8-18e-3 against "
         "the paper's 9-10e-3); in radians it is (180/pi)^2 = 3283 times larger. The degree "
