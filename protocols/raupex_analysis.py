@@ -27,6 +27,9 @@ quasi-interaction forces (normal component at each cuff):
   the largest elsewhere. A transition is a joint leaving or reaching a limit point: the windows
   are where a joint's set point accelerates or brakes, widened by 0.1 s for the arm to settle in
   the cuffs; elsewhere the set points cruise or hold;
+* ``transition_outside_peak_gap_upper_s`` / ``_lower_s`` (active): how long after the end of a
+  transition window the largest force outside the windows comes [s], which tells a transient
+  outlasting its window from a cruise or hold force (null if it comes before any window);
 * ``intention_error_rms_deg`` (passive): how closely the simulated wearer follows their own plan.
 
 A run cut short by a safety trip is scored on the part before the trip (``partial_metrics``).
@@ -51,8 +54,11 @@ from sim.patient import PatientProfile
 
 LOG_HZ = 200.0
 TRANSITION_FOLLOW_S = 0.1
-"""Added to each side of a transition window: the arm settles in the cuffs within about one
-period of its cuff resonance (4-6 Hz)."""
+"""Added to each side of a transition window [s]: the decay time constant 1 / (zeta omega_n) of
+the forearm's resonance in its cuff (4.1-4.8 Hz at a damping ratio of about 0.33 for operators
+A-D, 2 I / c with the cuff's rotational damping c: 0.09-0.12 s), by which its transient has
+fallen to 1/e. A window of one full period (0.25 s) would cover 63-71 % of a level-1 exercise,
+and the comparison would then say little."""
 MIN_MOVE_DEG = 5.0
 OVERSHOOT_SETTLE_S = 0.3
 """Window after the set point's arrival in which an overshoot belongs to the move: several
@@ -134,10 +140,6 @@ _WHY_NOT = {
     "which postures a run dwells in (it changes with speed) decides",
     "speed_2": "The elbow error is dominated by the forearm's lag and ringing at the ramp's "
     "accelerations; without growth here those are smaller than the static sag and misalignment",
-    "transition_upper": "The largest force away from the set points' acceleration phases is "
-    "then a cruise or hold force larger than the transients (see the recording)",
-    "transition_lower": "The largest force away from the set points' acceleration phases is "
-    "then a cruise or hold force larger than the transients (see the recording)",
     "passive_1": "The device carries the arm's weight in both modes, so the arm sags in the cuffs "
     "the same way in both and the shoulder error is mostly that sag; the paper's gap is not "
     "reproduced at the shoulder",
@@ -211,6 +213,10 @@ class RaupexAnalysis:
         windows = _transition_windows(s, sequence)
         out["transition_peak_ratio_upper"] = _peak_ratio(s["interaction_upper_n"], windows)
         out["transition_peak_ratio_lower"] = _peak_ratio(s["interaction_lower_n"], windows)
+        for cuff in ("upper", "lower"):
+            out[f"transition_outside_peak_gap_{cuff}_s"] = _outside_peak_gap_s(
+                s[f"interaction_{cuff}_n"], windows
+            )
         rows = []
         for k, exercise in enumerate(sequence):
             part = s["exercise_index"] == k
@@ -436,6 +442,22 @@ def _peak_ratio(force: np.ndarray, windows: np.ndarray) -> float | None:
     return float(np.max(inside) / np.max(outside))
 
 
+def _outside_peak_gap_s(force: np.ndarray, windows: np.ndarray) -> float | None:
+    """Time [s] from the end of the last transition window to the largest |force| after it.
+
+    Tells a transient that outlasts its window (a short gap) from a cruise or hold force. None
+    if there is no window, or no sample outside one, or the largest force comes before any.
+    """
+    inside, outside = np.flatnonzero(windows), np.flatnonzero(~windows)
+    if not len(inside) or not len(outside):
+        return None
+    peak = outside[int(np.argmax(np.abs(force[outside])))]
+    before = inside[inside < peak]
+    if not len(before):
+        return None
+    return float((peak - before[-1]) / LOG_HZ)
+
+
 def _mean(values: list[Any]) -> float | None:
     numbers = [float(v) for v in values if isinstance(v, (int, float)) and math.isfinite(v)]
     return float(np.mean(numbers)) if numbers else None
@@ -545,7 +567,7 @@ def _table_4_section(active: list[Any], out: Path, checks: list) -> list[str]:
                 f"{cid.split('/')[-1]} {v:.2f}" for cid, v in known
             )
             if not holds:
-                evidence += f". {_WHY_NOT[f'transition_{cuff}']}"
+                evidence += ". " + _outside_peak_text(active, cuff)
             checks.append(
                 (
                     f"{cuff}-cuff interaction force peaks at state transitions (active)",
@@ -556,6 +578,28 @@ def _table_4_section(active: list[Any], out: Path, checks: list) -> list[str]:
     _plot_active(active, out)
     lines += ["![active mode](active_mode.png)", ""]
     return lines
+
+
+def _outside_peak_text(active: list[Any], cuff: str) -> str:
+    """Why a condition's largest force lies outside the transition windows, from its gap."""
+    parts = []
+    for r in active:
+        ratio = r.metrics.get(f"transition_peak_ratio_{cuff}")
+        gap = r.metrics.get(f"transition_outside_peak_gap_{cuff}_s")
+        if ratio is None or ratio > 1.0 or gap is None:
+            continue
+        cause = (
+            "a transient outlasting its window (the arm still ringing in the cuffs after the "
+            f"window's {TRANSITION_FOLLOW_S:g} s; the tracking loop settles within "
+            f"{OVERSHOOT_SETTLE_S:g} s)"
+            if gap <= OVERSHOOT_SETTLE_S
+            else "a cruise or hold force larger than the transients"
+        )
+        parts.append(
+            f"{r.condition.id.split('/')[-1]}: the largest force outside comes {gap:.2f} s after "
+            f"a window's end, {cause}"
+        )
+    return "; ".join(parts) + " (see the recording)"
 
 
 def _table_5_section(passive: list[Any], active: list[Any], out: Path, checks: list) -> list[str]:

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import jsonschema
+import numpy as np
 import pytest
 
 from protocols.runner import run_protocol
@@ -182,3 +183,20 @@ def _check_rows(out: Path, fragment: str) -> str:
     report = (out / "report.md").read_text()
     section = report.split("## What must hold", 1)[1]
     return "\n".join(line for line in section.splitlines() if fragment in line)
+
+
+def test_the_largest_force_outside_the_windows_is_timed_from_the_last_window() -> None:
+    from protocols.raupex_analysis import LOG_HZ, _outside_peak_gap_s
+
+    windows = np.zeros(400, dtype=bool)
+    windows[100:140] = True  # one transition window
+    force = np.zeros(400)
+    force[120] = 5.0  # its own peak
+    force[150] = -8.0  # a transient ringing on 10 samples after the window's end
+    force[300] = 3.0  # a smaller cruise force
+    assert _outside_peak_gap_s(force, windows) == pytest.approx(11 / LOG_HZ)
+    force[300] = 9.0  # a cruise force larger than the transient
+    assert _outside_peak_gap_s(force, windows) == pytest.approx(161 / LOG_HZ)
+    force[20] = 12.0  # before any window: no transient to blame
+    assert _outside_peak_gap_s(force, windows) is None
+    assert _outside_peak_gap_s(force, np.zeros(400, dtype=bool)) is None
