@@ -47,6 +47,13 @@ def engine_tick_rate(
     return rate, cpu_rate, substeps
 
 
+PROTOCOLS = (
+    ("myoshirt", "protocols/myoshirt_testbench.toml"),
+    ("raupex", "protocols/raupex_active.toml"),
+)
+"""Per device, the protocol whose headless run's real-time factor is printed."""
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="all")
@@ -73,36 +80,39 @@ def main() -> None:
         print(
             f"  engine / bare (sim time per wall second): {sim_per_wall_engine / sim_per_wall_bare:.3f}"
         )
-    if "myoshirt" in names:
-        import tempfile
-
-        from protocols.runner import run_protocol
-
-        with tempfile.TemporaryDirectory() as out:
-            start = time.perf_counter()
-            doc = run_protocol("protocols/myoshirt_testbench.toml", out, jobs=1)
-            wall = time.perf_counter() - start
-        sim_s = sum(_duration(c) for c in doc["conditions"])
-        print(
-            f"[myoshirt testbench protocol] {len(doc['conditions'])} conditions, "
-            f"{sim_s:.0f} s simulated in {wall:.1f} s wall (one process) = {sim_s / wall:.1f}x real time"
-        )
+    for name, protocol in PROTOCOLS:
+        if name in names:
+            _protocol_speed(protocol)
     print(f"load average during the run: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak RSS: {peak_mib:.0f} MiB")
 
 
-def _duration(condition: dict) -> float:
-    # Eq. 15: 10 periods of 8 s; eq. 16: 8 s; eq. 17: lead-in + 5 periods per frequency (+0.5 s run-out each).
-    from sim.references import RampProfile, StepProfile, force_sine_sweep
+def _protocol_speed(protocol: str) -> None:
+    """Run ``protocol`` in one process and print its simulated seconds per wall second.
 
-    test = condition["test"]
-    if test == "step":
-        return StepProfile().duration_s + 0.5
-    if test == "ramp":
-        return RampProfile().duration_s + 0.5
-    freqs = [p["freq_hz"] for p in condition["metrics"].get("bode", [])]
-    return force_sine_sweep(tuple(freqs)).duration_s + 0.5 if freqs else 0.0
+    Simulated time is read from the recording (the last state's time of each condition), so it
+    counts every tick the runner simulated, lead-in and run-out included.
+    """
+    import tempfile
+    from pathlib import Path
+
+    from protocols.recording import read_messages
+    from protocols.runner import run_protocol
+
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        doc = run_protocol(protocol, out, jobs=1)
+        wall = time.perf_counter() - start
+        last_t: dict[str, float] = {}
+        for topic, message in read_messages(Path(out) / "recording.mcap"):
+            if topic.endswith("/state"):
+                last_t[topic] = float(message["t"])
+    sim_s = sum(last_t.values())
+    print(
+        f"[{protocol}] {len(doc['conditions'])} conditions, {sim_s:.0f} s simulated in "
+        f"{wall:.1f} s wall (one process) = {sim_s / wall:.1f}x real time"
+    )
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ thread and must be quick (decimate, copy, hand off).
 from __future__ import annotations
 
 import collections
+import math
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -30,6 +31,8 @@ from sim.safety import SafetyStatus, SafetySupervisor
 RunState = Literal["idle", "running", "paused"]
 
 SCHEMA_VERSION = 1
+CLAMP_EVENT_INTERVAL_S = 1.0
+"""Shortest simulated time between two ``drive_limit`` events of one actuator [s]."""
 
 
 @dataclass(frozen=True)
@@ -115,6 +118,7 @@ class Engine:
         self.supervisor = SafetySupervisor(device.actuator_names, device.limits)
         self.t_s = 0.0
         self.dt_s = device.control_dt_s
+        self._clamp_reported_s: dict[str, float] = {}
 
     def add_observer(self, observer: Observer) -> None:
         self._observers.append(observer)
@@ -288,8 +292,9 @@ class Engine:
             self._emit(
                 "safety_trip", state=status.state, reason=status.reason, category=status.category
             )
+        if status.clamped:
+            self._report_clamps(status.clamped, gated.kinds)
         device.actuate(gated)
-        device.params.advance(self.dt_s)
         device.advance()
         self.t_s += self.dt_s
         self.seq += 1
@@ -309,10 +314,36 @@ class Engine:
             params=device.params.in_force(),
             qpos=qpos,
         )
+        # Ramped parameters move only after the snapshot, so that the values it reports (and
+        # the device's signals) are the ones this tick's control and physics used.
+        device.params.advance(self.dt_s)
         self.last_snapshot = snapshot
         for observer in self._observers:
             observer(snapshot)
         return snapshot
+
+    def _report_clamps(self, clamped: tuple[str, ...], kinds: tuple[str, ...]) -> None:
+        """A ``drive_limit`` event for actuators clamped now and not reported in the last second.
+
+        The clamp itself acts every tick; the event says it began, at most once a second per
+        actuator, so a command that hovers at a limit does not flood the event stream.
+        """
+        fresh = [
+            name
+            for name in clamped
+            if self.t_s - self._clamp_reported_s.get(name, -math.inf) >= CLAMP_EVENT_INTERVAL_S
+        ]
+        if not fresh:
+            return
+        names, limits = self.device.actuator_names, self.device.limits
+        details = []
+        for name in fresh:
+            self._clamp_reported_s[name] = self.t_s
+            i = names.index(name)
+            kind = kinds[i]
+            limit = limits.effort_limits[i] if kind == "effort" else limits.velocity_limits[i]
+            details.append({"actuator": name, "kind": kind, "limit": limit})
+        self._emit("drive_limit", clamped=details)
 
     def run(
         self, duration_s: float | None = None, realtime: bool = False, spin_s: float = 0.001

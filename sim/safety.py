@@ -6,8 +6,9 @@ latch: once tripped, the output stays off (or holding) until a deliberate reset,
 re-enables motion by itself: the engine returns to idle and waits for a new start.
 
 Trip categories (docs/safety.md):
-- ``torque_off``: drives disabled, zero effort from the next tick (e-stop, NaN guard, force
-  limits, deadline miss on devices that are safe when limp).
+- ``torque_off``: drives disabled, zero effort on the tick the trip is detected in (NaN guard,
+  force limits, deadline miss on devices that are safe when limp); an e-stop, pressed between
+  ticks, from the next tick.
 - ``hold``: the device's posture-holding command replaces the controller (used where a limp
   device would let the wearer's arm fall, and the reason does not forbid actuation).
 """

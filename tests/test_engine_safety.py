@@ -51,6 +51,32 @@ def test_malformed_commands_are_refused_with_a_reason(raw: object, fragment: str
         parse_command(raw)
 
 
+class _ParamSpy(Myoshirt):
+    """A Myoshirt that notes the support its controller used in each tick."""
+
+    def __init__(self) -> None:
+        super().__init__(mode="IF")
+        self.support_used: list[float] = []
+
+    def control(self, t_s: float, running: bool):  # type: ignore[no-untyped-def]
+        self.support_used.append(self.params["support_pct"])
+        return super().control(t_s, running)
+
+
+def test_a_snapshot_reports_the_parameter_values_its_tick_used() -> None:
+    device = _ParamSpy()
+    engine = Engine(device, seed=3)
+    snapshots: list[Snapshot] = []
+    engine.add_observer(snapshots.append)
+    assert engine.submit({"op": "start"}).ok
+    engine.run(0.1)
+    assert engine.submit({"op": "set_params", "params": {"support_pct": 30.0}}).ok
+    engine.run(0.5)
+    shown = [s.params["support_pct"] for s in snapshots]
+    assert shown == device.support_used
+    assert shown[0] == 70.0 and 30.0 < shown[-1] < 70.0, "the change is ramping"
+
+
 def test_state_dependent_refusals_name_the_reason() -> None:
     engine = Engine(Myoshirt(mode="IF"), seed=0)
     assert "not running" in (engine.submit({"op": "pause"}).error or "")
@@ -178,6 +204,37 @@ def test_commands_beyond_the_drive_are_clamped_and_reported() -> None:
     )
     assert out.values == (10.0, -1.0)
     assert status.ok and status.clamped == ("a", "b")
+
+
+class _Overdriven(Myoshirt):
+    """A Myoshirt whose controller asks a thousand times its drive's limit, unwinding (the tendon
+    goes slack, so nothing trips)."""
+
+    def control(self, t_s: float, running: bool) -> ActuatorCommand:  # type: ignore[override]
+        command = super().control(t_s, running)
+        limits = self.limits.effort_limits, self.limits.velocity_limits
+        values = tuple(
+            -1e3 * (limits[0][i] if kind == "effort" else limits[1][i])
+            for i, kind in enumerate(command.kinds)
+        )
+        return ActuatorCommand(values, command.kinds, command.enabled)
+
+
+def test_a_clamped_drive_is_an_event_once_a_second_and_in_every_snapshot() -> None:
+    engine = Engine(_Overdriven(mode="IF"), seed=3)
+    snapshots: list[Snapshot] = []
+    events: list = []
+    engine.add_observer(snapshots.append)
+    engine.add_listener(events.append)
+    assert engine.submit({"op": "start"}).ok
+    engine.run(2.5)
+    names = engine.device.actuator_names
+    assert all(s.safety.clamped == names for s in snapshots[1:])
+    clamps = [e for e in events if e.kind == "drive_limit"]
+    assert [round(e.t_s) for e in clamps] == [0, 1, 2]
+    (first,) = clamps[0].data["clamped"]
+    assert first["actuator"] == names[0] and first["limit"] > 0.0
+    assert engine.supervisor.status.ok, "a clamp is reported, not a trip"
 
 
 class _PressedMidDecision(SafetySupervisor):

@@ -201,6 +201,16 @@ def test_spec_validation_and_fitting():
         rm.RaupexModelError, match=r"upper_arm_link_m must be within 0\.25\.\.0\.29"
     ):
         rm.RaupexModelSpec(upper_arm_link_m=0.30)
+    # Table 2's sliders: every end of both ranges is accepted, a millimetre beyond is not.
+    for upper, fore in ((0.25, 0.22), (0.29, 0.27)):
+        rm.RaupexModelSpec(upper_arm_link_m=upper, forearm_link_m=fore)
+    for name, value in (
+        ("upper_arm_link_m", 0.249),
+        ("forearm_link_m", 0.219),
+        ("forearm_link_m", 0.271),
+    ):
+        with pytest.raises(rm.RaupexModelError, match=rf"{name} must be within"):
+            rm.RaupexModelSpec(**{name: value})
     with pytest.raises(rm.RaupexModelError, match="attachment"):
         rm.RaupexModelSpec(attachment="glued")
     with pytest.raises(rm.RaupexModelError, match="needs the wearer"):

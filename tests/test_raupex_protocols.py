@@ -121,8 +121,19 @@ def test_results_report_and_recording(
     ]
     assert (active_run[0] / "active_mode.png").read_bytes()[:4] == b"\x89PNG"
     assert (passive_run[0] / "passive_mode.png").read_bytes()[:4] == b"\x89PNG"
-    assert "Table 4" in (active_run[0] / "report.md").read_text()
-    assert "Table 5" in (passive_run[0] / "report.md").read_text()
+    # The paper's values stand beside the simulated ones (Table 4: A, Ex_13; Table 5: B).
+    active_rows = _report_rows(active_run[0], "| A | Ex_13 |")
+    assert len(active_rows) == 1
+    for paper in ("/ 0.0235 |", "/ 6.94 |", "/ 0.0458 |", "/ 3.02 |"):
+        assert paper in active_rows[0], paper
+    passive_rows = _report_rows(passive_run[0], "| B | 0.")
+    assert len(passive_rows) == 1
+    for paper in ("/ 5.67 |", "/ 9.24 |", "/ 4.51 |", "/ 8.92 |"):
+        assert paper in passive_rows[0], paper
+
+
+def _report_rows(out: Path, start: str) -> list[str]:
+    return [line for line in (out / "report.md").read_text().splitlines() if line.startswith(start)]
 
 
 def test_physical_plausibility(

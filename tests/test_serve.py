@@ -363,6 +363,13 @@ def test_banner_says_ok_or_stopped_with_the_reason():
         run_state="paused", safety=SafetyStatus("tripped", "tendon force 310 N", "torque_off")
     )
     assert "STOPPED: tendon force 310 N" in banner_html(snap)
+    assert "Drives off" in banner_html(snap)
+    # A hold trip (RAUPEX) keeps the arm supported: the banner must not say the drives are off.
+    snap = types.SimpleNamespace(
+        run_state="paused", safety=SafetyStatus("tripped", "shoulder flexion 132.6 deg", "hold")
+    )
+    text = banner_html(snap)
+    assert "Drives hold the posture" in text and "Drives off" not in text
 
 
 def test_slider_steps_are_round_and_fine():

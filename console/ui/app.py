@@ -79,7 +79,8 @@ def banner_html(snapshot: Snapshot | None) -> str:
             text = f"STOPPED: EMERGENCY STOP — {safety.reason}. Drives off; Reset to clear."
         else:
             state, color = "tripped", "#c62828"
-            text = f"STOPPED: {safety.reason}. Drives off; Reset to clear."
+            reaction = "Drives hold the posture" if safety.category == "hold" else "Drives off"
+            text = f"STOPPED: {safety.reason}. {reaction}; Reset to clear."
     return (
         f'<div id="safety-banner" data-state="{state}" style="background:{color};color:white;'
         f'padding:8px 10px;font-weight:700;border-radius:4px">{html.escape(text)}</div>'
@@ -338,8 +339,13 @@ class ConsoleApp:
                     panel.refresh_patient()
         elif event.kind == "safety_trip":
             title = "EMERGENCY STOP" if event.data.get("state") == "estop" else "Safety trip"
+            reaction = (
+                "Drives hold the posture"
+                if event.data.get("category") == "hold" and event.data.get("state") != "estop"
+                else "Drives off"
+            )
             self._notify_all(
-                title, f"{event.data.get('reason')}. Drives off; Reset to clear.", "red", 10.0
+                title, f"{event.data.get('reason')}. {reaction}; Reset to clear.", "red", 10.0
             )
         elif event.kind == "command_rejected" and from_engine_thread:
             # Refused when applied (the state changed since it was queued): tell its sender.

@@ -121,7 +121,8 @@ LIMIT_SWITCH_MARGIN_DEG = 1.0
 """Magnetic switches close within 1 deg of a mechanical stop (stated estimate, Fig. 4c)."""
 SOFT_LIMIT_MARGIN_DEG = 2.5
 """Soft joint limits of the supervisor: 2.5 deg inside the stops, outside every exercise target
-(>= 5 deg inside, exercises.toml) plus the 2-5 % overshoot of sec. 4.2 on moves up to 50 deg."""
+(>= 5 deg inside, exercises.toml) plus the 2-5 % overshoot of sec. 4.2 on moves up to 50 deg.
+None at elbow extension: the elbow's rest (0 deg) is its home on that stop."""
 TRACKING_ERROR_LIMIT_DEG = 10.0
 """Sec. 3.2: the control loop is interrupted "whenever the tracking angle error is over 10 degrees"."""
 INTERACTION_FORCE_LIMIT_N = 80.0
