@@ -19,6 +19,8 @@ from sim.control.raupex_exercises import (
     Exercise,
     ExerciseError,
     ExerciseFileError,
+    ExerciseLibrary,
+    ExerciseSetpoint,
     ExerciseState,
     ExerciseStateMachine,
     load_exercises,
@@ -37,6 +39,8 @@ from sim.control.raupex_mode import (
     ModeSelector,
     ModeSelectorParams,
     PatientOrientedController,
+    TrackingGains,
+    tracking_torque,
 )
 
 # A plain chain with round numbers for hand computation.
@@ -226,6 +230,63 @@ def test_dynamics_validation_names_field():
         rd.gravity_torque([0.0, 0.0, 0.0], CHAIN)
 
 
+# The per-tick controllers use scalar fast paths of the array functions (numpy's per-call cost
+# dominates on 2-vectors); the array functions are the references the hand-computed tests check.
+GRID_ANGLES_RAD = tuple(math.radians(d) for d in (-30.0, -7.5, 0.0, 22.5, 90.0, 111.0, 135.0))
+GRID_RATES_RAD_S = (-2.0, -0.05, -1e-3, 0.0, 1e-3, 0.05, 0.3, 2.0)
+GRID_CHAINS = (
+    CHAIN,
+    rd.ChainParams(
+        0.28,
+        rd.MassProps(3.1, 0.13, 0.015),
+        rd.MassProps(1.6, 0.17, 0.009),
+        gravity_m_s2=9.6,
+        rotor_inertia_kgm2=(0.09, 0.04),
+    ),
+)
+GRID_FRICTIONS = (
+    rd.FrictionParams((0.2, 0.1), (1.0, 0.5), (0.3, 0.1), smoothing_velocity_rad_s=0.0),
+    rd.FrictionParams((0.2, 0.1), (1.0, 0.5), (0.3, 0.1)),
+    rd.FrictionParams((0.0, 0.7), (0.4, 0.0), (0.15, 0.0), smoothing_velocity_rad_s=0.2),
+)
+
+
+@pytest.mark.parametrize("friction", GRID_FRICTIONS)
+def test_per_tick_friction_matches_eq5_reference(friction: rd.FrictionParams) -> None:
+    for v1, v2 in itertools.product(GRID_RATES_RAD_S, repeat=2):
+        pair = rd.friction_torque_pair(v1, v2, friction)
+        assert pair == pytest.approx(tuple(rd.friction_torque([v1, v2], friction)), abs=1e-12)
+
+
+@pytest.mark.parametrize("chain", GRID_CHAINS)
+def test_per_tick_gravity_matches_eq4_reference(chain: rd.ChainParams) -> None:
+    for t1, t2 in itertools.product(GRID_ANGLES_RAD, repeat=2):
+        pair = rd.gravity_torque_pair(t1, t2, chain)
+        assert pair == pytest.approx(tuple(rd.gravity_torque([t1, t2], chain)), abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    "cuff", [CUFF, rd.CuffGeometry(l1_m=0.27, upper_cuff_m=0.11, fore_cuff_m=0.19)]
+)
+def test_per_tick_cuff_torque_matches_jacobian_reference(cuff: rd.CuffGeometry) -> None:
+    forces_n = (-12.0, 0.0, 3.5, 20.0)
+    for t2, f1n, f1a, f2n, f2a in itertools.product(GRID_ANGLES_RAD, *[forces_n] * 4):
+        # The upper cuff's axial force passes through the shoulder axis: the pair omits it.
+        reference = rd.cuff_interaction_torque([0.4, t2], [[f1n, f1a], [f2n, f2a]], cuff)
+        pair = rd.cuff_interaction_torque_pair(t2, f1n, f2n, f2a, cuff)
+        assert pair == pytest.approx(tuple(reference), abs=1e-12)
+
+
+@pytest.mark.parametrize("chain", GRID_CHAINS)
+def test_per_tick_inverse_dynamics_matches_eq1_reference(chain: rd.ChainParams) -> None:
+    angles = GRID_ANGLES_RAD[::2]
+    rates, accs = (-2.0, 0.0, 1.5), (-3.0, 0.0, 5.0)
+    for t1, t2, v1, v2, a1, a2 in itertools.product(angles, angles, rates, rates, accs, accs):
+        scalar = rd._inverse_dynamics_scalar(t1, t2, v1, v2, a1, a2, chain)
+        reference = rd.inverse_dynamics([t1, t2], [v1, v2], [a1, a2], chain)
+        assert scalar == pytest.approx(tuple(reference), abs=1e-12)
+
+
 # -------------------------------------------------------------------------------- exercises
 
 
@@ -337,6 +398,153 @@ def test_parser_requires_return_to_zero(tmp_path):
     bad = text[: -len(tail)] + 'name = "upper_arm_to_zero"\nshoulder_deg = 5.0\nelbow_deg = 0.0\n'
     with pytest.raises(ExerciseFileError, match=r"Ex_5j.*\(0, 0\)"):
         load_exercises(_write(tmp_path, bad))
+
+
+def _edited_file_error(tmp_path: Path, old: str, new: str) -> tuple[Path, str]:
+    """Write the default file with ``old`` replaced by ``new``; return the path and the error."""
+    text = DEFAULT_EXERCISE_FILE.read_text(encoding="utf-8")
+    assert old in text
+    path = _write(tmp_path, text.replace(old, new, 1))
+    with pytest.raises(ExerciseFileError) as err:
+        load_exercises(path)
+    return path, str(err.value)
+
+
+# Only TOML syntax errors carry a line (tomllib's); value errors name file, place and field, as
+# test_parser_names_file_exercise_field_and_expectation asserts.
+@pytest.mark.parametrize(
+    ("old", "new", "parts"),
+    [
+        pytest.param(
+            'name = "forearm_up"\nshoulder_deg = 75.0\n',
+            'name = "forearm_up"\n',
+            ("exercise Ex_2j", "state 3", "field 'shoulder_deg'", "missing"),
+            id="state-without-shoulder_deg",
+        ),
+        pytest.param(
+            'name = "forearm_up"\nshoulder_deg = 75.0\nelbow_deg = 90.0',
+            'name = "forearm_up"\nshoulder_deg = 75.0\nelbow_deg = "90.0"',
+            (
+                "exercise Ex_2j",
+                "state 3",
+                "'forearm_up'",
+                "field 'elbow_deg'",
+                "a number",
+                "'90.0'",
+            ),
+            id="string-for-elbow_deg",
+        ),
+        pytest.param(
+            "joint_speed_deg_s = 112.5",
+            'joint_speed_deg_s = "112.5"',
+            ("speed level 2", "field 'joint_speed_deg_s'", "a number", "'112.5'"),
+            id="string-for-joint_speed",
+        ),
+        pytest.param(
+            "level = 4\n",
+            'level = "4"\n',
+            ("complexity entry 4", "field 'level'", "an integer", "'4'"),
+            id="string-for-level",
+        ),
+        pytest.param(
+            "repetitions = 3 ",
+            "repetitions = 3.0 ",
+            ("field 'repetitions'", "an integer", "3.0"),
+            id="float-for-repetitions",
+        ),
+    ],
+)
+def test_loader_names_the_field_of_a_missing_or_wrongly_typed_value(
+    tmp_path: Path, old: str, new: str, parts: tuple[str, ...]
+) -> None:
+    path, msg = _edited_file_error(tmp_path, old, new)
+    for part in (str(path), *parts):
+        assert part in msg
+
+
+@pytest.mark.parametrize(
+    ("start", "end", "parts"),
+    [
+        pytest.param(
+            "[[speed]]\nlevel = 2\n",
+            "[[speed]]\nlevel = 3\n",
+            ("field 'speed'", "every speed level", "missing [2]"),
+            id="no-speed-level-2",
+        ),
+        pytest.param(
+            "# --- complexity 4",
+            "# --- complexity 5",
+            ("field 'complexity'", "every complexity level", "missing [4]"),
+            id="no-complexity-level-4",
+        ),
+    ],
+)
+def test_loader_names_a_missing_level(
+    tmp_path: Path, start: str, end: str, parts: tuple[str, ...]
+) -> None:
+    text = DEFAULT_EXERCISE_FILE.read_text(encoding="utf-8")
+    i, j = text.index(start), text.index(end)
+    path, msg = _edited_file_error(tmp_path, text[i:j], "")
+    for part in (str(path), *parts):
+        assert part in msg
+
+
+@pytest.mark.parametrize(
+    ("new", "got"),
+    [
+        ("schema_version = 2\n", "got 2"),
+        ('schema_version = "1"\n', "got '1'"),
+        ("schema_version = true\n", "got True"),
+        ("", "got 'missing'"),
+    ],
+)
+def test_loader_rejects_other_schema_versions(tmp_path: Path, new: str, got: str) -> None:
+    path, msg = _edited_file_error(tmp_path, "schema_version = 1\n", new)
+    for part in (str(path), "field 'schema_version'", got):
+        assert part in msg
+    if new:
+        assert "expected 1" in msg
+
+
+@pytest.mark.parametrize("kind", ["missing", "directory", "not-utf8"])
+def test_loader_reports_unreadable_file_by_name(tmp_path: Path, kind: str) -> None:
+    path = tmp_path / "ex.toml"
+    if kind == "directory":
+        path.mkdir()
+    elif kind == "not-utf8":
+        # A description saved in a legacy encoding (cp1252 e-grave is not valid UTF-8).
+        text = DEFAULT_EXERCISE_FILE.read_text(encoding="utf-8")
+        path.write_bytes(
+            text.replace("slow (pi/4 rad/s)", "lent (pi/4 rad/s, tr\xe8s)").encode("cp1252")
+        )
+    with pytest.raises(ExerciseFileError) as err:
+        load_exercises(path)
+    assert str(path) in str(err.value) and "cannot read exercise file" in str(err.value)
+
+
+END_STOP_MARGIN_DEG = 5.0
+
+
+def test_every_exercise_keeps_5_deg_from_end_stops_except_elbow_home(
+    library: ExerciseLibrary,
+) -> None:
+    ranges = (("shoulder", rd.SHOULDER_FLEXION_RANGE_DEG), ("elbow", rd.ELBOW_FLEXION_RANGE_DEG))
+    at_elbow_home: set[str] = set()
+    assert len(library.exercises) == len(COMPLEXITY_LEVELS) * len(SPEED_LEVELS)
+    for ex in library.exercises:
+        for k, state in enumerate(ex.states, start=1):
+            for (joint, (lo, hi)), value in zip(ranges, state.target_deg, strict=True):
+                where = f"{ex.name} state {k} ({state.name}): {joint} {value!r} deg"
+                assert lo <= value <= hi, where
+                if joint == "elbow" and value == 0.0:
+                    at_elbow_home.add(ex.name)
+                    continue
+                margin = END_STOP_MARGIN_DEG - 1e-9  # degrees(radians(x)) may round below x
+                assert lo + margin <= value <= hi - margin, where
+    # The one exception: elbow 0 deg is full extension, its end stop and the home position the
+    # elbow's home limit switch marks (the arm hangs there at rest). Every exercise returns there.
+    assert rd.ELBOW_FLEXION_RANGE_DEG[0] == 0.0
+    assert at_elbow_home == set(library.names)
 
 
 def _exercise(targets_deg, hold_s=0.0, repetitions=2, speed=1.0, accel=1e6) -> Exercise:
@@ -569,6 +777,27 @@ def test_start_gives_no_derivative_kick():
     assert out.impedance_torque_nm == pytest.approx([30 * 0.05 + 5 * 1.0, 0.0])
 
 
+@pytest.mark.parametrize("force_kd_s", [0.01, 0.05])
+def test_force_loop_adds_kd_times_filtered_rate_of_force_error(force_kd_s: float) -> None:
+    # Robot and operator at rest together; the forearm cuff's normal force ramps at 100 N/s, so
+    # e = -tau_O ramps at -(r2 + l1, r2) * 100 N/s. de/dt is the finite difference through the
+    # first-order 10 Hz low-pass, started at zero: rate * (1 - a^n) after n ticks,
+    # a = exp(-2 pi 10 Hz dt).
+    kp = 0.5
+    params = ImpedanceParams(force_kp=kp, force_kd_s=force_kd_s)
+    ctrl = ImpedanceController(NO_GRAVITY, NO_FRICTION, CUFF, params)
+    rate = -100.0 * np.array([CUFF.fore_cuff_m + CUFF.l1_m, CUFF.fore_cuff_m])
+    a = math.exp(-2.0 * math.pi * 10.0 * DT)
+    out = None
+    for n in range(300):
+        out = ctrl.step(meas(force=((0.0, 0.0), (100.0 * n * DT, 0.0))), DT)
+        assert out.force_error_nm == pytest.approx(rate * n * DT, abs=1e-12)
+        expected = kp * out.force_error_nm + force_kd_s * rate * (1.0 - a**n)
+        assert out.torque_nm == pytest.approx(expected, rel=1e-9, abs=1e-12)
+    # 300 ticks are 19 filter time constants: the derivative share is k_d de/dt itself.
+    assert out.torque_nm - kp * out.force_error_nm == pytest.approx(force_kd_s * rate, rel=1e-6)
+
+
 def test_measurement_validation():
     with pytest.raises(ParamError, match="cuff_force_n"):
         RaupexMeasurement(np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2))
@@ -744,6 +973,50 @@ def test_automatic_switch_on_effort_and_relaxed_arm_load_is_ignored():
     for _ in range(1000):
         cmd = poc.step(meas(theta_r=th, force=push), DT)
     assert cmd.mode == "passive" and cmd.passive_weight == 1.0
+
+
+def test_active_tracking_torque_follows_its_pd_law_with_eq4_eq5_feedforward() -> None:
+    # tau = K_p (theta* - theta_R) + K_d (dtheta* - dtheta_R) + G(theta_R) + tau_F(dtheta*),
+    # built from the array references.
+    gains = TrackingGains()
+    kp, kd = np.array(gains.kp_nm_rad), np.array(gains.kd_nms_rad)
+    angles = GRID_ANGLES_RAD[::3]
+    # Set-point rates across the Coulomb smoothing; the measured rate enters linearly only.
+    sp_rates = tuple(itertools.product((-1.5, 0.0, 0.02, 0.8), repeat=2))
+    robot_rates = tuple(itertools.product((0.0, 0.8), repeat=2))
+    # Exact-sign friction on the round-number chain, tanh-smoothed on the one with rotors.
+    for chain, friction in (
+        (GRID_CHAINS[0], GRID_FRICTIONS[0]),
+        (GRID_CHAINS[1], GRID_FRICTIONS[1]),
+    ):
+        for sp, th in itertools.product(itertools.product(angles, repeat=2), repeat=2):
+            for dsp, dth in itertools.product(sp_rates, robot_rates):
+                setpoint = ExerciseSetpoint(np.array(sp), np.array(dsp), 0, "s0", 0, False)
+                m = meas(theta_r=th, dtheta_r=dth)
+                expected = (
+                    kp * (np.array(sp) - th)
+                    + kd * (np.array(dsp) - dth)
+                    + rd.gravity_torque(th, chain)
+                    + rd.friction_torque(dsp, friction)
+                )
+                tau = tracking_torque(setpoint, m, gains, chain, friction)
+                assert tau == pytest.approx(expected, abs=1e-9)
+
+
+def test_passive_mode_torque_contains_eq5_friction_at_the_robot_rate() -> None:
+    friction = rd.FrictionParams((0.2, 0.1), (1.0, 0.5), (0.3, 0.1), smoothing_velocity_rad_s=0.0)
+
+    def passive_torque(rate: tuple[float, float]) -> np.ndarray:
+        poc = PatientOrientedController(CHAIN, friction, CUFF, _slow_exercise(), setting="passive")
+        # Operator ahead of the robot and pushing; same rates, so eq. 6 sees no deviation rate.
+        m = meas(theta_r=(0.5, 0.8), dtheta_r=rate, theta_o=(0.6, 0.85), force=_forces(2.0))
+        cmd = poc.step(m, DT)
+        assert (cmd.mode, cmd.passive_weight, cmd.setpoint) == ("passive", 1.0, None)
+        return cmd.torque_nm
+
+    # Eq. 5 at (0.5, -0.2) rad/s: (D_R + D_O) v + C_R sign(v) (as in test_friction_eq5).
+    friction_nm = passive_torque((0.5, -0.2)) - passive_torque((0.0, 0.0))
+    assert friction_nm == pytest.approx([1.25, -0.54])
 
 
 # ---------------------------------------------------------------------------------- Kalman

@@ -468,6 +468,8 @@ def load_exercises(path: str | Path) -> ExerciseLibrary:
         text = p.read_text(encoding="utf-8")
     except OSError as err:
         raise ExerciseFileError(f"{p}: cannot read exercise file: {err}") from err
+    except UnicodeDecodeError as err:  # a ValueError, not an OSError
+        raise ExerciseFileError(f"{p}: cannot read exercise file as UTF-8 text: {err}") from err
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
