@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import math
+import re
 
 import mujoco
 import numpy as np
 import pytest
 
+from sim.control.raupex_dynamics import JOINT_TORQUE_LIMIT_NM, gravity_torque_pair
+from sim.control.raupex_mode import TrackingGains
 from sim.devices import make_device
 from sim.devices import raupex_model as rm
 from sim.devices.base import DeviceError
@@ -202,6 +205,30 @@ def test_automatic_mode_keeps_a_relaxed_arm_active_and_follows_effort_into_passi
     assert not [e for e in events if e.kind == "safety_trip"]
 
 
+def test_a_raised_mode_threshold_returns_automatic_selection_to_active() -> None:
+    # The incomplete wearer's effort holds passive mode at the default 3 N (exit below 1 N). At
+    # 30 N the exit level is a third of it, 10 N, above the wearer's windowed mean force: the
+    # selection returns to active. Same seed, same run, with and without the change.
+    def after_change(threshold_n: float | None) -> list[Snapshot]:
+        engine, _, snaps, _ = _engine(INCOMPLETE, mode="automatic", exercise={"kind": "random"})
+        engine.submit({"op": "start"})
+        engine.run(5.0)
+        assert snaps[-1].signals["mode_active"] == 0.0
+        n = len(snaps)
+        if threshold_n is not None:
+            params = {"mode_threshold_n": threshold_n}
+            assert engine.submit({"op": "set_params", "params": params}).ok
+        engine.run(3.0)
+        return snaps[n:]
+
+    unchanged = after_change(None)
+    assert all(s.signals["mode_active"] == 0.0 for s in unchanged)
+    raised = after_change(30.0)
+    assert raised[-1].params["mode_threshold_n"] == 30.0
+    assert raised[-1].signals["mode_active"] == 1.0 and raised[-1].controller == "fsm"
+    assert max(s.signals["mean_interaction_force_n"] for s in raised) < 10.0
+
+
 def test_mode_switch_while_running_is_bumpless() -> None:
     engine, _, snaps, _ = _engine(mode="active", exercise={"name": "Ex_11"})
     engine.submit({"op": "start"})
@@ -244,7 +271,9 @@ def test_impedance_change_while_running_is_ramped_without_a_torque_jump() -> Non
     assert k[-1] == 40.0 and snaps[-1].signals["k_shoulder_nm_rad"] == 40.0
     # Same seed, same run until the change: the change's own effect is the difference, over
     # the first 20 ticks (later the runs' states drift apart and the difference is theirs).
-    assert np.array_equal(ramped[: change - 1], reference[: change - 1])
+    # The first tick that shows the new value in force is the first whose torque it changed.
+    assert np.array_equal(ramped[:change], reference[:change])
+    assert ramped[change] != reference[change]
     window = slice(change - 2, change + 20)
     ramped_step = np.abs(np.diff(ramped - reference)[window]).max()
     jump = np.abs(np.diff(at_once - reference)[window]).max()
@@ -304,6 +333,24 @@ def _assert_hold(device: Raupex, snaps: list[Snapshot], first: int) -> None:
     )
 
 
+def _assert_holds_present_posture(device: Raupex, trip: Snapshot) -> None:
+    """On the tick a hold trip is reported, the drives get the documented hold of the posture
+    they are at (docs/safety.md): the tracking D gain on the encoder rate plus the gravity
+    compensation of robot and arm, no position step; clamped to the drives like any command.
+    A device whose hold were missing (torque off) or stepped would fail here."""
+    assert trip.safety.state == "tripped" and trip.safety.category == "hold"
+    assert trip.run_state == "paused"
+    theta = (trip.signals["theta_robot_shoulder_rad"], trip.signals["theta_robot_elbow_rad"])
+    rate = (trip.signals["dtheta_robot_shoulder_rad_s"], trip.signals["dtheta_robot_elbow_rad_s"])
+    gravity = gravity_torque_pair(theta[0], theta[1], device.chain)
+    kd = TrackingGains().kd_nms_rad
+    for i, name in enumerate(device.actuator_names):
+        limit = JOINT_TORQUE_LIMIT_NM[i]
+        expected = min(limit, max(-limit, gravity[i] - kd[i] * rate[i]))
+        assert trip.actuators[name] == pytest.approx(expected, abs=1e-9), name
+    assert any(abs(v) > 0.5 for v in trip.actuators.values()), "the drives are on, holding"
+
+
 def test_robot_wearer_error_trips_to_a_posture_hold() -> None:
     engine, device, snaps, events = _running(seconds=1.5)
     # A spasm: 12 N m of elbow flexion by the wearer's own muscles.
@@ -343,36 +390,108 @@ def test_deadline_miss_trips_to_a_posture_hold() -> None:
     _assert_hold(device, snaps, len(snaps) - 501)
 
 
-def test_soft_joint_limit_trips_before_the_end_stop() -> None:
+# Soft limits exist at shoulder extension, shoulder flexion and elbow flexion only
+# (Raupex._soft_deg and the three soft readings of Raupex.safety_readings): the elbow's home,
+# 0 deg, is on its extension end stop, where the arm hangs at rest, so there is no elbow-extension
+# soft limit (and its switch is the homing switch, not a trip).
+@pytest.mark.parametrize(
+    ("wearer_joint", "push_nm", "joint", "reason", "limit_deg", "stop_deg"),
+    [
+        pytest.param(
+            rm.WEARER_SHOULDER_JOINT,
+            10.0,
+            "shoulder",
+            "shoulder flexion",
+            132.5,
+            135.0,
+            id="shoulder-flexion",
+        ),
+        pytest.param(
+            rm.WEARER_SHOULDER_JOINT,
+            -10.0,
+            "shoulder",
+            "shoulder extension",
+            -27.5,
+            -30.0,
+            id="shoulder-extension",
+        ),
+        pytest.param(
+            rm.WEARER_ELBOW_JOINT,
+            2.0,
+            "elbow",
+            "elbow flexion",
+            132.5,
+            135.0,
+            id="elbow-flexion",
+        ),
+    ],
+)
+def test_soft_joint_limit_trips_to_a_posture_hold_before_the_end_stop(
+    wearer_joint: str, push_nm: float, joint: str, reason: str, limit_deg: float, stop_deg: float
+) -> None:
     engine, device, snaps, events = _running(
         INCOMPLETE, "passive", {"kind": "random", "repetitions": 1}, 0.2
     )
-    # The wearer pushes 10 N m beyond their plan; the passive mode follows them upwards.
-    device.data.qfrc_applied[_dof(device, rm.WEARER_SHOULDER_JOINT)] = 10.0
+    # The wearer pushes beyond their plan; the passive mode follows them towards the stop.
+    device.data.qfrc_applied[_dof(device, wearer_joint)] = push_nm
     engine.run(3.0)
     first = _first_tripped(snaps)
-    assert snaps[first].safety.reason.startswith("shoulder flexion")
-    assert "beyond limit 132.5 deg" in _trip(events).data["reason"]
-    assert snaps[first].safety.category == "hold"
-    shoulder = np.degrees([s.signals["theta_robot_shoulder_true_rad"] for s in snaps])
-    assert shoulder[first] < 133.5
-    # Arriving at about 4 rad/s no drive stops robot and arm within 2.5 deg: the mechanical
-    # stop at 135 deg (the first safety layer) ends the excursion, the hold keeps it there.
-    assert shoulder.max() < 136.5 and shoulder[-1] < 135.0
+    trip = snaps[first]
+    limit_text = f"beyond limit {abs(limit_deg):.1f} deg"
+    assert re.fullmatch(rf"{reason} -?\d+\.\d deg {limit_text}", trip.safety.reason or "")
+    event = _trip(events)
+    assert event.data["reason"] == trip.safety.reason and event.data["category"] == "hold"
+    # The documented stop category, hold, acts on the very tick the trip is reported.
+    _assert_holds_present_posture(device, trip)
+    side = math.copysign(1.0, stop_deg)  # +1 towards a flexion stop, -1 towards extension
+    beyond = side * (
+        np.degrees([s.signals[f"theta_robot_{joint}_true_rad"] for s in snaps]) - limit_deg
+    )
+    assert np.all(beyond[:first] <= 0.0) and beyond[first] < 1.0
+    # Arriving at speed no drive stops robot and arm within 2.5 deg: the mechanical stop (the
+    # first safety layer) ends the excursion within the model's soft stop contact.
+    assert beyond.max() < abs(stop_deg - limit_deg) + 1.5
 
 
-def test_limit_switch_turns_torque_off() -> None:
-    engine, device, _, events = _running(seconds=0.2)
-    # Place robot and wearer at 134.5 deg shoulder flexion (inside the switch's last degree).
-    for joint in (rm.SHOULDER_JOINT, rm.WEARER_SHOULDER_JOINT):
+@pytest.mark.parametrize(
+    ("joints", "angle_deg", "reason"),
+    [
+        pytest.param(
+            (rm.SHOULDER_JOINT, rm.WEARER_SHOULDER_JOINT),
+            134.5,
+            "shoulder flexion",
+            id="shoulder-flexion",
+        ),
+        pytest.param(
+            (rm.SHOULDER_JOINT, rm.WEARER_SHOULDER_JOINT),
+            -29.5,
+            "shoulder extension",
+            id="shoulder-extension",
+        ),
+        pytest.param(
+            (rm.ELBOW_JOINT, rm.WEARER_ELBOW_JOINT), 134.5, "elbow flexion", id="elbow-flexion"
+        ),
+    ],
+)
+def test_limit_switch_turns_torque_off(
+    joints: tuple[str, str], angle_deg: float, reason: str
+) -> None:
+    engine, device, snaps, events = _running(seconds=0.2)
+    # Place robot and wearer inside the switch's last degree before the stop (the soft limit and
+    # the encoder speed are beyond theirs too: the torque-off switch must win).
+    for joint in joints:
         jid = mujoco.mj_name2id(device.model, mujoco.mjtObj.mjOBJ_JOINT, joint)
-        device.data.qpos[device.model.jnt_qposadr[jid]] = math.radians(134.5)
+        device.data.qpos[device.model.jnt_qposadr[jid]] = math.radians(angle_deg)
     mujoco.mj_forward(device.model, device.data)
     snap = engine.tick()
-    assert snap.safety.reason == "shoulder flexion limit switch 1.0  beyond limit 0.5 "
+    expected = f"{reason} limit switch 1.0  beyond limit 0.5 "
+    assert snap.safety.state == "tripped" and snap.safety.reason == expected
     assert snap.safety.category == "torque_off"
+    # Torque off on the trip's own tick, and it stays off.
     assert snap.actuators == {"shoulder_motor": 0.0, "elbow_motor": 0.0}
-    assert _trip(events).data["category"] == "torque_off"
+    assert _trip(events).data == {"state": "tripped", "reason": expected, "category": "torque_off"}
+    engine.run(0.2)
+    assert all(v == 0.0 for s in snaps[-200:] for v in s.actuators.values())
 
 
 def test_interaction_force_limit_turns_torque_off() -> None:
@@ -398,6 +517,7 @@ def test_joint_speed_limit_trips_to_a_posture_hold() -> None:
     trip = snaps[first]
     assert "speed" in (trip.safety.reason or "") and "beyond limit 90.0 deg/s" in trip.safety.reason
     assert trip.safety.category == "hold" and _trip(events).data["category"] == "hold"
+    _assert_holds_present_posture(device, trip)  # braking from the trip's own tick
     held = device.hold_command()
     assert held is not None
     assert snaps[-1].actuators["shoulder_motor"] == pytest.approx(held.values[0])
@@ -411,6 +531,114 @@ def test_joint_speed_limit_trips_to_a_posture_hold() -> None:
             - trip.signals[f"theta_robot_{joint}_true_rad"]
         )
         assert math.degrees(drift) < 8.0, joint
+
+
+def _signal_pair(snap: Snapshot, stem: str) -> tuple[float, float]:
+    return snap.signals[f"{stem}_shoulder_rad"], snap.signals[f"{stem}_elbow_rad"]
+
+
+def _assert_exercise_stands_still(snaps: list[Snapshot], at: Snapshot) -> None:
+    """Idle, nothing tripped, and the exercise where it was stopped: time, state, set point."""
+    for s in snaps:
+        assert s.run_state == "idle" and s.safety.ok
+        assert s.signals["exercise_time_s"] == at.signals["exercise_time_s"]
+        assert s.signals["fsm_state"] == at.signals["fsm_state"]
+        assert _signal_pair(s, "setpoint") == _signal_pair(at, "setpoint")
+
+
+def test_reset_after_an_estop_keeps_the_exercise_stopped_and_the_drives_off() -> None:
+    engine, _, snaps, events = _running(seconds=2.0)  # Ex_21, the arm raised to 75 deg
+    stopped = snaps[-1]
+    assert math.degrees(stopped.signals["setpoint_shoulder_rad"]) > 70.0
+    assert engine.submit({"op": "estop"}).ok
+    # The limp robot and the relaxed arm come down together and settle hanging (a reset while
+    # they still swing: the next test).
+    engine.run(4.0)
+    assert not engine.submit({"op": "start"}).ok, "start is refused while the e-stop is latched"
+    assert engine.submit({"op": "reset"}).ok
+    since, n = len(events), len(snaps)
+    engine.run(2.0)
+    after = snaps[n:]
+    _assert_exercise_stands_still(after, stopped)
+    # A torque-off trip leaves the drives off after the reset too, until the next start.
+    assert all(v == 0.0 for s in after for v in s.actuators.values())
+    shoulder = np.degrees([s.signals["theta_robot_shoulder_true_rad"] for s in after])
+    assert np.abs(shoulder).max() < 10.0, "the arm stays hanging, far below its set point"
+    kinds = [e.kind for e in events[since:]]
+    assert "safety_reset" in kinds and not {"safety_trip", "session_started", "resumed"} & set(
+        kinds
+    )
+    # Only a new start moves it again.
+    assert engine.submit({"op": "start"}).ok
+    engine.run(0.5)
+    assert snaps[-1].run_state == "running" and snaps[-1].safety.ok
+    assert snaps[-1].signals["exercise_time_s"] > stopped.signals["exercise_time_s"]
+    assert max(abs(v) for v in snaps[-1].actuators.values()) > 1.0
+
+
+@pytest.mark.parametrize("exercise", ["Ex_21", "Ex_33", "Ex_53"])
+def test_a_reset_while_the_limp_arm_still_falls_never_energises_the_drives(exercise: str) -> None:
+    # Robot and arm swing down through the hanging posture past the soft limits and faster than
+    # the speed limit: readings whose reaction is a hold. A hold would switch the drives on by
+    # itself and lift the arm; a limp robot that nobody started watches only the torque-off ones.
+    engine, _, snaps, events = _running(exercise={"name": exercise}, seconds=2.0)
+    assert max(abs(v) for v in snaps[-1].actuators.values()) > 5.0
+    assert engine.submit({"op": "estop"}).ok
+    engine.tick()
+    assert engine.submit({"op": "reset"}).ok
+    since, n = len(events), len(snaps)
+    engine.run(3.0)
+    after = snaps[n:]
+    assert all(s.run_state == "idle" for s in after)
+    assert all(v == 0.0 for s in after for v in s.actuators.values()), "drives energised"
+    trips = [e.data for e in events[since:] if e.kind == "safety_trip"]
+    assert all(t["category"] == "torque_off" for t in trips), trips
+
+
+def test_reset_after_a_hold_trip_keeps_holding_and_leaves_the_exercise_stopped() -> None:
+    engine, device, snaps, events = _running(seconds=1.0)
+    # An obstacle blocks the robot's elbow until the set-point error trips the hold.
+    obstacle = _dof(device, rm.ELBOW_JOINT)
+    device.data.qfrc_applied[obstacle] = -30.0
+    for _ in range(3000):
+        if not engine.tick().safety.ok:
+            break
+    assert "elbow set-point error" in (snaps[-1].safety.reason or "")
+    device.data.qfrc_applied[obstacle] = 0.0  # the obstacle is taken away
+    engine.run(1.0)
+    stopped = snaps[-1]
+    set_elbow = math.degrees(stopped.signals["setpoint_elbow_rad"])
+    held_shoulder = math.degrees(stopped.signals["theta_robot_shoulder_true_rad"])
+    held_elbow = math.degrees(stopped.signals["theta_robot_elbow_true_rad"])
+    assert held_shoulder > 60.0 and set_elbow - held_elbow > 9.0
+    assert engine.submit({"op": "reset"}).ok
+    since, n = len(events), len(snaps)
+    engine.run(2.0)
+    after = snaps[n:]
+    _assert_exercise_stands_still(after, stopped)
+    # After a hold trip the drives keep holding the raised arm where it was (docs/safety.md:
+    # a stopped session keeps holding): the device's own hold, gravity-compensated ...
+    for s in after:
+        assert s.actuators["shoulder_motor"] == s.signals["tau_cmd_shoulder_nm"]
+        assert s.actuators["elbow_motor"] == s.signals["tau_cmd_elbow_nm"]
+        gravity = gravity_torque_pair(*_signal_pair(s, "theta_robot"), device.chain)
+        assert s.actuators["shoulder_motor"] == pytest.approx(gravity[0], abs=1.0)
+        assert s.actuators["elbow_motor"] == pytest.approx(gravity[1], abs=1.0)
+    assert min(s.actuators["shoulder_motor"] for s in after) > 5.0
+    # ... and push neither towards the set point nor anywhere else.
+    for joint, held in (("shoulder", held_shoulder), ("elbow", held_elbow)):
+        angle = np.degrees([s.signals[f"theta_robot_{joint}_true_rad"] for s in after])
+        assert np.abs(angle - held).max() < 0.5, joint
+    kinds = [e.kind for e in events[since:]]
+    assert "safety_reset" in kinds and not {"safety_trip", "session_started", "resumed"} & set(
+        kinds
+    )
+    # A new start resumes the exercise, and the elbow goes on to its set point.
+    assert engine.submit({"op": "start"}).ok
+    engine.run(1.0)
+    assert snaps[-1].run_state == "running" and snaps[-1].safety.ok
+    assert snaps[-1].signals["exercise_time_s"] > stopped.signals["exercise_time_s"]
+    assert math.degrees(snaps[-1].signals["theta_robot_elbow_true_rad"]) > held_elbow + 5.0
 
 
 def test_default_speed_limit_lets_the_fastest_exercise_run() -> None:

@@ -751,7 +751,10 @@ class Raupex(Device):
         the worst of a group decides; the reason names the joint or cuff).
 
         Order: torque-off readings first, so that when several are beyond their limits in one
-        tick the most severe reaction is the one latched.
+        tick the most severe reaction is the one latched. While the robot is limp and nothing
+        runs (never started, or drives off after a torque-off trip), only those are watched:
+        the hold readings guard motion the drives make, and their hold would energise a limp
+        robot by itself and lift the arm that came down with it.
         """
         sw = self._switches
         switch = _SWITCH_OPEN
@@ -776,6 +779,8 @@ class Raupex(Device):
             SafetyReading("shoulder flexion", max(t0, 0.0), flex, "deg", "hold"),
             SafetyReading("elbow flexion", t1, elbow, "deg", "hold"),
         )[zone[1]]
+        if not (self._running or self._drives_enabled):
+            return (switch, force)
         limit_deg = self.params["tracking_error_limit_deg"]
         e0 = math.degrees(self._theta_o[0]) - t0
         e1 = math.degrees(self._theta_o[1]) - t1
