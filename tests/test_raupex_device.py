@@ -546,6 +546,11 @@ def _assert_exercise_stands_still(snaps: list[Snapshot], at: Snapshot) -> None:
         assert _signal_pair(s, "setpoint") == _signal_pair(at, "setpoint")
 
 
+def _assert_reset_started_nothing(events: list) -> None:
+    kinds = {e.kind for e in events}
+    assert "safety_reset" in kinds and not {"safety_trip", "session_started", "resumed"} & kinds
+
+
 def test_reset_after_an_estop_keeps_the_exercise_stopped_and_the_drives_off() -> None:
     engine, _, snaps, events = _running(seconds=2.0)  # Ex_21, the arm raised to 75 deg
     stopped = snaps[-1]
@@ -564,10 +569,7 @@ def test_reset_after_an_estop_keeps_the_exercise_stopped_and_the_drives_off() ->
     assert all(v == 0.0 for s in after for v in s.actuators.values())
     shoulder = np.degrees([s.signals["theta_robot_shoulder_true_rad"] for s in after])
     assert np.abs(shoulder).max() < 10.0, "the arm stays hanging, far below its set point"
-    kinds = [e.kind for e in events[since:]]
-    assert "safety_reset" in kinds and not {"safety_trip", "session_started", "resumed"} & set(
-        kinds
-    )
+    _assert_reset_started_nothing(events[since:])
     # Only a new start moves it again.
     assert engine.submit({"op": "start"}).ok
     engine.run(0.5)
@@ -629,10 +631,7 @@ def test_reset_after_a_hold_trip_keeps_holding_and_leaves_the_exercise_stopped()
     for joint, held in (("shoulder", held_shoulder), ("elbow", held_elbow)):
         angle = np.degrees([s.signals[f"theta_robot_{joint}_true_rad"] for s in after])
         assert np.abs(angle - held).max() < 0.5, joint
-    kinds = [e.kind for e in events[since:]]
-    assert "safety_reset" in kinds and not {"safety_trip", "session_started", "resumed"} & set(
-        kinds
-    )
+    _assert_reset_started_nothing(events[since:])
     # A new start resumes the exercise, and the elbow goes on to its set point.
     assert engine.submit({"op": "start"}).ok
     engine.run(1.0)
