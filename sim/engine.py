@@ -269,7 +269,15 @@ class Engine:
 
     # -- the loop --------------------------------------------------------------------------------
     def tick(self, late_s: float = 0.0) -> Snapshot:
-        """Run one control period and return its snapshot."""
+        """Run one control period and return its snapshot.
+
+        Args:
+            late_s: how late this tick started against its schedule [s]. It counts towards the
+                deadline trip only while a session runs: idle or paused, no controller acts on
+                time (the drives are off or hold a posture), and a trip there would only latch
+                a reset on a loaded machine (or, where the deadline's reaction is a hold,
+                energise a limp robot).
+        """
         self._apply_pending()
         device = self.device
         running = self.run_state == "running"
@@ -279,7 +287,7 @@ class Engine:
         was_ok = self.supervisor.status.ok
         was_category = self.supervisor.status.category
         gated, status = self.supervisor.filter(
-            command, device.safety_readings(), late_s, device.hold_command()
+            command, device.safety_readings(), late_s if running else 0.0, device.hold_command()
         )
         if was_ok and not status.ok:
             device.deactivate()

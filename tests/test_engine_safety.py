@@ -183,6 +183,18 @@ def test_deadline_miss_trips() -> None:
     assert snap.actuators["motor"] == 0.0
 
 
+def test_a_late_tick_counts_only_while_a_session_runs() -> None:
+    # Idle or paused no controller acts on time; a loaded machine must not latch a trip there.
+    engine = Engine(Myoshirt(mode="IF"), seed=3)
+    assert engine.tick(late_s=0.05).safety.ok
+    assert engine.submit({"op": "start"}).ok
+    engine.run(0.1)
+    assert engine.submit({"op": "pause"}).ok
+    assert engine.tick(late_s=0.05).safety.ok
+    assert engine.submit({"op": "start"}).ok
+    assert engine.tick(late_s=0.05).safety.state == "tripped"
+
+
 def test_nan_command_trips_before_reaching_the_drive() -> None:
     supervisor = SafetySupervisor(("a",), SafetyLimits((10.0,), (1.0,)))
     out, status = supervisor.filter(ActuatorCommand((math.nan,), ("effort",)), (), 0.0, None)

@@ -390,6 +390,13 @@ def test_deadline_miss_trips_to_a_posture_hold() -> None:
     _assert_hold(device, snaps, len(snaps) - 501)
 
 
+def test_a_late_tick_leaves_a_limp_robot_that_nothing_runs_limp() -> None:
+    engine, _, snaps, events = _engine(RELAXED, "active", {"name": "Ex_21"})
+    snap = engine.tick(late_s=0.02)
+    assert snap.safety.ok and all(v == 0.0 for v in snap.actuators.values())
+    assert not [e for e in events if e.kind == "safety_trip"]
+
+
 # Soft limits exist at shoulder extension, shoulder flexion and elbow flexion only
 # (Raupex._soft_deg and the three soft readings of Raupex.safety_readings): the elbow's home,
 # 0 deg, is on its extension end stop, where the arm hangs at rest, so there is no elbow-extension
