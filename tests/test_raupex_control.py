@@ -1064,3 +1064,34 @@ def test_kalman_dropout_predicts_and_validation():
         KalmanConfig(angle_noise_std_rad=-1.0)
     kf.reset(0.5)
     assert (kf.angle_rad, kf.rate_rad_s) == (0.5, 0.0)
+
+
+@pytest.mark.parametrize("guide_in_passive", [False, True])
+def test_passive_mode_guides_the_patient_through_the_exercise_only_when_asked(
+    guide_in_passive: bool,
+) -> None:
+    # Fixed passive mode on a two-state exercise (30 deg, then back to 0 deg at the shoulder):
+    # the robot never tracks a set point, but with the guide on the exercise goes on as the
+    # patient's movement reaches each limit point.
+    exercise = _exercise([(30.0, 0.0), (0.0, 0.0)], repetitions=1, speed=1.0, accel=10.0)
+    poc = PatientOrientedController(
+        CHAIN,
+        rd.FrictionParams(),
+        CUFF,
+        exercise,
+        setting="passive",
+        guide_in_passive=guide_in_passive,
+    )
+    shoulder, guides = 0.0, []
+    for _ in range(2000):
+        cmd = poc.step(meas(theta_r=(shoulder, 0.0)), DT)
+        assert cmd.mode == "passive" and cmd.setpoint is None, "passive mode tracks nothing"
+        if cmd.guide is not None:
+            guides.append(cmd.guide)
+            shoulder = float(cmd.guide.theta_rad[0])  # the patient follows it; the robot, them
+    if not guide_in_passive:
+        assert not guides, "without the guide the exercise waits"
+        return
+    assert max(math.degrees(g.theta_rad[0]) for g in guides) == pytest.approx(30.0)
+    assert guides[-1].finished, "reaching each limit point moved the exercise on to its end"
+    assert math.degrees(guides[-1].theta_rad[0]) == pytest.approx(0.0, abs=1e-9)

@@ -229,6 +229,26 @@ def test_a_raised_mode_threshold_returns_automatic_selection_to_active() -> None
     assert max(s.signals["mean_interaction_force_n"] for s in raised) < 10.0
 
 
+def test_in_passive_mode_the_exercise_goes_on_at_the_rate_it_shows() -> None:
+    # A healthy wearer following Ex_33 on the display pushes the automatic selection into
+    # passive mode. The exercise goes on there, led by the wearer (the robot follows them), and
+    # the set-point rate shown (which the wearer reads as the plan's) is the set point's own:
+    # a stale ramp rate beside a waiting set point kept this wearer 25 deg short of it for good.
+    engine, _, snaps, _ = _engine(PatientProfile(), mode="automatic", exercise={"name": "Ex_33"})
+    engine.submit({"op": "start"})
+    engine.run(8.0)
+    passive = [i for i, s in enumerate(snaps) if s.signals["passive_weight"] == 1.0]
+    assert len(passive) > 2000, "the wearer's effort selects passive mode"
+    first_state = snaps[passive[0]].signals["fsm_state"]
+    assert snaps[passive[-1]].signals["fsm_state"] > first_state, "the exercise went on"
+    dt = engine.dt_s
+    for joint in ("shoulder", "elbow"):
+        angle = np.array([snaps[i].signals[f"setpoint_{joint}_rad"] for i in passive])
+        rate = np.array([snaps[i].signals[f"setpoint_rate_{joint}_rad_s"] for i in passive])
+        moved = np.diff(angle) / dt
+        assert np.abs(moved - rate[1:]).max() < 0.05, joint
+
+
 def test_mode_switch_while_running_is_bumpless() -> None:
     engine, _, snaps, _ = _engine(mode="active", exercise={"name": "Ex_11"})
     engine.submit({"op": "start"})
@@ -391,7 +411,7 @@ def test_deadline_miss_trips_to_a_posture_hold() -> None:
 
 
 def test_a_late_tick_leaves_a_limp_robot_that_nothing_runs_limp() -> None:
-    engine, _, snaps, events = _engine(RELAXED, "active", {"name": "Ex_21"})
+    engine, _, _, events = _engine(RELAXED, "active", {"name": "Ex_21"})
     snap = engine.tick(late_s=0.02)
     assert snap.safety.ok and all(v == 0.0 for v in snap.actuators.values())
     assert not [e for e in events if e.kind == "safety_trip"]

@@ -369,8 +369,13 @@ class RaupexCommand:
         passive_weight: s(w) in [0, 1]: 0 = pure active torque, 1 = pure passive torque.
         mean_force_n: the selection signal [N].
         quasi_force_n: cuff forces without the relaxed arm's load [N], shape (2, 2).
-        setpoint: the state machine's output if the active controller ran this tick, else None.
+        setpoint: the state machine's output if the active controller ran this tick (the set
+            point the robot tracks), else None.
         impedance: the impedance controller's output if it ran this tick, else None.
+        guide: the state machine's output whenever it ran this tick: the tracked set point in
+            active mode and, with ``guide_in_passive``, the exercise's own progress in passive
+            mode, where the patient leads and the robot follows them (the set point the display
+            shows and the transitions the patient's movement triggers). None if it did not run.
     """
 
     torque_nm: FloatArray
@@ -380,6 +385,7 @@ class RaupexCommand:
     quasi_force_n: FloatArray
     setpoint: ExerciseSetpoint | None
     impedance: ImpedanceOutput | None
+    guide: ExerciseSetpoint | None = None
 
 
 class PatientOrientedController:
@@ -403,6 +409,11 @@ class PatientOrientedController:
         impedance_ramp_time_constant_s: time constant of the impedance parameters' own ramp
             [s], >= 0; 0 when the caller ramps them already (see
             :class:`~sim.control.raupex_impedance.ImpedanceController`).
+        guide_in_passive: keep the exercise's state machine running in passive mode as the
+            patient's guide (sec. 3.3: the passive mode supplies "as much effort as a patient
+            needs to perform exercises"): its set point ramps on at the exercise's speed and
+            its transitions follow the measured posture, which the patient's own movement
+            leads; the robot does not track it. Off: the exercise waits in passive mode.
     """
 
     def __init__(
@@ -419,6 +430,7 @@ class PatientOrientedController:
         blend_time_s: float = 0.5,
         acceleration_cutoff_hz: float = 10.0,
         impedance_ramp_time_constant_s: float = 0.25,
+        guide_in_passive: bool = False,
     ) -> None:
         if not (math.isfinite(blend_time_s) and 0.0 <= blend_time_s <= 2.0):
             raise ModeError(f"blend_time_s must be within 0..2 s, got {blend_time_s}")
@@ -437,6 +449,7 @@ class PatientOrientedController:
         self._w = 0.0
         self._active_running = False
         self._passive_running = False
+        self.guide_in_passive = guide_in_passive
         self.reset()
 
     @property
@@ -515,7 +528,12 @@ class PatientOrientedController:
                 setpoint, meas, self._tracking, self._chain, self._friction
             )
         else:
+            # Active mode resynchronises the ramp to the measured posture when it takes over
+            # again, keeping the exercise's progress.
             self._active_running = False
+        guide = setpoint
+        if guide is None and self.guide_in_passive:
+            guide = self._fsm.step(meas.theta_robot_rad, dt_s)
 
         imp: ImpedanceOutput | None = None
         tau_passive: FloatArray | None = None
@@ -542,4 +560,5 @@ class PatientOrientedController:
             quasi_force_n=meas.cuff_force_n,
             setpoint=setpoint,
             impedance=imp,
+            guide=guide,
         )

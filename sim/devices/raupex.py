@@ -462,6 +462,7 @@ class Raupex(Device):
             setting=_ACTIVE_MODE[self.mode],  # type: ignore[arg-type]
             blend_time_s=BLEND_TIME_S,
             impedance_ramp_time_constant_s=0.0,
+            guide_in_passive=self._plan.intention is None,
         )
         self.wearer: ComputedTorqueVolition = make_volition(
             self.wearer_model,
@@ -507,6 +508,9 @@ class Raupex(Device):
         self._last_setpoint_rate = (0.0, 0.0)
         if hasattr(self, "_poc"):
             self._poc.set_exercise(self._fsm_sequence[0])
+            # An Ex exercise goes on in passive mode, led by the patient; the random intention
+            # is the patient's own plan, with no exercise to show.
+            self._poc.guide_in_passive = self._plan.intention is None
         self._relaxed = self._plan.relaxed
 
     def _impedance_params(self) -> ImpedanceParams:
@@ -690,8 +694,8 @@ class Raupex(Device):
         self._update_params()
         cmd = self._poc.step(self._measurement(), self.control_dt_s)
         self._command = cmd
-        if cmd.setpoint is not None:
-            sp = cmd.setpoint
+        if cmd.guide is not None:
+            sp = cmd.guide
             self._last_setpoint = (float(sp.theta_rad[0]), float(sp.theta_rad[1]))
             self._last_setpoint_rate = (float(sp.dtheta_rad_s[0]), float(sp.dtheta_rad_s[1]))
             if sp.finished:
@@ -700,6 +704,10 @@ class Raupex(Device):
                     self._poc.set_exercise(self._fsm_sequence[self._seq_index])
                 elif self._plan.intention is None:
                     self._finished = True
+        else:
+            # The state machine waits (passive mode with the random intention): its set point
+            # stands still, and the wearer must not read the last ramp's rate as the plan's.
+            self._last_setpoint_rate = (0.0, 0.0)
         if (
             self._plan.intention is not None
             and self._exercise_time >= self._plan.intention.duration_s
