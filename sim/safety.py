@@ -100,6 +100,16 @@ class SafetyStatus:
 OK = SafetyStatus()
 
 
+def _beyond(value: float, limit: float) -> tuple[str, str]:
+    """``value`` and ``limit`` printed with one decimal, or as many more (up to four) as it
+    takes to tell them apart: "132.5 beyond limit 132.5" says nothing."""
+    for digits in range(1, 5):
+        shown = f"{abs(value):.{digits}f}", f"{limit:.{digits}f}"
+        if shown[0] != shown[1]:
+            break
+    return f"{value:.{digits}f}", f"{limit:.{digits}f}"
+
+
 class SafetySupervisor:
     """Latched trips, limit clamping and the NaN guard between controller and drives."""
 
@@ -181,9 +191,9 @@ class SafetySupervisor:
                 self.trip(f"non-finite {reading.name} reading")
                 return
             if abs(reading.value) > reading.limit:
+                value, limit = _beyond(reading.value, reading.limit)
                 self.trip(
-                    f"{reading.name} {reading.value:.1f} {reading.unit} beyond limit "
-                    f"{reading.limit:.1f} {reading.unit}",
+                    f"{reading.name} {value} {reading.unit} beyond limit {limit} {reading.unit}",
                     reading.category,
                 )
                 return

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import mujoco
 import numpy as np
@@ -295,7 +296,7 @@ def test_over_tension_trips_torque_off() -> None:
     assert tripped, "the q1 stroke needs more than 12 N in shoulder_4"
     first = snaps[tripped[0]]
     assert "tension of cable" in (first.safety.reason or "")
-    assert "beyond limit 12.0 N" in (first.safety.reason or "")
+    assert re.search(r"beyond limit 12\.0+ N", first.safety.reason or "")
     assert first.safety.category == "torque_off"
     assert max(_commanded(first)) == 0.0, "zero from the tripping tick"
     before = snaps[tripped[0] - 1]

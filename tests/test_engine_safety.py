@@ -195,6 +195,17 @@ def test_a_late_tick_counts_only_while_a_session_runs() -> None:
     assert engine.tick(late_s=0.05).safety.state == "tripped"
 
 
+def test_a_trip_reason_tells_the_reading_from_its_limit() -> None:
+    supervisor = SafetySupervisor(("a",), SafetyLimits((10.0,), (1.0,)))
+    reading = SafetyReading("elbow flexion", 132.54, 132.5, "deg", category="hold")
+    _, status = supervisor.filter(ActuatorCommand((1.0,), ("effort",)), (reading,), 0.0, None)
+    assert status.reason == "elbow flexion 132.54 deg beyond limit 132.50 deg"
+    supervisor.reset()
+    reading = SafetyReading("shoulder extension", -27.61, 27.5, "deg", category="hold")
+    _, status = supervisor.filter(ActuatorCommand((1.0,), ("effort",)), (reading,), 0.0, None)
+    assert status.reason == "shoulder extension -27.6 deg beyond limit 27.5 deg"
+
+
 def test_nan_command_trips_before_reaching_the_drive() -> None:
     supervisor = SafetySupervisor(("a",), SafetyLimits((10.0,), (1.0,)))
     out, status = supervisor.filter(ActuatorCommand((math.nan,), ("effort",)), (), 0.0, None)

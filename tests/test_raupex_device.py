@@ -464,8 +464,11 @@ def test_soft_joint_limit_trips_to_a_posture_hold_before_the_end_stop(
     engine.run(3.0)
     first = _first_tripped(snaps)
     trip = snaps[first]
-    limit_text = f"beyond limit {abs(limit_deg):.1f} deg"
-    assert re.fullmatch(rf"{reason} -?\d+\.\d deg {limit_text}", trip.safety.reason or "")
+    shown = re.fullmatch(
+        rf"{reason} (-?\d+\.\d+) deg beyond limit (\d+\.\d+) deg", trip.safety.reason or ""
+    )
+    assert shown, trip.safety.reason
+    assert float(shown[2]) == abs(limit_deg) and abs(float(shown[1])) > abs(limit_deg)
     event = _trip(events)
     assert event.data["reason"] == trip.safety.reason and event.data["category"] == "hold"
     # The documented stop category, hold, acts on the very tick the trip is reported.
