@@ -88,6 +88,20 @@ def test_cmd_without_a_station_lists_the_stations_alive(tmp_path, capsys):
     assert "cannot open a session" in capsys.readouterr().err
 
 
+# -- status -----------------------------------------------------------------------------------------
+def test_status_prints_each_stations_status_and_sub_points_to_it(engine, station, capsys):
+    _, endpoint = station
+    base = ["--connect", endpoint, "--zenoh-config", str(EXAMPLES / "viewer.json5")]
+    assert main(["status", *base]) == 0  # every station alive: bench1
+    status = json.loads(capsys.readouterr().out)
+    assert status["station"] == "bench1" and status["device"] == engine.device.name
+    assert status["run_state"] == "idle" and "params" in status
+    assert main(["status", "--station", "nobody", "--timeout", "0.5", *base]) == 2
+    assert "no status from nobody" in capsys.readouterr().err
+    assert main(["sub", "rehab/*/status", *base]) == 2
+    assert "use `rehab status`" in capsys.readouterr().err
+
+
 # -- sub --------------------------------------------------------------------------------------------
 def test_sub_json_lines_carry_each_sample(engine, station, capsys):
     _, endpoint = station

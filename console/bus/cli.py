@@ -1,9 +1,10 @@
-"""``rehab sub | record | cmd | router``: the bus from the command line.
+"""``rehab sub | record | cmd | status | router``: the bus from the command line.
 
 - ``rehab sub [KEYEXPR]``: a compact table of the latest values per station with the sample rate
   and the samples lost (from ``seq`` gaps), or ``--json`` lines, one per sample.
 - ``rehab record OUT.mcap``: state and events of every station into MCAP (JSON + JSON schemas).
 - ``rehab cmd '<json>'``: one command; prints the reply; exit 1 when rejected, 2 when unanswered.
+- ``rehab status [--station NAME]``: each station's status (a query), one JSON line each.
 - ``rehab router``: a Zenoh router that stations and clients of several hosts meet at.
 
 Every client takes ``--connect ENDPOINT`` (default tcp/127.0.0.1:7447) and ``--zenoh-config
@@ -32,6 +33,7 @@ from console.bus.client import (
     StreamStats,
     alive_stations,
     decode,
+    get_status,
     open_session,
     send_command,
 )
@@ -103,6 +105,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--timeout", type=float, default=2.0, metavar="S", help="reply timeout (default 2)"
     )
     cmd.set_defaults(handler=run_cmd)
+
+    status = subparsers.add_parser("status", help="ask stations for their status (a query)")
+    status.add_argument("--station", metavar="NAME", help="default: every station alive")
+    client_options(status)
+    status.add_argument(
+        "--timeout", type=float, default=2.0, metavar="S", help="reply timeout (default 2)"
+    )
+    status.set_defaults(handler=run_status)
 
     router = subparsers.add_parser("router", help="run a Zenoh router for several stations")
     router.add_argument(
@@ -232,6 +242,10 @@ def run_sub(args: argparse.Namespace, out: TextIO | None = None) -> int:
         _positive("duration", args.duration)
         _positive("interval", args.interval)
         zenoh.KeyExpr(args.keyexpr)
+        if args.keyexpr.rstrip("/").endswith("/status"):
+            return _fail(
+                "a station's status is answered to a query, never published: use `rehab status`"
+            )
         session = open_session(args.connect, args.zenoh_config)
     except (BusConfigError, BusConnectError) as exc:
         return _fail(str(exc))
@@ -372,6 +386,34 @@ def run_cmd(args: argparse.Namespace, out: TextIO | None = None) -> int:
     if reply.get("ok") is True:
         return 0
     return 2 if str(reply.get("error", "")).startswith("no reply") else 1
+
+
+def run_status(args: argparse.Namespace, out: TextIO | None = None) -> int:
+    """Print each station's status as one JSON line; 2 if a station gave none."""
+    out = out or sys.stdout
+    try:
+        if args.station is not None:
+            StationKeys(args.station)
+        _positive("timeout", args.timeout)
+        session = open_session(args.connect, args.zenoh_config)
+    except (BusConfigError, BusConnectError) as exc:
+        return _fail(str(exc))
+    try:
+        names = [args.station] if args.station else alive_stations(session)
+        if not names:
+            return _fail("no station alive on the bus")
+        missing = []
+        for name in names:
+            status = get_status(session, name, args.timeout)
+            if status is None:
+                missing.append(name)
+            else:
+                out.write(json.dumps(status) + "\n")
+    finally:
+        session.close()
+    if missing:
+        return _fail(f"no status from {', '.join(missing)} within {args.timeout:g} s")
+    return 0
 
 
 # -- router ---------------------------------------------------------------------------------------
