@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import jsonschema
@@ -107,6 +108,7 @@ def test_a_tripped_run_reports_partial_metrics(tmp_path: Path) -> None:
     document = run_protocol(DATA / "cable4_trip.toml", tmp_path)
     (row,) = document["conditions"]
     m = row["metrics"]
-    assert "tension of cable" in m["safety_trip"] and "12.0 N" in m["safety_trip"]
+    assert "tension of cable" in m["safety_trip"]
+    assert re.search(r"beyond limit 12\.0+ N", m["safety_trip"])
     assert m["error"] == "not completed before the safety trip"
     assert m["rmse_q1_deg"] is None or math.isfinite(m["rmse_q1_deg"])
