@@ -5,9 +5,14 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import traceback
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from protocols.schema import ProtocolError
+
+if TYPE_CHECKING:
+    from protocols.runner import ConditionError
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -29,16 +34,22 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="run only conditions whose id starts with this (repeatable)",
     )
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        help="print the full traceback when a condition fails while it runs",
+    )
     parser.set_defaults(handler=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from protocols.runner import run_protocol
+    from protocols.runner import ConditionError, run_protocol
 
     out = args.out or Path("runs") / args.protocol.stem
-    bar = tqdm(total=None, unit="condition", desc=args.protocol.stem, file=sys.stderr)
+    # Shown after the file's checks (about a second), so a refused file prints its error alone.
+    bar = tqdm(total=None, unit="condition", desc=args.protocol.stem, file=sys.stderr, delay=3.0)
 
     def progress(done: int, total: int, condition_id: str) -> None:
         bar.total = total
@@ -51,8 +62,21 @@ def _run(args: argparse.Namespace) -> int:
         bar.close()
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except ConditionError as exc:
+        bar.close()
+        _report_failure(exc, args.debug)
+        return 1
     bar.close()
     print(f"results: {out / 'results.json'}")
     print(f"report:  {out / 'report.md'}")
     print(f"recording: {out / 'recording.mcap'}")
     return 0
+
+
+def _report_failure(exc: ConditionError, debug: bool) -> None:
+    """One line naming the failed condition; the traceback only with ``--debug``."""
+    if debug:
+        traceback.print_exception(exc, file=sys.stderr)
+    print(f"error: {exc}", file=sys.stderr)
+    if not debug:
+        print("(run again with --debug for the traceback)", file=sys.stderr)

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -46,10 +47,12 @@ import numpy as np
 
 from protocols import metrics as mx
 from protocols.report_util import figure, markdown_table, safety_trips_section, save
-from protocols.schema import Condition
+from protocols.schema import Condition, protocol_error
 from protocols.schema import Protocol as ProtocolFile
-from sim.control.raupex_exercises import DEFAULT_EXERCISE_FILE, load_exercises
+from sim.control.raupex_exercises import DEFAULT_EXERCISE_FILE, ExerciseLibrary, load_exercises
+from sim.devices.base import DeviceError
 from sim.devices.raupex import Raupex
+from sim.devices.raupex_exercise import plan_exercise
 from sim.patient import PatientProfile
 
 LOG_HZ = 200.0
@@ -160,6 +163,48 @@ _METRIC_KEYS = (
 
 class RaupexAnalysis:
     """Protocol hooks of RAUPEX."""
+
+    def validate(self, protocol: ProtocolFile) -> None:
+        """Refuse, before anything runs, the exercises the device would refuse at set-up.
+
+        Every name in a participant's ``exercises`` must be in the device's exercise library
+        (``DEFAULT_EXERCISE_FILE``), and every condition's ``select_exercise`` command (built by
+        :meth:`setup_commands`, validated as the device validates it, nothing run) must pass.
+
+        Raises:
+            ProtocolError: naming the file, line and field, e.g. ``participants[0].exercises[2]``.
+        """
+        library = load_exercises(DEFAULT_EXERCISE_FILE)
+        for j, participant in enumerate(protocol.participants):
+            for k, name in enumerate(participant.exercises):
+                if name not in library.names:
+                    expected = (
+                        f"expected an exercise of the device's library "
+                        f"({DEFAULT_EXERCISE_FILE.name}), one of {list(library.names)}, "
+                        f"got {name!r}"
+                    )
+                    raise protocol_error(protocol, ("participants", j, "exercises", k), expected)
+        for condition in protocol.conditions:
+            self._validate_exercise(protocol, condition, library)
+
+    def _validate_exercise(
+        self, protocol: ProtocolFile, condition: Condition, library: ExerciseLibrary
+    ) -> None:
+        """The condition's exercise request, checked by the device's own validation."""
+        test = ("tests", condition.test_index)
+        try:
+            commands = self.setup_commands(protocol, condition)
+        except ValueError as exc:
+            raise protocol_error(protocol, (*test, "exercise"), str(exc)) from None
+        for command in commands:
+            if command["op"] != "select_exercise":
+                continue
+            try:
+                plan_exercise(command["exercise"], library, condition.seed)
+            except DeviceError as exc:
+                where = _exercise_field(protocol, condition, str(exc))
+                message = f"refused by the raupex device in condition {condition.id!r}: {exc}"
+                raise protocol_error(protocol, where, message) from None
 
     def build_device(self, protocol: ProtocolFile, condition: Condition) -> Raupex:
         patient = condition.participant.profile if condition.participant else PatientProfile()
@@ -321,6 +366,22 @@ class RaupexAnalysis:
 
 
 # -- metric helpers ------------------------------------------------------------------------------
+def _exercise_field(
+    protocol: ProtocolFile, condition: Condition, error: str
+) -> tuple[str | int, ...]:
+    """The protocol field an exercise refusal comes from: the test's exercise table, or the
+    participant's ``repetitions`` it was filled in from."""
+    test: tuple[str | int, ...] = ("tests", condition.test_index, "exercise")
+    match = re.search(r"exercise\.(\w+)", error)
+    key = match.group(1) if match else None
+    if key in condition.exercise:
+        return (*test, key)
+    if key == "repetitions" and condition.participant is not None:
+        j = [p.id for p in protocol.participants].index(condition.participant.id)
+        return ("participants", j, "repetitions")
+    return test
+
+
 def _exercise_window(signals: dict[str, np.ndarray]) -> np.ndarray:
     """Samples of T_c: running (exercise time advancing) and not yet finished."""
     t = signals["exercise_time_s"]

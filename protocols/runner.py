@@ -4,6 +4,12 @@
 asked), and writes ``results.json``, ``report.md`` with its plots, and ``recording.mcap``. Each
 condition streams its signals to its own MCAP part while it runs (bounded memory), keeps only
 the 200 Hz analysis signals, and the parts are merged into one recording at the end.
+
+Before anything runs or is written, ``check_protocol`` refuses what a condition would only fail
+on later: the device's own ``validate(protocol)`` hook (where its analysis has one, naming the
+field and line) and every condition's set-up, each device built and its set-up commands
+validated by an engine without running it. A condition that fails while it runs raises
+``ConditionError`` naming it, and leaves no ``parts/`` folder behind.
 """
 
 from __future__ import annotations
@@ -13,7 +19,8 @@ import json
 import multiprocessing
 import re
 import shutil
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,11 +29,15 @@ import numpy as np
 
 from protocols.analysis import Analysis, analysis_for
 from protocols.recording import McapRecorder, merge_recordings
-from protocols.schema import Condition, Protocol, load_protocol
+from protocols.schema import Condition, Protocol, ProtocolError, load_protocol, protocol_error
 from sim.engine import Engine, Snapshot
 
 LOG_RATE_HZ = 200.0
 """The paper's logging rate; analysis signals are kept at this rate."""
+
+
+class ConditionError(RuntimeError):
+    """A condition failed while it ran; the message names the condition and the error."""
 
 
 @dataclass(frozen=True)
@@ -117,6 +128,80 @@ def _run_indexed(args: tuple[Protocol, int, Path]) -> ConditionResult:
     return run_condition(protocol, protocol.conditions[index], parts_dir)
 
 
+def select_conditions(protocol: Protocol, only: Sequence[str] | None) -> list[int]:
+    """Indices of the conditions whose id starts with one of ``only`` (all when None).
+
+    Raises:
+        ProtocolError: when ``only`` matches no condition; the message lists the ids.
+    """
+    indices = [
+        i
+        for i, c in enumerate(protocol.conditions)
+        if not only or any(c.id.startswith(p) for p in only)
+    ]
+    if not indices:
+        ids = [c.id for c in protocol.conditions]
+        raise ProtocolError(
+            f"{protocol.path}: no condition id starts with {', '.join(map(repr, only or []))}; "
+            f"the conditions are {ids}"
+        )
+    return indices
+
+
+def check_protocol(protocol: Protocol) -> None:
+    """Refuse, before anything runs, what a condition would fail on at its set-up.
+
+    Runs the device analysis' ``validate(protocol)`` hook where it has one, then builds every
+    condition's device and validates its set-up commands with an engine that never runs.
+
+    Raises:
+        ProtocolError: naming the file, the field (and its line where known) and the condition.
+    """
+    analysis = analysis_for(protocol.device)
+    validate = getattr(analysis, "validate", None)
+    if validate is not None:
+        validate(protocol)
+    for condition in protocol.conditions:
+        _check_setup(protocol, analysis, condition)
+
+
+def _check_setup(protocol: Protocol, analysis: Analysis, condition: Condition) -> None:
+    """Build ``condition``'s device and engine and validate its set-up commands, running nothing."""
+    test = ("tests", condition.test_index)
+    try:
+        device = analysis.build_device(protocol, condition)
+        engine = Engine(device, seed=condition.seed)
+        commands = analysis.setup_commands(protocol, condition)
+    except ValueError as exc:  # DeviceError, PatientError, ParamError, a hook's own check
+        raise protocol_error(protocol, test, _refused(protocol, condition, str(exc))) from None
+    for command in commands:
+        result = engine.submit(command, source="protocol")
+        if not result.ok:
+            where = _field_of_command(protocol, condition, command, result.error or "")
+            message = _refused(protocol, condition, f"{command.get('op')}: {result.error}")
+            raise protocol_error(protocol, where, message)
+
+
+def _refused(protocol: Protocol, condition: Condition, reason: str) -> str:
+    return f"refused by the {protocol.device} device in condition {condition.id!r}: {reason}"
+
+
+def _field_of_command(
+    protocol: Protocol, condition: Condition, command: dict[str, Any], error: str
+) -> tuple[str | int, ...]:
+    """The protocol field a refused set-up command most likely comes from (for its line)."""
+    if command.get("op") == "set_params":
+        named = [k for k in protocol.settings if re.search(rf"\b{re.escape(k)}\b", error)]
+        return ("settings", named[0]) if named else ("settings",)
+    test: tuple[str | int, ...] = ("tests", condition.test_index)
+    if command.get("op") != "select_exercise":
+        return test
+    key = re.search(r"exercise\.(\w+)", error)
+    if key and key.group(1) in condition.exercise:
+        return (*test, "exercise", key.group(1))
+    return (*test, "exercise")
+
+
 def run_protocol(
     path: str | Path,
     out_dir: str | Path,
@@ -125,6 +210,10 @@ def run_protocol(
     only: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Run a protocol file; write results.json, report.md (+ PNGs) and recording.mcap into ``out_dir``.
+
+    The file is parsed and checked (``check_protocol``) and the conditions selected before
+    anything is written, so a bad file or an ``only`` matching nothing leaves ``out_dir`` as it
+    was.
 
     Args:
         path: protocol TOML file.
@@ -135,58 +224,112 @@ def run_protocol(
 
     Returns:
         The results document that was written to results.json.
+
+    Raises:
+        ProtocolError: a bad file, or ``only`` matching no condition (nothing written).
+        ConditionError: a condition failed while it ran (its partial recordings removed).
     """
     protocol = load_protocol(path)
+    check_protocol(protocol)
+    indices = select_conditions(protocol, only)
     out = Path(out_dir)
+    with _parts_dir(out) as parts_dir:
+        results = _run_conditions(protocol, indices, parts_dir, jobs, progress)
+        order = {c.id: n for n, c in enumerate(protocol.conditions)}
+        results.sort(key=lambda r: order[r.condition.id])
+        analysis: Analysis = analysis_for(protocol.device)
+        document = _finite(_document(protocol, analysis, results))
+        (out / "results.json").write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
+        merge_recordings([(r.condition.id, r.recording) for r in results], out / "recording.mcap")
+    analysis.write_report(protocol, results, document, out)
+    return document
+
+
+@contextmanager
+def _parts_dir(out: Path) -> Iterator[Path]:
+    """``out/parts`` for the conditions' recordings, merged into ``recording.mcap`` and removed
+    after a complete run.
+
+    A failed or interrupted run keeps what it recorded (the finished conditions' recordings and
+    the readable part of the one that failed: MCAP chunks reach the disk as they fill); only an
+    empty ``parts`` is removed, and ``out`` too if the run created it and it stays empty.
+    """
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     parts_dir = out / "parts"
     parts_dir.mkdir(exist_ok=True)
-    indices = [
-        i
-        for i, c in enumerate(protocol.conditions)
-        if not only or any(c.id.startswith(p) for p in only)
-    ]
+    try:
+        yield parts_dir
+    except BaseException:
+        if not any(parts_dir.iterdir()):
+            parts_dir.rmdir()
+            if created and not any(out.iterdir()):
+                out.rmdir()
+        raise
+    shutil.rmtree(parts_dir, ignore_errors=True)
+
+
+def _run_conditions(
+    protocol: Protocol,
+    indices: list[int],
+    parts_dir: Path,
+    jobs: int,
+    progress: Callable[[int, int, str], None] | None,
+) -> list[ConditionResult]:
+    """Run the selected conditions, in this process or in ``jobs`` processes."""
     results: list[ConditionResult] = []
     total = len(indices)
     if jobs <= 1 or total <= 1:
         for i in indices:
-            results.append(run_condition(protocol, protocol.conditions[i], parts_dir))
+            condition = protocol.conditions[i]
+            try:
+                results.append(run_condition(protocol, condition, parts_dir))
+            except Exception as exc:
+                raise _condition_error(condition, exc, parts_dir) from exc
             if progress:
-                progress(len(results), total, protocol.conditions[i].id)
-    else:
-        context = multiprocessing.get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-            futures = {pool.submit(_run_indexed, (protocol, i, parts_dir)): i for i in indices}
-            for future in concurrent.futures.as_completed(futures):
+                progress(len(results), total, condition.id)
+        return results
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        futures = {pool.submit(_run_indexed, (protocol, i, parts_dir)): i for i in indices}
+        for future in concurrent.futures.as_completed(futures):
+            condition = protocol.conditions[futures[future]]
+            try:
                 results.append(future.result())
-                if progress:
-                    progress(len(results), total, results[-1].condition.id)
-    order = {c.id: n for n, c in enumerate(protocol.conditions)}
-    results.sort(key=lambda r: order[r.condition.id])
+            except Exception as exc:
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise _condition_error(condition, exc, parts_dir) from exc
+            if progress:
+                progress(len(results), total, condition.id)
+    return results
 
-    analysis: Analysis = analysis_for(protocol.device)
-    document = {
+
+def _condition_error(condition: Condition, exc: BaseException, parts_dir: Path) -> ConditionError:
+    kept = sorted(parts_dir.glob("*.mcap")) if parts_dir.is_dir() else []
+    where = f"; recordings so far in {parts_dir}" if kept else ""
+    return ConditionError(f"condition {condition.id!r} failed: {type(exc).__name__}: {exc}{where}")
+
+
+def _document(
+    protocol: Protocol, analysis: Analysis, results: list[ConditionResult]
+) -> dict[str, Any]:
+    """The results document: one row per condition, then the analysis' aggregate rows."""
+    rows = [
+        {
+            "id": r.condition.id,
+            "test": r.condition.test,
+            "controller": r.condition.controller,
+            "participant": r.condition.participant.id if r.condition.participant else None,
+            "metrics": r.metrics,
+        }
+        for r in results
+    ]
+    return {
         "protocol": protocol.name,
         "device": protocol.device,
         "seed": protocol.seed,
-        "conditions": [
-            {
-                "id": r.condition.id,
-                "test": r.condition.test,
-                "controller": r.condition.controller,
-                "participant": r.condition.participant.id if r.condition.participant else None,
-                "metrics": r.metrics,
-            }
-            for r in results
-        ]
-        + analysis.aggregate(protocol, results),
+        "conditions": rows + analysis.aggregate(protocol, results),
     }
-    document = _finite(document)
-    (out / "results.json").write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
-    merge_recordings([(r.condition.id, r.recording) for r in results], out / "recording.mcap")
-    shutil.rmtree(parts_dir, ignore_errors=True)
-    analysis.write_report(protocol, results, document, out)
-    return document
 
 
 def _finite(value: Any) -> Any:

@@ -2,7 +2,11 @@
 
 A protocol names a device, its tests and (for worn devices) its participants; every
 (test, controller, participant) is one condition, run on its own engine with its own seed.
-A bad file raises ProtocolError naming the file, the line, the field and what was expected.
+A bad file raises ProtocolError naming the file, the line, the field and what was expected: an
+unknown key at its own line (with the closest known key), a missing key at its table's header.
+The checks here are the device-agnostic ones; what a device would refuse (exercise names, values)
+is checked before any condition runs by ``protocols.runner.check_protocol``, which reports it
+through :func:`protocol_error` at the field's line.
 
 Layout (docs/protocols.md)::
 
@@ -30,10 +34,11 @@ Layout (docs/protocols.md)::
 
 from __future__ import annotations
 
+import difflib
 import re
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +77,8 @@ class Condition:
         participant: who wears the device (None on a testbench).
         exercise: the device exercise (passed to select_exercise).
         seed: the condition's seed, derived from the protocol seed and its index.
+        repetitions: the participant's repetitions (1 on a testbench).
+        test_index: index of the ``[[tests]]`` table it comes from (for error locations).
     """
 
     id: str
@@ -81,11 +88,16 @@ class Condition:
     exercise: Mapping[str, Any]
     seed: int
     repetitions: int = 1
+    test_index: int = 0
 
 
 @dataclass(frozen=True)
 class Protocol:
-    """A parsed protocol file."""
+    """A parsed protocol file.
+
+    ``participants`` are the ``[[participants]]`` tables in file order; ``source`` is the file's
+    text, kept so that checks after parsing (a device's) can name the line of a field.
+    """
 
     path: Path
     name: str
@@ -95,32 +107,118 @@ class Protocol:
     description: str
     settings: Mapping[str, Any]
     conditions: tuple[Condition, ...] = field(default_factory=tuple)
+    participants: tuple[Participant, ...] = field(default_factory=tuple)
+    source: str = field(default="", repr=False, compare=False)
+
+
+_HEADER = re.compile(
+    r"^\s*(\[\[?)\s*([A-Za-z0-9_-]+(?:\s*\.\s*[A-Za-z0-9_-]+)*)\s*\]\]?\s*(?:#.*)?$"
+)
+
+
+@dataclass(frozen=True)
+class _Table:
+    """Where one table's text is: its header line (None at the root) and its lines."""
+
+    name: str | None  # dotted name; None inside an inline table (no headers below it)
+    header: int | None  # 0-based line of its header
+    own: range  # lines holding its own keys
+    region: range  # its lines with those of its sub-tables
+
+
+def _headers(lines: list[str]) -> list[tuple[int, str]]:
+    """(0-based line, dotted name) of every ``[table]`` and ``[[table]]`` header."""
+    out = []
+    for n, line in enumerate(lines):
+        match = _HEADER.match(line)
+        if match:
+            out.append((n, re.sub(r"\s+", "", match.group(2))))
+    return out
+
+
+def _key_line(lines: list[str], rows: range, key: str, inline: bool) -> int | None:
+    """First line in ``rows`` assigning ``key`` (in an inline table when ``inline``)."""
+    pattern = (
+        re.compile(rf"[{{,]\s*{re.escape(key)}\s*=")
+        if inline
+        else re.compile(rf"^\s*{re.escape(key)}\s*=")
+    )
+    return next((n for n in rows if pattern.search(lines[n])), None)
+
+
+def _sub_table(
+    headers: list[tuple[int, str]], parent: _Table, part: str, index: int | None, end: int
+) -> _Table | None:
+    """The table ``part`` (the ``index``-th of an array of tables) inside ``parent``."""
+    full = f"{parent.name}.{part}" if parent.name else part
+    hits = [n for n, name in headers if name == full and n in parent.region]
+    n = index or 0
+    if len(hits) <= n:
+        return None
+    start = hits[n]
+    later = [m for m, name in headers if m > start]
+    own_end = later[0] if later else end
+    outside = [m for m, name in headers if m > start and not name.startswith(full + ".")]
+    region_end = min(outside[0] if outside else end, parent.region.stop)
+    return _Table(full, start, range(start + 1, own_end), range(start, region_end))
 
 
 def _line_of(text: str, path: tuple[str | int, ...]) -> int | None:
-    """Best-effort line number of a field in the TOML text (1-based)."""
+    """Line (1-based) of a field in the TOML text, or of the nearest table that holds it.
+
+    A key is looked up only among its own table's lines, so a key missing from one
+    ``[[participants]]`` entry is reported at that entry's header, never at another entry's key.
+    """
     lines = text.splitlines()
-    start = 0
+    headers = _headers(lines)
+    first = headers[0][0] if headers else len(lines)
+    table = _Table("", None, range(first), range(len(lines)))
+    found: int | None = None
     for i, part in enumerate(path):
         if isinstance(part, int):
             continue
         nxt = path[i + 1] if i + 1 < len(path) else None
-        if isinstance(nxt, int):
-            header = re.compile(rf"^\s*\[\[\s*{re.escape(part)}\s*\]\]")
-            hits = [n for n in range(start, len(lines)) if header.match(lines[n])]
-            if len(hits) > nxt:
-                start = hits[nxt]
-                continue
-            return None
-        table = re.compile(rf"^\s*\[\s*{re.escape(part)}\s*\]")
-        key = re.compile(rf"^\s*{re.escape(part)}\s*=|[{{,]\s*{re.escape(part)}\s*=")
-        for n in range(start, len(lines)):
-            if table.match(lines[n]) or key.search(lines[n]):
-                start = n
-                break
-        else:
-            return None
-    return start + 1
+        inline = table.name is None
+        line = _key_line(lines, table.own, part, inline)
+        if line is not None:
+            found = line
+            table = _Table(None, line, range(line, line + 1), range(line, line + 1))
+            continue
+        sub = None if inline else _sub_table(headers, table, part, _index(nxt), len(lines))
+        if sub is None:
+            break
+        found, table = sub.header, sub
+    return None if found is None else found + 1
+
+
+def _index(part: str | int | None) -> int | None:
+    return part if isinstance(part, int) else None
+
+
+def _dotted(where: tuple[str | int, ...]) -> str:
+    """``("participants", 0, "id")`` as ``participants[0].id``."""
+    return "".join(
+        f"[{p}]" if isinstance(p, int) else (f".{p}" if i else p) for i, p in enumerate(where)
+    )
+
+
+def field_error(path: Path, text: str, where: tuple[str | int, ...], message: str) -> ProtocolError:
+    """``FILE:LINE: field 'WHERE': MESSAGE`` (the line of the field, or of its table)."""
+    line = _line_of(text, where)
+    at = f"{path}:{line}" if line else str(path)
+    return ProtocolError(f"{at}: field '{_dotted(where)}': {message}")
+
+
+def protocol_error(protocol: Protocol, where: tuple[str | int, ...], message: str) -> ProtocolError:
+    """A ProtocolError at a field of a parsed protocol (checks after parsing, e.g. a device's)."""
+    return field_error(protocol.path, protocol.source, where, message)
+
+
+def unknown_field_message(key: str, known: set[str]) -> str:
+    """Names an unknown key, the closest known one and all of them."""
+    close = difflib.get_close_matches(key, sorted(known), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return f"unknown field{hint}; known fields: {sorted(known)}"
 
 
 class _Checker:
@@ -128,13 +226,8 @@ class _Checker:
         self.path, self.text = path, text
 
     def fail(self, where: tuple[str | int, ...], expected: str, got: Any = None) -> ProtocolError:
-        dotted = "".join(
-            f"[{p}]" if isinstance(p, int) else (f".{p}" if i else p) for i, p in enumerate(where)
-        )
-        line = _line_of(self.text, where)
-        at = f"{self.path}:{line}" if line else str(self.path)
         got_text = "" if got is None else f", got {got!r}"
-        return ProtocolError(f"{at}: field '{dotted}': expected {expected}{got_text}")
+        return field_error(self.path, self.text, where, f"expected {expected}{got_text}")
 
     def get(
         self,
@@ -160,9 +253,11 @@ class _Checker:
     def allowed(
         self, table: Mapping[str, Any], where: tuple[str | int, ...], keys: set[str]
     ) -> None:
+        """Refuse the first key of ``table`` not in ``keys``, at that key's own line."""
         for key in table:
             if key not in keys:
-                raise self.fail((*where, key), f"one of the known fields {sorted(keys)}", key)
+                message = unknown_field_message(key, keys)
+                raise field_error(self.path, self.text, (*where, key), message)
 
 
 def load_protocol(path: str | Path) -> Protocol:
@@ -194,32 +289,10 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
     description = c.get(head, ("protocol",), "description", str, "text", "")
     settings = c.get(data, (), "settings", dict, "a [settings] table", {})
 
-    participants: list[Participant] = []
     raw_participants = c.get(
         data, (), "participants", list, "an array of [[participants]] tables", []
     )
-    for i, raw in enumerate(raw_participants):
-        where = ("participants", i)
-        if not isinstance(raw, dict):
-            raise c.fail(where, "a table", raw)
-        pid = c.get(raw, where, "id", str, "a participant id")
-        repetitions = c.get(raw, where, "repetitions", int, "an integer >= 1", 1)
-        if repetitions < 1:
-            raise c.fail((*where, "repetitions"), "an integer >= 1", repetitions)
-        exercises = c.get(raw, where, "exercises", list, "a list of exercise names", [])
-        profile_fields = {
-            k: v for k, v in raw.items() if k not in ("id", "repetitions", "exercises")
-        }
-        profile_fields.setdefault("pseudonym", pid)
-        try:
-            profile = PatientProfile.from_mapping(profile_fields)
-        except PatientError as exc:
-            field_name = str(exc).split(" ", 1)[0]
-            key = field_name if field_name in raw else "id"
-            raise c.fail((*where, key), str(exc)) from None
-        participants.append(
-            Participant(pid, profile, repetitions, tuple(str(e) for e in exercises))
-        )
+    participants = [_participant(c, raw, i) for i, raw in enumerate(raw_participants)]
     ids = [p.id for p in participants]
     if len(set(ids)) != len(ids):
         raise c.fail(("participants",), "unique participant ids", ids)
@@ -277,8 +350,47 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
                         exercise=dict(exercise),
                         seed=seed * 1000 + len(conditions),
                         repetitions=participant.repetitions if participant else 1,
+                        test_index=i,
                     )
                 )
     return Protocol(
-        path, name, device, variant, seed, description, dict(settings), tuple(conditions)
+        path,
+        name,
+        device,
+        variant,
+        seed,
+        description,
+        dict(settings),
+        tuple(conditions),
+        tuple(participants),
+        text,
     )
+
+
+_PARTICIPANT_KEYS = {"id", "repetitions", "exercises"}
+"""A participant's own keys; every other key is a field of their PatientProfile."""
+
+
+def _participant(c: _Checker, raw: Any, i: int) -> Participant:
+    """The ``i``-th ``[[participants]]`` table: its keys, id, repetitions, exercises, profile."""
+    where: tuple[str | int, ...] = ("participants", i)
+    if not isinstance(raw, dict):
+        raise c.fail(where, "a table", raw)
+    c.allowed(raw, where, _PARTICIPANT_KEYS | {f.name for f in fields(PatientProfile)})
+    pid = c.get(raw, where, "id", str, "a participant id")
+    repetitions = c.get(raw, where, "repetitions", int, "an integer >= 1", 1)
+    if repetitions < 1:
+        raise c.fail((*where, "repetitions"), "an integer >= 1", repetitions)
+    exercises = c.get(raw, where, "exercises", list, "a list of exercise names", [])
+    for k, exercise in enumerate(exercises):
+        if not isinstance(exercise, str):
+            raise c.fail((*where, "exercises", k), "an exercise name (text)", exercise)
+    profile_fields = {k: v for k, v in raw.items() if k not in _PARTICIPANT_KEYS}
+    profile_fields.setdefault("pseudonym", pid)
+    try:
+        profile = PatientProfile.from_mapping(profile_fields)
+    except PatientError as exc:
+        field_name = str(exc).split(" ", 1)[0]
+        at = (*where, field_name) if field_name in raw else where
+        raise c.fail(at, str(exc)) from None
+    return Participant(pid, profile, repetitions, tuple(exercises))

@@ -130,6 +130,151 @@ def test_cli_reports_a_bad_file_and_exits_nonzero(tmp_path: Path) -> None:
     assert not (tmp_path / "out" / "results.json").exists()
 
 
+def _edited(tmp_path: Path, source: Path, old: str, new: str) -> Path:
+    """A copy of ``source`` with ``old`` replaced by ``new`` (which must be there once)."""
+    text = source.read_text()
+    assert text.count(old) == 1, old
+    path = tmp_path / source.name
+    path.write_text(text.replace(old, new))
+    return path
+
+
+def _load_error(path: Path) -> str:
+    with pytest.raises(ProtocolError) as info:
+        load_protocol(path)
+    return str(info.value)
+
+
+def test_a_misspelled_participant_key_is_named_at_its_own_line_with_the_closest_match(
+    tmp_path: Path,
+) -> None:
+    # Line 18 (sex) of participant A becomes two lines: the typo is line 19.
+    path = _edited(
+        tmp_path,
+        DATA / "myoshirt_short.toml",
+        'sex = "female"\n',
+        'sex = "female"\nimpairmnet = 0.5\n',
+    )
+    message = _load_error(path)
+    assert f"{path}:19: field 'participants[0].impairmnet': unknown field" in message
+    assert "did you mean 'impairment'?" in message
+
+
+def test_a_renamed_participant_id_is_named_not_reported_as_the_next_participants_id(
+    tmp_path: Path,
+) -> None:
+    path = _edited(tmp_path, DATA / "myoshirt_short.toml", 'id = "A"', 'idd = "A"')
+    message = _load_error(path)
+    assert f"{path}:17: field 'participants[0].idd': unknown field (did you mean 'id'?)" in message
+
+
+def test_a_missing_participant_key_is_reported_at_that_participants_header(
+    tmp_path: Path,
+) -> None:
+    # Participant A's [[participants]] header is line 16; B's id (line 23) must not be named.
+    path = _edited(tmp_path, DATA / "myoshirt_short.toml", 'id = "A"\n', "")
+    message = _load_error(path)
+    assert f"{path}:16: field 'participants[0].id': expected a participant id (missing)" in message
+
+
+def test_a_bad_exercise_table_is_refused_before_anything_runs(tmp_path: Path) -> None:
+    path = _edited(tmp_path, DATA / "myoshirt_bench_short.toml", 'kind = "ramp"', 'kind = "rampp"')
+    out = tmp_path / "out"
+    with pytest.raises(ProtocolError) as info:
+        run_protocol(path, out)
+    message = str(info.value)
+    assert f"{path}:15: field 'tests[1].exercise.kind'" in message
+    assert "'rampp'" in message and "ramp/DF" in message
+    assert not out.exists()
+
+
+def test_an_out_of_range_setting_is_refused_before_anything_runs(tmp_path: Path) -> None:
+    path = _edited(tmp_path, DATA / "myoshirt_short.toml", "support_pct = 70", "support_pct = 700")
+    out = tmp_path / "out"
+    with pytest.raises(ProtocolError, match=r":9: field 'settings.support_pct': .*within"):
+        run_protocol(path, out)
+    assert not out.exists()
+
+
+def test_only_matching_no_condition_is_an_error_listing_the_conditions(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    with pytest.raises(ProtocolError) as info:
+        run_protocol(DATA / "myoshirt_bench_short.toml", out, only=["zzz"])
+    message = str(info.value)
+    assert "no condition id starts with 'zzz'" in message
+    assert "'step/DF'" in message and "'sine/IF'" in message
+    assert not out.exists()
+
+
+def test_cli_only_matching_no_condition_exits_nonzero_and_writes_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "console.cli",
+            "run",
+            str(DATA / "myoshirt_bench_short.toml"),
+            "--only",
+            "zzz",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
+    assert proc.returncode != 0
+    assert "no condition id starts with 'zzz'" in proc.stderr
+    assert not out.exists()
+
+
+def test_a_crash_inside_a_condition_is_one_line_and_leaves_no_empty_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import protocols.runner
+    from console.cli import main
+
+    def crash(*args: object) -> None:
+        raise ZeroDivisionError("float division by zero")
+
+    monkeypatch.setattr(protocols.runner, "run_condition", crash)
+    out = tmp_path / "out"
+    argv = ["run", str(DATA / "myoshirt_bench_short.toml"), "--only", "ramp/IF", "--out", str(out)]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "error: condition 'ramp/IF' failed: ZeroDivisionError: float division by zero" in err
+    assert "Traceback" not in err and "--debug" in err
+    assert not out.exists(), "nothing was recorded, so no folder is left behind"
+    assert main([*argv, "--debug"]) == 1
+    assert "Traceback" in capsys.readouterr().err
+
+
+def test_a_crash_keeps_what_the_finished_conditions_recorded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import protocols.runner
+    from protocols.recording import read_messages
+    from protocols.runner import ConditionError
+
+    real = protocols.runner.run_condition
+
+    def crash_on_the_second(protocol, condition, parts_dir):  # type: ignore[no-untyped-def]
+        if condition.id == "ramp/IF":
+            raise ZeroDivisionError("float division by zero")
+        return real(protocol, condition, parts_dir)
+
+    monkeypatch.setattr(protocols.runner, "run_condition", crash_on_the_second)
+    out = tmp_path / "out"
+    with pytest.raises(ConditionError, match="recordings so far in"):
+        run_protocol(DATA / "myoshirt_bench_short.toml", out, only=["ramp/DFF", "ramp/IF"])
+    (kept,) = sorted((out / "parts").glob("*.mcap"))
+    topics = {topic for topic, _ in read_messages(kept)}
+    assert topics and all(t.startswith("/") for t in topics), "the finished run is readable"
+    assert not (out / "results.json").exists()
+
+
 # -- end to end -----------------------------------------------------------------------------------------------
 def test_results_follow_the_schema(
     bench_run: tuple[Path, dict], tracking_run: tuple[Path, dict]

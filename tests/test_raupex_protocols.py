@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from protocols.runner import run_protocol
-from protocols.schema import load_protocol
+from protocols.schema import ProtocolError, load_protocol
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).parent / "data"
@@ -93,6 +93,81 @@ def test_passive_protocol_is_table_5() -> None:
     passive = [c for c in protocol.conditions if c.test == "passive"]
     assert len(passive) == 4 and {c.controller for c in passive} == {"impedance"}
     assert all(c.exercise == {"kind": "random"} for c in passive)
+
+
+# -- bad files: refused before anything runs -------------------------------------------------------
+def _edited(tmp_path: Path, source: Path, old: str, new: str) -> Path:
+    """A copy of ``source`` with ``old`` replaced by ``new`` (which must be there once)."""
+    text = source.read_text()
+    assert text.count(old) == 1, old
+    path = tmp_path / source.name
+    path.write_text(text.replace(old, new))
+    return path
+
+
+def _refusal(path: Path, out: Path) -> str:
+    """The ProtocolError of running ``path``; nothing may have been written."""
+    with pytest.raises(ProtocolError) as info:
+        run_protocol(path, out, jobs=2)
+    assert not out.exists()
+    return str(info.value)
+
+
+def test_an_unknown_exercise_in_a_participants_list_is_refused_before_anything_runs(
+    tmp_path: Path,
+) -> None:
+    path = _edited(
+        tmp_path,
+        ROOT / "protocols" / "raupex_active.toml",
+        'exercises = ["Ex_32", "Ex_22", "Ex_13"]',
+        'exercises = ["Ex_32", "Ex_22", "Ex_77"]',
+    )
+    message = _refusal(path, tmp_path / "out")
+    assert f"{path}:31: field 'participants[0].exercises[2]'" in message
+    assert "'Ex_77'" in message and "'Ex_11'" in message and "'Ex_53'" in message
+
+
+def test_a_number_in_a_participants_exercises_is_refused_as_a_wrong_type(tmp_path: Path) -> None:
+    path = _edited(tmp_path, DATA / "raupex_active_short.toml", '"Ex_13"]', "13]")
+    with pytest.raises(ProtocolError) as info:
+        load_protocol(path)
+    assert (
+        f"{path}:20: field 'participants[0].exercises[2]': expected an exercise name (text), got 13"
+        in str(info.value)
+    )
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "fragment"),
+    [
+        (
+            'name = "Ex_31"',
+            'name = "Ex_99"',
+            ":25: field 'tests[1].exercise.name': refused by the raupex device",
+        ),
+        (
+            'exercise = { kind = "random" }',
+            'exercise = { kind = "random", rest_s = -1 }',
+            ":20: field 'tests[0].exercise.rest_s'",
+        ),
+        (
+            'repetitions = 6\n\n[[participants]]\nid = "B"',
+            'repetitions = 600\n\n[[participants]]\nid = "B"',
+            ":35: field 'participants[0].repetitions'",
+        ),
+        (
+            '[[tests]]\ntest = "passive"',
+            '[settings]\nmode_threshold_n = -1.0\n\n[[tests]]\ntest = "passive"',
+            ":18: field 'settings.mode_threshold_n'",
+        ),
+    ],
+    ids=["exercise_name", "exercise_value", "participant_repetitions", "setting"],
+)
+def test_a_bad_exercise_or_setting_is_refused_at_its_field_before_anything_runs(
+    tmp_path: Path, old: str, new: str, fragment: str
+) -> None:
+    path = _edited(tmp_path, ROOT / "protocols" / "raupex_passive.toml", old, new)
+    assert fragment in _refusal(path, tmp_path / "out")
 
 
 # -- end to end ----------------------------------------------------------------------------------
