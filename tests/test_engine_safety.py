@@ -93,6 +93,18 @@ def test_state_dependent_refusals_name_the_reason() -> None:
     assert "already running" in (engine.submit({"op": "start"}).error or "")
 
 
+def test_a_misspelled_exercise_field_is_refused_not_ignored() -> None:
+    engine = Engine(Myoshirt(mode="IF"), seed=0)
+    sweep = {"kind": "sweep", "frequencies_hz": [0.5], "periods": 2}
+    assert engine.submit({"op": "select_exercise", "exercise": sweep}).ok
+    result = engine.submit({"op": "select_exercise", "exercise": {**sweep, "periodz": 5}})
+    assert not result.ok
+    assert "exercise.periodz is not a field of a sweep exercise" in (result.error or "")
+    assert "'periods'" in (result.error or ""), "the valid fields are listed"
+    sine = {"kind": "sine", "frequency_hz": 0.5, "amplitude_deg": 20.0, "offset_deg": 40.0}
+    assert engine.submit({"op": "select_exercise", "exercise": {**sine, "lead_in_s": 1.0}}).ok
+
+
 def test_rejections_are_events_and_the_loop_keeps_running() -> None:
     engine = Engine(Myoshirt(mode="IF"), seed=0)
     events = []

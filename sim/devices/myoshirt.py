@@ -126,6 +126,16 @@ def _gains_specs() -> list[ParamSpec]:
     ]
 
 
+_EXERCISE_FIELDS: dict[str, tuple[str, ...]] = {
+    "step": ("periods",),
+    "ramp": (),
+    "force_sweep": ("frequencies_hz", "periods"),
+    "sweep": ("frequencies_hz", "periods"),
+    "sine": ("frequency_hz", "amplitude_deg", "offset_deg", "lead_in_s"),
+}
+"""The fields each exercise kind reads besides ``kind`` (any other is refused, not ignored)."""
+
+
 class Myoshirt(Device):
     """The Myoshirt on a wearer or on its testbench.
 
@@ -254,6 +264,13 @@ class Myoshirt(Device):
         if kind not in valid:
             raise DeviceError(
                 f"exercise.kind must be one of {list(valid)} on the {self.variant}, got {kind!r}"
+            )
+        known = ("kind", *_EXERCISE_FIELDS[kind])
+        unknown = sorted(set(ex) - set(known))
+        if unknown:
+            raise DeviceError(
+                f"exercise.{unknown[0]} is not a field of a {kind} exercise; its fields: "
+                f"{list(known)}"
             )
 
         def number(name: str, default: float, lo: float, hi: float) -> float:
