@@ -72,6 +72,8 @@ machine waits for the measured joints, so it may take longer than its ramps."""
 DURATION_TAIL_S = 2.0
 
 _CONTROLLER_MODE = {"fsm": "active", "impedance": "passive"}
+_TESTS = ("active", "passive")
+"""Paper 001's two tests (sec. 4.2 and 4.3); the analysis knows no other."""
 
 # Paper 001 Table 4 (active mode): operator -> exercise -> (AE_1, IF_1, AE_2, IF_2), IF in 1e-3.
 PAPER_TABLE_4: dict[str, dict[str, tuple[float, float, float, float]]] = {
@@ -165,15 +167,21 @@ class RaupexAnalysis:
     """Protocol hooks of RAUPEX."""
 
     def validate(self, protocol: ProtocolFile) -> None:
-        """Refuse, before anything runs, the exercises the device would refuse at set-up.
+        """Refuse, before anything runs, what the analysis and the device would refuse.
 
-        Every name in a participant's ``exercises`` must be in the device's exercise library
+        Every test must be ``active`` or ``passive``; every name in a participant's ``exercises`` must be in the device's exercise library
         (``DEFAULT_EXERCISE_FILE``), and every condition's ``select_exercise`` command (built by
         :meth:`setup_commands`, validated as the device validates it, nothing run) must pass.
 
         Raises:
             ProtocolError: naming the file, line and field, e.g. ``participants[0].exercises[2]``.
         """
+        for condition in protocol.conditions:
+            if condition.test not in _TESTS:
+                expected = (
+                    f"expected one of the raupex tests {list(_TESTS)}, got {condition.test!r}"
+                )
+                raise protocol_error(protocol, ("tests", condition.test_index, "test"), expected)
         library = load_exercises(DEFAULT_EXERCISE_FILE)
         for j, participant in enumerate(protocol.participants):
             for k, name in enumerate(participant.exercises):

@@ -160,8 +160,13 @@ def test_a_number_in_a_participants_exercises_is_refused_as_a_wrong_type(tmp_pat
             '[settings]\nmode_threshold_n = -1.0\n\n[[tests]]\ntest = "passive"',
             ":18: field 'settings.mode_threshold_n'",
         ),
+        (
+            '[[tests]]\ntest = "active"',
+            '[[tests]]\ntest = "ramp"',
+            ":23: field 'tests[1].test': expected one of the raupex tests ['active', 'passive']",
+        ),
     ],
-    ids=["exercise_name", "exercise_value", "participant_repetitions", "setting"],
+    ids=["exercise_name", "exercise_value", "participant_repetitions", "setting", "test"],
 )
 def test_a_bad_exercise_or_setting_is_refused_at_its_field_before_anything_runs(
     tmp_path: Path, old: str, new: str, fragment: str
