@@ -44,6 +44,17 @@ class PatientError(ValueError):
     """A patient profile field that is missing or out of range."""
 
 
+PATIENT_RANGES: dict[str, tuple[float, float]] = {
+    "height_m": (1.2, 2.2),
+    "mass_kg": (30.0, 200.0),
+    "impairment": (0.0, 1.0),
+    "body_error": (-0.5, 0.5),
+    "upper_arm_m": (0.2, 0.45),
+    "forearm_m": (0.18, 0.4),
+}
+"""Valid range of each number field of :class:`PatientProfile` (its units), as it checks them."""
+
+
 @dataclass(frozen=True)
 class PatientProfile:
     """Who wears the device.
@@ -76,16 +87,13 @@ class PatientProfile:
             raise PatientError("pseudonym must be text of 1..64 characters")
         if self.sex not in SEXES:
             raise PatientError(f"sex must be one of {list(SEXES)}, got {self.sex!r}")
-        _check_range("height_m", self.height_m, 1.2, 2.2)
-        _check_range("mass_kg", self.mass_kg, 30.0, 200.0)
-        _check_range("impairment", self.impairment, 0.0, 1.0)
-        _check_range("body_error", self.body_error, -0.5, 0.5)
+        for name in ("height_m", "mass_kg", "impairment", "body_error"):
+            _check_range(name, getattr(self, name), *PATIENT_RANGES[name])
         if self.side not in ("right", "left"):
             raise PatientError(f"side must be 'right' or 'left', got {self.side!r}")
-        if self.upper_arm_m is not None:
-            _check_range("upper_arm_m", self.upper_arm_m, 0.2, 0.45)
-        if self.forearm_m is not None:
-            _check_range("forearm_m", self.forearm_m, 0.18, 0.4)
+        for name in ("upper_arm_m", "forearm_m"):
+            if getattr(self, name) is not None:
+                _check_range(name, getattr(self, name), *PATIENT_RANGES[name])
 
     @property
     def person(self) -> Person:

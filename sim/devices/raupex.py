@@ -532,8 +532,9 @@ class Raupex(Device):
             self._running = True
             return
         self._running = True
-        fsm = self._poc.state_machine
-        if fsm.finished and self._seq_index == len(self._fsm_sequence) - 1:
+        if self._finished:
+            # A finished exercise (its last state machine, or the random intention's time) is
+            # played again from its beginning by the next start.
             self._start_exercise()
         self._poc.reset()
 
@@ -718,11 +719,13 @@ class Raupex(Device):
         return ActuatorCommand((tau0, tau1), _EFFORT, enabled=True)
 
     def _repetitions_done(self) -> int:
-        """Runs of the exercise completed: state machines played to their end (each entry of
-        the sequence is one repetition), or, for the random intention, 1 once it is over."""
+        """Repetitions of the exercise completed: those of every sequence entry played and of
+        the one under way (its state machine's count), or, for the random intention, the
+        movements over (a movement ends when the next begins, the last with the exercise)."""
         if self._plan.intention is not None:
-            return int(self._finished)
-        return self._seq_index + int(self._finished)
+            return self._plan.intention.repetition_at(self._exercise_time) + int(self._finished)
+        played = sum(e.repetitions for e in self._fsm_sequence[: self._seq_index])
+        return played + self._poc.state_machine.repetition
 
     def _update_params(self) -> None:
         # The ParamTable hands out the same view until a value changes.
