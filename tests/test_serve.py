@@ -31,12 +31,25 @@ from viser.infra._async_message_buffer import AsyncMessageBuffer
 from console.cli import build_parser
 from console.profiles import ProfileStore
 from console.serve import Services, start_services
-from console.ui.app import SCENE_HZ, _advance, banner_html
+from console.ui.app import SCENE_HZ, ConsoleApp, _advance, banner_html
 from console.ui.control import ControlArbiter
 from console.ui.exercises import GridEditor, SegmentEditor
 from console.ui.inputs import InputError, format_number, parse_number
-from console.ui.metrics import metric_specs, reference_pairs, session_metrics
-from console.ui.panels import history_table, slider_step
+from console.ui.metrics import (
+    RepetitionCounter,
+    metric_specs,
+    needed_signals,
+    reference_pairs,
+    session_metrics,
+)
+from console.ui.panels import (
+    TYPED_SETTLE_S,
+    ClientPanel,
+    element_id,
+    history_table,
+    slider_step,
+    status_line,
+)
 from console.ui.plots import RollingWindow, charts_for
 from console.ui.server import ConsoleServer
 from console.ui.session import SessionManager
@@ -45,7 +58,7 @@ from sim.devices import available_devices, make_device
 from sim.devices.base import Device, DeviceError
 from sim.engine import Engine
 from sim.params import ParamSpec, ParamTable
-from sim.patient import PatientProfile
+from sim.patient import PATIENT_RANGES, PatientError, PatientProfile
 from sim.safety import ActuatorCommand, SafetyLimits, SafetyReading, SafetyStatus
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -121,6 +134,22 @@ class FakeDevice(Device):
     @property
     def model_xml(self) -> str:
         return FAKE_XML
+
+
+CAMERA_MESSAGE = {
+    "type": "ViewerCameraMessage",
+    "wxyz": (1.0, 0.0, 0.0, 0.0),
+    "position": (1.0, -1.0, 1.0),
+    "fov": 1.0,
+    "near": 0.01,
+    "far": 100.0,
+    "image_height": 600,
+    "image_width": 800,
+    "look_at": (0.0, 0.0, 1.0),
+    "up_direction": (0.0, 0.0, 1.0),
+}
+"""A viewer counts as connected once it reports its camera, as a browser does when the page
+has loaded."""
 
 
 def _free_port() -> int:
@@ -599,21 +628,7 @@ def test_view_is_drawn_only_while_a_browser_watches(tmp_path):
             """Connect as a viewer and read until the view has been updated ``updates`` times."""
             uri = f"ws://127.0.0.1:{port}"
             async with websockets.connect(uri, subprotocols=[f"viser-v{viser.__version__}"]) as ws:
-                # A viewer counts as connected once it reports its camera, as a browser does
-                # when the page has loaded.
-                camera = {
-                    "type": "ViewerCameraMessage",
-                    "wxyz": (1.0, 0.0, 0.0, 0.0),
-                    "position": (1.0, -1.0, 1.0),
-                    "fov": 1.0,
-                    "near": 0.01,
-                    "far": 100.0,
-                    "image_height": 600,
-                    "image_width": 800,
-                    "look_at": (0.0, 0.0, 1.0),
-                    "up_direction": (0.0, 0.0, 1.0),
-                }
-                await ws.send(msgspec.msgpack.encode(camera))
+                await ws.send(msgspec.msgpack.encode(CAMERA_MESSAGE))
                 start = services.app.scene_view.frames
                 end = time.monotonic() + timeout_s
                 # Read what the server sends, as a browser does, until the view has moved.
@@ -727,3 +742,359 @@ def test_viewer_updates_pushed_from_another_thread_always_wake_the_sender():
         loop.close()
     finally:
         server.stop()
+
+
+# -- repetitions and the end of an exercise ----------------------------------------------------
+
+
+def test_repetitions_add_up_across_replays_of_the_exercise():
+    counter = RepetitionCounter()
+    for count in (0, 1, 2, 0, 1):  # a start replayed the exercise after two repetitions
+        counter.add({"repetitions": float(count)})
+    assert counter.total == 3 and counter.counted
+    quiet = RepetitionCounter()
+    quiet.add({"force_n": 1.0})
+    assert not quiet.counted, "a device without the signal gets no count"
+
+
+def test_raupex_counts_every_repetition_it_completes():
+    # Ex_13 plays its state machine three times; a sequence adds its entries up; the random
+    # intention counts its movements.
+    for exercise, mode, run_s, expected in (
+        ({"name": "Ex_13"}, "active", 12.0, [1, 2, 3]),
+        ({"sequence": ["Ex_11", "Ex_12"], "repetitions": 2}, "active", 30.0, [1, 2, 3, 4]),
+        ({"kind": "random", "repetitions": 2}, "passive", 12.0, [1, 2]),
+    ):
+        engine = Engine(make_device("raupex"))
+        assert engine.submit({"op": "set_mode", "mode": mode}).ok
+        assert engine.submit({"op": "select_exercise", "exercise": exercise}).ok
+        engine.tick()
+        assert engine.submit({"op": "start"}).ok
+        counts = []
+        for _ in range(round(run_s / engine.dt_s)):
+            count = engine.tick().signals["repetitions"]
+            if not counts or count != counts[-1]:
+                counts.append(count)
+        assert counts == [0.0, *map(float, expected)], exercise
+        assert engine.last_snapshot.signals["exercise_finished"] == 1.0
+        # The next start plays a finished exercise again from its beginning.
+        assert engine.submit({"op": "stop"}).ok
+        engine.tick()
+        assert engine.submit({"op": "start"}).ok
+        engine.run(0.5)
+        assert engine.last_snapshot.signals["exercise_finished"] == 0.0
+        assert engine.last_snapshot.signals["repetitions"] == 0.0
+
+
+def _raupex_session(tmp_path: Path, mode: str, exercise: dict[str, Any], run_s: float):
+    engine = Engine(make_device("raupex"))
+    with _sessions_of(engine, tmp_path) as sessions:
+        assert engine.submit({"op": "set_mode", "mode": mode}).ok
+        assert engine.submit({"op": "select_exercise", "exercise": exercise}).ok
+        engine.tick()
+        assert engine.submit({"op": "start"}).ok
+        engine.run(run_s)
+        finished_at = engine.last_snapshot.signals["exercise_time_s"]
+        signals = dict(engine.last_snapshot.signals)
+        assert engine.submit({"op": "stop"}).ok
+        engine.tick()
+        assert sessions.flush()
+        return sessions.last_closed, signals, finished_at
+
+
+def test_raupex_session_counts_the_repetitions_the_state_machine_played(tmp_path):
+    """Active Ex_13 plays its state machine 3 times."""
+    record, signals, _ = _raupex_session(tmp_path, "active", {"name": "Ex_13"}, 12.0)
+    assert signals["exercise_finished"] == 1.0 and signals["repetition"] == 3.0
+    assert record.metrics["repetitions"] == 3
+
+
+def test_raupex_session_ends_its_metrics_with_the_exercise(tmp_path):
+    """After the exercise the run goes on with nothing moving: not part of the summary."""
+    record, signals, _ = _raupex_session(tmp_path, "active", {"name": "Ex_13"}, 12.0)
+    assert signals["exercise_finished"] == 1.0
+    played_s = 7.0 < record.duration_s < 9.0  # Ex_13's three repetitions, not the 12 s run
+    assert played_s, record.duration_s
+
+
+def test_raupex_session_counts_the_patients_own_movements(tmp_path):
+    exercise = {"kind": "random", "repetitions": 2}
+    record, signals, _ = _raupex_session(tmp_path, "passive", exercise, 12.0)
+    assert signals["exercise_finished"] == 1.0
+    assert record.metrics["repetitions"] == 2
+    # The set point waits in passive mode: its tracking error says nothing of the session.
+    assert "shoulder_tracking_rmse_deg" not in record.metrics
+    assert "ae_shoulder" in record.metrics
+
+
+def test_tracking_metrics_use_only_the_samples_where_the_set_point_leads():
+    specs = metric_specs(
+        "raupex", ["setpoint_shoulder_rad", "theta_robot_shoulder_rad", "mode_active"]
+    )
+    assert needed_signals(specs) == (
+        "setpoint_shoulder_rad",
+        "theta_robot_shoulder_rad",
+        "mode_active",
+    )
+    active = np.array([1.0] * 50 + [0.0] * 50)
+    samples = {
+        "setpoint_shoulder_rad": np.zeros(100),
+        "theta_robot_shoulder_rad": np.where(active > 0.5, math.radians(1.0), 1.0),
+        "mode_active": active,
+    }
+    assert session_metrics(specs, samples) == pytest.approx({"shoulder_tracking_rmse_deg": 1.0})
+    samples["mode_active"] = np.zeros(100)
+    assert session_metrics(specs, samples) == {}
+
+
+def test_the_console_says_once_that_the_exercise_finished():
+    notices: list[tuple[Any, ...]] = []
+    app = types.SimpleNamespace(
+        _exercise_finished=False, _notify_all=lambda *args: notices.append(args)
+    )
+
+    def sample(finished: float, state: str = "running") -> Any:
+        return types.SimpleNamespace(signals={"exercise_finished": finished}, run_state=state)
+
+    for finished in (0.0, 0.0, 1.0, 1.0, 1.0):
+        ConsoleApp._watch_exercise(app, sample(finished))  # type: ignore[arg-type]
+    assert [n[0] for n in notices] == ["Exercise finished"]
+    assert "Stop" in notices[0][1]
+    ConsoleApp._watch_exercise(app, sample(0.0))  # played again
+    ConsoleApp._watch_exercise(app, sample(1.0))
+    assert len(notices) == 2
+    snap = types.SimpleNamespace(
+        run_state="running", signals={"exercise_finished": 1.0}, device="raupex", mode="active"
+    )
+    snap.t_s = 9.0
+    assert "running · exercise finished" in status_line(snap, {}, 3)  # type: ignore[arg-type]
+
+
+# -- how a session ended -------------------------------------------------------------------------
+
+
+def _trip_then(engine: Engine, command: dict[str, Any] | None) -> None:
+    engine.submit({"op": "start"})
+    for _ in range(50):
+        engine.tick()
+    engine.submit({"op": "estop", "reason": "pressed"})
+    engine.tick()
+    if command is not None:
+        assert engine.submit(command).ok
+        engine.tick()
+
+
+def test_stop_after_a_trip_records_the_trip(tmp_path):
+    engine = Engine(FakeDevice())
+    with _sessions_of(engine, tmp_path) as sessions:
+        _trip_then(engine, {"op": "stop"})
+        assert sessions.flush()
+        record = sessions.last_closed
+        assert record.end_reason == "stop after trip: pressed"
+        assert "trip, stop" in history_table([record])
+
+
+def test_shutdown_after_a_trip_records_the_trip(tmp_path):
+    engine = Engine(FakeDevice())
+    store = ProfileStore(tmp_path)
+    sessions = SessionManager(engine, store, tmp_path, "bench", record=False)
+    sessions.start()
+    try:
+        _trip_then(engine, None)
+        assert sessions.flush()
+    finally:
+        sessions.close()
+    assert sessions.last_closed.end_reason == "shutdown after trip: pressed"
+    store.close()
+
+
+# -- RAUPEX exercise choices -------------------------------------------------------------------
+
+
+def test_grid_editor_offers_the_patients_own_movement():
+    device = make_device("raupex")
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        submitted: list[dict[str, Any]] = []
+        editor = GridEditor(server.gui, {}, submitted.append, lambda *_a: None)
+        assert editor.own.label == "Own movement (random, passive mode)"
+        assert editor.movements.value == "6"
+        exercise = editor.own_movement("4")
+        assert exercise == {"kind": "random", "repetitions": 4}
+        device.validate_exercise(exercise)
+        for bad in ("0", "101", "2.5", "abc"):
+            with pytest.raises(InputError, match=r"^Movements must be .*within 1\.\.100"):
+                editor.own_movement(bad)
+        editor.show({"kind": "random", "repetitions": 4})
+        assert "own movement" in editor.selected.content
+    finally:
+        server.stop()
+
+
+def test_grid_editor_explains_what_the_mode_does_with_the_exercise():
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        editor = GridEditor(server.gui, {}, lambda _e: None, lambda *_a: None)
+        ex13 = {"kind": "Ex", "name": "Ex_13", "complexity": 1, "speed": 3}
+        own = {"kind": "random", "repetitions": 6}
+        passive_ex = editor.hint({"mode": "passive", "exercise": ex13})
+        assert passive_ex is not None
+        assert "patient leads" in passive_ex and "Ex_13" in passive_ex
+        assert "Own movement" in passive_ex
+        assert editor.hint({"mode": "active", "exercise": ex13}) is None
+        assert editor.hint({"mode": "passive", "exercise": own}) is None
+        assert editor.hint({"mode": "automatic", "exercise": own}) is None
+        active_own = editor.hint({"mode": "active", "exercise": own, "fsm_exercise": "Ex_11"})
+        assert active_own is not None and "Ex_11" in active_own
+    finally:
+        server.stop()
+
+
+# -- the patient form's ranges -----------------------------------------------------------------
+
+
+def test_the_profile_accepts_exactly_the_ranges_the_form_names():
+    for key, (lo, hi) in PATIENT_RANGES.items():
+        for ok in (lo, hi):
+            PatientProfile.from_mapping({key: ok})
+        for bad in (lo - 1e-6, hi + 1e-6):
+            with pytest.raises(PatientError, match=key):
+                PatientProfile.from_mapping({key: bad})
+
+
+# -- one browser's panel, driven as its page would drive it (no browser) -----------------------
+
+
+@contextlib.contextmanager
+def _console_page(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, device: str | None = None
+) -> Iterator[tuple[Services, ClientPanel, list[tuple[str, str]]]]:
+    """A console with one viewer connected over the websocket (as a page is); yields the
+    services, the viewer's panel and the notifications it is sent (title, body)."""
+    if device is None:
+        monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
+    port = _free_port()
+    services = start_services(data_dir=tmp_path, port=port, bus=False, device=device or "myoshirt")
+    closing = threading.Event()
+
+    async def view() -> None:
+        uri = f"ws://127.0.0.1:{port}"
+        async with websockets.connect(uri, subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+            await ws.send(msgspec.msgpack.encode(CAMERA_MESSAGE))
+            while not closing.is_set():
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(ws.recv(), 0.05)
+
+    viewer = threading.Thread(target=asyncio.run, args=(view(),), daemon=True)
+    viewer.start()
+    try:
+        deadline = time.monotonic() + 30.0
+        while not services.app.panels and time.monotonic() < deadline:
+            time.sleep(0.02)
+        panel = next(iter(services.app.panels.values()))
+        notes: list[tuple[str, str]] = []
+        panel.notify = lambda title, body, *_args: notes.append((title, body))  # type: ignore[method-assign]
+        yield services, panel, notes
+    finally:
+        closing.set()
+        viewer.join(timeout=10)
+        services.close()
+
+
+def _send_as_page(services: Services, panel: ClientPanel, handle: Any, value: Any) -> None:
+    """Deliver a widget update exactly as viser receives one from the panel's page."""
+    from viser._messages import GuiUpdateMessage
+
+    future = asyncio.run_coroutine_threadsafe(
+        panel.gui._handle_gui_updates(
+            panel.client.client_id, GuiUpdateMessage(element_id(handle), {"value": value})
+        ),
+        services.app.server._event_loop,
+    )
+    future.result(timeout=5)
+
+
+def _wait_for(condition: Any, timeout_s: float = 10.0) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while not (value := condition()):
+        if time.monotonic() > deadline:
+            raise AssertionError("timed out")
+        time.sleep(0.02)
+    return value
+
+
+def test_a_typed_parameter_out_of_range_or_garbage_is_refused_by_name(tmp_path, monkeypatch):
+    with _console_page(tmp_path, monkeypatch) as (services, panel, notes):
+        box = panel.typed["gain"]
+        assert box.value == "1"
+        for text, refusal in (
+            ("5", "gain must be within 0..2 -, got 5"),
+            ("-1", "gain must be within 0..2 -, got -1"),
+            ("1e9", "gain must be within 0..2 -, got 1e+09"),
+            ("abc", "gain must be a number within 0..2 -, got 'abc'"),
+        ):
+            notes.clear()
+            _send_as_page(services, panel, box, text)
+            _wait_for(lambda: notes)
+            assert notes == [("Refused", refusal)]
+            assert box.value == "1"  # the box shows the value set before
+            assert services.engine.device.params.targets()["gain"] == 1.0
+        # Typing goes through out-of-range prefixes ("3" on the way to "35"): only what the
+        # box holds when the typing settles is read.
+        notes.clear()
+        _send_as_page(services, panel, box, "3")
+        _send_as_page(services, panel, box, "1.5")
+        _wait_for(lambda: services.engine.device.params.targets()["gain"] == 1.5)
+        time.sleep(TYPED_SETTLE_S + 0.3)
+        assert notes == []
+        assert panel.sliders["gain"][0].value == 1.5 and box.value == "1.5"
+
+
+def test_reset_while_running_is_refused_before_asking(tmp_path, monkeypatch):
+    with _console_page(tmp_path, monkeypatch) as (services, panel, notes):
+        modals: list[str] = []
+        real_modal = panel.gui.add_modal
+        panel.gui.add_modal = lambda title, *a, **k: modals.append(title) or real_modal(title)  # type: ignore[method-assign]
+        assert services.engine.submit({"op": "start"}).ok
+        _wait_for(lambda: services.engine.run_state == "running")
+        _send_as_page(services, panel, panel.reset_button, True)
+        refused = _wait_for(lambda: [body for _, body in notes if "reset refused" in body])
+        assert refused[0].startswith("reset refused: running; stop first")
+        assert modals == []
+        assert services.engine.submit({"op": "stop"}).ok
+        _wait_for(lambda: services.engine.run_state == "idle")
+        _send_as_page(services, panel, panel.reset_button, True)  # idle: asked as before
+        _wait_for(lambda: modals)
+        assert modals == ["Reset the device?"]
+
+
+def test_patient_field_garbage_names_the_fields_range(tmp_path, monkeypatch):
+    with _console_page(tmp_path, monkeypatch) as (services, panel, notes):
+        height = panel.form_handles["height_m"]
+        before = height.value
+        _send_as_page(services, panel, height, "abc")
+        _send_as_page(services, panel, panel.save_button, True)
+        _wait_for(lambda: notes)
+        assert notes == [("Refused", "Height [m] must be a number within 1.2..2.2, got 'abc'")]
+        assert height.value == before
+        _send_as_page(services, panel, height, "9")
+        _send_as_page(services, panel, panel.save_button, True)
+        _wait_for(lambda: len(notes) == 2)
+        assert notes[-1] == ("Refused", "Height [m] must be within 1.2..2.2, got 9")
+
+
+def test_raupex_passive_mode_with_an_ex_exercise_says_the_patient_leads(tmp_path, monkeypatch):
+    with _console_page(tmp_path, monkeypatch, device="raupex") as (services, panel, notes):
+        assert panel.exercise_hint is not None and panel.exercise_hint.content == ""
+        assert panel.mode_dd is not None
+        _send_as_page(services, panel, panel.mode_dd, "passive")
+        _wait_for(lambda: "patient leads" in panel.exercise_hint.content)
+        assert any(title == "Mode and exercise" for title, _ in notes)
+        # The patient's own movement is what the passive mode follows: no more hint.
+        assert isinstance(panel.editor, GridEditor)
+        _send_as_page(services, panel, panel.editor.movements, "3")
+        _send_as_page(services, panel, panel.editor.own, True)
+        _wait_for(lambda: services.engine.status()["exercise"].get("kind") == "random")
+        assert services.engine.status()["exercise"]["repetitions"] == 3
+        _wait_for(lambda: panel.exercise_hint.content == "")
+        assert "own movement" in panel.editor.selected.content

@@ -207,11 +207,11 @@ def test_typed_garbage_is_refused_and_the_previous_value_kept(operator, services
     height = row(page, panel.form_handles["height_m"]).locator("input")
     height.fill("tall")
     button(page, panel.save_button).click()
-    expect_notification(page, "Height [m] must be a number")
+    expect_notification(page, "Height [m] must be a number within 1.2..2.2")  # the real range
     expect(height).to_have_value("1.9")
     height.fill("3.5")  # a number, but no one is 3.5 m tall
     button(page, panel.save_button).click()
-    expect_notification(page, "height_m must be within")
+    expect_notification(page, "Height [m] must be within 1.2..2.2, got 3.5")
     expect(height).to_have_value("1.9")
     assert services.store.find_patient("myoshirt-heavy").profile.height_m == 1.90
 
@@ -266,10 +266,10 @@ def test_start_updates_plots_and_scene(operator, services):
 def test_parameter_change_ramps_the_value_in_force(operator, services):
     page, panel = operator
     slider, shown = panel.sliders["support_pct"]
+    expect(row(page, slider).locator("input").last).to_be_hidden()  # viser's box: see below
     start = services.recorder.seq
-    box = row(page, slider).locator("input").last
+    box = row(page, panel.typed["support_pct"]).locator("input")
     box.fill("30")
-    box.press("Enter")
     wait_until(
         lambda: services.engine.device.params.in_force()["support_pct"] == 30.0, what="support 30 %"
     )
@@ -277,11 +277,38 @@ def test_parameter_change_ramps_the_value_in_force(operator, services):
     assert any(30.0 < v < 70.0 for v in seen), "the value in force jumped instead of ramping"
     assert seen == sorted(seen, reverse=True)
     expect(row(page, shown).locator("input")).to_have_value("30 %")
+    assert slider.value == 30.0
 
-    box.fill("250")  # beyond the slider's range: refused on the server, value kept
-    box.press("Enter")
-    expect_notification(page, "support_pct must be within 0.0..100.0")
+    box.fill("250")  # beyond the parameter's range: refused on the server, value kept
+    expect_notification(page, "support_pct must be within 0..100 %, got 250")
+    expect(box).to_have_value("30")
     assert services.engine.device.params.targets()["support_pct"] == 30.0
+
+
+def test_typed_parameters_are_read_when_the_typing_settles(operator, services):
+    """Keystroke by keystroke, as a person types: "3" on the way to "35" is not refused, and
+    text that is not a number is (viser's own box beside the slider drops it silently)."""
+    page, panel = operator
+    box = row(page, panel.typed["support_pct"]).locator("input")
+    box.click()
+    box.press("Control+a")
+    box.press_sequentially("35", delay=150)
+    wait_until(lambda: services.engine.device.params.targets()["support_pct"] == 35.0, what="35 %")
+    box.click()
+    box.press("Control+a")
+    box.press_sequentially("abc", delay=150)
+    expect_notification(page, "support_pct must be a number within 0..100 %, got 'abc'")
+    expect(box).to_have_value("35")
+    assert services.engine.device.params.targets()["support_pct"] == 35.0
+
+
+def test_reset_while_running_is_refused_without_asking(operator, services):
+    page, _ = operator
+    assert services.engine.run_state == "running"
+    page.get_by_role("button", name="Reset", exact=True).click()
+    expect_notification(page, "reset refused: running; stop first")
+    expect(page.get_by_role("button", name="Confirm reset")).to_have_count(0)
+    assert services.engine.run_state == "running"
 
 
 def test_emergency_stop_zeroes_effort_from_the_next_tick(operator, services):
@@ -435,3 +462,64 @@ def test_other_device_runs_and_is_shown(operator, services, device):
     page.screenshot(path=str(SCREENSHOTS / f"{device}.png"))
     page.get_by_role("button", name="Stop", exact=True).click()
     wait_until(lambda: services.engine.run_state == "idle", what="stopped")
+
+
+def _switch_to(page: Page, panel: ClientPanel, services: Services, device: str) -> None:
+    if services.engine.run_state != "idle":
+        page.get_by_role("button", name="Stop", exact=True).click()
+        wait_until(lambda: services.engine.run_state == "idle", what="stopped")
+    if services.engine.device.name != device:
+        choose(page, panel.device_dd, device)
+    wait_until(
+        lambda: (
+            services.app._device == device and panel.mode_dd.value in services.engine.device.modes
+        ),
+        what=f"{device} built",
+    )
+
+
+def test_raupex_passive_mode_follows_the_patients_own_movement(operator, services):
+    """Passive mode with an Ex exercise says the patient leads; the patient's own movement is
+    offered, played to its end (a notice says so), and its movements are counted."""
+    if "raupex" not in available_devices():
+        pytest.skip("raupex is not part of this build")
+    page, panel = operator
+    _switch_to(page, panel, services, "raupex")
+    page.get_by_role("button", name="Ex_13", exact=True).click()
+    wait_until(lambda: services.engine.status()["exercise"].get("name") == "Ex_13", what="Ex_13")
+    choose(page, panel.mode_dd, "passive")
+    wait_until(lambda: services.engine.device.mode == "passive", what="passive")
+    hint = page.locator("strong", has_text="Passive mode: the patient leads.")
+    expect_notification(page, "Passive mode: the patient leads")
+    expect(hint).to_be_visible()
+
+    k = row(page, panel.typed["k_shoulder_nm_rad"]).locator("input")
+    for typed, shown in (("100", "100"), ("-5", "-5"), ("1e9", "1e+09")):
+        k.fill(typed)
+        expect_notification(page, f"k_shoulder_nm_rad must be within 20..40 N m/rad, got {shown}")
+        expect(k).to_have_value("30")
+    assert services.engine.device.params.targets()["k_shoulder_nm_rad"] == 30.0
+
+    movements = row(page, panel.editor.movements).locator("input")
+    movements.fill("1")
+    page.get_by_role("button", name="Own movement (random, passive mode)").click()
+    wait_until(
+        lambda: services.engine.status()["exercise"].get("kind") == "random", what="own movement"
+    )
+    assert services.engine.status()["exercise"]["repetitions"] == 1
+    expect(hint).to_have_count(0)
+    page.get_by_role("button", name="Start").click()
+    wait_until(lambda: services.engine.run_state == "running", what="running")
+    expect_notification(page, "Exercise finished")
+    expect(page.get_by_text("running · exercise finished")).to_be_visible()
+    page.get_by_role("button", name="Stop", exact=True).click()
+    wait_until(lambda: services.engine.run_state == "idle", what="stopped")
+    wait_until(
+        lambda: (
+            services.sessions.last_closed is not None
+            and services.sessions.last_closed.device == "raupex"
+        ),
+        what="the session stored",
+    )
+    record = services.sessions.last_closed
+    assert record.metrics["repetitions"] == 1 and record.end_reason == "stop"

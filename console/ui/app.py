@@ -31,7 +31,7 @@ from console.ui.panels import ClientPanel, session_summary, status_line
 from console.ui.plots import SAMPLE_PERIOD_S, PlotBoard, charts_for
 from console.ui.scene import SceneView
 from console.ui.server import ConsoleServer
-from console.ui.session import SessionManager
+from console.ui.session import SessionManager, exercise_finished
 from sim.engine import CommandResult, Engine, Event, Snapshot
 
 log = logging.getLogger(__name__)
@@ -135,6 +135,8 @@ class ConsoleApp:
         self._device: str | None = None
         self._device_stale = True
         self._scene_stale = True
+        self._exercise_finished = False
+        """The device reported its exercise finished in the last sample (``_watch_exercise``)."""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.server.on_client_connect(self._client_connected)
@@ -262,8 +264,11 @@ class ConsoleApp:
         board, scene_view = self.board, self.scene_view
         while self._samples:
             sample = self._samples.popleft()
-            if board is not None and sample.device == self._device:
+            if sample.device != self._device:
+                continue
+            if board is not None:
                 board.add_sample(sample.t_s, sample.signals)
+            self._watch_exercise(sample)
         # Nobody watching: the scene (1-2 ms of Python per update) and the plots wait. The
         # samples above still fill the window, so a browser that connects sees the last 10 s.
         watched = bool(self.server.get_clients())
@@ -282,6 +287,23 @@ class ConsoleApp:
             for panel in panels:
                 with contextlib.suppress(Exception):
                     panel.refresh(snapshot, status)
+
+    def _watch_exercise(self, sample: Snapshot) -> None:
+        """Tell every browser once when the running device reports its exercise finished.
+
+        The run goes on (nothing moves, the drives hold the last posture) until Stop, so
+        without the notice a finished exercise looks like a stalled one.
+        """
+        finished = exercise_finished(sample.signals)
+        if finished and not self._exercise_finished and sample.run_state == "running":
+            self._notify_all(
+                "Exercise finished",
+                "The exercise is over; the device holds its last posture. "
+                "Press Stop to end and store the session.",
+                "blue",
+                15.0,
+            )
+        self._exercise_finished = finished
 
     def _rebuild(self, snapshot: Snapshot, device: bool) -> None:
         """New scene (model may have changed); with ``device`` also new plots and panels."""

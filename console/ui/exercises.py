@@ -67,6 +67,11 @@ class ExerciseEditor(ABC):
     def show(self, exercise: Mapping[str, Any]) -> None:
         """Display ``exercise`` (the one in force) without submitting it."""
 
+    def hint(self, status: Mapping[str, Any]) -> str | None:
+        """A note on what the mode does with the exercise (``status``: the engine's), in
+        Markdown, when that is not what a therapist would expect; None otherwise."""
+        return None
+
 
 class SineEditor(ExerciseEditor):
     """Myoshirt: a sinusoidal elevation reference (paper II-F: frequency, amplitude, offset)."""
@@ -121,13 +126,23 @@ class SineEditor(ExerciseEditor):
 
 
 class GridEditor(ExerciseEditor):
-    """RAUPEX: the Ex_ij grid, i = complexity 1-5 (rows), j = speed 1-3 (columns) (sec. 3.3).
+    """RAUPEX: the Ex_ij grid, i = complexity 1-5 (rows), j = speed 1-3 (columns) (sec. 3.3),
+    and the patient's own movement, which the passive mode follows (sec. 4.3).
 
-    The exercise object is ``{"kind": "Ex", "complexity": i, "speed": j}``.
+    The exercise object is ``{"kind": "Ex", "complexity": i, "speed": j}``, or
+    ``{"kind": "random", "repetitions": n}``: the patient's own random sinusoid-like movements.
+    Of the random kind's fields only the number of movements is the therapist's; speeds and
+    rests are the (simulated) patient's own (the device's defaults, sec. 4.3), and so is the
+    seed (drawn from the device's).
     """
 
     ROWS = 5
     COLUMNS = 3
+    OWN_MOVEMENT = "Own movement (random, passive mode)"
+    MOVEMENTS = "Movements"
+    MOVEMENTS_RANGE = (1, 100)
+    DEFAULT_MOVEMENTS = 6
+    """The passive test's six movements (sec. 4.3), the device's default."""
     follows_engine = True
 
     def build(self, current: dict[str, Any]) -> None:
@@ -140,6 +155,53 @@ class GridEditor(ExerciseEditor):
             self.groups.append(group)
             self.controls.append(group)
             self.wire(group, lambda g=group: self.submit(self.exercise_of(g.value)), None)
+        self._build_own_movement(current)
+
+    def _build_own_movement(self, current: dict[str, Any]) -> None:
+        """The patient's own movement: the number of movements and the button that selects it."""
+        count = current.get("repetitions") if current.get("kind") == "random" else None
+        self.accepted_movements = format_number(float(count or self.DEFAULT_MOVEMENTS))
+        lo, hi = self.MOVEMENTS_RANGE
+        self.movements = self.gui.add_text(
+            self.MOVEMENTS,
+            self.accepted_movements,
+            hint=f"how many movements the patient makes on their own ({lo}..{hi})",
+        )
+        self.own = self.gui.add_button(
+            self.OWN_MOVEMENT,
+            icon=viser.Icon.WALK,
+            hint="The patient moves on their own (random sinusoid-like movements); the "
+            "passive mode follows them. The Ex exercises are the active mode's.",
+        )
+        self.controls += [self.movements, self.own]
+        self.wire(self.own, self._apply_own_movement, self._revert_movements)
+
+    def _apply_own_movement(self) -> None:
+        text = self.movements.value
+        try:
+            exercise = self.own_movement(text)
+        except InputError:
+            self._revert_movements()
+            raise
+        self.submit(exercise)
+        self.accepted_movements = format_number(float(exercise["repetitions"]))
+        self.movements.value = self.accepted_movements
+
+    def _revert_movements(self) -> None:
+        self.movements.value = self.accepted_movements
+
+    @classmethod
+    def own_movement(cls, text: object) -> dict[str, Any]:
+        """The patient's own movement with the typed number of movements, e.g. ``"4"`` ->
+        ``{"kind": "random", "repetitions": 4}``; InputError if it is not a whole number in
+        ``MOVEMENTS_RANGE``."""
+        lo, hi = cls.MOVEMENTS_RANGE
+        value = parse_number(text, cls.MOVEMENTS, lo, hi)
+        if not value.is_integer():
+            raise InputError(
+                f"{cls.MOVEMENTS} must be a whole number within {lo}..{hi}, got {text!r}"
+            )
+        return {"kind": "random", "repetitions": int(value)}
 
     @staticmethod
     def exercise_of(label: str) -> dict[str, Any]:
@@ -148,12 +210,39 @@ class GridEditor(ExerciseEditor):
 
     @staticmethod
     def _text(exercise: Mapping[str, Any]) -> str:
+        if exercise.get("kind") == "random":
+            count = exercise.get("repetitions")
+            movements = f", {count} movements" if count is not None else ""
+            return f"In force: **own movement** (random{movements})"
         if "complexity" in exercise and "speed" in exercise:
             return f"In force: **Ex_{exercise['complexity']}{exercise['speed']}**"
         return "In force: (none)"
 
     def show(self, exercise: Mapping[str, Any]) -> None:
         self.selected.content = self._text(exercise)
+
+    def hint(self, status: Mapping[str, Any]) -> str | None:
+        """Passive mode with an Ex exercise: the patient leads, the robot plays nothing; active
+        mode with the patient's own movement: the robot plays its state machine regardless."""
+        exercise = status.get("exercise") or {}
+        own = exercise.get("kind") == "random"
+        mode = status.get("mode")
+        if mode == "passive" and not own:
+            name = exercise.get("name") or "the exercise"
+            return (
+                "**Passive mode: the patient leads.** The robot follows the patient and does "
+                f"not play {name}: its set point only guides the patient and moves on when the "
+                "patient reaches it, so the exercise goes only as far as the patient's own "
+                "effort takes it. Choose "
+                f"mode **active** for the robot to play it, or **{self.OWN_MOVEMENT}**."
+            )
+        if mode == "active" and own:
+            fsm = status.get("fsm_exercise") or "its last Ex exercise"
+            return (
+                f"**Active mode plays {fsm}** whatever the patient does; the patient's own "
+                "movement is followed in mode **passive** (or **automatic**)."
+            )
+        return None
 
 
 class SegmentEditor(ExerciseEditor):

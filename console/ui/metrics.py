@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -46,11 +46,15 @@ class MetricSpec:
         name: metric name, unit suffix last.
         signals: the two signals it reads (reference first).
         compute: (reference, response) -> value.
+        only_when: a signal that is 1 in the samples the metric is about (None: all), e.g.
+            RAUPEX's ``mode_active``: its set point leads only in the active mode; in the
+            passive mode it waits while the robot follows the patient.
     """
 
     name: str
     signals: tuple[str, str]
     compute: Callable[[np.ndarray, np.ndarray], float]
+    only_when: str | None = None
 
 
 def _rmse_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -93,9 +97,13 @@ DEVICE_METRICS: dict[str, tuple[MetricSpec, ...]] = {
             "shoulder_tracking_rmse_deg",
             ("setpoint_shoulder_rad", "theta_robot_shoulder_rad"),
             _rmse_deg,
+            only_when="mode_active",
         ),
         MetricSpec(
-            "elbow_tracking_rmse_deg", ("setpoint_elbow_rad", "theta_robot_elbow_rad"), _rmse_deg
+            "elbow_tracking_rmse_deg",
+            ("setpoint_elbow_rad", "theta_robot_elbow_rad"),
+            _rmse_deg,
+            only_when="mode_active",
         ),
     ),
 }
@@ -121,7 +129,11 @@ def reference_pairs(signal_names: Sequence[str]) -> list[tuple[str, str, str, st
 def metric_specs(device: str, signal_names: Sequence[str]) -> tuple[MetricSpec, ...]:
     """The metrics a session of ``device`` with these signals gets."""
     present = set(signal_names)
-    specs = [s for s in DEVICE_METRICS.get(device, ()) if set(s.signals) <= present]
+    specs = [
+        s
+        for s in DEVICE_METRICS.get(device, ())
+        if set(s.signals) <= present and s.only_when in present | {None}
+    ]
     for stem, unit, ref, meas in reference_pairs(signal_names):
         if unit == "_rad":
             specs.append(MetricSpec(f"{stem}_rmse_deg", (ref, meas), _rmse_deg))
@@ -132,7 +144,8 @@ def metric_specs(device: str, signal_names: Sequence[str]) -> tuple[MetricSpec, 
 
 def needed_signals(specs: Sequence[MetricSpec]) -> tuple[str, ...]:
     """The signals the metrics read, so a session keeps only those."""
-    return tuple(dict.fromkeys(name for s in specs for name in s.signals))
+    names = (n for s in specs for n in (*s.signals, s.only_when) if n is not None)
+    return tuple(dict.fromkeys(names))
 
 
 def session_metrics(
@@ -146,13 +159,21 @@ def session_metrics(
 
     Returns:
         metric name -> value; a metric that cannot be computed (too few samples, a
-        non-finite or all-zero reference) is left out.
+        non-finite or all-zero reference, no sample where ``only_when`` holds) is left out.
     """
     out: dict[str, float] = {}
     for spec in specs:
         a, b = (samples.get(n) for n in spec.signals)
         if a is None or b is None:
             continue
+        if spec.only_when is not None:
+            when = samples.get(spec.only_when)
+            if when is None or len(when) != len(a):
+                continue
+            keep = when >= 0.5
+            if np.count_nonzero(keep) < 2:
+                continue
+            a, b = a[keep], b[keep]
         try:
             value = float(spec.compute(a, b))
         except MetricsError:
@@ -160,3 +181,31 @@ def session_metrics(
         if math.isfinite(value):
             out[spec.name] = value
     return out
+
+
+@dataclass
+class RepetitionCounter:
+    """Repetitions a session completed, from the devices' ``repetitions`` signal (repetitions
+    of the exercise completed) in the samples taken while running.
+
+    A device's count restarts with its exercise (a start after a pause may replay it, or a
+    finished exercise play again): the counter adds up what was completed between restarts.
+
+    Attributes:
+        total: repetitions completed so far.
+        counted: True once a sample reported the signal (a device without it gets no count).
+    """
+
+    total: int = 0
+    counted: bool = False
+    _last: float | None = field(default=None, repr=False)
+
+    def add(self, signals: Mapping[str, float]) -> None:
+        """Count the progress of the next sample."""
+        now = signals.get("repetitions", math.nan)
+        if not math.isfinite(now):
+            return
+        if self._last is not None:
+            self.total += max(0, round(now - self._last))
+        self._last = now
+        self.counted = True

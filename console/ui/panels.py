@@ -3,8 +3,9 @@
 Every browser gets its own widgets (viser client scope), so an observer's widgets can be
 disabled while the operator's are not, and a value an observer's page sends anyway is refused
 on the server and put back. The emergency stop is never disabled. Device-specific widgets
-(modes, exercise, parameter sliders with the value in force beside each) are built from what
-the device declares (``modes``, ``params.specs``) and rebuilt when the device changes.
+(modes, exercise, parameter sliders with a box to type a value and the value in force under
+each) are built from what the device declares (``modes``, ``params.specs``) and rebuilt when
+the device changes.
 
 Widgets never command the engine directly: values are checked first (``console.ui.inputs``,
 ``ParamSpec.validate``, ``PatientProfile``, the device's ``validate_exercise``) and only a valid
@@ -16,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import datetime
 import math
+import time
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -27,11 +29,12 @@ from console.profiles import SessionRecord
 from console.ui.exercises import ExerciseEditor, editor_for
 from console.ui.inputs import InputError, format_number, parse_number
 from console.ui.presets import PRESETS, preset
+from console.ui.session import exercise_finished
 from sim.anthropometry import SEXES
 from sim.devices import available_devices
 from sim.devices.base import DeviceError
 from sim.params import ParamError, ParamSpec
-from sim.patient import PatientError, PatientProfile
+from sim.patient import PATIENT_RANGES, PatientError, PatientProfile
 
 if TYPE_CHECKING:
     from console.ui.app import ConsoleApp
@@ -53,6 +56,14 @@ _PATIENT_FIELDS: tuple[tuple[str, str, str], ...] = (
     ("forearm_m", "Forearm [m]", "optional"),
 )
 _CHOICES = {"sex": tuple(SEXES), "side": ("right", "left")}
+TYPED_SETTLE_S = 1.0
+"""A value typed for a parameter is read once its box has not changed for this long [s]: the
+box sends every keystroke, and "3" on the way to "35" is not a refusal yet."""
+SLIDER_BOX_STYLE = "[id='{id}'] + .mantine-NumberInput-root {{ display: none !important; }}"
+"""Hides viser's number box beside a slider: it sends each keystroke as a number and nothing
+at all for text that is not one, so a refusal could not be told from typing in progress, and
+text the box drops (``abc``) would leave it empty with no word. The console's own box
+(``set to``) replaces it."""
 
 
 def element_id(handle: Any) -> str:
@@ -97,7 +108,13 @@ class ClientPanel:
         self._device_controls: list[Any] = []
         self._device_containers: list[Any] = []
         self.sliders: dict[str, tuple[viser.GuiSliderHandle, viser.GuiTextHandle]] = {}
+        self.typed: dict[str, viser.GuiTextHandle] = {}
+        """Per parameter, the box a value is typed in (read ``TYPED_SETTLE_S`` after the last
+        keystroke)."""
+        self._typed_at: dict[str, float] = {}
         self.editor: ExerciseEditor | None = None
+        self.exercise_hint: viser.GuiMarkdownHandle | None = None
+        self._hint: str | None = None
         self.mode_dd: viser.GuiDropdownHandle | None = None
         self._is_operator = False
         self._status_text = ""
@@ -213,6 +230,8 @@ class ClientPanel:
         self._device_containers.clear()
         self._device_controls.clear()
         self.sliders.clear()
+        self.typed.clear()
+        self._typed_at.clear()
         device = self.app.engine.device
         status = self.app.engine.status()
         gui = self.gui
@@ -238,12 +257,18 @@ class ClientPanel:
                     self._exercise_refusal,
                 )
                 self._device_controls += self.editor.controls
+                self._hint = self.editor.hint(status)
+                self.exercise_hint = gui.add_markdown(self._hint or "")
             params_folder = gui.add_folder("Parameters", order=3.0)
             self._device_containers.append(params_folder)
             with params_folder:
                 for name, spec in device.params.specs.items():
                     if name != SUPPORT_PARAM:
                         self._add_param_slider(spec, name)
+                styles = (
+                    SLIDER_BOX_STYLE.format(id=element_id(h)) for h, _ in self.sliders.values()
+                )
+                gui.add_html(f"<style>{' '.join(styles)}</style>")
         devices = available_devices()
         self.device_dd.options = devices if device.name in devices else (device.name, *devices)
         self.device_dd.value = device.name
@@ -260,6 +285,12 @@ class ClientPanel:
             initial_value=float(targets[spec.name]),
             hint=f"{spec.description} [{spec.unit}]",
         )
+        typed = self.gui.add_text(
+            "set to",
+            format_number(targets[spec.name], 4),
+            hint=f"type {spec.name} within {spec.minimum:g}..{spec.maximum:g} {spec.unit}; "
+            f"read {TYPED_SETTLE_S:g} s after the last keystroke",
+        )
         shown = self.gui.add_text(
             "in force",
             f"{format_number(in_force[spec.name], 4)} {spec.unit}",
@@ -267,9 +298,13 @@ class ClientPanel:
             hint=f"value of {spec.name} in force (ramps to the requested value)",
         )
         self.sliders[spec.name] = (slider, shown)
-        self._device_controls.append(slider)
+        self.typed[spec.name] = typed
+        self._device_controls += [slider, typed]
         self.wire(
             slider, lambda n=spec.name: self._set_param(n), lambda n=spec.name: self._sync_param(n)
+        )
+        self.wire(
+            typed, lambda n=spec.name: self._typing(n), lambda n=spec.name: self._sync_param(n)
         )
 
     # -- roles ---------------------------------------------------------------------------------
@@ -289,6 +324,13 @@ class ClientPanel:
 
     # -- actions -------------------------------------------------------------------------------
     def _ask_reset(self) -> None:
+        """Ask for confirmation, unless the engine would refuse the reset anyway."""
+        engine = self.app.engine
+        if engine.run_state == "running" and engine.supervisor.status.ok:
+            raise InputError(
+                "reset refused: running; stop first (Reset clears a trip or returns a stopped "
+                "device to idle)"
+            )
         modal = self.gui.add_modal("Reset the device?")
         with modal:
             self.gui.add_markdown(
@@ -328,23 +370,65 @@ class ClientPanel:
         if self.mode_dd is not None:
             self.mode_dd.value = self.app.engine.device.mode
 
-    def _set_param(self, name: str) -> None:
-        slider, _ = self.sliders[name]
+    def _param_spec(self, name: str) -> ParamSpec:
         spec = self.app.engine.device.params.specs.get(name)
         if spec is None:
             raise InputError(f"parameter {name} is not declared by {self.app.engine.device.name}")
+        return spec
+
+    def _request_param(self, name: str, value: object) -> None:
+        """Ask for ``value`` of parameter ``name``; InputError naming its range if refused."""
         try:
-            value = spec.validate(slider.value)
+            checked = self._param_spec(name).validate(value)
         except ParamError as exc:
             raise InputError(str(exc)) from None
-        if value != self.app.engine.device.params.targets().get(name):
-            self.command({"op": "set_params", "params": {name: value}})
+        if checked != self.app.engine.device.params.targets().get(name):
+            self.command({"op": "set_params", "params": {name: checked}})
+        # The engine takes the request at its next tick: show it, not the target still in force.
+        slider, _ = self.sliders[name]
+        slider.value = checked
+        if name in self.typed:
+            self.typed[name].value = format_number(checked, 4)
+
+    def _set_param(self, name: str) -> None:
+        slider, _ = self.sliders[name]
+        self._request_param(name, slider.value)
+
+    def _typing(self, name: str) -> None:
+        """A keystroke in the box of ``name``: read it once the typing settles."""
+        self._typed_at[name] = time.monotonic()
+
+    def read_typed(self, now: float) -> None:
+        """Read the parameter boxes whose typing settled ``TYPED_SETTLE_S`` before ``now``.
+
+        Text that is not a number within the parameter's range is refused with a notification
+        naming the parameter and range, and the box shows the requested value again.
+        """
+        for name, since in list(self._typed_at.items()):
+            if now - since < TYPED_SETTLE_S or self._typed_at.get(name) != since:
+                continue  # still typing (or typed again meanwhile)
+            self._typed_at.pop(name, None)
+            spec = self.app.engine.device.params.specs.get(name)
+            box = self.typed.get(name)
+            if spec is None or box is None:
+                continue
+            try:
+                if not self.app.arbiter.is_operator(self.id):
+                    raise InputError("this browser observes; press 'Take control' first")
+                value = parse_number(box.value, name, spec.minimum, spec.maximum, spec.unit)
+                self._request_param(name, value)
+            except InputError as exc:
+                self.notify("Refused", str(exc))
+                self._sync_param(name)
 
     def _sync_param(self, name: str) -> None:
+        """Slider and box of ``name`` to the requested value."""
         slider, _ = self.sliders[name]
         target = self.app.engine.device.params.targets().get(name)
         if target is not None:
             slider.value = float(target)
+            if name in self.typed:
+                self.typed[name].value = format_number(float(target), 4)
 
     def _exercise_refusal(self, exercise: dict[str, Any]) -> str | None:
         try:
@@ -431,7 +515,7 @@ class ClientPanel:
                 elif kind == "optional" and not raw:
                     value = None
                 else:
-                    value = parse_number(raw, label, -1e6, 1e6)
+                    value = parse_number(raw, label, *PATIENT_RANGES[key])
                 candidate[key] = value
                 PatientProfile.from_mapping(candidate)
             except (InputError, PatientError) as exc:
@@ -544,6 +628,9 @@ class ClientPanel:
         if status_text != self._status_text:
             self._status_text = status_text
             self.status_md.content = status_text
+        self.read_typed(time.monotonic())
+        status = self.app.engine.status()
+        self.show_hint(status)
         if snapshot is None:
             return
         specs = self.app.engine.device.params.specs
@@ -556,7 +643,19 @@ class ClientPanel:
         if not self._is_operator:
             self.sync_controls()
         elif self.editor is not None and self.editor.follows_engine:
-            self.editor.show(self.app.engine.status().get("exercise") or {})
+            self.editor.show(status.get("exercise") or {})
+
+    def show_hint(self, status: Mapping[str, Any]) -> None:
+        """The exercise editor's note on mode and exercise; a notification when one appears."""
+        if self.editor is None or self.exercise_hint is None:
+            return
+        hint = self.editor.hint(status)
+        if hint == self._hint:
+            return
+        if hint is not None:
+            self.notify("Mode and exercise", hint.replace("**", ""), "yellow", 12.0)
+        self._hint = hint
+        self.exercise_hint.content = hint or ""
 
     def sync_controls(self) -> None:
         """Put every setting widget to the engine's present value."""
@@ -580,7 +679,8 @@ def history_table(sessions: list[SessionRecord]) -> str:
         metrics = "; ".join(f"{k} {v:.3g}" for k, v in sorted(s.metrics.items())) or "-"
         duration = "-" if s.duration_s is None else f"{s.duration_s:.0f}"
         reason = s.end_reason or "-"
-        ended = "trip, reset" if reason.startswith("reset after trip") else reason
+        how, after_trip, _ = reason.partition(" after trip: ")
+        ended = f"trip, {how}" if after_trip else reason
         lines.append(f"| {i} | {date} | {s.device}, {s.mode} | {duration} | {metrics} | {ended} |")
     return "\n".join(lines)
 
@@ -602,7 +702,10 @@ def status_line(
         return "waiting for the engine..."
     who = patient.get("pseudonym", "default profile") if patient else "default profile"
     session = f"session #{session_id}" if session_id is not None else "no session"
+    state = snapshot.run_state
+    if state == "running" and exercise_finished(snapshot.signals):
+        state = "running · exercise finished"
     return (
-        f"**{snapshot.run_state}** · {snapshot.device} · mode {snapshot.mode} · "
+        f"**{state}** · {snapshot.device} · mode {snapshot.mode} · "
         f"t = {snapshot.t_s:.0f} s · {who} · {session}"
     )

@@ -4,9 +4,11 @@ A session is opened by the engine's ``session_started`` event and closed by
 ``session_stopped`` (Stop) or ``safety_reset`` (Reset after a trip), whichever command source
 caused them (console, bus, script). While open, snapshots at ``RECORD_PERIOD_S`` and every
 event are written to an MCAP recording (``protocols.recording.McapRecorder``), and the
-signals the summary needs are kept while the device runs. On close the summary (running
-duration and the device's metrics, ``console.ui.metrics``) is stored with the recording's
-path in the profile store.
+signals the summary needs are kept while the device runs its exercise (not once the device
+reports it finished, ``exercise_finished``: nothing moves then). On close the summary (running
+duration, repetitions and the device's metrics, ``console.ui.metrics``) is stored with the
+recording's path in the profile store; how it ended names any trip it saw, whichever way it
+ended (``stop after trip: <reason>``).
 
 The engine thread only puts references into a queue; a worker thread does the writing, so
 a slow disk never delays a control tick.
@@ -15,13 +17,12 @@ a slow disk never delays a control tick.
 from __future__ import annotations
 
 import logging
-import math
 import queue
 import re
 import threading
 import time
 from array import array
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,7 @@ from console.profiles import ProfileStore, ProfileStoreError, SessionRecord
 from console.ui.metrics import (
     SAMPLE_RATE_HZ,
     MetricSpec,
+    RepetitionCounter,
     metric_specs,
     needed_signals,
     session_metrics,
@@ -61,8 +63,18 @@ class _Open:
     samples: dict[str, array] = field(default_factory=dict)
     running_samples: int = 0
     trip: str | None = None
-    repetitions: int = 0
-    last_repetition_count: float | None = None
+    repetitions: RepetitionCounter | None = None
+
+
+def closing_reason(how: str, trip: str | None) -> str:
+    """How a session ended, naming the trip it saw if any: ``stop after trip: <reason>``."""
+    return how if trip is None else f"{how} after trip: {trip}"
+
+
+def exercise_finished(signals: Mapping[str, float]) -> bool:
+    """True once the device reports its exercise over (``exercise_finished``): the run goes on
+    with nothing moving, which is not part of the session's metrics."""
+    return signals.get("exercise_finished", 0.0) >= 0.5
 
 
 class SessionManager:
@@ -174,7 +186,7 @@ class SessionManager:
         elif event.kind == "session_stopped":
             self._close(self.end_reason or "stop")
         elif event.kind == "safety_reset":
-            self._close("reset" if current.trip is None else f"reset after trip: {current.trip}")
+            self._close("reset")
 
     def _snapshot(self, snapshot: Snapshot) -> None:
         current = self._open
@@ -188,18 +200,15 @@ class SessionManager:
             current.specs = metric_specs(snapshot.device, list(snapshot.signals))
             current.keep = needed_signals(current.specs)
             current.samples = {name: array("d") for name in current.keep}
+            current.repetitions = RepetitionCounter()
         signals = snapshot.signals
+        assert current.repetitions is not None
+        current.repetitions.add(signals)
+        if exercise_finished(signals):
+            return  # the idle tail after the exercise: neither duration nor metrics
         for name in current.keep:
             current.samples[name].append(float(signals.get(name, float("nan"))))
         current.running_samples += 1
-        count = signals.get("repetitions")
-        if count is not None and math.isfinite(count):
-            # The device's count restarts with its exercise (a start after a pause replays
-            # it): the session adds up what was completed between restarts.
-            last = current.last_repetition_count
-            if last is not None and count > last:
-                current.repetitions += round(count - last)
-            current.last_repetition_count = count
 
     def _begin(self) -> None:
         engine = self.engine
@@ -242,7 +251,8 @@ class SessionManager:
             path = base.parent / f"{base.name}-{n}.mcap"
         return path
 
-    def _close(self, reason: str) -> None:
+    def _close(self, how: str) -> None:
+        """Store the open session as ended ``how`` (with the trip it saw, if any)."""
         current = self._open
         if current is None:
             return
@@ -254,10 +264,13 @@ class SessionManager:
         metrics = (
             session_metrics(current.specs or (), samples) if current.running_samples >= 2 else {}
         )
-        if current.last_repetition_count is not None:
-            metrics["repetitions"] = float(current.repetitions)
+        if current.repetitions is not None and current.repetitions.counted:
+            metrics["repetitions"] = float(current.repetitions.total)
         record = self.store.close_session(
-            current.id, duration_s=duration_s, metrics=metrics, end_reason=reason
+            current.id,
+            duration_s=duration_s,
+            metrics=metrics,
+            end_reason=closing_reason(how, current.trip),
         )
         self.last_closed = record
         for listener in list(self._listeners):
