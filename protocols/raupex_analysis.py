@@ -27,7 +27,7 @@ quasi-interaction forces (normal component at each cuff):
   the largest elsewhere. A transition is a joint leaving or reaching a limit point: the windows
   are where a joint's set point accelerates or brakes, widened by 0.1 s for the arm to settle in
   the cuffs; elsewhere the set points cruise or hold;
-* ``transition_outside_peak_gap_upper_s`` / ``_lower_s`` (active): how long after the end of a
+* ``transition_outside_peak_gap_upper_s`` / ``_lower_s`` (active): how long after the last sample of a
   transition window the largest force outside the windows comes [s], which tells a transient
   outlasting its window from a cruise or hold force (null if it comes before any window);
 * ``intention_error_rms_deg`` (passive): how closely the simulated wearer follows their own plan.
@@ -72,8 +72,6 @@ machine waits for the measured joints, so it may take longer than its ramps."""
 DURATION_TAIL_S = 2.0
 
 _CONTROLLER_MODE = {"fsm": "active", "impedance": "passive"}
-_TESTS = ("active", "passive")
-"""Paper 001's two tests (sec. 4.2 and 4.3); the analysis knows no other."""
 
 # Paper 001 Table 4 (active mode): operator -> exercise -> (AE_1, IF_1, AE_2, IF_2), IF in 1e-3.
 PAPER_TABLE_4: dict[str, dict[str, tuple[float, float, float, float]]] = {
@@ -167,21 +165,15 @@ class RaupexAnalysis:
     """Protocol hooks of RAUPEX."""
 
     def validate(self, protocol: ProtocolFile) -> None:
-        """Refuse, before anything runs, what the analysis and the device would refuse.
+        """Refuse, before anything runs, the exercises the device would refuse at set-up.
 
-        Every test must be ``active`` or ``passive``; every name in a participant's ``exercises`` must be in the device's exercise library
+        Every name in a participant's ``exercises`` must be in the device's exercise library
         (``DEFAULT_EXERCISE_FILE``), and every condition's ``select_exercise`` command (built by
         :meth:`setup_commands`, validated as the device validates it, nothing run) must pass.
 
         Raises:
             ProtocolError: naming the file, line and field, e.g. ``participants[0].exercises[2]``.
         """
-        for condition in protocol.conditions:
-            if condition.test not in _TESTS:
-                expected = (
-                    f"expected one of the raupex tests {list(_TESTS)}, got {condition.test!r}"
-                )
-                raise protocol_error(protocol, ("tests", condition.test_index, "test"), expected)
         library = load_exercises(DEFAULT_EXERCISE_FILE)
         for j, participant in enumerate(protocol.participants):
             for k, name in enumerate(participant.exercises):
@@ -512,7 +504,8 @@ def _peak_ratio(force: np.ndarray, windows: np.ndarray) -> float | None:
 
 
 def _outside_peak_gap_s(force: np.ndarray, windows: np.ndarray) -> float | None:
-    """Time [s] from the end of the last transition window to the largest |force| after it.
+    """Time [s] from the last sample of the transition window before the largest |force|
+    outside the windows to that sample.
 
     Tells a transient that outlasts its window (a short gap) from a cruise or hold force. None
     if there is no window, or no sample outside one, or the largest force comes before any.

@@ -9,7 +9,7 @@ Before anything runs or is written, ``check_protocol`` refuses what a condition 
 on later: the device's own ``validate(protocol)`` hook (where its analysis has one, naming the
 field and line) and every condition's set-up, each device built and its set-up commands
 validated by an engine without running it. A condition that fails while it runs raises
-``ConditionError`` naming it, and leaves no ``parts/`` folder behind.
+``ConditionError`` naming it; what the run recorded so far stays in ``parts/``.
 """
 
 from __future__ import annotations
@@ -227,7 +227,7 @@ def run_protocol(
 
     Raises:
         ProtocolError: a bad file, or ``only`` matching no condition (nothing written).
-        ConditionError: a condition failed while it ran (its partial recordings removed).
+        ConditionError: a condition failed while it ran (what was recorded stays in parts/).
     """
     protocol = load_protocol(path)
     check_protocol(protocol)

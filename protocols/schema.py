@@ -44,7 +44,13 @@ from typing import Any
 
 from sim.patient import PatientError, PatientProfile
 
-TESTS = ("step", "ramp", "sine", "tracking", "active", "passive", "cubic")
+DEVICE_TESTS = {
+    "myoshirt": ("step", "ramp", "sine", "tracking"),
+    "raupex": ("active", "passive"),
+    "cable4": ("cubic",),
+}
+"""The tests each device's analysis knows (its paper's experiments)."""
+TESTS = tuple(t for tests in DEVICE_TESTS.values() for t in tests)
 DEVICE_CONTROLLERS = {
     "myoshirt": ("DF", "DFF", "IF", "unpowered"),
     "raupex": ("fsm", "impedance"),
@@ -301,15 +307,16 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
     if not raw_tests:
         raise c.fail(("tests",), "at least one [[tests]] table")
     controllers_valid = DEVICE_CONTROLLERS[device]
+    tests_valid = DEVICE_TESTS[device]
     conditions: list[Condition] = []
     for i, raw in enumerate(raw_tests):
         where = ("tests", i)
         if not isinstance(raw, dict):
             raise c.fail(where, "a table", raw)
         c.allowed(raw, where, {"test", "controllers", "exercise", "participants"})
-        test = c.get(raw, where, "test", str, f"one of {list(TESTS)}")
-        if test not in TESTS:
-            raise c.fail((*where, "test"), f"one of {list(TESTS)}", test)
+        test = c.get(raw, where, "test", str, f"one of the {device} tests {list(tests_valid)}")
+        if test not in tests_valid:
+            raise c.fail((*where, "test"), f"one of the {device} tests {list(tests_valid)}", test)
         controllers = c.get(
             raw, where, "controllers", list, f"a list of controllers from {list(controllers_valid)}"
         )

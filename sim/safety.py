@@ -100,14 +100,16 @@ class SafetyStatus:
 OK = SafetyStatus()
 
 
-def _beyond(value: float, limit: float) -> tuple[str, str]:
-    """``value`` and ``limit`` printed with one decimal, or as many more (up to four) as it
-    takes to tell them apart: "132.5 beyond limit 132.5" says nothing."""
+def _beyond_text(reading: SafetyReading) -> str:
+    """The trip reason of a reading beyond its limit, its value and limit printed with one
+    decimal or as many more (up to four) as tell them apart: "132.5 beyond limit 132.5" says
+    nothing. An empty unit leaves no double space."""
+    value, limit = reading.value, reading.limit
     for digits in range(1, 5):
-        shown = f"{abs(value):.{digits}f}", f"{limit:.{digits}f}"
-        if shown[0] != shown[1]:
+        if f"{abs(value):.{digits}f}" != f"{limit:.{digits}f}":
             break
-    return f"{value:.{digits}f}", f"{limit:.{digits}f}"
+    unit = f" {reading.unit}" if reading.unit else ""
+    return f"{reading.name} {value:.{digits}f}{unit} beyond limit {limit:.{digits}f}{unit}"
 
 
 class SafetySupervisor:
@@ -191,11 +193,7 @@ class SafetySupervisor:
                 self.trip(f"non-finite {reading.name} reading")
                 return
             if abs(reading.value) > reading.limit:
-                value, limit = _beyond(reading.value, reading.limit)
-                self.trip(
-                    f"{reading.name} {value} {reading.unit} beyond limit {limit} {reading.unit}",
-                    reading.category,
-                )
+                self.trip(_beyond_text(reading), reading.category)
                 return
         if late_s > self.limits.deadline_s:
             self.trip(
@@ -209,13 +207,13 @@ class SafetySupervisor:
             if reading.category != "torque_off":
                 continue
             if not math.isfinite(reading.value) or abs(reading.value) > reading.limit:
+                then = (
+                    _beyond_text(reading)
+                    if math.isfinite(reading.value)
+                    else f"non-finite {reading.name} reading"
+                )
                 self._status = SafetyStatus(
-                    "tripped",
-                    f"{self._status.reason}; then {reading.name} {reading.value:.1f} "
-                    f"{reading.unit} beyond limit {reading.limit:.1f} {reading.unit}".replace(
-                        "  ", " "
-                    ),
-                    "torque_off",
+                    "tripped", f"{self._status.reason}; then {then}", "torque_off"
                 )
                 return
 

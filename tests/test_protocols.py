@@ -188,6 +188,13 @@ def test_a_bad_exercise_table_is_refused_before_anything_runs(tmp_path: Path) ->
     assert not out.exists()
 
 
+def test_a_test_of_another_device_is_refused_at_its_line(tmp_path: Path) -> None:
+    # RAUPEX's "active" test means nothing to the Myoshirt's analysis.
+    path = _edited(tmp_path, DATA / "myoshirt_bench_short.toml", 'test = "ramp"', 'test = "active"')
+    expected = "expected one of the myoshirt tests ['step', 'ramp', 'sine', 'tracking']"
+    assert f"{path}:13: field 'tests[1].test': {expected}" in _load_error(path)
+
+
 def test_an_out_of_range_setting_is_refused_before_anything_runs(tmp_path: Path) -> None:
     path = _edited(tmp_path, DATA / "myoshirt_short.toml", "support_pct = 70", "support_pct = 700")
     out = tmp_path / "out"

@@ -1095,3 +1095,19 @@ def test_passive_mode_guides_the_patient_through_the_exercise_only_when_asked(
     assert max(math.degrees(g.theta_rad[0]) for g in guides) == pytest.approx(30.0)
     assert guides[-1].finished, "reaching each limit point moved the exercise on to its end"
     assert math.degrees(guides[-1].theta_rad[0]) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_passive_guide_resumes_where_the_arm_is() -> None:
+    # After a reset (a start after a pause, a new exercise) the guide's ramp starts at the
+    # measured posture, as active mode's does: a wearer following it is not sent back to rest.
+    exercise = _exercise([(30.0, 0.0), (0.0, 0.0)], repetitions=1, speed=1.0, accel=10.0)
+    poc = PatientOrientedController(
+        CHAIN, rd.FrictionParams(), CUFF, exercise, setting="passive", guide_in_passive=True
+    )
+    arm = (math.radians(33.8), math.radians(5.0))
+    for _ in range(3):
+        poc.step(meas(theta_r=arm), DT)
+    poc.reset()
+    cmd = poc.step(meas(theta_r=arm), DT)
+    assert cmd.guide is not None
+    assert cmd.guide.theta_rad == pytest.approx(arm, abs=math.radians(0.1))

@@ -514,7 +514,7 @@ def test_limit_switch_turns_torque_off(
         device.data.qpos[device.model.jnt_qposadr[jid]] = math.radians(angle_deg)
     mujoco.mj_forward(device.model, device.data)
     snap = engine.tick()
-    expected = f"{reason} limit switch 1.0  beyond limit 0.5 "
+    expected = f"{reason} limit switch 1.0 beyond limit 0.5"
     assert snap.safety.state == "tripped" and snap.safety.reason == expected
     assert snap.safety.category == "torque_off"
     # Torque off on the trip's own tick, and it stays off.

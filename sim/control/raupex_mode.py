@@ -449,6 +449,7 @@ class PatientOrientedController:
         self._w = 0.0
         self._active_running = False
         self._passive_running = False
+        self._guide_running = False
         self.guide_in_passive = guide_in_passive
         self.reset()
 
@@ -480,6 +481,7 @@ class PatientOrientedController:
         """Run ``exercise`` from its first state; the ramp restarts at the next measured posture."""
         self._fsm = ExerciseStateMachine(exercise)
         self._active_running = False
+        self._guide_running = False
 
     def reset(self) -> None:
         """Back to the selector's start mode with no controller history."""
@@ -490,6 +492,7 @@ class PatientOrientedController:
         self._accel.reset()
         self._active_running = False
         self._passive_running = False
+        self._guide_running = False
 
     def step(self, meas_raw: RaupexMeasurement, dt_s: float) -> RaupexCommand:
         """One control tick of length ``dt_s`` [s] on the raw TIFS readings."""
@@ -533,7 +536,13 @@ class PatientOrientedController:
             self._active_running = False
         guide = setpoint
         if guide is None and self.guide_in_passive:
+            if not self._guide_running:
+                # As for active mode: the guide resumes where the arm is (after a start, a
+                # reset, a new exercise), keeping the exercise's progress.
+                self._fsm.resync(meas.theta_robot_rad, meas.dtheta_robot_rad_s)
             guide = self._fsm.step(meas.theta_robot_rad, dt_s)
+        # Stepped this tick, as guide or tracked set point: the ramp is continuous next tick.
+        self._guide_running = guide is not None
 
         imp: ImpedanceOutput | None = None
         tau_passive: FloatArray | None = None
