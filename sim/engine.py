@@ -140,6 +140,17 @@ class Engine:
             listener(event)
 
     # -- commands ------------------------------------------------------------------------------
+    def refusal(self, raw: object) -> str | None:
+        """Why ``raw`` would be refused now, or None: ``submit``'s checks, nothing queued or
+        emitted (for a console that asks before it sends)."""
+        try:
+            command = raw if isinstance(raw, Command) else parse_command(raw, "check")
+            with self._lock:
+                self._check_state(command)
+        except (CommandError, DeviceError, ParamError) as exc:
+            return str(exc)
+        return None
+
     def submit(self, raw: object, source: str = "api") -> CommandResult:
         """Validate and queue a command (JSON text, bytes, mapping or Command)."""
         try:

@@ -105,6 +105,17 @@ def test_a_misspelled_exercise_field_is_refused_not_ignored() -> None:
     assert engine.submit({"op": "select_exercise", "exercise": {**sine, "lead_in_s": 1.0}}).ok
 
 
+def test_a_refusal_can_be_asked_for_without_sending_the_command() -> None:
+    engine = Engine(Myoshirt(mode="IF"), seed=0)
+    events: list = []
+    engine.add_listener(events.append)
+    assert "pause refused: not running" in (engine.refusal({"op": "pause"}) or "")
+    assert engine.refusal({"op": "fly"}) is not None
+    assert engine.refusal({"op": "start"}) is None
+    engine.tick()
+    assert engine.run_state == "idle" and not events, "nothing was queued or reported"
+
+
 def test_rejections_are_events_and_the_loop_keeps_running() -> None:
     engine = Engine(Myoshirt(mode="IF"), seed=0)
     events = []

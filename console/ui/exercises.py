@@ -177,12 +177,7 @@ class GridEditor(ExerciseEditor):
         self.wire(self.own, self._apply_own_movement, self._revert_movements)
 
     def _apply_own_movement(self) -> None:
-        text = self.movements.value
-        try:
-            exercise = self.own_movement(text)
-        except InputError:
-            self._revert_movements()
-            raise
+        exercise = self.own_movement(self.movements.value)  # wire() reverts on InputError
         self.submit(exercise)
         self.accepted_movements = format_number(float(exercise["repetitions"]))
         self.movements.value = self.accepted_movements

@@ -325,12 +325,9 @@ class ClientPanel:
     # -- actions -------------------------------------------------------------------------------
     def _ask_reset(self) -> None:
         """Ask for confirmation, unless the engine would refuse the reset anyway."""
-        engine = self.app.engine
-        if engine.run_state == "running" and engine.supervisor.status.ok:
-            raise InputError(
-                "reset refused: running; stop first (Reset clears a trip or returns a stopped "
-                "device to idle)"
-            )
+        refused = self.app.engine.refusal({"op": "reset"})
+        if refused is not None:
+            raise InputError(f"{refused} (Reset clears a trip or returns a stopped device to idle)")
         modal = self.gui.add_modal("Reset the device?")
         with modal:
             self.gui.add_markdown(
