@@ -102,7 +102,7 @@ def _protocol_speed(protocol: str) -> None:
 
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        doc = run_protocol(protocol, out, jobs=1)
+        run_protocol(protocol, out, jobs=1)
         wall = time.perf_counter() - start
         last_t: dict[str, float] = {}
         for topic, message in read_messages(Path(out) / "recording.mcap"):
@@ -110,7 +110,7 @@ def _protocol_speed(protocol: str) -> None:
                 last_t[topic] = float(message["t"])
     sim_s = sum(last_t.values())
     print(
-        f"[{protocol}] {len(doc['conditions'])} conditions, {sim_s:.0f} s simulated in "
+        f"[{protocol}] {len(last_t)} conditions, {sim_s:.0f} s simulated in "
         f"{wall:.1f} s wall (one process) = {sim_s / wall:.1f}x real time"
     )
 
