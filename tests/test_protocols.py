@@ -15,6 +15,7 @@ from protocols.myoshirt_analysis import excess_deg_per_newton
 from protocols.recording import read_messages
 from protocols.runner import run_protocol
 from protocols.schema import ProtocolError, load_protocol
+from tests.protocol_support import edited_copy
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).parent / "data"
@@ -130,15 +131,6 @@ def test_cli_reports_a_bad_file_and_exits_nonzero(tmp_path: Path) -> None:
     assert not (tmp_path / "out" / "results.json").exists()
 
 
-def _edited(tmp_path: Path, source: Path, old: str, new: str) -> Path:
-    """A copy of ``source`` with ``old`` replaced by ``new`` (which must be there once)."""
-    text = source.read_text()
-    assert text.count(old) == 1, old
-    path = tmp_path / source.name
-    path.write_text(text.replace(old, new))
-    return path
-
-
 def _load_error(path: Path) -> str:
     with pytest.raises(ProtocolError) as info:
         load_protocol(path)
@@ -149,7 +141,7 @@ def test_a_misspelled_participant_key_is_named_at_its_own_line_with_the_closest_
     tmp_path: Path,
 ) -> None:
     # Line 18 (sex) of participant A becomes two lines: the typo is line 19.
-    path = _edited(
+    path = edited_copy(
         tmp_path,
         DATA / "myoshirt_short.toml",
         'sex = "female"\n',
@@ -163,7 +155,7 @@ def test_a_misspelled_participant_key_is_named_at_its_own_line_with_the_closest_
 def test_a_renamed_participant_id_is_named_not_reported_as_the_next_participants_id(
     tmp_path: Path,
 ) -> None:
-    path = _edited(tmp_path, DATA / "myoshirt_short.toml", 'id = "A"', 'idd = "A"')
+    path = edited_copy(tmp_path, DATA / "myoshirt_short.toml", 'id = "A"', 'idd = "A"')
     message = _load_error(path)
     assert f"{path}:17: field 'participants[0].idd': unknown field (did you mean 'id'?)" in message
 
@@ -172,13 +164,15 @@ def test_a_missing_participant_key_is_reported_at_that_participants_header(
     tmp_path: Path,
 ) -> None:
     # Participant A's [[participants]] header is line 16; B's id (line 23) must not be named.
-    path = _edited(tmp_path, DATA / "myoshirt_short.toml", 'id = "A"\n', "")
+    path = edited_copy(tmp_path, DATA / "myoshirt_short.toml", 'id = "A"\n', "")
     message = _load_error(path)
     assert f"{path}:16: field 'participants[0].id': expected a participant id (missing)" in message
 
 
 def test_a_bad_exercise_table_is_refused_before_anything_runs(tmp_path: Path) -> None:
-    path = _edited(tmp_path, DATA / "myoshirt_bench_short.toml", 'kind = "ramp"', 'kind = "rampp"')
+    path = edited_copy(
+        tmp_path, DATA / "myoshirt_bench_short.toml", 'kind = "ramp"', 'kind = "rampp"'
+    )
     out = tmp_path / "out"
     with pytest.raises(ProtocolError) as info:
         run_protocol(path, out)
@@ -190,13 +184,17 @@ def test_a_bad_exercise_table_is_refused_before_anything_runs(tmp_path: Path) ->
 
 def test_a_test_of_another_device_is_refused_at_its_line(tmp_path: Path) -> None:
     # RAUPEX's "active" test means nothing to the Myoshirt's analysis.
-    path = _edited(tmp_path, DATA / "myoshirt_bench_short.toml", 'test = "ramp"', 'test = "active"')
+    path = edited_copy(
+        tmp_path, DATA / "myoshirt_bench_short.toml", 'test = "ramp"', 'test = "active"'
+    )
     expected = "expected one of the myoshirt tests ['step', 'ramp', 'sine', 'tracking']"
     assert f"{path}:13: field 'tests[1].test': {expected}" in _load_error(path)
 
 
 def test_an_out_of_range_setting_is_refused_before_anything_runs(tmp_path: Path) -> None:
-    path = _edited(tmp_path, DATA / "myoshirt_short.toml", "support_pct = 70", "support_pct = 700")
+    path = edited_copy(
+        tmp_path, DATA / "myoshirt_short.toml", "support_pct = 70", "support_pct = 700"
+    )
     out = tmp_path / "out"
     with pytest.raises(ProtocolError, match=r":9: field 'settings.support_pct': .*within"):
         run_protocol(path, out)

@@ -11,6 +11,7 @@ import pytest
 
 from protocols.runner import run_protocol
 from protocols.schema import ProtocolError, load_protocol
+from tests.protocol_support import edited_copy
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).parent / "data"
@@ -96,15 +97,6 @@ def test_passive_protocol_is_table_5() -> None:
 
 
 # -- bad files: refused before anything runs -------------------------------------------------------
-def _edited(tmp_path: Path, source: Path, old: str, new: str) -> Path:
-    """A copy of ``source`` with ``old`` replaced by ``new`` (which must be there once)."""
-    text = source.read_text()
-    assert text.count(old) == 1, old
-    path = tmp_path / source.name
-    path.write_text(text.replace(old, new))
-    return path
-
-
 def _refusal(path: Path, out: Path) -> str:
     """The ProtocolError of running ``path``; nothing may have been written."""
     with pytest.raises(ProtocolError) as info:
@@ -116,7 +108,7 @@ def _refusal(path: Path, out: Path) -> str:
 def test_an_unknown_exercise_in_a_participants_list_is_refused_before_anything_runs(
     tmp_path: Path,
 ) -> None:
-    path = _edited(
+    path = edited_copy(
         tmp_path,
         ROOT / "protocols" / "raupex_active.toml",
         'exercises = ["Ex_32", "Ex_22", "Ex_13"]',
@@ -128,7 +120,7 @@ def test_an_unknown_exercise_in_a_participants_list_is_refused_before_anything_r
 
 
 def test_a_number_in_a_participants_exercises_is_refused_as_a_wrong_type(tmp_path: Path) -> None:
-    path = _edited(tmp_path, DATA / "raupex_active_short.toml", '"Ex_13"]', "13]")
+    path = edited_copy(tmp_path, DATA / "raupex_active_short.toml", '"Ex_13"]', "13]")
     with pytest.raises(ProtocolError) as info:
         load_protocol(path)
     assert (
@@ -171,7 +163,7 @@ def test_a_number_in_a_participants_exercises_is_refused_as_a_wrong_type(tmp_pat
 def test_a_bad_exercise_or_setting_is_refused_at_its_field_before_anything_runs(
     tmp_path: Path, old: str, new: str, fragment: str
 ) -> None:
-    path = _edited(tmp_path, ROOT / "protocols" / "raupex_passive.toml", old, new)
+    path = edited_copy(tmp_path, ROOT / "protocols" / "raupex_passive.toml", old, new)
     assert fragment in _refusal(path, tmp_path / "out")
 
 

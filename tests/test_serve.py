@@ -802,17 +802,12 @@ def _raupex_session(tmp_path: Path, mode: str, exercise: dict[str, Any], run_s: 
         return sessions.last_closed, signals, finished_at
 
 
-def test_raupex_session_counts_the_repetitions_the_state_machine_played(tmp_path):
-    """Active Ex_13 plays its state machine 3 times."""
+def test_raupex_session_counts_its_repetitions_and_ends_with_the_exercise(tmp_path):
+    """Active Ex_13 plays its state machine 3 times; after it the run goes on with nothing
+    moving, which is not part of the summary."""
     record, signals, _ = _raupex_session(tmp_path, "active", {"name": "Ex_13"}, 12.0)
     assert signals["exercise_finished"] == 1.0 and signals["repetition"] == 3.0
     assert record.metrics["repetitions"] == 3
-
-
-def test_raupex_session_ends_its_metrics_with_the_exercise(tmp_path):
-    """After the exercise the run goes on with nothing moving: not part of the summary."""
-    record, signals, _ = _raupex_session(tmp_path, "active", {"name": "Ex_13"}, 12.0)
-    assert signals["exercise_finished"] == 1.0
     played_s = 7.0 < record.duration_s < 9.0  # Ex_13's three repetitions, not the 12 s run
     assert played_s, record.duration_s
 

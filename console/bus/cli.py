@@ -362,13 +362,22 @@ def run_record(args: argparse.Namespace) -> int:
 
 
 # -- cmd ------------------------------------------------------------------------------------------
+def _station_session(args: argparse.Namespace) -> zenoh.Session:
+    """A session for asking one station (``--station``, checked) or all; ``--timeout`` checked.
+
+    Raises:
+        BusConfigError, BusConnectError: a bad option or no session.
+    """
+    if args.station is not None:
+        StationKeys(args.station)
+    _positive("timeout", args.timeout)
+    return open_session(args.connect, args.zenoh_config)
+
+
 def run_cmd(args: argparse.Namespace, out: TextIO | None = None) -> int:
     out = out or sys.stdout
     try:
-        if args.station is not None:
-            StationKeys(args.station)
-        _positive("timeout", args.timeout)
-        session = open_session(args.connect, args.zenoh_config)
+        session = _station_session(args)
     except (BusConfigError, BusConnectError) as exc:
         return _fail(str(exc))
     try:
@@ -392,10 +401,7 @@ def run_status(args: argparse.Namespace, out: TextIO | None = None) -> int:
     """Print each station's status as one JSON line; 2 if a station gave none."""
     out = out or sys.stdout
     try:
-        if args.station is not None:
-            StationKeys(args.station)
-        _positive("timeout", args.timeout)
-        session = open_session(args.connect, args.zenoh_config)
+        session = _station_session(args)
     except (BusConfigError, BusConnectError) as exc:
         return _fail(str(exc))
     try:
