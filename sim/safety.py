@@ -103,10 +103,13 @@ OK = SafetyStatus()
 def _beyond_text(reading: SafetyReading) -> str:
     """The trip reason of a reading beyond its limit, its value and limit printed with one
     decimal or as many more (up to four) as tell them apart: "132.5 beyond limit 132.5" says
-    nothing. An empty unit leaves no double space."""
-    value, limit = reading.value, reading.limit
+    nothing. The limit takes the value's sign (a reading is compared by magnitude, and
+    "-27.6 deg beyond limit 27.5 deg" reads as a contradiction). An empty unit leaves no
+    double space."""
+    value = reading.value
+    limit = math.copysign(reading.limit, value)
     for digits in range(1, 5):
-        if f"{abs(value):.{digits}f}" != f"{limit:.{digits}f}":
+        if f"{value:.{digits}f}" != f"{limit:.{digits}f}":
             break
     unit = f" {reading.unit}" if reading.unit else ""
     return f"{reading.name} {value:.{digits}f}{unit} beyond limit {limit:.{digits}f}{unit}"

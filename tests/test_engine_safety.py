@@ -226,7 +226,7 @@ def test_a_trip_reason_tells_the_reading_from_its_limit() -> None:
     supervisor.reset()
     reading = SafetyReading("shoulder extension", -27.61, 27.5, "deg", category="hold")
     _, status = supervisor.filter(ActuatorCommand((1.0,), ("effort",)), (reading,), 0.0, None)
-    assert status.reason == "shoulder extension -27.6 deg beyond limit 27.5 deg"
+    assert status.reason == "shoulder extension -27.6 deg beyond limit -27.5 deg"
 
 
 def test_nan_command_trips_before_reaching_the_drive() -> None:

@@ -239,14 +239,34 @@ def test_in_passive_mode_the_exercise_goes_on_at_the_rate_it_shows() -> None:
     engine.run(8.0)
     passive = [i for i, s in enumerate(snaps) if s.signals["passive_weight"] == 1.0]
     assert len(passive) > 2000, "the wearer's effort selects passive mode"
-    first_state = snaps[passive[0]].signals["fsm_state"]
-    assert snaps[passive[-1]].signals["fsm_state"] > first_state, "the exercise went on"
+
+    def progress(s: Snapshot) -> tuple[float, float]:
+        return s.signals["repetition"], s.signals["fsm_state"]
+
+    assert progress(snaps[passive[-1]]) > progress(snaps[passive[0]]), "the exercise went on"
     dt = engine.dt_s
     for joint in ("shoulder", "elbow"):
         angle = np.array([snaps[i].signals[f"setpoint_{joint}_rad"] for i in passive])
         rate = np.array([snaps[i].signals[f"setpoint_rate_{joint}_rad_s"] for i in passive])
         moved = np.diff(angle) / dt
         assert np.abs(moved - rate[1:]).max() < 0.05, joint
+
+
+def test_a_healthy_wearer_in_passive_mode_reaches_the_limit_points_and_finishes() -> None:
+    # A healthy wearer following Ex_22 pushes the automatic selection into passive mode, where
+    # the impedance law leaves them part of their arm's weight (about 40 % of the forearm's).
+    # Carrying it by feedback alone they stalled 6 deg short of the elbow's limit point and the
+    # exercise never went on; a wearer familiarised with the device carries it as they plan.
+    engine, _, snaps, events = _engine(
+        PatientProfile(), mode="automatic", exercise={"name": "Ex_22"}
+    )
+    engine.submit({"op": "start"})
+    engine.run(35.0)
+    passive = np.mean([s.signals["passive_weight"] for s in snaps])
+    assert passive > 0.5, "the wearer's effort selects passive mode for most of the run"
+    assert snaps[-1].signals["exercise_finished"] == 1.0
+    assert snaps[-1].signals["repetitions"] == 3.0
+    assert not [e for e in events if e.kind == "safety_trip"]
 
 
 def test_mode_switch_while_running_is_bumpless() -> None:
@@ -465,10 +485,10 @@ def test_soft_joint_limit_trips_to_a_posture_hold_before_the_end_stop(
     first = _first_tripped(snaps)
     trip = snaps[first]
     shown = re.fullmatch(
-        rf"{reason} (-?\d+\.\d+) deg beyond limit (\d+\.\d+) deg", trip.safety.reason or ""
+        rf"{reason} (-?\d+\.\d+) deg beyond limit (-?\d+\.\d+) deg", trip.safety.reason or ""
     )
     assert shown, trip.safety.reason
-    assert float(shown[2]) == abs(limit_deg) and abs(float(shown[1])) > abs(limit_deg)
+    assert float(shown[2]) == limit_deg and abs(float(shown[1])) > abs(limit_deg)
     event = _trip(events)
     assert event.data["reason"] == trip.safety.reason and event.data["category"] == "hold"
     # The documented stop category, hold, acts on the very tick the trip is reported.

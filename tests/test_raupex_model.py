@@ -183,6 +183,28 @@ def test_cuff_deformation_sensors_give_the_cuff_torque_on_the_robot():
         assert np.abs(tau).max() > 0.1
 
 
+def test_cuff_joint_stiffness_is_the_models_spring_stiffness_in_joint_space():
+    # The wearer's weight share in passive mode is derived from K_c; it must be the stiffness
+    # the model's cuff springs actually have: d(robot cuff torque) / d(operator-robot deviation).
+    spec = rm.RaupexModelSpec(*rm.fitted_link_lengths(MALE), cuff_stiffness_n_m=3000.0)
+    model = rm.compile_model(spec, MALE)
+    data = mujoco.MjData(model)
+    dofs = _chain_dofs(model)
+    step = 1e-5
+    for q_r in np.radians([[0.0, 0.0], [60.0, 30.0], [110.0, 90.0], [-20.0, 130.0]]):
+        measured = np.zeros((2, 2))
+        for j in range(2):
+            data.qpos[:] = 0.0
+            data.qpos[[_qadr(model, n) for n in rm.ACTUATED_JOINTS]] = q_r
+            data.qpos[[_qadr(model, n) for n in rm.WEARER_FLEXION_JOINTS]] = (
+                q_r + step * np.eye(2)[j]
+            )
+            mujoco.mj_forward(model, data)
+            measured[:, j] = data.qfrc_spring[dofs] / step
+        k11, k12, k22 = rd.cuff_joint_stiffness(q_r[1], rm.cuff_geometry(spec), 3000.0)
+        assert measured == pytest.approx(np.array([[k11, k12], [k12, k22]]), rel=1e-3, abs=1e-3)
+
+
 def test_cuffs_are_relaxed_at_qpos0_and_inclinometer_axes():
     model = rm.compile_model(rm.RaupexModelSpec(0.25, 0.22), MALE)  # links shorter than the arm
     data = mujoco.MjData(model)

@@ -31,6 +31,7 @@ from viser.infra._async_message_buffer import AsyncMessageBuffer
 from console.cli import build_parser
 from console.profiles import ProfileStore
 from console.serve import Services, start_services
+from console.ui import panels
 from console.ui.app import SCENE_HZ, ConsoleApp, _advance, banner_html
 from console.ui.control import ControlArbiter
 from console.ui.exercises import GridEditor, SegmentEditor
@@ -1035,7 +1036,9 @@ def test_a_typed_parameter_out_of_range_or_garbage_is_refused_by_name(tmp_path, 
             assert box.value == "1"  # the box shows the value set before
             assert services.engine.device.params.targets()["gain"] == 1.0
         # Typing goes through out-of-range prefixes ("3" on the way to "35"): only what the
-        # box holds when the typing settles is read.
+        # box holds when the typing settles is read. The settle time is stretched so that a
+        # loaded machine, slow between the two messages, still sends them as one typing.
+        monkeypatch.setattr(panels, "TYPED_SETTLE_S", 5.0)
         notes.clear()
         _send_as_page(services, panel, box, "3")
         _send_as_page(services, panel, box, "1.5")

@@ -383,6 +383,33 @@ def cuff_interaction_torque_pair(
     return tau1 + l1 * math.sin(t2) * f_fore_axial, r2 * f_fore_normal
 
 
+def cuff_joint_stiffness(
+    t2: float, cuff: CuffGeometry, stiffness_n_m: float
+) -> tuple[float, float, float]:
+    """Joint-space stiffness K_c = k J_c^T J_c of the two cuffs, (K11, K12, K22) [N m/rad].
+
+    The cuffs are isotropic springs of stiffness ``stiffness_n_m`` [N/m] between matching sites
+    on the robot and the wearer; J_c is the Jacobian of :func:`cuff_interaction_torque` (rows:
+    upper-arm normal, forearm normal, forearm axial), so that a small operator-robot deviation
+    Delta theta [rad] loads the robot with K_c Delta theta::
+
+        K11 = k (r1^2 + r2^2 + l1^2 + 2 r2 l1 cos th2),  K12 = k r2 (r2 + l1 cos th2),
+        K22 = k r2^2
+
+    Args:
+        t2: elbow angle [rad].
+        cuff: where the cuffs sit.
+        stiffness_n_m: each cuff's spring stiffness [N/m], > 0.
+    """
+    r1, r2, l1 = cuff.upper_cuff_m, cuff.fore_cuff_m, cuff.l1_m
+    k, c = stiffness_n_m, math.cos(t2)
+    return (
+        k * (r1 * r1 + r2 * r2 + l1 * l1 + 2.0 * r2 * l1 * c),
+        k * r2 * (r2 + l1 * c),
+        k * r2 * r2,
+    )
+
+
 def cuff_force_from_torque(
     theta: ArrayLike, torque_nm: ArrayLike, cuff: CuffGeometry
 ) -> FloatArray:

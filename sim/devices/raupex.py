@@ -70,6 +70,7 @@ from sim.control.raupex_dynamics import (
     JOINT_GEAR_RATIO,
     JOINT_TORQUE_LIMIT_NM,
     FrictionParams,
+    cuff_joint_stiffness,
     gravity_torque_pair,
     quasi_interaction_force,
 )
@@ -94,7 +95,13 @@ from sim.control.raupex_mode import (
 from sim.devices import raupex_model as rm
 from sim.devices.base import Device, DeviceError
 from sim.devices.raupex_exercise import ExercisePlan, fsm_duration_s, plan_exercise
-from sim.devices.raupex_wearer import ArmDynamics, make_volition, measured_arm, volitional_torque
+from sim.devices.raupex_wearer import (
+    ArmDynamics,
+    impedance_weight_share,
+    make_volition,
+    measured_arm,
+    volitional_torque,
+)
 from sim.params import ParamSpec, ParamTable
 from sim.patient import ComputedTorqueVolition, PatientError, PatientProfile
 from sim.safety import ActuatorCommand, SafetyLimits, SafetyReading
@@ -658,6 +665,14 @@ class Raupex(Device):
         if not self._relaxed and self.wearer.capacity > 0.0:
             cmd = self._command
             weight = cmd.passive_weight if (self._running and cmd is not None) else 0.0
+            share = (0.0, 0.0, 0.0, 0.0)
+            if weight > 0.0:
+                p = self.params
+                share = impedance_weight_share(
+                    cuff_joint_stiffness(target[1], self.cuff, self._k_cuff),
+                    (p["k_shoulder_nm_rad"], p["k_elbow_nm_rad"]),
+                    p["force_kp"],
+                )
             tau = volitional_torque(
                 self.wearer,
                 self.wearer_model,
@@ -669,6 +684,7 @@ class Raupex(Device):
                 accel,
                 weight,
                 self.params["force_kp"],
+                share,
             )
         self._tau_wearer = tau
         d.ctrl[self._act_wearer[0]] = tau[0]

@@ -12,9 +12,9 @@ patient, sec. 4.1); the device decides that.
 
 Here: the arm's segments at the measured lengths (:func:`measured_arm`), the arm's scalar
 two-link dynamics for per-tick use (:class:`ArmDynamics`), the wearer's law sized on that arm
-(:func:`make_volition`), and the torques of a wearer familiarised with the device (no weight
-torque, feed-forward with the inertia they feel through the impedance law,
-:func:`volitional_torque`). Everything but the law's state is pure; the device keeps the law.
+(:func:`make_volition`), and the torques of a wearer familiarised with the device (in passive
+mode the weight share the impedance law leaves them, :func:`impedance_weight_share`, and
+feed-forward with the inertia they feel through it, :func:`volitional_torque`). Everything but the law's state is pure; the device keeps the law.
 """
 
 from __future__ import annotations
@@ -188,6 +188,37 @@ def felt_inertia_factor(force_kp: float) -> float:
     return 1.0 / max(1.0 - force_kp, 1.0 / MAX_FELT_INERTIA_FACTOR)
 
 
+def impedance_weight_share(
+    cuff_stiffness: tuple[float, float, float],
+    stiffness_nm: tuple[float, float],
+    force_kp: float,
+) -> tuple[float, float, float, float]:
+    """The share S of the arm's weight the impedance law leaves the wearer, (S11, S12, S21, S22).
+
+    Holding a posture in passive mode the wearer supplies tau_w = S G_O, with G_O the arm's
+    gravity torque (raupex_impedance.py, Statics: tau_w = G_O + K_c Delta theta and
+    Delta theta = -(r K + K_c)^-1 G_O, r = k_p / (1 - k_p)), so
+
+        S = k_p K (k_p K + (1 - k_p) K_c)^-1
+
+    which is 0 at k_p = 0 (the device carries the whole arm) and the identity at k_p = 1 (the
+    wearer carries it). With the default k_p = 0.5 and K = 30 N m/rad it is about 7 % at the
+    shoulder and 40 % at the elbow, whose cuff stiffness is of the order of K.
+
+    Args:
+        cuff_stiffness: the cuffs' joint-space stiffness K_c (K11, K12, K22) [N m/rad]
+            (:func:`~sim.control.raupex_dynamics.cuff_joint_stiffness`).
+        stiffness_nm: the impedance stiffness (K_1, K_2) of eq. 6 [N m/rad].
+        force_kp: the inner force loop's gain k_p, 0..1 [-].
+    """
+    c11, c12, c22 = cuff_stiffness
+    q = force_kp
+    v1, v2 = q * stiffness_nm[0], q * stiffness_nm[1]
+    a11, a12, a22 = v1 + (1.0 - q) * c11, (1.0 - q) * c12, v2 + (1.0 - q) * c22
+    det = a11 * a22 - a12 * a12
+    return v1 * a22 / det, -v1 * a12 / det, -v2 * a12 / det, v2 * a11 / det
+
+
 def volitional_torque(
     volition: ComputedTorqueVolition,
     arm: ArmDynamics,
@@ -199,13 +230,16 @@ def volitional_torque(
     accel: tuple[float, float],
     passive_weight: float,
     force_kp: float,
+    weight_share: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),
 ) -> tuple[float, float]:
     """The familiarised wearer's joint torques [N m]; advances ``volition`` one tick.
 
-    The device compensates the arm's weight in both modes (eq. 4 on the combined chain), so a
-    familiarised wearer is given no weight torque (the law gets no gravity). The share of the
-    weight the impedance law leaves them in passive mode (raupex_impedance.py, Statics) comes
-    from their delayed feedback alone, which is one reason they fall short of their plan.
+    The device compensates the arm's weight (eq. 4 on the combined chain), and in active mode
+    the robot's position control carries it, so there a familiarised wearer issues no weight
+    torque (the law gets no gravity). In passive mode they issue the share ``weight_share``
+    the impedance law leaves them (:func:`impedance_weight_share`) at their planned posture,
+    scaled by the passive weight; left to their delayed feedback, that share kept them 4-10
+    deg short of a held plan.
     What they have learned is the inertia they drive, M_ff: their arm's M_O in active mode
     (the robot moves itself); in passive mode, with the cuffs stiff against the impedance
     law, robot and arm move as (M_O + M_R) ddtheta = (1 - k_p) tau_wearer + k_p tau_I
@@ -231,33 +265,41 @@ def volitional_torque(
             device is not running).
         force_kp: the impedance law's inner force-loop gain k_p [-] (used when
             ``passive_weight`` > 0).
+        weight_share: S of :func:`impedance_weight_share` (S11, S12, S21, S22) [-] (used
+            when ``passive_weight`` > 0; zero: the wearer carries none of their weight).
     """
-    u = volition.acceleration_command(theta, dtheta, target, rate, accel)
     o11, o12, o22 = arm.mass_matrix(theta[1])
-    if passive_weight > 0.0:
-        felt = felt_inertia_factor(force_kp)
-        w11, w12, w22 = worn.mass_matrix(theta[1])
-        f11 = o11 + passive_weight * (felt * w11 - o11)
-        f12 = o12 + passive_weight * (felt * w12 - o12)
-        f22 = o22 + passive_weight * (felt * w22 - o22)
-        c = o22 / f22
-        b11, b12, b22 = c * f11, c * f12, o22
-        # u's feed-forward is capacity (1 + eps) ddtheta_plan (eps: the law's internal-model
-        # error), so the inertia M_ff - M_fb that M_fb u leaves out gets the same factor.
-        gain = volition.capacity * (1.0 + volition.params.internal_model_error)
-        e11, e12, e22 = gain * (f11 - b11), gain * (f12 - b12), gain * (f22 - b22)
-        tau0 = b11 * u[0] + b12 * u[1] + e11 * accel[0] + e12 * accel[1]
-        tau1 = b12 * u[0] + b22 * u[1] + e12 * accel[0] + e22 * accel[1]
-        tau0, tau1 = volition.clip((tau0, tau1))
-    else:
-        tau0, tau1 = volition.torque(((o11, o12), (o12, o22)), u)
-    return tau0, tau1
+    if passive_weight <= 0.0:
+        u = volition.acceleration_command(theta, dtheta, target, rate, accel)
+        return volition.torque(((o11, o12), (o12, o22)), u)
+    felt = felt_inertia_factor(force_kp)
+    w11, w12, w22 = worn.mass_matrix(theta[1])
+    f11 = o11 + passive_weight * (felt * w11 - o11)
+    f12 = o12 + passive_weight * (felt * w12 - o12)
+    f22 = o22 + passive_weight * (felt * w22 - o22)
+    c = o22 / f22
+    b11, b12, b22 = c * f11, c * f12, o22
+    u = volition.acceleration_command(theta, dtheta, target, rate, accel)
+    # u's feed-forward is capacity (1 + eps) ddtheta_plan (eps: the law's internal-model
+    # error), so the inertia M_ff - M_fb that M_fb u leaves out gets the same factor, and so
+    # does the weight they have learned to carry, S G_O at the posture they plan. Not through
+    # the law's gravity adaptation: adapting while they move (their lag reads as a weight
+    # error) drove robot and arm past their plan into a soft limit.
+    gain = volition.capacity * (1.0 + volition.params.internal_model_error)
+    e11, e12, e22 = gain * (f11 - b11), gain * (f12 - b12), gain * (f22 - b22)
+    g0, g1 = arm.gravity(target[0], target[1])
+    s11, s12, s21, s22 = weight_share
+    w = passive_weight * gain
+    tau0 = b11 * u[0] + b12 * u[1] + e11 * accel[0] + e12 * accel[1] + w * (s11 * g0 + s12 * g1)
+    tau1 = b12 * u[0] + b22 * u[1] + e12 * accel[0] + e22 * accel[1] + w * (s21 * g0 + s22 * g1)
+    return volition.clip((tau0, tau1))
 
 
 __all__ = [
     "MAX_FELT_INERTIA_FACTOR",
     "ArmDynamics",
     "felt_inertia_factor",
+    "impedance_weight_share",
     "make_volition",
     "measured_arm",
     "volitional_torque",
