@@ -32,8 +32,9 @@ def _engine(
     mode: str = "active",
     exercise: dict | None = None,
     seed: int = 4,
+    **options: object,
 ) -> tuple[Engine, Raupex, list[Snapshot], list[Event]]:
-    device = Raupex(patient, mode=mode)
+    device = Raupex(patient, mode=mode, **options)
     engine = Engine(device, seed=seed)
     snaps: list[Snapshot] = []
     events: list[Event] = []
@@ -253,20 +254,23 @@ def test_in_passive_mode_the_exercise_goes_on_at_the_rate_it_shows() -> None:
 
 
 def test_a_healthy_wearer_in_passive_mode_reaches_the_limit_points_and_finishes() -> None:
-    # A healthy wearer following Ex_22 pushes the automatic selection into passive mode, where
-    # the impedance law leaves them part of their arm's weight (about 40 % of the forearm's).
-    # Carrying it by feedback alone they stalled 6 deg short of the elbow's limit point and the
-    # exercise never went on; a wearer familiarised with the device carries it as they plan.
+    # A healthy wearer following Ex_53 (the most complex exercise at the top speed, limit
+    # points 5 deg inside the stops) pushes the automatic selection into passive mode, where
+    # they lead. They finish it, without a trip, because they drive the inertia they feel
+    # through the impedance law (with the stiff-cuff approximation the elbow overshot into the
+    # robot-wearer interrupt), push on when held short of a limit point (otherwise the robot's
+    # static friction and the weight they do not carry hold them short for good), and the
+    # range walls brake them at the exercises' edge (without: overshoot into a soft limit).
     engine, _, snaps, events = _engine(
-        PatientProfile(), mode="automatic", exercise={"name": "Ex_22"}
+        PatientProfile(), mode="automatic", exercise={"name": "Ex_53"}
     )
     engine.submit({"op": "start"})
-    engine.run(35.0)
-    passive = np.mean([s.signals["passive_weight"] for s in snaps])
-    assert passive > 0.5, "the wearer's effort selects passive mode for most of the run"
+    engine.run(50.0)
+    passive = sum(s.signals["passive_weight"] == 1.0 for s in snaps) * engine.dt_s
+    assert passive > 30.0, "the wearer's effort selects passive mode"
+    assert not [e for e in events if e.kind == "safety_trip"]
     assert snaps[-1].signals["exercise_finished"] == 1.0
     assert snaps[-1].signals["repetitions"] == 3.0
-    assert not [e for e in events if e.kind == "safety_trip"]
 
 
 def test_mode_switch_while_running_is_bumpless() -> None:
@@ -310,11 +314,12 @@ def test_impedance_change_while_running_is_ramped_without_a_torque_jump() -> Non
     assert np.allclose(np.diff(k[change - 1 : change + 1000]), 0.01, atol=1e-9)
     assert k[-1] == 40.0 and snaps[-1].signals["k_shoulder_nm_rad"] == 40.0
     # Same seed, same run until the change: the change's own effect is the difference, over
-    # the first 20 ticks (later the runs' states drift apart and the difference is theirs).
+    # the first 10 ticks (later the runs' states drift apart and the difference is theirs: an
+    # encoder count one run crosses and the other not yet steps the rate, seen 19 ticks in).
     # The first tick that shows the new value in force is the first whose torque it changed.
     assert np.array_equal(ramped[:change], reference[:change])
     assert ramped[change] != reference[change]
-    window = slice(change - 2, change + 20)
+    window = slice(change - 2, change + 10)
     ramped_step = np.abs(np.diff(ramped - reference)[window]).max()
     jump = np.abs(np.diff(at_once - reference)[window]).max()
     assert ramped_step < 0.01, f"ramped change moved the torque {ramped_step:.4f} N m in one tick"
@@ -327,8 +332,9 @@ def _running(
     mode: str = "active",
     exercise: dict | None = None,
     seconds: float = 1.0,
+    **options: object,
 ):
-    engine, device, snaps, events = _engine(patient, mode, exercise or {"name": "Ex_21"})
+    engine, device, snaps, events = _engine(patient, mode, exercise or {"name": "Ex_21"}, **options)
     engine.submit({"op": "start"})
     engine.run(seconds)
     return engine, device, snaps, events
@@ -455,7 +461,7 @@ def test_a_late_tick_leaves_a_limp_robot_that_nothing_runs_limp() -> None:
         ),
         pytest.param(
             rm.WEARER_SHOULDER_JOINT,
-            -10.0,
+            -8.0,
             "shoulder",
             "shoulder extension",
             -27.5,
@@ -476,8 +482,11 @@ def test_a_late_tick_leaves_a_limp_robot_that_nothing_runs_limp() -> None:
 def test_soft_joint_limit_trips_to_a_posture_hold_before_the_end_stop(
     wearer_joint: str, push_nm: float, joint: str, reason: str, limit_deg: float, stop_deg: float
 ) -> None:
+    # The range walls stop these pushes short of the soft limits (the next test), except the
+    # shoulder's flexion push, which arrives too fast for them; the soft limits stand behind.
+    walls = joint == "shoulder" and stop_deg > 0.0
     engine, device, snaps, events = _running(
-        INCOMPLETE, "passive", {"kind": "random", "repetitions": 1}, 0.2
+        INCOMPLETE, "passive", {"kind": "random", "repetitions": 1}, 0.2, range_walls=walls
     )
     # The wearer pushes beyond their plan; the passive mode follows them towards the stop.
     device.data.qfrc_applied[_dof(device, wearer_joint)] = push_nm
@@ -501,6 +510,32 @@ def test_soft_joint_limit_trips_to_a_posture_hold_before_the_end_stop(
     # Arriving at speed no drive stops robot and arm within 2.5 deg: the mechanical stop (the
     # first safety layer) ends the excursion within the model's soft stop contact.
     assert beyond.max() < abs(stop_deg - limit_deg) + 1.5
+
+
+@pytest.mark.parametrize(
+    ("wearer_joint", "push_nm", "joint", "wall_deg", "limit_deg"),
+    [
+        pytest.param(rm.WEARER_SHOULDER_JOINT, -8.0, "shoulder", -25.0, -27.5, id="shoulder"),
+        pytest.param(rm.WEARER_ELBOW_JOINT, 2.0, "elbow", 130.0, 132.5, id="elbow"),
+    ],
+)
+def test_in_passive_mode_a_range_wall_holds_a_push_short_of_the_soft_limit(
+    wearer_joint: str, push_nm: float, joint: str, wall_deg: float, limit_deg: float
+) -> None:
+    # The pushes that trip the soft limits with the walls off (test above) meet the wall at
+    # the exercises' edge, 5 deg inside the stop: the robot stays between wall and soft limit,
+    # the wall pushing back, and nothing trips.
+    engine, device, snaps, events = _running(
+        INCOMPLETE, "passive", {"kind": "random", "repetitions": 1}, 0.2
+    )
+    device.data.qfrc_applied[_dof(device, wearer_joint)] = push_nm
+    engine.run(3.0)
+    assert not [e for e in events if e.kind == "safety_trip"]
+    angle = np.degrees([s.signals[f"theta_robot_{joint}_true_rad"] for s in snaps])
+    side = math.copysign(1.0, wall_deg)
+    assert side * (angle.max() if side > 0 else angle.min()) > abs(wall_deg), "it met the wall"
+    assert np.all(side * angle < abs(limit_deg))
+    assert snaps[-1].safety.ok
 
 
 @pytest.mark.parametrize(

@@ -1,11 +1,30 @@
-"""The simulated RAUPEX wearer: the weight share the passive mode leaves them."""
+"""The simulated RAUPEX wearer's model of the passive mode: the weight it leaves them and the
+inertia they drive through it."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
 
-from sim.devices.raupex_wearer import impedance_weight_share
+from sim.devices.raupex_wearer import (
+    ArmDynamics,
+    ImpedanceCoupling,
+    TargetHoldEffort,
+    make_volition,
+    measured_arm,
+)
+from sim.patient import PatientProfile
+
+CUFF = np.array([[420.0, 115.0], [115.0, 40.0]])  # about the model's K_c [N m/rad]
+STIFFNESS = np.array([30.0, 25.0])  # impedance K [N m/rad]
+
+
+def _coupling(force_kp: float) -> ImpedanceCoupling:
+    return ImpedanceCoupling.of(
+        (CUFF[0, 0], CUFF[0, 1], CUFF[1, 1]), (STIFFNESS[0], STIFFNESS[1]), force_kp
+    )
 
 
 @pytest.mark.parametrize("force_kp", [0.2, 0.5, 0.8])
@@ -13,21 +32,62 @@ def test_the_weight_share_is_what_holding_a_posture_in_passive_mode_takes(force_
     # Statics of the impedance law (raupex_impedance.py): the robot settles at
     # Delta theta = -(r K + K_c)^-1 G_O, r = k_p / (1 - k_p), and the wearer's arm then needs
     # tau_w = G_O + K_c Delta theta of their own. The share must give exactly that.
-    cuff = np.array([[420.0, 115.0], [115.0, 40.0]])
-    stiffness = np.array([30.0, 25.0])
     r = force_kp / (1.0 - force_kp)
-    s11, s12, s21, s22 = impedance_weight_share(
-        (cuff[0, 0], cuff[0, 1], cuff[1, 1]), (stiffness[0], stiffness[1]), force_kp
-    )
+    s11, s12, s21, s22 = _coupling(force_kp).weight_share
     share = np.array([[s11, s12], [s21, s22]])
     for gravity in (np.array([8.0, 2.5]), np.array([-3.0, 1.0]), np.array([0.5, -2.0])):
-        deviation = -np.linalg.solve(r * np.diag(stiffness) + cuff, gravity)
-        assert share @ gravity == pytest.approx(gravity + cuff @ deviation, rel=1e-12)
+        deviation = -np.linalg.solve(r * np.diag(STIFFNESS) + CUFF, gravity)
+        assert share @ gravity == pytest.approx(gravity + CUFF @ deviation, rel=1e-12)
     # The soft elbow cuff leaves the wearer far more of the forearm than the stiff shoulder.
     assert s22 > 3.0 * s11
 
 
 def test_the_weight_share_ends_in_full_support_and_in_none() -> None:
-    cuff, stiffness = (420.0, 115.0, 40.0), (30.0, 30.0)
-    assert impedance_weight_share(cuff, stiffness, 0.0) == pytest.approx((0.0, 0.0, 0.0, 0.0))
-    assert impedance_weight_share(cuff, stiffness, 1.0) == pytest.approx((1.0, 0.0, 0.0, 1.0))
+    assert _coupling(0.0).weight_share == pytest.approx((0.0, 0.0, 0.0, 0.0))
+    assert _coupling(1.0).weight_share == pytest.approx((1.0, 0.0, 0.0, 1.0), abs=1e-12)
+
+
+@pytest.mark.parametrize("force_kp", [0.0, 0.5, 0.9])
+def test_the_felt_inertia_is_what_the_coupled_robot_and_arm_answer_a_push_with(
+    force_kp: float,
+) -> None:
+    # The linearised closed loop, solved as it stands for the accelerations a and the cuff
+    # deflection d under a wearer torque tau (weight and velocity terms aside):
+    #   robot: (M_R + k_p M_O) a = (k_p K + (1 - k_p) K_c) d
+    #   arm:   M_O a = tau - K_c d
+    # The wearer who drives M_felt a = tau gets the acceleration they plan.
+    arm = np.array([[0.30, 0.10], [0.10, 0.06]])
+    worn = np.array([[0.95, 0.22], [0.22, 0.14]])
+    robot = worn - arm
+    pull = force_kp * np.diag(STIFFNESS) + (1.0 - force_kp) * CUFF
+    system = np.block([[robot + force_kp * arm, -pull], [arm, CUFF]])
+    f11, f12, f21, f22 = _coupling(force_kp).felt_inertia(
+        (arm[0, 0], arm[0, 1], arm[1, 1]), (worn[0, 0], worn[0, 1], worn[1, 1])
+    )
+    felt = np.array([[f11, f12], [f21, f22]])
+    for tau in (np.array([1.0, 0.0]), np.array([0.0, 1.0]), np.array([2.0, -0.7])):
+        accel = np.linalg.solve(system, np.concatenate([np.zeros(2), tau]))[:2]
+        assert felt @ accel == pytest.approx(tau, rel=1e-9)
+    if force_kp == 0.0:
+        assert felt == pytest.approx(worn)  # transparent: robot and arm as they are
+    if force_kp == 0.5:
+        # The shoulder's cuffs are stiff against K: it feels about (M_R + M_O) / (1 - k_p).
+        # The soft elbow cuff passes the push on, and the elbow feels much less than that.
+        assert f11 == pytest.approx(worn[0, 0] / (1.0 - force_kp), rel=0.1)
+        assert f22 < 0.75 * worn[1, 1] / (1.0 - force_kp)
+
+
+def test_the_held_effort_grows_only_while_holding_and_lets_go_when_the_plan_moves() -> None:
+    volition = make_volition(
+        ArmDynamics.of(measured_arm(PatientProfile())), 0.0, 0.001, np.random.default_rng(1)
+    )
+    hold = TargetHoldEffort(volition)
+    for _ in range(1000):  # 1 s held 0.5 N m short: the law's 1 s adaptation time
+        hold.step((0.5, -0.2), True, 0.001)
+    assert hold.effort_nm == pytest.approx((0.5, -0.2), rel=1e-9)
+    for _ in range(200):  # the plan moves on: released with 0.2 s
+        hold.step((0.5, -0.2), False, 0.001)
+    assert hold.effort_nm == pytest.approx((0.5 / math.e, -0.2 / math.e), rel=1e-6)
+    for _ in range(100_000):  # never beyond the wearer's strength
+        hold.step((5.0, 0.0), True, 0.001)
+    assert hold.effort_nm[0] == pytest.approx(volition.strength_nm)

@@ -52,6 +52,15 @@ eq. 1; cuff torque tau_O,phys = k_c Delta theta):
   end stop). Passing a friction estimate with smaller viscous terms leaves some natural damping;
   a speed limit belongs to the safety layer.
 
+Range walls (not in the paper): in passive mode nothing but the wearer brakes robot and arm,
+and a healthy wearer following a limit point 5 deg inside a stop (the exercises' edge) overshot
+it by 2-3 deg, the robot a sag's 1-2 deg above the arm, into the supervisor's soft limit 2.5 deg
+inside the stop (a hold trip). :class:`RangeWalls` adds a one-sided virtual spring and damper
+beyond the exercises' edge, as impedance-controlled exoskeletons bound their range of motion:
+500 N m/rad and 20 N m s/rad stop robot and arm (up to about 0.9 kg m^2 at the shoulder with a
+wearer) arriving at 1 rad/s within the 2.5 deg before the soft limit (I v^2 / x^2 = 470 N m/rad)
+and give 22 N m there, half the shoulder's drive; the soft limit stays the safety layer behind.
+
 Delta ddtheta and de/dt are first-order-filtered finite differences (cut-off 10 Hz by default: ten
 times the 1 Hz maximum operating frequency of Table 2, 6 deg phase lag at 1 Hz), initialised to
 zero at :meth:`ImpedanceController.start` so activation causes no derivative kick.
@@ -378,6 +387,50 @@ class FilteredDerivative:
 
 
 @dataclass(frozen=True)
+class RangeWalls:
+    """Virtual walls of the passive mode at the edge of the exercise range (module docstring).
+
+    Beyond a wall the joint gets -k (theta - wall) - d dtheta, the damping only while it moves
+    on outwards (leaving the wall is not braked).
+
+    Attributes:
+        lower_rad: per joint (shoulder, elbow) the lower wall [rad], None for none.
+        upper_rad: per joint the upper wall [rad], None for none.
+        stiffness_nm_rad: k [N m/rad], >= 0.
+        damping_nms: d [N m s/rad], >= 0.
+    """
+
+    lower_rad: tuple[float | None, float | None]
+    upper_rad: tuple[float | None, float | None]
+    stiffness_nm_rad: float = 500.0
+    damping_nms: float = 20.0
+
+    def __post_init__(self) -> None:
+        for name in ("stiffness_nm_rad", "damping_nms"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ParamError(f"{name} must be finite and >= 0, got {v}")
+        for k in range(2):
+            lo, hi = self.lower_rad[k], self.upper_rad[k]
+            if lo is not None and hi is not None and not lo < hi:
+                raise ParamError(f"joint {k}: lower wall {lo} rad must be below upper {hi} rad")
+
+    def torque(self, joint: int, theta_rad: float, rate_rad_s: float) -> float:
+        """The wall's torque on ``joint`` at angle ``theta_rad`` and rate ``rate_rad_s`` [N m]."""
+        hi = self.upper_rad[joint]
+        if hi is not None and theta_rad > hi:
+            return -self.stiffness_nm_rad * (theta_rad - hi) - self.damping_nms * max(
+                rate_rad_s, 0.0
+            )
+        lo = self.lower_rad[joint]
+        if lo is not None and theta_rad < lo:
+            return -self.stiffness_nm_rad * (theta_rad - lo) - self.damping_nms * min(
+                rate_rad_s, 0.0
+            )
+        return 0.0
+
+
+@dataclass(frozen=True)
 class ImpedanceOutput:
     """One tick of :class:`ImpedanceController` (all [N m], shape (2,)).
 
@@ -387,6 +440,7 @@ class ImpedanceOutput:
         interaction_torque_nm: tau_O = J_c^T f from the (quasi-interaction) cuff forces.
         force_error_nm: e = tau_I - tau_O.
         compensation_nm: G(theta_R) + tau_F(dtheta_R) (eq. 4, eq. 5).
+        wall_torque_nm: the range walls' torque (zero inside the range or without walls).
     """
 
     torque_nm: FloatArray
@@ -394,6 +448,7 @@ class ImpedanceOutput:
     interaction_torque_nm: FloatArray
     force_error_nm: FloatArray
     compensation_nm: FloatArray
+    wall_torque_nm: FloatArray
 
 
 class ImpedanceController:
@@ -407,6 +462,7 @@ class ImpedanceController:
         ramp_time_constant_s: time constant of the parameter ramp [s], >= 0; 0 applies new
             parameters at the next tick (the caller ramps them, see :class:`FirstOrderRamp`).
         derivative_cutoff_hz: cut-off of the filtered derivatives [Hz], > 0.
+        walls: range walls on the robot's joints, None for none.
     """
 
     def __init__(
@@ -417,8 +473,10 @@ class ImpedanceController:
         params: ImpedanceParams | None = None,
         ramp_time_constant_s: float = 0.25,
         derivative_cutoff_hz: float = 10.0,
+        walls: RangeWalls | None = None,
     ) -> None:
         self._chain = chain
+        self._walls = walls
         self._friction = friction
         self._cuff = cuff
         p = params if params is not None else ImpedanceParams()
@@ -500,10 +558,14 @@ class ImpedanceController:
         g0, g1 = gravity_torque_pair(tr0, tr1, self._chain)
         fr0, fr1 = friction_torque_pair(vr0, vr1, self._friction)
         c0, c1 = g0 + fr0, g1 + fr1
+        w0 = w1 = 0.0
+        if self._walls is not None:
+            w0, w1 = self._walls.torque(0, tr0, vr0), self._walls.torque(1, tr1, vr1)
         return ImpedanceOutput(
-            torque_nm=np.array([kp * e0 + kd * de0 + c0, kp * e1 + kd * de1 + c1]),
+            torque_nm=np.array([kp * e0 + kd * de0 + c0 + w0, kp * e1 + kd * de1 + c1 + w1]),
             impedance_torque_nm=np.array([ti0, ti1]),
             interaction_torque_nm=np.array([io0, io1]),
             force_error_nm=np.array([e0, e1]),
             compensation_nm=np.array([c0, c1]),
+            wall_torque_nm=np.array([w0, w1]),
         )

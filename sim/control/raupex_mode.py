@@ -67,6 +67,7 @@ from sim.control.raupex_impedance import (
     ImpedanceParams,
     ParamError,
     ParamSpec,
+    RangeWalls,
     RaupexMeasurement,
     validate_against,
 )
@@ -414,6 +415,8 @@ class PatientOrientedController:
             needs to perform exercises"): its set point ramps on at the exercise's speed and
             its transitions follow the measured posture, which the patient's own movement
             leads; the robot does not track it. Off: the exercise waits in passive mode.
+        range_walls: the passive mode's virtual walls at the edge of the exercise range
+            (:class:`~sim.control.raupex_impedance.RangeWalls`), None for none.
     """
 
     def __init__(
@@ -431,6 +434,7 @@ class PatientOrientedController:
         acceleration_cutoff_hz: float = 10.0,
         impedance_ramp_time_constant_s: float = 0.25,
         guide_in_passive: bool = False,
+        range_walls: RangeWalls | None = None,
     ) -> None:
         if not (math.isfinite(blend_time_s) and 0.0 <= blend_time_s <= 2.0):
             raise ModeError(f"blend_time_s must be within 0..2 s, got {blend_time_s}")
@@ -443,7 +447,12 @@ class PatientOrientedController:
         self._selector = ModeSelector(selector_params, setting=setting)
         self._fsm = ExerciseStateMachine(exercise)
         self._impedance = ImpedanceController(
-            chain, friction, cuff, impedance_params, impedance_ramp_time_constant_s
+            chain,
+            friction,
+            cuff,
+            impedance_params,
+            impedance_ramp_time_constant_s,
+            walls=range_walls,
         )
         self._accel = FilteredDerivative(acceleration_cutoff_hz)
         self._w = 0.0

@@ -84,6 +84,7 @@ from sim.control.raupex_impedance import (
     IMPEDANCE_PARAM_SPECS,
     FilteredDerivative,
     ImpedanceParams,
+    RangeWalls,
     RaupexMeasurement,
 )
 from sim.control.raupex_mode import (
@@ -97,7 +98,8 @@ from sim.devices.base import Device, DeviceError
 from sim.devices.raupex_exercise import ExercisePlan, fsm_duration_s, plan_exercise
 from sim.devices.raupex_wearer import (
     ArmDynamics,
-    impedance_weight_share,
+    ImpedanceCoupling,
+    TargetHoldEffort,
     make_volition,
     measured_arm,
     volitional_torque,
@@ -130,6 +132,10 @@ SOFT_LIMIT_MARGIN_DEG = 2.5
 """Soft joint limits of the supervisor: 2.5 deg inside the stops, outside every exercise target
 (>= 5 deg inside, exercises.toml) plus the 2-5 % overshoot of sec. 4.2 on moves up to 50 deg.
 None at elbow extension: the elbow's rest (0 deg) is its home on that stop."""
+RANGE_WALL_MARGIN_DEG = 5.0
+"""The passive mode's range walls (raupex_impedance.RangeWalls) stand 5 deg inside the stops,
+at the edge of the exercise library's limit points and 2.5 deg before the soft limits. None at
+elbow extension, as for the soft limits."""
 TRACKING_ERROR_LIMIT_DEG = 10.0
 """Sec. 3.2: the control loop is interrupted "whenever the tracking angle error is over 10 degrees"."""
 INTERACTION_FORCE_LIMIT_N = 80.0
@@ -237,6 +243,7 @@ _OPTIONS: dict[str, type | tuple[type, ...]] = {
     "passive_joints": bool,
     "fit_links": bool,
     "sensor_noise": bool,
+    "range_walls": bool,
 }
 
 
@@ -250,7 +257,9 @@ class Raupex(Device):
             assets/raupex/exercises.toml), ``cuff_stiffness_n_m`` (200..20000, default 2000),
             ``passive_joints`` (bool, default True: passive abduction and wrist hinges),
             ``fit_links`` (bool, default True: the slider links set to the wearer's segment
-            lengths, Table 2 range), ``sensor_noise`` (bool, default True).
+            lengths, Table 2 range), ``sensor_noise`` (bool, default True), ``range_walls``
+            (bool, default True: the passive mode's virtual walls ``RANGE_WALL_MARGIN_DEG``
+            inside the stops; off leaves the soft limits alone at the range's edge).
     """
 
     name: ClassVar[str] = "raupex"
@@ -383,6 +392,15 @@ class Raupex(Device):
             hi_s - SOFT_LIMIT_MARGIN_DEG,
             hi_e - SOFT_LIMIT_MARGIN_DEG,
         )
+        wall = RANGE_WALL_MARGIN_DEG
+        self._range_walls = (
+            RangeWalls(
+                (math.radians(lo_s + wall), None),
+                (math.radians(hi_s - wall), math.radians(hi_e - wall)),
+            )
+            if self._options.get("range_walls", True)
+            else None
+        )
 
     @property
     def model_xml(self) -> str:
@@ -470,6 +488,7 @@ class Raupex(Device):
             blend_time_s=BLEND_TIME_S,
             impedance_ramp_time_constant_s=0.0,
             guide_in_passive=self._plan.intention is None,
+            range_walls=self._range_walls,
         )
         self.wearer: ComputedTorqueVolition = make_volition(
             self.wearer_model,
@@ -477,6 +496,7 @@ class Raupex(Device):
             self.control_dt_s,
             np.random.default_rng(streams[1]),
         )
+        self._hold_effort = TargetHoldEffort(self.wearer)
         self._kalman = (
             ConstantVelocityKalman(INCLINOMETER_CONFIG),
             ConstantVelocityKalman(INCLINOMETER_CONFIG),
@@ -665,10 +685,10 @@ class Raupex(Device):
         if not self._relaxed and self.wearer.capacity > 0.0:
             cmd = self._command
             weight = cmd.passive_weight if (self._running and cmd is not None) else 0.0
-            share = (0.0, 0.0, 0.0, 0.0)
+            coupling = None
             if weight > 0.0:
                 p = self.params
-                share = impedance_weight_share(
+                coupling = ImpedanceCoupling.of(
                     cuff_joint_stiffness(target[1], self.cuff, self._k_cuff),
                     (p["k_shoulder_nm_rad"], p["k_elbow_nm_rad"]),
                     p["force_kp"],
@@ -683,8 +703,10 @@ class Raupex(Device):
                 rate,
                 accel,
                 weight,
-                self.params["force_kp"],
-                share,
+                coupling,
+                self._hold_effort,
+                self._running and intention is None and rate == (0.0, 0.0),
+                self.control_dt_s,
             )
         self._tau_wearer = tau
         d.ctrl[self._act_wearer[0]] = tau[0]

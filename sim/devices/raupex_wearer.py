@@ -29,10 +29,6 @@ from sim.anthropometry import Arm, Segment, arm_of
 from sim.control.raupex_dynamics import GRAVITY_M_S2, ChainParams
 from sim.patient import ComputedTorqueVolition, MotorControl, PatientProfile
 
-MAX_FELT_INERTIA_FACTOR = 10.0
-"""Cap of 1 / (1 - k_p) in the wearer's learned inertia (k_p -> 1 leaves only the virtual
-coupling, which no inertia model describes)."""
-
 
 def measured_arm(profile: PatientProfile) -> Arm:
     """De Leva's segments of ``profile``, upper arm and forearm stretched to measured lengths.
@@ -182,41 +178,137 @@ def make_volition(
     return volition
 
 
-def felt_inertia_factor(force_kp: float) -> float:
-    """1 / (1 - k_p) [-], capped at ``MAX_FELT_INERTIA_FACTOR``: how much heavier than robot and
-    arm together the impedance law's inner force loop (gain ``force_kp``) makes them feel."""
-    return 1.0 / max(1.0 - force_kp, 1.0 / MAX_FELT_INERTIA_FACTOR)
+@dataclass(frozen=True)
+class ImpedanceCoupling:
+    """How the passive mode's impedance law couples the wearer to robot and arm, per tick.
 
+    From raupex_impedance.py's closed loop (robot torque k_p (tau_I - tau_q) + G + tau_F, the
+    quasi-interaction tau_q = K_c Delta theta + L_O, tau_I ~ K Delta theta with the cuffs'
+    joint-space stiffness K_c): the robot is pulled by A K_c Delta theta with
 
-def impedance_weight_share(
-    cuff_stiffness: tuple[float, float, float],
-    stiffness_nm: tuple[float, float],
-    force_kp: float,
-) -> tuple[float, float, float, float]:
-    """The share S of the arm's weight the impedance law leaves the wearer, (S11, S12, S21, S22).
+        A = (1 - k_p) I + k_p K K_c^-1,
 
-    Holding a posture in passive mode the wearer supplies tau_w = S G_O, with G_O the arm's
-    gravity torque (raupex_impedance.py, Statics: tau_w = G_O + K_c Delta theta and
-    Delta theta = -(r K + K_c)^-1 G_O, r = k_p / (1 - k_p)), so
+    and the wearer's arm by their torque less the cuff's, M_O ddtheta = tau_w - K_c Delta theta
+    (its weight left aside). Eliminating Delta theta (the arm and robot accelerate together),
+    the inertia the wearer drives is
 
-        S = k_p K (k_p K + (1 - k_p) K_c)^-1
+        M_felt = A^-1 (M_R + k_p M_O) + M_O,
 
-    which is 0 at k_p = 0 (the device carries the whole arm) and the identity at k_p = 1 (the
-    wearer carries it). With the default k_p = 0.5 and K = 30 N m/rad it is about 7 % at the
-    shoulder and 40 % at the elbow, whose cuff stiffness is of the order of K.
+    (M_R + M_O) / (1 - k_p) where the cuffs are stiff against K (the shoulder, K_c about 400
+    N m/rad) but not much more than M_O + M_R at the elbow, whose cuff stiffness (about 40 N
+    m/rad) is of the order of K and carries the wearer's push on to the robot. Holding a
+    posture they carry S G_O of the arm's weight (Statics: Delta theta = -(r K + K_c)^-1 G_O,
+    r = k_p / (1 - k_p), and tau_w = G_O + K_c Delta theta), with
 
-    Args:
-        cuff_stiffness: the cuffs' joint-space stiffness K_c (K11, K12, K22) [N m/rad]
-            (:func:`~sim.control.raupex_dynamics.cuff_joint_stiffness`).
-        stiffness_nm: the impedance stiffness (K_1, K_2) of eq. 6 [N m/rad].
+        S = k_p K (k_p K + (1 - k_p) K_c)^-1 = I - (1 - k_p) A^-1,
+
+    0 at k_p = 0 (the device carries the whole arm), the identity at k_p = 1; at the default
+    k_p = 0.5 and K = 30 N m/rad about 7 % at the shoulder and 40 % at the elbow.
+
+    Attributes:
         force_kp: the inner force loop's gain k_p, 0..1 [-].
+        drive_inverse: A^-1 as (i11, i12, i21, i22) [-].
     """
-    c11, c12, c22 = cuff_stiffness
-    q = force_kp
-    v1, v2 = q * stiffness_nm[0], q * stiffness_nm[1]
-    a11, a12, a22 = v1 + (1.0 - q) * c11, (1.0 - q) * c12, v2 + (1.0 - q) * c22
-    det = a11 * a22 - a12 * a12
-    return v1 * a22 / det, -v1 * a12 / det, -v2 * a12 / det, v2 * a11 / det
+
+    force_kp: float
+    drive_inverse: tuple[float, float, float, float]
+
+    @classmethod
+    def of(
+        cls,
+        cuff_stiffness: tuple[float, float, float],
+        stiffness_nm: tuple[float, float],
+        force_kp: float,
+    ) -> ImpedanceCoupling:
+        """The coupling of impedance stiffness ``stiffness_nm`` (K_1, K_2) [N m/rad] and gain
+        ``force_kp`` through cuffs of joint-space stiffness (K11, K12, K22) [N m/rad]
+        (:func:`~sim.control.raupex_dynamics.cuff_joint_stiffness`)."""
+        c11, c12, c22 = cuff_stiffness
+        q = force_kp
+        det_c = c11 * c22 - c12 * c12
+        k1, k2 = q * stiffness_nm[0] / det_c, q * stiffness_nm[1] / det_c
+        a11, a12 = 1.0 - q + k1 * c22, -k1 * c12
+        a21, a22 = -k2 * c12, 1.0 - q + k2 * c11
+        det = a11 * a22 - a12 * a21
+        return cls(q, (a22 / det, -a12 / det, -a21 / det, a11 / det))
+
+    @property
+    def weight_share(self) -> tuple[float, float, float, float]:
+        """S = I - (1 - k_p) A^-1 as (S11, S12, S21, S22) [-]."""
+        r = 1.0 - self.force_kp
+        i11, i12, i21, i22 = self.drive_inverse
+        return 1.0 - r * i11, -r * i12, -r * i21, 1.0 - r * i22
+
+    def felt_inertia(
+        self, arm: tuple[float, float, float], worn: tuple[float, float, float]
+    ) -> tuple[float, float, float, float]:
+        """M_felt = A^-1 (M_R + k_p M_O) + M_O as (F11, F12, F21, F22) [kg m^2], from the
+        arm's (M11, M12, M22) and arm plus device's, ``worn``."""
+        o11, o12, o22 = arm
+        r = 1.0 - self.force_kp
+        n11, n12, n22 = worn[0] - r * o11, worn[1] - r * o12, worn[2] - r * o22
+        i11, i12, i21, i22 = self.drive_inverse
+        return (
+            i11 * n11 + i12 * n12 + o11,
+            i11 * n12 + i12 * n22 + o12,
+            i21 * n11 + i22 * n12 + o12,
+            i21 * n12 + i22 * n22 + o22,
+        )
+
+
+class TargetHoldEffort:
+    """The effort a wearer adds while they hold still short of a target they see.
+
+    Someone following the state machine's set point on the display and stopped short of its
+    limit point keeps pushing until they get there (a terminal correction); their delayed
+    feedback alone, about 2.4 N m/rad at the elbow (the 1 Hz loop on the forearm's inertia),
+    does not overcome the robot's static friction through the impedance law, and the exercise
+    would wait for good. While the plan holds still the feedback torque K_fb e is integrated
+    with the law's adaptation time (k_i = k_p / adaptation_time_s, as the law's own integral)
+    and capacity; when the plan moves on the integral is released with ``RELEASE_TIME_S``.
+    Only while holding: integrating during movement reads the wearer's lag as a load, and robot
+    and arm coasted past the plan into a soft limit.
+    """
+
+    RELEASE_TIME_S = 0.2
+    """Time constant [s] of letting the held effort go once the plan moves on."""
+
+    def __init__(self, volition: ComputedTorqueVolition) -> None:
+        self._volition = volition
+        self._effort = [0.0, 0.0]
+
+    @property
+    def effort_nm(self) -> tuple[float, float]:
+        """The held effort [N m] (shoulder, elbow)."""
+        return self._effort[0], self._effort[1]
+
+    def reset(self) -> None:
+        self._effort = [0.0, 0.0]
+
+    def step(
+        self,
+        feedback_torque_nm: tuple[float, float],
+        holding: bool,
+        dt_s: float,
+    ) -> tuple[float, float]:
+        """Advance one tick; the held effort [N m].
+
+        Args:
+            feedback_torque_nm: K_fb e, the wearer's proportional feedback torque [N m].
+            holding: the plan holds still at a target the wearer sees.
+            dt_s: tick [s].
+        """
+        law = self._volition
+        limit = law.strength_nm
+        if holding:
+            rate = law.capacity * dt_s / law.params.adaptation_time_s
+            for i in range(2):
+                value = self._effort[i] + rate * feedback_torque_nm[i]
+                self._effort[i] = max(-limit, min(limit, value))
+        else:
+            keep = math.exp(-dt_s / self.RELEASE_TIME_S)
+            self._effort = [self._effort[0] * keep, self._effort[1] * keep]
+        return self._effort[0], self._effort[1]
 
 
 def volitional_torque(
@@ -228,26 +320,24 @@ def volitional_torque(
     target: tuple[float, float],
     rate: tuple[float, float],
     accel: tuple[float, float],
-    passive_weight: float,
-    force_kp: float,
-    weight_share: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),
+    passive_weight: float = 0.0,
+    coupling: ImpedanceCoupling | None = None,
+    hold: TargetHoldEffort | None = None,
+    holding: bool = False,
+    dt_s: float = 0.0,
 ) -> tuple[float, float]:
     """The familiarised wearer's joint torques [N m]; advances ``volition`` one tick.
 
     The device compensates the arm's weight (eq. 4 on the combined chain), and in active mode
     the robot's position control carries it, so there a familiarised wearer issues no weight
-    torque (the law gets no gravity). In passive mode they issue the share ``weight_share``
-    the impedance law leaves them (:func:`impedance_weight_share`) at their planned posture,
-    scaled by the passive weight; left to their delayed feedback, that share kept them 4-10
-    deg short of a held plan.
-    What they have learned is the inertia they drive, M_ff: their arm's M_O in active mode
-    (the robot moves itself); in passive mode, with the cuffs stiff against the impedance
-    law, robot and arm move as (M_O + M_R) ddtheta = (1 - k_p) tau_wearer + k_p tau_I
-    (raupex_impedance.py's closed loop with the cuff torque eliminated), so the wearer
-    feels (M_O + M_R) / (1 - k_p); M_ff blends the two with the passive weight.
+    torque (the law gets no gravity) and drives their own arm's inertia M_O (the robot moves
+    itself). In passive mode they have learned the coupling (:class:`ImpedanceCoupling`): the
+    share of their weight the impedance law leaves them, issued at the posture they plan
+    (left to their delayed feedback it kept them 4-10 deg short of a held plan), and the
+    inertia M_felt they drive. M_ff blends M_O and M_felt with the passive weight.
 
-    Torque = M_fb u + (M_ff - M_fb) ddtheta_plan, u the volitional law's acceleration
-    command (feed-forward and delayed feedback). The feedback map M_fb is M_ff
+    Torque = M_fb u + (M_ff - M_fb) ddtheta_plan + weight, u the volitional law's
+    acceleration command (feed-forward and delayed feedback). The feedback map M_fb is M_ff
     scaled so that its elbow entry is the bare arm's: it has the coupling of the plant the
     wearer drives (so a shoulder correction does not move the elbow), and the loop gain
     the law was designed for at the joint whose arm-in-cuff resonance (several Hz) is
@@ -263,22 +353,25 @@ def volitional_torque(
         target, rate, accel: the wearer's plan [rad], [rad/s], [rad/s^2].
         passive_weight: 0..1, the controller's blend towards the passive mode (0 when the
             device is not running).
-        force_kp: the impedance law's inner force-loop gain k_p [-] (used when
-            ``passive_weight`` > 0).
-        weight_share: S of :func:`impedance_weight_share` (S11, S12, S21, S22) [-] (used
-            when ``passive_weight`` > 0; zero: the wearer carries none of their weight).
+        coupling: the impedance law's coupling this tick (needed when ``passive_weight`` > 0).
+        hold: the wearer's :class:`TargetHoldEffort`, None for none.
+        holding: the plan holds still at a target the wearer sees.
+        dt_s: tick [s] (for ``hold``).
     """
-    o11, o12, o22 = arm.mass_matrix(theta[1])
-    if passive_weight <= 0.0:
+    o = arm.mass_matrix(theta[1])
+    o11, o12, o22 = o
+    if passive_weight <= 0.0 or coupling is None:
+        if hold is not None:  # the robot carries them: nothing to push on for
+            hold.step((0.0, 0.0), False, dt_s)
         u = volition.acceleration_command(theta, dtheta, target, rate, accel)
         return volition.torque(((o11, o12), (o12, o22)), u)
-    felt = felt_inertia_factor(force_kp)
-    w11, w12, w22 = worn.mass_matrix(theta[1])
-    f11 = o11 + passive_weight * (felt * w11 - o11)
-    f12 = o12 + passive_weight * (felt * w12 - o12)
-    f22 = o22 + passive_weight * (felt * w22 - o22)
+    felt11, felt12, felt21, felt22 = coupling.felt_inertia(o, worn.mass_matrix(theta[1]))
+    f11 = o11 + passive_weight * (felt11 - o11)
+    f12 = o12 + passive_weight * (felt12 - o12)
+    f21 = o12 + passive_weight * (felt21 - o12)
+    f22 = o22 + passive_weight * (felt22 - o22)
     c = o22 / f22
-    b11, b12, b22 = c * f11, c * f12, o22
+    b11, b12, b21, b22 = c * f11, c * f12, c * f21, o22
     u = volition.acceleration_command(theta, dtheta, target, rate, accel)
     # u's feed-forward is capacity (1 + eps) ddtheta_plan (eps: the law's internal-model
     # error), so the inertia M_ff - M_fb that M_fb u leaves out gets the same factor, and so
@@ -286,20 +379,26 @@ def volitional_torque(
     # the law's gravity adaptation: adapting while they move (their lag reads as a weight
     # error) drove robot and arm past their plan into a soft limit.
     gain = volition.capacity * (1.0 + volition.params.internal_model_error)
-    e11, e12, e22 = gain * (f11 - b11), gain * (f12 - b12), gain * (f22 - b22)
+    e11, e12 = gain * (f11 - b11), gain * (f12 - b12)
+    e21, e22 = gain * (f21 - b21), gain * (f22 - b22)
     g0, g1 = arm.gravity(target[0], target[1])
-    s11, s12, s21, s22 = weight_share
+    s11, s12, s21, s22 = coupling.weight_share
     w = passive_weight * gain
     tau0 = b11 * u[0] + b12 * u[1] + e11 * accel[0] + e12 * accel[1] + w * (s11 * g0 + s12 * g1)
-    tau1 = b12 * u[0] + b22 * u[1] + e12 * accel[0] + e22 * accel[1] + w * (s21 * g0 + s22 * g1)
+    tau1 = b21 * u[0] + b22 * u[1] + e21 * accel[0] + e22 * accel[1] + w * (s21 * g0 + s22 * g1)
+    if hold is not None:
+        kp0, kp1 = volition.law.kp
+        err0, err1 = kp0 * (target[0] - theta[0]), kp1 * (target[1] - theta[1])
+        h0, h1 = hold.step((b11 * err0 + b12 * err1, b21 * err0 + b22 * err1), holding, dt_s)
+        tau0 += passive_weight * h0
+        tau1 += passive_weight * h1
     return volition.clip((tau0, tau1))
 
 
 __all__ = [
-    "MAX_FELT_INERTIA_FACTOR",
     "ArmDynamics",
-    "felt_inertia_factor",
-    "impedance_weight_share",
+    "ImpedanceCoupling",
+    "TargetHoldEffort",
     "make_volition",
     "measured_arm",
     "volitional_torque",
