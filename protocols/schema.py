@@ -298,7 +298,7 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
     raw_participants = c.get(
         data, (), "participants", list, "an array of [[participants]] tables", []
     )
-    participants = [_participant(c, raw, i) for i, raw in enumerate(raw_participants)]
+    participants = [_participant(c, raw, i, device) for i, raw in enumerate(raw_participants)]
     ids = [p.id for p in participants]
     if len(set(ids)) != len(ids):
         raise c.fail(("participants",), "unique participant ids", ids)
@@ -376,13 +376,22 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
 
 _PARTICIPANT_KEYS = {"id", "repetitions", "exercises"}
 """A participant's own keys; every other key is a field of their PatientProfile."""
+PARTICIPANT_EXERCISES_DEVICES = ("raupex",)
+"""The devices whose analysis reads a participant's own list of ``exercises`` (RAUPEX's Table
+4); elsewhere the exercise is the test's, and a participant's list would be ignored."""
 
 
-def _participant(c: _Checker, raw: Any, i: int) -> Participant:
+def _participant(c: _Checker, raw: Any, i: int, device: str) -> Participant:
     """The ``i``-th ``[[participants]]`` table: its keys, id, repetitions, exercises, profile."""
     where: tuple[str | int, ...] = ("participants", i)
     if not isinstance(raw, dict):
         raise c.fail(where, "a table", raw)
+    if "exercises" in raw and device not in PARTICIPANT_EXERCISES_DEVICES:
+        raise c.fail(
+            (*where, "exercises"),
+            f"no participant exercises on {device} (its tests set the exercise in [[tests]]; "
+            f"a participant's own list is read on {', '.join(PARTICIPANT_EXERCISES_DEVICES)})",
+        )
     c.allowed(raw, where, _PARTICIPANT_KEYS | {f.name for f in fields(PatientProfile)})
     pid = c.get(raw, where, "id", str, "a participant id")
     repetitions = c.get(raw, where, "repetitions", int, "an integer >= 1", 1)

@@ -160,6 +160,19 @@ def test_a_renamed_participant_id_is_named_not_reported_as_the_next_participants
     assert f"{path}:17: field 'participants[0].idd': unknown field (did you mean 'id'?)" in message
 
 
+def test_a_participants_own_exercises_are_refused_where_no_analysis_reads_them(
+    tmp_path: Path,
+) -> None:
+    # Only RAUPEX's Table 4 gives each participant a list of exercises; on the Myoshirt the
+    # list would be dropped silently and the run would not be the one the file describes.
+    path = edited_copy(
+        tmp_path, DATA / "myoshirt_short.toml", 'id = "A"\n', 'id = "A"\nexercises = ["Ex_13"]\n'
+    )
+    message = _load_error(path)
+    assert f"{path}:18: field 'participants[0].exercises': expected no participant" in message
+    assert "exercises on myoshirt" in message and "read on raupex" in message
+
+
 def test_a_missing_participant_key_is_reported_at_that_participants_header(
     tmp_path: Path,
 ) -> None:
