@@ -1,21 +1,24 @@
-"""The simulated RAUPEX wearer's model of the passive mode: the weight it leaves them and the
-inertia they drive through it."""
+"""The simulated RAUPEX wearer's model of the passive mode (the weight it leaves them, the
+inertia they drive through it, the effort held short of a target) and the range walls."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
+from sim.control.raupex_impedance import ParamError, RangeWalls
 from sim.devices.raupex_wearer import (
     ArmDynamics,
     ImpedanceCoupling,
     TargetHoldEffort,
     make_volition,
     measured_arm,
+    volitional_torque,
 )
-from sim.patient import PatientProfile
+from sim.patient import ComputedTorqueVolition, MotorControl, PatientProfile
 
 CUFF = np.array([[420.0, 115.0], [115.0, 40.0]])  # about the model's K_c [N m/rad]
 STIFFNESS = np.array([30.0, 25.0])  # impedance K [N m/rad]
@@ -91,3 +94,59 @@ def test_the_held_effort_grows_only_while_holding_and_lets_go_when_the_plan_move
     for _ in range(100_000):  # never beyond the wearer's strength
         hold.step((5.0, 0.0), True, 0.001)
     assert hold.effort_nm[0] == pytest.approx(volition.strength_nm)
+
+
+def test_the_passive_torque_is_the_felt_inertia_times_the_plan_plus_the_weight_share() -> None:
+    # Held at their plan (no feedback error) with a steady planned acceleration, the wearer's
+    # torque is gain (M_felt a + S G_O), gain = capacity (1 + model error): the feed-forward
+    # rows and columns as the coupling gives them (K_1 != K_2 makes S non-symmetric too).
+    arm = ArmDynamics.of(measured_arm(PatientProfile()))
+    worn = dataclasses.replace(
+        arm,
+        alpha=arm.alpha + 0.6,
+        beta=arm.beta + 0.1,
+        gamma=arm.gamma + 0.08,
+        delta=arm.delta + 0.09,
+    )
+    params = MotorControl(learns_velocity_loads=False, noise_nm=0.0, signal_noise_fraction=0.0)
+    volition = ComputedTorqueVolition(
+        2, 0.2, 0.001, np.random.default_rng(3), params, noise_inertia_kgm2=arm.delta
+    )
+    theta, accel = (1.1, 0.7), (0.8, -1.5)
+    volition.reset(theta)
+    coupling = _coupling(0.5)
+    for _ in range(2000):
+        tau = volitional_torque(
+            volition, arm, worn, theta, (0.0, 0.0), theta, (0.0, 0.0), accel, 1.0, coupling
+        )
+    f11, f12, f21, f22 = coupling.felt_inertia(
+        arm.mass_matrix(theta[1]), worn.mass_matrix(theta[1])
+    )
+    s11, s12, s21, s22 = coupling.weight_share
+    gravity = np.array(arm.gravity(*theta))
+    gain = volition.capacity * (1.0 + params.internal_model_error)
+    expected = gain * (
+        np.array([[f11, f12], [f21, f22]]) @ accel + np.array([[s11, s12], [s21, s22]]) @ gravity
+    )
+    assert tau == pytest.approx(expected, rel=1e-6)
+
+
+def test_a_range_wall_pushes_back_beyond_it_and_brakes_only_outwards() -> None:
+    walls = RangeWalls((math.radians(-25.0), None), (math.radians(130.0), math.radians(130.0)))
+    inside = math.radians(100.0)
+    assert walls.torque(0, inside, 3.0) == 0.0 and walls.torque(1, math.radians(-40.0), -3.0) == 0.0
+    beyond = math.radians(132.0)  # 2 deg in: the full damping
+    spring = -500.0 * math.radians(2.0)
+    assert walls.torque(0, beyond, 0.0) == pytest.approx(spring)
+    assert walls.torque(0, beyond, 1.0) == pytest.approx(spring - 20.0)  # moving on out: braked
+    assert walls.torque(0, beyond, -1.0) == pytest.approx(spring)  # leaving: not braked
+    below = math.radians(-27.0)
+    assert walls.torque(0, below, -1.0) == pytest.approx(500.0 * math.radians(2.0) + 20.0)
+    # The damping grows over the first 0.5 deg: no step as the wall is crossed.
+    assert walls.torque(0, math.radians(130.25), 1.0) == pytest.approx(
+        -500.0 * math.radians(0.25) - 10.0
+    )
+    with pytest.raises(ParamError, match="lower wall"):
+        RangeWalls((1.0, None), (0.5, None))
+    with pytest.raises(ParamError, match="damping_nms"):
+        RangeWalls((None, None), (None, None), damping_nms=-1.0)

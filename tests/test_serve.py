@@ -44,7 +44,6 @@ from console.ui.metrics import (
     session_metrics,
 )
 from console.ui.panels import (
-    TYPED_SETTLE_S,
     ClientPanel,
     element_id,
     history_table,
@@ -1043,7 +1042,7 @@ def test_a_typed_parameter_out_of_range_or_garbage_is_refused_by_name(tmp_path, 
         _send_as_page(services, panel, box, "3")
         _send_as_page(services, panel, box, "1.5")
         _wait_for(lambda: services.engine.device.params.targets()["gain"] == 1.5)
-        time.sleep(TYPED_SETTLE_S + 0.3)
+        time.sleep(0.5)  # a refusal of "3", had it settled, would have come by now
         assert notes == []
         assert panel.sliders["gain"][0].value == 1.5 and box.value == "1.5"
 

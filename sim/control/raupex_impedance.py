@@ -54,8 +54,8 @@ eq. 1; cuff torque tau_O,phys = k_c Delta theta):
 
 Range walls (not in the paper): in passive mode nothing but the wearer brakes robot and arm,
 and a healthy wearer following a limit point 5 deg inside a stop (the exercises' edge) overshot
-it by 2-3 deg, the robot a sag's 1-2 deg above the arm, into the supervisor's soft limit 2.5 deg
-inside the stop (a hold trip). :class:`RangeWalls` adds a one-sided virtual spring and damper
+it by 2-3 deg into the supervisor's soft limit 2.5 deg inside the stop (a hold trip; at the
+flexion stops the robot is 1-2 deg beyond the arm, which sags in the cuffs below it). :class:`RangeWalls` adds a one-sided virtual spring and damper
 beyond the exercises' edge, as impedance-controlled exoskeletons bound their range of motion:
 500 N m/rad and 20 N m s/rad stop robot and arm (up to about 0.9 kg m^2 at the shoulder with a
 wearer) arriving at 1 rad/s within the 2.5 deg before the soft limit (I v^2 / x^2 = 470 N m/rad)
@@ -390,22 +390,29 @@ class FilteredDerivative:
 class RangeWalls:
     """Virtual walls of the passive mode at the edge of the exercise range (module docstring).
 
-    Beyond a wall the joint gets -k (theta - wall) - d dtheta, the damping only while it moves
-    on outwards (leaving the wall is not braked).
+    Beyond a wall the joint gets -k p - d min(1, p / p_d) dtheta at penetration p, the damping
+    only while it moves on outwards (leaving the wall is not braked) and growing over the
+    first p_d so that it does not step in (20 N m at 1 rad/s otherwise, in one tick).
 
     Attributes:
         lower_rad: per joint (shoulder, elbow) the lower wall [rad], None for none.
         upper_rad: per joint the upper wall [rad], None for none.
         stiffness_nm_rad: k [N m/rad], >= 0.
         damping_nms: d [N m s/rad], >= 0.
+        damping_depth_rad: p_d [rad], > 0 (0.5 deg: a fifth of the 2.5 deg to the soft limit).
     """
 
     lower_rad: tuple[float | None, float | None]
     upper_rad: tuple[float | None, float | None]
     stiffness_nm_rad: float = 500.0
     damping_nms: float = 20.0
+    damping_depth_rad: float = math.radians(0.5)
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.damping_depth_rad) and self.damping_depth_rad > 0.0):
+            raise ParamError(
+                f"damping_depth_rad must be finite and > 0, got {self.damping_depth_rad}"
+            )
         for name in ("stiffness_nm_rad", "damping_nms"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
@@ -417,17 +424,15 @@ class RangeWalls:
 
     def torque(self, joint: int, theta_rad: float, rate_rad_s: float) -> float:
         """The wall's torque on ``joint`` at angle ``theta_rad`` and rate ``rate_rad_s`` [N m]."""
-        hi = self.upper_rad[joint]
+        hi, lo = self.upper_rad[joint], self.lower_rad[joint]
         if hi is not None and theta_rad > hi:
-            return -self.stiffness_nm_rad * (theta_rad - hi) - self.damping_nms * max(
-                rate_rad_s, 0.0
-            )
-        lo = self.lower_rad[joint]
-        if lo is not None and theta_rad < lo:
-            return -self.stiffness_nm_rad * (theta_rad - lo) - self.damping_nms * min(
-                rate_rad_s, 0.0
-            )
-        return 0.0
+            depth, outwards = theta_rad - hi, max(rate_rad_s, 0.0)
+        elif lo is not None and theta_rad < lo:
+            depth, outwards = theta_rad - lo, min(rate_rad_s, 0.0)
+        else:
+            return 0.0
+        damping = self.damping_nms * min(1.0, abs(depth) / self.damping_depth_rad)
+        return -self.stiffness_nm_rad * depth - damping * outwards
 
 
 @dataclass(frozen=True)

@@ -539,6 +539,8 @@ class Raupex(Device):
             # is the patient's own plan, with no exercise to show.
             self._poc.guide_in_passive = self._plan.intention is None
         self._relaxed = self._plan.relaxed
+        if hasattr(self, "_hold_effort"):
+            self._hold_effort.reset()
 
     def _impedance_params(self) -> ImpedanceParams:
         return ImpedanceParams(
@@ -564,6 +566,7 @@ class Raupex(Device):
             # played again from its beginning by the next start.
             self._start_exercise()
         self._poc.reset()
+        self._hold_effort.reset()
 
     def deactivate(self) -> None:
         self._running = False
@@ -689,7 +692,7 @@ class Raupex(Device):
             if weight > 0.0:
                 p = self.params
                 coupling = ImpedanceCoupling.of(
-                    cuff_joint_stiffness(target[1], self.cuff, self._k_cuff),
+                    cuff_joint_stiffness(theta[1], self.cuff, self._k_cuff),
                     (p["k_shoulder_nm_rad"], p["k_elbow_nm_rad"]),
                     p["force_kp"],
                 )
@@ -705,7 +708,7 @@ class Raupex(Device):
                 weight,
                 coupling,
                 self._hold_effort,
-                self._running and intention is None and rate == (0.0, 0.0),
+                self._running and intention is None and abs(rate[0]) + abs(rate[1]) < 1e-9,
                 self.control_dt_s,
             )
         self._tau_wearer = tau

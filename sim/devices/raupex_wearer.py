@@ -12,9 +12,11 @@ patient, sec. 4.1); the device decides that.
 
 Here: the arm's segments at the measured lengths (:func:`measured_arm`), the arm's scalar
 two-link dynamics for per-tick use (:class:`ArmDynamics`), the wearer's law sized on that arm
-(:func:`make_volition`), and the torques of a wearer familiarised with the device (in passive
-mode the weight share the impedance law leaves them, :func:`impedance_weight_share`, and
-feed-forward with the inertia they feel through it, :func:`volitional_torque`). Everything but the law's state is pure; the device keeps the law.
+(:func:`make_volition`), the wearer's model of how the passive mode couples them to robot and
+arm (:class:`ImpedanceCoupling`: the weight share it leaves them, the inertia they feel), the
+effort they add held short of a target (:class:`TargetHoldEffort`), and the torques of a wearer
+familiarised with the device (:func:`volitional_torque`). Everything but the law's and the
+held effort's state is pure; the device keeps both.
 """
 
 from __future__ import annotations
@@ -153,8 +155,8 @@ def make_volition(
     integral), and :func:`volitional_torque` gives the law no gravity, so as configured the
     wearer does not adapt. Nor do they learn a viscous load (``learns_velocity_loads`` off):
     the rule's gradient is a forward model of the person's own arm under their feedback, but
-    in passive mode the arm feels (M_O + M_R) / (1 - k_p) and the feedback map is not scaled
-    to it, so the gradient is wrong there. Measured with it on: the learned shoulder gain grew
+    in passive mode the arm feels the coupled inertia of :class:`ImpedanceCoupling` and the
+    feedback map is not scaled to it, so the gradient is wrong there. Measured with it on: the learned shoulder gain grew
     to 16 1/s and drove robot and arm past every operator's plan into a soft joint limit
     (passive protocol, operators A-D at impairment 0.5).
 
@@ -195,15 +197,18 @@ class ImpedanceCoupling:
         M_felt = A^-1 (M_R + k_p M_O) + M_O,
 
     (M_R + M_O) / (1 - k_p) where the cuffs are stiff against K (the shoulder, K_c about 400
-    N m/rad) but not much more than M_O + M_R at the elbow, whose cuff stiffness (about 40 N
-    m/rad) is of the order of K and carries the wearer's push on to the robot. Holding a
-    posture they carry S G_O of the arm's weight (Statics: Delta theta = -(r K + K_c)^-1 G_O,
-    r = k_p / (1 - k_p), and tau_w = G_O + K_c Delta theta), with
+    N m/rad) but much less at the elbow, whose cuff stiffness (40-55 N m/rad, with the
+    wearer's forearm cuff radius) is of the order of K and carries the wearer's push on to
+    the robot. Holding a posture they carry S G_O of the arm's weight (Statics:
+    Delta theta = -(r K + K_c)^-1 G_O, r = k_p / (1 - k_p), and tau_w = G_O + K_c Delta theta),
+    with
 
         S = k_p K (k_p K + (1 - k_p) K_c)^-1 = I - (1 - k_p) A^-1,
 
-    0 at k_p = 0 (the device carries the whole arm), the identity at k_p = 1; at the default
-    k_p = 0.5 and K = 30 N m/rad about 7 % at the shoulder and 40 % at the elbow.
+    0 at k_p = 0 (the device carries the whole arm), the identity at k_p = 1. At the default
+    k_p = 0.5 and K = 30 N m/rad, for the default wearer: S11 0.12-0.17 and S22 0.37-0.78
+    (elbow at 130..0 deg), S12 -0.24..0.01: they carry 5-18 % of the shoulder's gravity
+    torque and 37-78 % of the elbow's.
 
     Attributes:
         force_kp: the inner force loop's gain k_p, 0..1 [-].
@@ -261,11 +266,11 @@ class TargetHoldEffort:
 
     Someone following the state machine's set point on the display and stopped short of its
     limit point keeps pushing until they get there (a terminal correction); their delayed
-    feedback alone, about 2.4 N m/rad at the elbow (the 1 Hz loop on the forearm's inertia),
+    feedback alone, about 3 N m/rad at the elbow (the 1 Hz loop on the forearm's inertia),
     does not overcome the robot's static friction through the impedance law, and the exercise
     would wait for good. While the plan holds still the feedback torque K_fb e is integrated
-    with the law's adaptation time (k_i = k_p / adaptation_time_s, as the law's own integral)
-    and capacity; when the plan moves on the integral is released with ``RELEASE_TIME_S``.
+    with the law's adaptation time (k_i = k_p / adaptation_time_s, the gain of the law's own
+    integral, which :func:`make_volition` leaves unused) and capacity; when the plan moves on the integral is released with ``RELEASE_TIME_S``.
     Only while holding: integrating during movement reads the wearer's lag as a load, and robot
     and arm coasted past the plan into a soft limit.
     """
@@ -358,6 +363,10 @@ def volitional_torque(
         holding: the plan holds still at a target the wearer sees.
         dt_s: tick [s] (for ``hold``).
     """
+    if hold is not None and not dt_s > 0.0:
+        raise ValueError(f"dt_s must be > 0 with a hold effort, got {dt_s}")
+    if passive_weight > 0.0 and coupling is None:
+        raise ValueError("a passive weight needs the impedance coupling")
     o = arm.mass_matrix(theta[1])
     o11, o12, o22 = o
     if passive_weight <= 0.0 or coupling is None:
