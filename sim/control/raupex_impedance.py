@@ -52,14 +52,15 @@ eq. 1; cuff torque tau_O,phys = k_c Delta theta):
   end stop). Passing a friction estimate with smaller viscous terms leaves some natural damping;
   a speed limit belongs to the safety layer.
 
-Range walls (not in the paper): in passive mode nothing but the wearer brakes robot and arm,
-and a healthy wearer following a limit point 5 deg inside a stop (the exercises' edge) overshot
-it by 2-3 deg into the supervisor's soft limit 2.5 deg inside the stop (a hold trip; at the
-flexion stops the robot is 1-2 deg beyond the arm, which sags in the cuffs below it). :class:`RangeWalls` adds a one-sided virtual spring and damper
-beyond the exercises' edge, as impedance-controlled exoskeletons bound their range of motion:
-500 N m/rad and 20 N m s/rad stop robot and arm (up to about 0.9 kg m^2 at the shoulder with a
-wearer) arriving at 1 rad/s within the 2.5 deg before the soft limit (I v^2 / x^2 = 470 N m/rad)
-and give 22 N m there, half the shoulder's drive; the soft limit stays the safety layer behind.
+Range walls (not in the paper): in passive mode nothing but the wearer brakes robot and arm, and a
+healthy wearer following a limit point 5 deg inside a stop (the exercises' edge) overshot it by 2-3
+deg into the supervisor's soft limit 2.5 deg inside the stop (a hold trip; at the flexion stops the
+robot is 1-2 deg beyond the arm, which sags in the cuffs below it). :class:`RangeWalls` adds a
+one-sided virtual spring and damper beyond the exercises' edge, as impedance-controlled exoskeletons
+bound their range of motion: 500 N m/rad and 20 N m s/rad stop robot and arm (up to about 0.9 kg m^2
+at the shoulder with a wearer) arriving at 1 rad/s within the 2.5 deg before the soft limit (I v^2 /
+x^2 = 470 N m/rad) and give 22 N m there, half the shoulder's drive; the soft limit stays the safety
+layer behind.
 
 Delta ddtheta and de/dt are first-order-filtered finite differences (cut-off 10 Hz by default: ten
 times the 1 Hz maximum operating frequency of Table 2, 6 deg phase lag at 1 Hz), initialised to

@@ -153,11 +153,11 @@ def make_volition(
     normalisers are the arm's largest gravity torques divided by the diagonal inertia with the
     elbow at 90 deg. With a gravity scale a joint adapts through its gravity gain only (no
     integral), and :func:`volitional_torque` gives the law no gravity, so as configured the
-    wearer does not adapt. Nor do they learn a viscous load (``learns_velocity_loads`` off):
-    the rule's gradient is a forward model of the person's own arm under their feedback, but
-    in passive mode the arm feels the coupled inertia of :class:`ImpedanceCoupling` and the
-    feedback map is not scaled to it, so the gradient is wrong there. Measured with it on: the learned shoulder gain grew
-    to 16 1/s and drove robot and arm past every operator's plan into a soft joint limit
+    wearer does not adapt. Nor do they learn a viscous load (``learns_velocity_loads`` off): the
+    rule's gradient is a forward model of the person's own arm under their feedback, but in passive
+    mode the arm feels the coupled inertia of :class:`ImpedanceCoupling` and the feedback map is not
+    scaled to it, so the gradient is wrong there. Measured with it on: the learned shoulder gain
+    grew to 16 1/s and drove robot and arm past every operator's plan into a soft joint limit
     (passive protocol, operators A-D at impairment 0.5).
 
     Args:
@@ -265,14 +265,14 @@ class TargetHoldEffort:
     """The effort a wearer adds while they hold still short of a target they see.
 
     Someone following the state machine's set point on the display and stopped short of its
-    limit point keeps pushing until they get there (a terminal correction); their delayed
-    feedback alone, about 3 N m/rad at the elbow (the 1 Hz loop on the forearm's inertia),
-    does not overcome the robot's static friction through the impedance law, and the exercise
-    would wait for good. While the plan holds still the feedback torque K_fb e is integrated
-    with the law's adaptation time (k_i = k_p / adaptation_time_s, the gain of the law's own
-    integral, which :func:`make_volition` leaves unused) and capacity; when the plan moves on the integral is released with ``RELEASE_TIME_S``.
-    Only while holding: integrating during movement reads the wearer's lag as a load, and robot
-    and arm coasted past the plan into a soft limit.
+    limit point keeps pushing until they get there (a terminal correction); their delayed feedback
+    alone, about 3 N m/rad at the elbow (the 1 Hz loop on the forearm's inertia), does not overcome
+    the robot's static friction through the impedance law, and the exercise would wait for good.
+    While the plan holds still the feedback torque K_fb e is integrated with the law's adaptation
+    time (k_i = k_p / adaptation_time_s, the gain of the law's own integral, which
+    :func:`make_volition` leaves unused) and capacity; when the plan moves on the integral is
+    released with ``RELEASE_TIME_S``. Only while holding: integrating during movement reads the
+    wearer's lag as a load, and robot and arm coasted past the plan into a soft limit.
     """
 
     RELEASE_TIME_S = 0.2
