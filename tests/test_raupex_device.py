@@ -265,7 +265,7 @@ def test_a_healthy_wearer_in_passive_mode_reaches_the_limit_points_and_finishes(
         PatientProfile(), mode="automatic", exercise={"name": "Ex_53"}
     )
     engine.submit({"op": "start"})
-    engine.run(60.0)  # it takes 45-49 s (seeds 1, 4, 7)
+    engine.run(60.0)  # it takes 48-49 s (seeds 1, 4, 7)
     passive = sum(s.signals["passive_weight"] == 1.0 for s in snaps) * engine.dt_s
     assert passive > 30.0, "the wearer's effort selects passive mode"
     assert not [e for e in events if e.kind == "safety_trip"]
