@@ -13,6 +13,11 @@ controller sees: theta_O from the inclinometers, theta_R from the encoders, f_O 
 quasi-interaction forces (normal component at each cuff):
 
 * ``AE_1``, ``AE_2``: normalised square sum of the operator-robot error at shoulder and elbow;
+* ``AE_k_static``, ``AE_k_beyond_static``: the same sum of the deviation the arm's weight alone
+  leaves in the cuffs (``static_cuff_deviation`` at each sample's posture), and of the error
+  beyond it, e - static sag: what movement adds (inertia, damping, the robot dragged by the
+  impedance law, the filters' lag). Both are normalised as AE, so they do not add up to it (the
+  cross term is left out). Null in an active test whose wearer is not relaxed;
 * ``IF_1``, ``IF_2``: square sum of the upper-arm / forearm cuff force normalised by the
   operator's shoulder / elbow angle in radians (SI; ``IF_*_deg`` with the angle in degrees, the
   other reading of the paper, see docs/metrics.md);
@@ -49,6 +54,7 @@ from protocols import metrics as mx
 from protocols.report_util import figure, markdown_table, safety_trips_section, save
 from protocols.schema import Condition, protocol_error
 from protocols.schema import Protocol as ProtocolFile
+from sim.control.raupex_dynamics import cuff_joint_stiffness, static_cuff_deviation
 from sim.control.raupex_exercises import DEFAULT_EXERCISE_FILE, ExerciseLibrary, load_exercises
 from sim.devices.base import DeviceError
 from sim.devices.raupex import Raupex
@@ -139,13 +145,16 @@ _LOGGED = (
 _WHY_NOT = {
     "speed_1": "The shoulder error is mostly the arm's static sag in the cuffs, which depends on "
     "posture, not speed: the forearm cuff, 0.4 m from the axis, couples the shoulder stiffly (about "
-    "390 N m/rad), so the arm's inertia adds only about 0.01 rad at the ramp's 10 rad/s^2, and "
+    "390 N m/rad), so what speed adds (the error beyond the sag) stays small beside the sag, and "
     "which postures a run dwells in (it changes with speed) decides",
     "speed_2": "The elbow error is dominated by the forearm's lag and ringing at the ramp's "
     "accelerations; without growth here those are smaller than the static sag and misalignment",
-    "passive_1": "The device carries the arm's weight in both modes, so the arm sags in the cuffs "
-    "the same way in both and the shoulder error is mostly that sag; the paper's gap is not "
-    "reproduced at the shoulder",
+    "passive_1": "The static sag alone is smaller in passive mode: the impedance law holds "
+    "k_p / (1 - k_p) K of the arm's weight besides the cuffs (raupex_impedance.py), and the random "
+    "movements dwell lower. The wearer-led movement adds "
+    "what the state machine's holds do not: the impedance law drags the robot along only through "
+    "a deviation, which follows the robot's acceleration, and a sinusoid-like movement "
+    "decelerates at its peaks, where the arm's weight pulls hardest, so there the two add up",
     "passive_2": "The elbow error is the forearm's static sag and misalignment in both modes",
 }
 
@@ -159,6 +168,7 @@ _METRIC_KEYS = (
     "max_tracking_error_deg",
     "overshoot_pct",
 )
+_AE_SPLIT_KEYS = ("AE_1_static", "AE_1_beyond_static", "AE_2_static", "AE_2_beyond_static")
 
 
 class RaupexAnalysis:
@@ -241,6 +251,9 @@ class RaupexAnalysis:
     ) -> dict[str, Any]:
         window = _exercise_window(signals)
         s = {k: v[window] for k, v in signals.items()}
+        sag = _static_sag_rad(condition, s, device)
+        if sag is not None:
+            s["static_sag_shoulder_rad"], s["static_sag_elbow_rad"] = sag
         out = _indices(s)
         out["completed"] = bool(np.any(signals["exercise_finished"] > 0.5))
         out["duration_s"] = float(np.sum(window) / LOG_HZ)
@@ -304,7 +317,7 @@ class RaupexAnalysis:
             summary = {
                 f"speed_{j}": {
                     key: _mean([row.get(key) for row in runs])
-                    for key in ("AE_1", "AE_2", "IF_1", "IF_2")
+                    for key in ("AE_1", "AE_2", "IF_1", "IF_2", *_AE_SPLIT_KEYS)
                 }
                 | {"n_runs": len(runs)}
                 for j, runs in sorted(by_speed.items())
@@ -327,7 +340,10 @@ class RaupexAnalysis:
                         "test": test,
                         "controller": controller,
                         "participant": None,
-                        "metrics": {key: _mean([m.get(key) for m in runs]) for key in _METRIC_KEYS},
+                        "metrics": {
+                            key: _mean([m.get(key) for m in runs])
+                            for key in (*_METRIC_KEYS, *_AE_SPLIT_KEYS)
+                        },
                     }
                 )
         return rows
@@ -398,8 +414,13 @@ def _indices(s: dict[str, np.ndarray]) -> dict[str, Any]:
     th_r = (s["theta_robot_shoulder_rad"], s["theta_robot_elbow_rad"])
     force = (s["interaction_upper_n"], s["interaction_lower_n"])
     out: dict[str, Any] = {}
+    sag = (s.get("static_sag_shoulder_rad"), s.get("static_sag_elbow_rad"))
     for k in range(2):
         out[f"AE_{k + 1}"] = _safe(mx.absolute_error, th_o[k], th_r[k])
+        if sag[k] is not None:
+            # e = sag alone, and e - sag: absolute_error(theta_O, theta_O - e).
+            out[f"AE_{k + 1}_static"] = _safe(mx.absolute_error, th_o[k], th_o[k] - sag[k])
+            out[f"AE_{k + 1}_beyond_static"] = _safe(mx.absolute_error, th_o[k], th_r[k] + sag[k])
         out[f"IF_{k + 1}"] = _safe(mx.interaction_force_index, force[k], th_o[k])
         out[f"IF_{k + 1}_deg"] = _safe(mx.interaction_force_index, force[k], th_o[k], "deg")
     out["peak_interaction_upper_N"] = float(np.max(np.abs(force[0])))
@@ -409,6 +430,43 @@ def _indices(s: dict[str, np.ndarray]) -> dict[str, Any]:
     out["max_tracking_error_shoulder_deg"] = float(math.degrees(float(np.max(err[0]))))
     out["max_tracking_error_elbow_deg"] = float(math.degrees(float(np.max(err[1]))))
     return out
+
+
+def _static_sag_rad(
+    condition: Condition, s: dict[str, np.ndarray], device: Any
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The deviation theta_O - theta_R the arm's weight alone would leave at each sample [rad].
+
+    :func:`~sim.control.raupex_dynamics.static_cuff_deviation` at the wearer's posture (the
+    model's true angles), with the wearer's arm and the device's cuffs: in the active test the
+    relaxed arm of a complete motor injury hangs in the cuffs of a robot holding its posture; in
+    the passive test the impedance law holds it with k_p / (1 - k_p) K, the gains in force at
+    the end of the run (a protocol sets them before the start). None for an active-test wearer
+    who is not relaxed: the statics do not know their own effort.
+    """
+    passive = condition.test == "passive"
+    relaxed = device.exercise_plan.relaxed or device.wearer.capacity == 0.0
+    if not passive and not relaxed:
+        return None
+    holding = (0.0, 0.0)
+    if passive:
+        p = device.params
+        kp = p["force_kp"]
+        if kp >= 1.0:  # a pure virtual coupling: the robot carries none of the arm
+            zero = np.zeros_like(s["theta_wearer_shoulder_true_rad"])
+            return zero, zero.copy()
+        r = kp / (1.0 - kp)
+        holding = (r * p["k_shoulder_nm_rad"], r * p["k_elbow_nm_rad"])
+    arm, cuff, k = device.wearer_model, device.cuff, device.spec.cuff_stiffness_n_m
+    postures = zip(
+        s["theta_wearer_shoulder_true_rad"], s["theta_wearer_elbow_true_rad"], strict=True
+    )
+    sag = [
+        static_cuff_deviation(arm.gravity(t1, t2), cuff_joint_stiffness(t2, cuff, k), holding)
+        for t1, t2 in postures
+    ]
+    both = np.array(sag, dtype=np.float64).reshape(-1, 2)
+    return both[:, 0], both[:, 1]
 
 
 def _safe(fn: Any, *args: Any) -> float | None:
@@ -603,6 +661,7 @@ def _table_4_section(active: list[Any], out: Path, checks: list) -> list[str]:
             grows = values[0] < values[1] < values[2]
             joint = "shoulder" if k == 1 else "elbow"
             evidence = "j = 1, 2, 3: " + ", ".join(_fmt(v) for v in values)
+            evidence += _static_split_text([by_j[j] for j in (1, 2, 3)], k)
             if not grows:
                 evidence += f". {_WHY_NOT[f'speed_{k}']}"
             checks.append(
@@ -716,6 +775,7 @@ def _table_5_section(passive: list[Any], active: list[Any], out: Path, checks: l
             holds = p < 0.5 * a
             paper = PAPER_TABLE_5["A"][k * 2 - 2] * 1e-3 / PAPER_TABLE_4["A"]["Ex_32"][k * 2 - 2]
             evidence = f"passive {_fmt(p)} vs active {_fmt(a)} (ratio {p / a:.2f}; paper {paper:.2f} for A)"
+            evidence += _static_split_ratio_text(passive, active, k)
             if not holds:
                 evidence += f". {_WHY_NOT[f'passive_{k}']}"
             checks.append(
@@ -728,6 +788,33 @@ def _table_5_section(passive: list[Any], active: list[Any], out: Path, checks: l
     _plot_passive(passive, out)
     lines += ["![passive mode](passive_mode.png)", ""]
     return lines
+
+
+def _static_split_text(rows: list[dict[str, Any]], k: int) -> str:
+    """``rows``' AE_k split into the cuffs' static sag and the error beyond it, as text."""
+    static = [row.get(f"AE_{k}_static") for row in rows]
+    beyond = [row.get(f"AE_{k}_beyond_static") for row in rows]
+    if any(v is None for v in static + beyond):
+        return ""
+    return (
+        f"; the arm's static sag in the cuffs alone gives {', '.join(_fmt(v) for v in static)}, "
+        f"the error beyond it {', '.join(_fmt(v) for v in beyond)}"
+    )
+
+
+def _static_split_ratio_text(passive: list[Any], active: list[Any], k: int) -> str:
+    """The passive / active comparison of AE_k's static part and of the rest, as text."""
+    parts = []
+    for key, label in (
+        (f"AE_{k}_static", "static sag alone"),
+        (f"AE_{k}_beyond_static", "beyond it"),
+    ):
+        p = _mean([r.metrics.get(key) for r in passive])
+        a = _mean([r.metrics.get(key) for r in active])
+        if p is None or a is None or a == 0.0:
+            return ""
+        parts.append(f"{label}: passive {_fmt(p)} vs active {_fmt(a)} (ratio {p / a:.2f})")
+    return "; " + ", ".join(parts)
 
 
 def _speed_levels_text() -> str:
@@ -767,9 +854,12 @@ def _differences_section(active: list[Any], passive: list[Any]) -> list[str]:
         "## Where and why the simulation differs from the paper",
         "",
         "- **AE is an operator-robot error (eq. 7)**: in the simulation it comes from the arm's "
-        "sag in the compliant cuffs (its weight on a 2000 N/m strap), the arm lagging and ringing "
-        "in them at every acceleration, the inclinometers' noise and filter lag, and the kinematic "
-        "misalignment where a wearer's upper arm is longer than the 290 mm slider allows (operator "
+        "sag in the compliant cuffs (its weight on a 2000 N/m strap; `AE_k_static` in results.json "
+        "is what the sag alone gives, `AE_k_beyond_static` what remains beyond it), the arm "
+        "lagging and ringing in them at every acceleration, in passive mode the deviation through "
+        "which the impedance law drags the robot, the inclinometers' noise and filter lag, and the "
+        "kinematic misalignment where a wearer's upper arm is longer than the 290 mm slider "
+        "allows (operator "
         "D: 308 mm; the 18 mm offset turns his forearm against the link by up to about 6 deg in "
         "flexed postures). The paper's shoulder AE of about 0.02 corresponds to errors of 10-15 % "
         "of the angle, far more than cuff compliance gives; its hardware sources (strap slip, "

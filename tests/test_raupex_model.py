@@ -11,6 +11,7 @@ import pytest
 from sim.anthropometry import Person, arm_of
 from sim.control import raupex_dynamics as rd
 from sim.devices import raupex_model as rm
+from sim.devices.raupex_wearer import ArmDynamics
 
 MALE = arm_of(Person(1.75, 75.0, "male"))
 FEMALE = arm_of(Person(1.60, 58.0, "female"))
@@ -203,6 +204,44 @@ def test_cuff_joint_stiffness_is_the_models_spring_stiffness_in_joint_space():
             measured[:, j] = data.qfrc_spring[dofs] / step
         k11, k12, k22 = rd.cuff_joint_stiffness(q_r[1], rm.cuff_geometry(spec), 3000.0)
         assert measured == pytest.approx(np.array([[k11, k12], [k12, k22]]), rel=1e-3, abs=1e-3)
+
+
+@pytest.mark.parametrize("holding", [(0.0, 0.0), (30.0, 30.0)])
+def test_the_static_cuff_deviation_balances_the_arms_weight_in_the_model(holding):
+    # The protocols split AE into this static sag and the rest; it must be the deviation at
+    # which the model's cuff springs (plus the holding stiffness H) carry the arm's weight:
+    # with the robot at q_R and the arm at q_R + Delta theta, the arm's gravity, its cuff torque
+    # and -H Delta theta (what the impedance law adds in passive mode) sum to nothing.
+    spec = rm.RaupexModelSpec(*rm.fitted_link_lengths(MALE), passive_joints=False)
+    model = rm.compile_model(spec, MALE)
+    data = mujoco.MjData(model)
+    wearer_dofs = [
+        int(model.jnt_dofadr[_id(model, mujoco.mjtObj.mjOBJ_JOINT, n)])
+        for n in rm.WEARER_FLEXION_JOINTS
+    ]
+    arm = ArmDynamics.of(MALE)
+    for q_r in np.radians([[40.0, 10.0], [90.0, 0.0], [110.0, 90.0], [20.0, 120.0]]):
+        gravity = arm.gravity(*q_r)
+        sag = np.array(
+            rd.static_cuff_deviation(
+                gravity, rd.cuff_joint_stiffness(q_r[1], rm.cuff_geometry(spec), 2000.0), holding
+            )
+        )
+        data.qpos[:] = 0.0
+        data.qvel[:] = 0.0
+        data.qpos[[_qadr(model, n) for n in rm.ACTUATED_JOINTS]] = q_r
+        data.qpos[[_qadr(model, n) for n in rm.WEARER_FLEXION_JOINTS]] = q_r + sag
+        mujoco.mj_forward(model, data)
+        on_arm = data.qfrc_spring[wearer_dofs] - data.qfrc_bias[wearer_dofs]
+        residual = on_arm - np.asarray(holding) * sag
+        # Linearised at q_R, so a few per cent of the weight at a 2-5 deg deflection.
+        assert np.abs(residual).max() < 0.05 * np.abs(gravity).max(), (np.degrees(q_r), residual)
+        assert np.abs(sag).max() > math.radians(0.3)  # a sag that matters, not a vacuous zero
+
+
+def test_the_static_cuff_deviation_refuses_a_stiffness_that_holds_nothing():
+    with pytest.raises(rd.RaupexDynamicsError, match="positive definite"):
+        rd.static_cuff_deviation((1.0, 1.0), (100.0, 50.0, 20.0))  # det < 0
 
 
 def test_cuffs_are_relaxed_at_qpos0_and_inclinometer_axes():

@@ -283,3 +283,20 @@ def test_the_largest_force_outside_the_windows_is_timed_from_the_last_window() -
     force[20] = 12.0  # before any window: no transient to blame
     assert _outside_peak_gap_s(force, windows) is None
     assert _outside_peak_gap_s(force, np.zeros(400, dtype=bool)) is None
+
+
+def test_ae_splits_into_the_arms_static_sag_and_what_movement_adds(
+    active_run: tuple[Path, dict], passive_run: tuple[Path, dict]
+) -> None:
+    rows = _condition(active_run[1], "active/fsm/A")["metrics"]["exercises"]
+    for row in rows:
+        # A relaxed arm: its sag in the cuffs is of the size of the whole shoulder error.
+        assert 0.5 < row["AE_1_static"] / row["AE_1"] < 2.0, row
+    for key in ("AE_1_beyond_static", "AE_2_beyond_static"):
+        # What movement adds beyond the sag grows with the speed level (sec. 4.2's reading).
+        values = [row[key] for row in rows]
+        assert values[0] < values[1] < values[2], (key, values)
+    passive = _condition(passive_run[1], "passive/impedance/B")["metrics"]
+    # In passive mode the impedance law drags the robot through a deviation: more than the sag.
+    assert passive["AE_1"] > passive["AE_1_static"] > 0.0
+    assert "static sag alone: passive" in _check_rows(passive_run[0], "passive-mode AE_1")

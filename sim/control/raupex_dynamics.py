@@ -410,6 +410,37 @@ def cuff_joint_stiffness(
     )
 
 
+def static_cuff_deviation(
+    gravity_nm: tuple[float, float],
+    cuff_stiffness: tuple[float, float, float],
+    holding_stiffness: tuple[float, float] = (0.0, 0.0),
+) -> tuple[float, float]:
+    """Operator-robot deviation Delta theta = theta_O - theta_R of an arm at rest in its cuffs [rad].
+
+    Solves (K_c + H) Delta theta = -G_O: the arm's weight G_O [N m] deflects the cuffs, of
+    joint-space stiffness K_c = (K11, K12, K22) [N m/rad] (:func:`cuff_joint_stiffness`), against
+    whatever else holds the deviation, the diagonal H = (H1, H2) [N m/rad]:
+
+    * a robot holding its posture with a relaxed arm in the cuffs (active mode, no voluntary
+      torque): H = 0, the cuffs carry the whole arm;
+    * the passive mode's impedance law, whatever the wearer does: H = k_p / (1 - k_p) K
+      (statics in :mod:`sim.control.raupex_impedance`).
+
+    Args:
+        gravity_nm: the arm's gravity torque (g1, g2) of eq. 4 (operator's share) [N m].
+        cuff_stiffness: (K11, K12, K22) [N m/rad], positive definite.
+        holding_stiffness: (H1, H2) [N m/rad], >= 0.
+    """
+    a11 = cuff_stiffness[0] + holding_stiffness[0]
+    a12 = cuff_stiffness[1]
+    a22 = cuff_stiffness[2] + holding_stiffness[1]
+    det = a11 * a22 - a12 * a12
+    if not (det > 0.0 and a11 > 0.0):
+        raise RaupexDynamicsError(f"K_c + H must be positive definite, got det {det}")
+    g1, g2 = gravity_nm
+    return (-(a22 * g1 - a12 * g2) / det, -(a11 * g2 - a12 * g1) / det)
+
+
 def cuff_force_from_torque(
     theta: ArrayLike, torque_nm: ArrayLike, cuff: CuffGeometry
 ) -> FloatArray:
