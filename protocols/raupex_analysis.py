@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import re
 from pathlib import Path
 from typing import Any
 
@@ -55,10 +54,8 @@ from protocols.report_util import figure, markdown_table, safety_trips_section, 
 from protocols.schema import Condition, protocol_error
 from protocols.schema import Protocol as ProtocolFile
 from sim.control.raupex_dynamics import cuff_joint_stiffness, static_cuff_deviation
-from sim.control.raupex_exercises import DEFAULT_EXERCISE_FILE, ExerciseLibrary, load_exercises
-from sim.devices.base import DeviceError
+from sim.control.raupex_exercises import DEFAULT_EXERCISE_FILE, load_exercises
 from sim.devices.raupex import Raupex
-from sim.devices.raupex_exercise import plan_exercise
 from sim.patient import PatientProfile
 
 LOG_HZ = 200.0
@@ -175,11 +172,12 @@ class RaupexAnalysis:
     """Protocol hooks of RAUPEX."""
 
     def validate(self, protocol: ProtocolFile) -> None:
-        """Refuse, before anything runs, the exercises the device would refuse at set-up.
+        """Refuse, before anything runs, a participant's exercise the device's library lacks.
 
         Every name in a participant's ``exercises`` must be in the device's exercise library
-        (``DEFAULT_EXERCISE_FILE``), and every condition's ``select_exercise`` command (built by
-        :meth:`setup_commands`, validated as the device validates it, nothing run) must pass.
+        (``DEFAULT_EXERCISE_FILE``). Checked here, at the name's own line: the condition's set-up
+        command (which the runner validates with the device for every condition) carries the list
+        as one sequence, and its refusal could only point at the test.
 
         Raises:
             ProtocolError: naming the file, line and field, e.g. ``participants[0].exercises[2]``.
@@ -194,27 +192,6 @@ class RaupexAnalysis:
                         f"got {name!r}"
                     )
                     raise protocol_error(protocol, ("participants", j, "exercises", k), expected)
-        for condition in protocol.conditions:
-            self._validate_exercise(protocol, condition, library)
-
-    def _validate_exercise(
-        self, protocol: ProtocolFile, condition: Condition, library: ExerciseLibrary
-    ) -> None:
-        """The condition's exercise request, checked by the device's own validation."""
-        test = ("tests", condition.test_index)
-        try:
-            commands = self.setup_commands(protocol, condition)
-        except ValueError as exc:
-            raise protocol_error(protocol, (*test, "exercise"), str(exc)) from None
-        for command in commands:
-            if command["op"] != "select_exercise":
-                continue
-            try:
-                plan_exercise(command["exercise"], library, condition.seed)
-            except DeviceError as exc:
-                where = _exercise_field(protocol, condition, str(exc))
-                message = f"refused by the raupex device in condition {condition.id!r}: {exc}"
-                raise protocol_error(protocol, where, message) from None
 
     def build_device(self, protocol: ProtocolFile, condition: Condition) -> Raupex:
         patient = condition.participant.profile if condition.participant else PatientProfile()
@@ -382,22 +359,6 @@ class RaupexAnalysis:
 
 
 # -- metric helpers ------------------------------------------------------------------------------
-def _exercise_field(
-    protocol: ProtocolFile, condition: Condition, error: str
-) -> tuple[str | int, ...]:
-    """The protocol field an exercise refusal comes from: the test's exercise table, or the
-    participant's ``repetitions`` it was filled in from."""
-    test: tuple[str | int, ...] = ("tests", condition.test_index, "exercise")
-    match = re.search(r"exercise\.(\w+)", error)
-    key = match.group(1) if match else None
-    if key in condition.exercise:
-        return (*test, key)
-    if key == "repetitions" and condition.participant is not None:
-        j = [p.id for p in protocol.participants].index(condition.participant.id)
-        return ("participants", j, "repetitions")
-    return test
-
-
 def _exercise_window(signals: dict[str, np.ndarray]) -> np.ndarray:
     """Samples of T_c: running (exercise time advancing) and not yet finished."""
     t = signals["exercise_time_s"]

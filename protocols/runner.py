@@ -196,9 +196,14 @@ def _field_of_command(
     test: tuple[str | int, ...] = ("tests", condition.test_index)
     if command.get("op") != "select_exercise":
         return test
-    key = re.search(r"exercise\.(\w+)", error)
-    if key and key.group(1) in condition.exercise:
-        return (*test, "exercise", key.group(1))
+    match = re.search(r"exercise\.(\w+)", error)
+    key = match.group(1) if match else None
+    if key in condition.exercise:
+        return (*test, "exercise", key)
+    if key == "repetitions" and condition.participant is not None:
+        # Not in the test's exercise table: filled in from the participant's repetitions.
+        j = [p.id for p in protocol.participants].index(condition.participant.id)
+        return ("participants", j, "repetitions")
     return (*test, "exercise")
 
 
