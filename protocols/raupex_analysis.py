@@ -148,10 +148,10 @@ _WHY_NOT = {
     "accelerations; without growth here those are smaller than the static sag and misalignment",
     "passive_1": "The static sag alone is smaller in passive mode: the impedance law holds "
     "k_p / (1 - k_p) K of the arm's weight besides the cuffs (raupex_impedance.py), and the random "
-    "movements dwell lower. The wearer-led movement adds "
-    "what the state machine's holds do not: the impedance law drags the robot along only through "
-    "a deviation, which follows the robot's acceleration, and a sinusoid-like movement "
-    "decelerates at its peaks, where the arm's weight pulls hardest, so there the two add up",
+    "movements dwell lower. The wearer-led movement adds what the state machine's holds do not: "
+    "the impedance law drags the robot along only through a deviation, which follows the robot's "
+    "acceleration, and a sinusoid-like movement decelerates at its peaks, where the arm's weight "
+    "pulls hardest, so there the two add up",
     "passive_2": "The elbow error is the forearm's static sag and misalignment in both modes",
 }
 
