@@ -17,7 +17,7 @@ quasi-interaction forces (normal component at each cuff):
   leaves in the cuffs (``static_cuff_deviation`` at each sample's posture), and of the error
   beyond it, e - static sag: what movement adds (inertia, damping, the robot dragged by the
   impedance law, the filters' lag). Both are normalised as AE, so they do not add up to it (the
-  cross term is left out). Null in an active test whose wearer is not relaxed;
+  cross term is left out). Absent in an active test whose wearer is not relaxed;
 * ``IF_1``, ``IF_2``: square sum of the upper-arm / forearm cuff force normalised by the
   operator's shoulder / elbow angle in radians (SI; ``IF_*_deg`` with the angle in degrees, the
   other reading of the paper, see docs/metrics.md);
@@ -146,12 +146,12 @@ _WHY_NOT = {
     "which postures a run dwells in (it changes with speed) decides",
     "speed_2": "The elbow error is dominated by the forearm's lag and ringing at the ramp's "
     "accelerations; without growth here those are smaller than the static sag and misalignment",
-    "passive_1": "The static sag alone is smaller in passive mode: the impedance law holds "
-    "k_p / (1 - k_p) K of the arm's weight besides the cuffs (raupex_impedance.py), and the random "
-    "movements dwell lower. The wearer-led movement adds what the state machine's holds do not: "
-    "the impedance law drags the robot along only through a deviation, which follows the robot's "
-    "acceleration, and a sinusoid-like movement decelerates at its peaks, where the arm's weight "
-    "pulls hardest, so there the two add up",
+    "passive_1": "The static sag alone is smaller in passive mode: the impedance law adds its "
+    "stiffness k_p / (1 - k_p) K to the cuffs' in holding the arm's weight (raupex_impedance.py), "
+    "and the random movements dwell lower. The wearer-led movement adds what the state machine's "
+    "holds do not: the impedance law drags the robot along only through a deviation, which "
+    "follows the robot's acceleration, and a sinusoid-like movement decelerates at its peaks, "
+    "where the arm's weight pulls hardest, so there the two add up",
     "passive_2": "The elbow error is the forearm's static sag and misalignment in both modes",
 }
 
@@ -294,8 +294,9 @@ class RaupexAnalysis:
             summary = {
                 f"speed_{j}": {
                     key: _mean([row.get(key) for row in runs])
-                    for key in ("AE_1", "AE_2", "IF_1", "IF_2", *_AE_SPLIT_KEYS)
+                    for key in ("AE_1", "AE_2", "IF_1", "IF_2")
                 }
+                | {key: _mean_of_every([row.get(key) for row in runs]) for key in _AE_SPLIT_KEYS}
                 | {"n_runs": len(runs)}
                 for j, runs in sorted(by_speed.items())
             }
@@ -317,9 +318,10 @@ class RaupexAnalysis:
                         "test": test,
                         "controller": controller,
                         "participant": None,
-                        "metrics": {
-                            key: _mean([m.get(key) for m in runs])
-                            for key in (*_METRIC_KEYS, *_AE_SPLIT_KEYS)
+                        "metrics": {key: _mean([m.get(key) for m in runs]) for key in _METRIC_KEYS}
+                        | {
+                            key: _mean_of_every([m.get(key) for m in runs])
+                            for key in _AE_SPLIT_KEYS
                         },
                     }
                 )
@@ -545,6 +547,12 @@ def _mean(values: list[Any]) -> float | None:
 
 
 # -- report helpers ------------------------------------------------------------------------------
+def _mean_of_every(values: list[Any]) -> float | None:
+    """The mean, or None unless every run has a value (a part of a split averaged over fewer
+    runs than the whole would not compare with it)."""
+    return None if not values or any(v is None for v in values) else _mean(values)
+
+
 def _fmt(value: Any, scale: float = 1.0, digits: int = 3) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "-"
@@ -770,8 +778,8 @@ def _static_split_ratio_text(passive: list[Any], active: list[Any], k: int) -> s
         (f"AE_{k}_static", "static sag alone"),
         (f"AE_{k}_beyond_static", "beyond it"),
     ):
-        p = _mean([r.metrics.get(key) for r in passive])
-        a = _mean([r.metrics.get(key) for r in active])
+        p = _mean_of_every([r.metrics.get(key) for r in passive])
+        a = _mean_of_every([r.metrics.get(key) for r in active])
         if p is None or a is None or a == 0.0:
             return ""
         parts.append(f"{label}: passive {_fmt(p)} vs active {_fmt(a)} (ratio {p / a:.2f})")

@@ -171,9 +171,12 @@ def _check_setup(protocol: Protocol, analysis: Analysis, condition: Condition) -
     try:
         device = analysis.build_device(protocol, condition)
         engine = Engine(device, seed=condition.seed)
-        commands = analysis.setup_commands(protocol, condition)
-    except ValueError as exc:  # DeviceError, PatientError, ParamError, a hook's own check
+    except ValueError as exc:  # DeviceError, PatientError, ParamError
         raise protocol_error(protocol, test, _refused(protocol, condition, str(exc))) from None
+    try:
+        commands = analysis.setup_commands(protocol, condition)
+    except ValueError as exc:  # the hook's own check of what the test's exercise asks for
+        raise protocol_error(protocol, (*test, "exercise"), str(exc)) from None
     for command in commands:
         result = engine.submit(command, source="protocol")
         if not result.ok:
@@ -201,7 +204,8 @@ def _field_of_command(
     if key in condition.exercise:
         return (*test, "exercise", key)
     if key == "repetitions" and condition.participant is not None:
-        # Not in the test's exercise table: filled in from the participant's repetitions.
+        # Not in the test's exercise table: the device's analysis filled it in from the
+        # participant's repetitions (RAUPEX's setup_commands does).
         j = [p.id for p in protocol.participants].index(condition.participant.id)
         return ("participants", j, "repetitions")
     return (*test, "exercise")

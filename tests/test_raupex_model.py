@@ -206,7 +206,7 @@ def test_cuff_joint_stiffness_is_the_models_spring_stiffness_in_joint_space():
         assert measured == pytest.approx(np.array([[k11, k12], [k12, k22]]), rel=1e-3, abs=1e-3)
 
 
-@pytest.mark.parametrize("holding", [(0.0, 0.0), (30.0, 30.0)])
+@pytest.mark.parametrize("holding", [(0.0, 0.0), (30.0, 5.0)])
 def test_the_static_cuff_deviation_balances_the_arms_weight_in_the_model(holding):
     # The protocols split AE into this static sag and the rest; it must be the deviation at
     # which the model's cuff springs (plus the holding stiffness H) carry the arm's weight:

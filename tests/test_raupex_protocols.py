@@ -157,8 +157,20 @@ def test_a_number_in_a_participants_exercises_is_refused_as_a_wrong_type(tmp_pat
             '[[tests]]\ntest = "ramp"',
             ":23: field 'tests[1].test': expected one of the raupex tests ['active', 'passive']",
         ),
+        (
+            'exercise = { name = "Ex_31", repetitions = 3, relaxed = true }',
+            "exercise = { repetitions = 3, relaxed = true }",
+            ":25: field 'tests[1].exercise': active/fsm/A: an active test needs exercise.name",
+        ),
     ],
-    ids=["exercise_name", "exercise_value", "participant_repetitions", "setting", "test"],
+    ids=[
+        "exercise_name",
+        "exercise_value",
+        "participant_repetitions",
+        "setting",
+        "test",
+        "no_exercise",
+    ],
 )
 def test_a_bad_exercise_or_setting_is_refused_at_its_field_before_anything_runs(
     tmp_path: Path, old: str, new: str, fragment: str

@@ -415,7 +415,7 @@ def static_cuff_deviation(
     cuff_stiffness: tuple[float, float, float],
     holding_stiffness: tuple[float, float] = (0.0, 0.0),
 ) -> tuple[float, float]:
-    """Operator-robot deviation Delta theta = theta_O - theta_R of an arm at rest in its cuffs [rad].
+    """Deviation Delta theta = theta_O - theta_R of an arm at rest in its cuffs [rad].
 
     Solves (K_c + H) Delta theta = -G_O: the arm's weight G_O [N m] deflects the cuffs, of
     joint-space stiffness K_c = (K11, K12, K22) [N m/rad] (:func:`cuff_joint_stiffness`), against

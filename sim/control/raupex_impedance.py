@@ -35,12 +35,16 @@ eq. 1; cuff torque tau_O,phys = k_c Delta theta):
   wearer sags in the cuffs under their own weight and drifts to the end stop.
 * Statics: holding a posture, both balances fix the deviation whatever the wearer does:
   Delta theta = -(k_p / (1 - k_p) K + K_c)^-1 G_O, with K_c the coupled 2x2 joint-space cuff
-  stiffness (in this model about [[400, 110], [110, 40]] N m/rad) and G_O the arm's gravity
-  torque; the wearer supplies tau_w = G_O + K_c Delta theta. k_p = 1 is a pure virtual coupling
-  (the robot follows but carries none of the arm); k_p = 0 is transparent with full weight
-  support and no impedance. Default 0.5 with K = 30 N m/rad: K is small against the shoulder's
-  K_c, so the shoulder sags about as far as a relaxed arm held by a stiff robot, while the
-  elbow's soft mode is taken up. Measured in static holds: the wearer supplies 3-11 % of the
+  stiffness (default device and wearer: about [[440, 145], [145, 52]] N m/rad with the elbow
+  straight, [[260, 52], [52, 52]] at 90 deg) and G_O the arm's gravity torque
+  (:func:`~sim.control.raupex_dynamics.static_cuff_deviation`); the wearer supplies
+  tau_w = G_O + K_c Delta theta. k_p = 1 is a pure virtual coupling (the robot follows but
+  carries none of the arm); k_p = 0 is transparent with full weight support and no impedance.
+  Default 0.5 with K = 30 N m/rad: K is small against the shoulder's K_c, but through the
+  coupling K12 the elbow's k_p / (1 - k_p) K takes up part of the shoulder's sag too. The
+  shoulder sags 0.46-0.88 times as far as a relaxed arm held by the robot (0.46 with the arm
+  straight forward, 0.7-0.9 in other postures), and the elbow's soft mode is mostly taken up.
+  Measured in static holds: the wearer supplies 3-11 % of the
   shoulder's gravity torque and -10 to +13 % of the elbow's; the predicted Delta theta is met
   within about 0.2 deg for k_p = 0.2, 0.5 and 0.8.
 * A completely relaxed arm sags in the cuffs, reads as Delta theta < 0 and is slowly lowered
