@@ -9,7 +9,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.control.raupex_dynamics import JOINT_TORQUE_LIMIT_NM, gravity_torque_pair
+from sim.control.raupex_dynamics import (
+    JOINT_TORQUE_LIMIT_NM,
+    cuff_joint_stiffness,
+    gravity_torque_pair,
+    static_cuff_deviation,
+)
 from sim.control.raupex_mode import TrackingGains
 from sim.devices import make_device
 from sim.devices import raupex_model as rm
@@ -251,6 +256,56 @@ def test_in_passive_mode_the_exercise_goes_on_at_the_rate_it_shows() -> None:
         rate = np.array([snaps[i].signals[f"setpoint_rate_{joint}_rad_s"] for i in passive])
         moved = np.diff(angle) / dt
         assert np.abs(moved - rate[1:]).max() < 0.05, joint
+
+
+@pytest.mark.parametrize("goal_deg", [(70.0, 40.0), (100.0, 80.0), (45.0, 90.0)])
+def test_in_passive_mode_the_held_arm_keeps_the_deviation_the_statics_predict(
+    goal_deg: tuple[float, float],
+) -> None:
+    # raupex_impedance.py's statics: holding still, the impedance law and the cuffs fix
+    # Delta theta = -(r K + K_c)^-1 G_O, r = k_p / (1 - k_p), whatever holds the arm up (the
+    # protocols' AE split and the wearer's weight share rest on it). A relaxed arm is lifted to
+    # a posture and held there by an outside spring, as a therapist's hand would.
+    engine, device, snaps, events = _engine(
+        RELAXED, "passive", {"kind": "random", "repetitions": 6}
+    )
+    dofs = [_dof(device, rm.WEARER_SHOULDER_JOINT), _dof(device, rm.WEARER_ELBOW_JOINT)]
+    qpos = [int(device.model.jnt_qposadr[device.model.dof_jntid[i]]) for i in dofs]
+    goal = np.radians(goal_deg)
+
+    def hand(snapshot: Snapshot) -> None:  # 80 N m/rad, lifted over 2 s, then held
+        x = min(1.0, snapshot.t_s / 2.0)
+        target = goal * 0.5 * (1.0 - math.cos(math.pi * x))
+        d = device.data
+        d.qfrc_applied[dofs] = 80.0 * (target - d.qpos[qpos]) - 8.0 * d.qvel[dofs]
+
+    engine.add_observer(hand)
+    assert engine.submit({"op": "start"}).ok
+    engine.run(6.0)
+    assert not [e for e in events if e.kind == "safety_trip"]
+    s = snaps[-1].signals
+    arm = np.array([s["theta_wearer_shoulder_true_rad"], s["theta_wearer_elbow_true_rad"]])
+    robot = np.array([s["theta_robot_shoulder_true_rad"], s["theta_robot_elbow_true_rad"]])
+    assert np.abs(device.data.qvel[dofs]).max() < 0.01  # at rest
+    p = device.params
+    kp = p["force_kp"]
+    stiffness = np.array([p["k_shoulder_nm_rad"], p["k_elbow_nm_rad"]])
+    k11, k12, k22 = cuff_joint_stiffness(arm[1], device.cuff, device.spec.cuff_stiffness_n_m)
+    gravity = device.wearer_model.gravity(*arm)
+    holding = kp / (1.0 - kp) * stiffness
+    predicted = np.array(static_cuff_deviation(gravity, (k11, k12, k22), tuple(holding)))
+    held_by_cuffs_alone = np.array(static_cuff_deviation(gravity, (k11, k12, k22)))
+    deviation = arm - robot
+    # The robot's Coulomb friction C_R stops its creep towards the equilibrium early, by up to
+    # |P^-1| C_R with P = k_p K + (1 - k_p) K_c the stiffness that pulls it (here 0.5-0.8 deg
+    # at the shoulder, 1.4-2.2 deg at the elbow).
+    coulomb = np.array([rm.COULOMB_FRACTION * t for t in JOINT_TORQUE_LIMIT_NM])
+    pull = kp * np.diag(stiffness) + (1.0 - kp) * np.array([[k11, k12], [k12, k22]])
+    band = np.abs(np.linalg.inv(pull)) @ coulomb
+    assert np.all(np.abs(deviation - predicted) < band), np.degrees(deviation - predicted)
+    # That band is as wide as the law's own share, so the law is seen by where the arm sits:
+    # nearer its statics than the deviation the cuffs alone would leave (0.4-1.5 deg apart).
+    assert np.linalg.norm(deviation - predicted) < np.linalg.norm(deviation - held_by_cuffs_alone)
 
 
 def test_a_healthy_wearer_in_passive_mode_reaches_the_limit_points_and_finishes() -> None:

@@ -44,9 +44,11 @@ eq. 1; cuff torque tau_O,phys = k_c Delta theta):
   coupling K12 the elbow's k_p / (1 - k_p) K takes up part of the shoulder's sag too. The
   shoulder sags 0.46-0.88 times as far as a relaxed arm held by the robot (0.46 with the arm
   straight forward, 0.7-0.9 in other postures), and the elbow's soft mode is mostly taken up.
-  Measured in static holds: the wearer supplies 3-11 % of the
-  shoulder's gravity torque and -10 to +13 % of the elbow's; the predicted Delta theta is met
-  within about 0.2 deg for k_p = 0.2, 0.5 and 0.8.
+  Measured in static holds: the wearer supplies 3-11 % of the shoulder's gravity torque and
+  -10 to +13 % of the elbow's. The robot's Coulomb friction stops it short of the predicted
+  Delta theta: a relaxed arm held at three postures by an outside spring sits 0.15-0.36 deg
+  off at the shoulder and 0.005-0.44 deg at the elbow, inside the friction's band and nearer
+  the prediction than the deviation the cuffs alone would leave (tests/test_raupex_device.py).
 * A completely relaxed arm sags in the cuffs, reads as Delta theta < 0 and is slowly lowered
   towards the hanging rest posture (the safe direction); the active mode is the one for such
   patients.
