@@ -587,8 +587,14 @@ def test_fsm_waits_for_measured_joints():
         out = fsm.step([0.0, 0.0], 0.01)  # the arm does not move
     assert out.theta_rad == pytest.approx([math.radians(10.0), 0.0])
     assert out.state_index == 0
+    # 10 deg at 1 rad/s (0.01 rad a tick): the set point lands on the 18th tick and has waited
+    # from that one on, 483 ticks.
+    assert fsm.waiting_s == pytest.approx(483 * 0.01)
     out = fsm.step([math.radians(7.5), 0.0], 0.01)  # 2.5 deg short: within the 3 deg tolerance
     assert out.state_index == 1
+    assert fsm.waiting_s == 0.0
+    fsm.step([math.radians(7.5), 0.0], 0.01)
+    assert fsm.waiting_s == 0.0  # ramping towards the next target is not waiting
     fsm.reset()
     fsm.step([0.0, 0.0], 0.01)
     out = fsm.step([math.radians(6.5), 0.0], 0.01)  # set point not yet there

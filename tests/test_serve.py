@@ -945,6 +945,42 @@ def test_grid_editor_explains_what_the_mode_does_with_the_exercise():
         server.stop()
 
 
+def test_grid_editor_says_when_the_exercise_waits_for_a_patient_who_falls_short():
+    # A relaxed arm in passive mode: the patient leads but does nothing, so Ex_11's set point
+    # stands at its first limit point (30 deg) and waits, with no trip: a therapist must be
+    # told, or the exercise simply never ends.
+    relaxed = PatientProfile("relaxed", "male", 1.70, 72.0, impairment=1.0)
+    engine = Engine(make_device("raupex", patient=relaxed, mode="passive"), seed=4)
+    assert engine.submit({"op": "select_exercise", "exercise": {"name": "Ex_11"}}).ok
+    assert engine.submit({"op": "start"}).ok
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        editor = GridEditor(server.gui, {}, lambda _e: None, lambda *_a: None)
+        engine.run(2.0)
+        early = engine.status()
+        assert 0.0 < early["setpoint_waiting_s"] < GridEditor.WAITING_NOTE_S
+        assert "waits for the patient" not in (editor.hint(early) or "")
+        engine.run(5.0)
+        status = engine.status()
+        assert status["setpoint_waiting_s"] > GridEditor.WAITING_NOTE_S
+        assert status["safety"]["state"] == "ok" and status["fsm_state"] == "upper_arm_up"
+        snapshot = engine.last_snapshot
+        assert snapshot is not None
+        assert snapshot.signals["setpoint_waiting_s"] == pytest.approx(
+            status["setpoint_waiting_s"], abs=2e-3
+        )
+        note = editor.hint(status)
+        assert note is not None
+        assert "waits for the patient** at upper_arm_up" in note and "within 3 deg" in note
+        assert "In passive mode: the patient leads" in note and "**active**" in note
+        # Stopped, nothing waits any more.
+        assert engine.submit({"op": "stop"}).ok
+        engine.tick()
+        assert "waits for the patient" not in (editor.hint(engine.status()) or "")
+    finally:
+        server.stop()
+
+
 # -- the patient form's ranges -----------------------------------------------------------------
 
 

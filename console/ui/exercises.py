@@ -218,7 +218,40 @@ class GridEditor(ExerciseEditor):
 
     def hint(self, status: Mapping[str, Any]) -> str | None:
         """Passive mode with an Ex exercise: the patient leads, the robot plays nothing; active
-        mode with the patient's own movement: the robot plays its state machine regardless."""
+        mode with the patient's own movement: the robot plays its state machine regardless; and,
+        running, a set point that has waited ``WAITING_NOTE_S`` at a limit point for the arm."""
+        notes = [n for n in (self._mode_note(status), self._waiting_note(status)) if n]
+        return "\n\n".join(notes) if notes else None
+
+    WAITING_NOTE_S = 5.0
+    """How long the set point may wait at a limit point before the console says so [s]: a few
+    times the 1-3 s a move of the exercise library takes, so a patient who is merely slow to
+    arrive is not flagged."""
+
+    def _waiting_note(self, status: Mapping[str, Any]) -> str | None:
+        waited = float(status.get("setpoint_waiting_s") or 0.0)
+        if status.get("run_state") != "running" or waited < self.WAITING_NOTE_S:
+            return None
+        where = status.get("fsm_state") or "a limit point"
+        tolerance = format_number(float(status.get("tolerance_deg") or 0.0))
+        text = (
+            f"**The exercise waits for the patient** at {where}: its set point has stood there "
+            f"for over {self.WAITING_NOTE_S:g} s, with the arm not yet within {tolerance} deg "
+            "of it. "
+        )
+        if status.get("selected_mode") == "passive":
+            lead = (
+                "The automatic selection keeps the device in passive mode"
+                if status.get("mode") == "automatic"
+                else "In passive mode"
+            )
+            return text + (
+                f"{lead}: the patient leads, and their own effort falls short of it. Mode "
+                "**active** has the robot carry the arm there."
+            )
+        return text + "The robot has not brought the arm there: look at the patient and the arm."
+
+    def _mode_note(self, status: Mapping[str, Any]) -> str | None:
         exercise = status.get("exercise") or {}
         own = exercise.get("kind") == "random"
         mode = status.get("mode")

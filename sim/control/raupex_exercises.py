@@ -31,7 +31,10 @@ Default tolerance is 3 deg (in the file): above the 2-5 % overshoot the paper re
 the order of 60-90 deg (1-4.5 deg) so a state is not missed, and well below the 10 deg tracking
 error at which the safety layer interrupts (sec. 3.2), so a stalled joint trips the supervisor
 rather than the state machine advancing. A joint that never reaches its target stalls the machine
-in that state by design; the safety supervisor owns the reaction.
+in that state by design; the safety supervisor owns the reaction. How long the arrived set point
+has waited for the measured joints (:attr:`ExerciseStateMachine.waiting_s`) tells a therapist so:
+in passive mode, where the patient leads, a patient whose own effort falls short of a limit point
+waits there without any trip.
 """
 
 from __future__ import annotations
@@ -572,6 +575,7 @@ class ExerciseStateMachine:
         self._repetition = 0
         self._finished = False
         self._held_s = 0.0
+        self._waiting_s = 0.0
         self.reset(start_rad)
 
     @property
@@ -593,6 +597,12 @@ class ExerciseStateMachine:
     @property
     def finished(self) -> bool:
         return self._finished
+
+    @property
+    def waiting_s(self) -> float:
+        """How long the set point has stood at the state's target with a measured joint still
+        outside the tolerance [s]; 0 while it ramps, once the joints are in, and when finished."""
+        return self._waiting_s
 
     @property
     def setpoint_rad(self) -> FloatArray:
@@ -624,6 +634,7 @@ class ExerciseStateMachine:
         self._sp = th.copy()
         self._dsp = dth.copy()
         self._held_s = 0.0
+        self._waiting_s = 0.0
 
     def _output(self) -> ExerciseSetpoint:
         return ExerciseSetpoint(
@@ -666,15 +677,18 @@ class ExerciseStateMachine:
         arrived = p0 == t0 and p1 == t1
         tol = ex.tolerance_rad
         if arrived and abs(m0 - t0) <= tol and abs(m1 - t1) <= tol:
+            self._waiting_s = 0.0
             self._held_s += dt_s
             if self._held_s >= state.hold_s:
                 self._advance()
         else:
             self._held_s = 0.0
+            self._waiting_s = self._waiting_s + dt_s if arrived else 0.0
         return self._output()
 
     def _advance(self) -> None:
         self._held_s = 0.0
+        self._waiting_s = 0.0
         self._index += 1
         if self._index < len(self._exercise.states):
             return
