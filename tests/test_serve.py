@@ -941,6 +941,24 @@ def test_grid_editor_explains_what_the_mode_does_with_the_exercise():
         assert editor.hint({"mode": "automatic", "exercise": own}) is None
         active_own = editor.hint({"mode": "active", "exercise": own, "fsm_exercise": "Ex_11"})
         assert active_own is not None and "Ex_11" in active_own
+        # A set point waiting at a limit point: who leads decides what the note says.
+        waiting = {
+            "mode": "automatic",
+            "selected_mode": "passive",
+            "run_state": "running",
+            "exercise": ex13,
+            "fsm_state": "both_up",
+            "tolerance_deg": 3.0,
+            "setpoint_waiting_s": 6.0,
+        }
+        kept_passive = editor.hint(waiting)
+        assert kept_passive is not None and "automatic selection keeps the device in passive" in (
+            kept_passive
+        )
+        carried = editor.hint({**waiting, "selected_mode": "active"})
+        assert carried is not None and "The robot has not brought the arm there" in carried
+        assert editor.hint({**waiting, "setpoint_waiting_s": 4.9}) is None
+        assert editor.hint({**waiting, "run_state": "paused"}) is None
     finally:
         server.stop()
 
