@@ -949,7 +949,7 @@ def test_grid_editor_explains_what_the_mode_does_with_the_exercise():
             "exercise": ex13,
             "fsm_state": "both_up",
             "tolerance_deg": 3.0,
-            "setpoint_waiting_s": 6.0,
+            "setpoint_waiting_s": 11.0,
         }
         kept_passive = editor.hint(waiting)
         assert kept_passive is not None and "automatic selection keeps the device in passive" in (
@@ -957,7 +957,7 @@ def test_grid_editor_explains_what_the_mode_does_with_the_exercise():
         )
         carried = editor.hint({**waiting, "selected_mode": "active"})
         assert carried is not None and "The robot has not brought the arm there" in carried
-        assert editor.hint({**waiting, "setpoint_waiting_s": 4.9}) is None
+        assert editor.hint({**waiting, "setpoint_waiting_s": 9.9}) is None
         assert editor.hint({**waiting, "run_state": "paused"}) is None
     finally:
         server.stop()
@@ -978,7 +978,7 @@ def test_grid_editor_says_when_the_exercise_waits_for_a_patient_who_falls_short(
         early = engine.status()
         assert 0.0 < early["setpoint_waiting_s"] < GridEditor.WAITING_NOTE_S
         assert "waits for the patient" not in (editor.hint(early) or "")
-        engine.run(5.0)
+        engine.run(GridEditor.WAITING_NOTE_S)
         status = engine.status()
         assert status["setpoint_waiting_s"] > GridEditor.WAITING_NOTE_S
         assert status["safety"]["state"] == "ok" and status["fsm_state"] == "upper_arm_up"
@@ -994,7 +994,37 @@ def test_grid_editor_says_when_the_exercise_waits_for_a_patient_who_falls_short(
         # Stopped, nothing waits any more.
         assert engine.submit({"op": "stop"}).ok
         engine.tick()
+        assert engine.status()["setpoint_waiting_s"] == 0.0
+        assert engine.last_snapshot is not None
+        assert engine.last_snapshot.signals["setpoint_waiting_s"] == 0.0
         assert "waits for the patient" not in (editor.hint(engine.status()) or "")
+    finally:
+        server.stop()
+
+
+def test_each_exercise_note_is_notified_once_when_it_appears():
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        sent: list[str] = []
+        panel = types.SimpleNamespace(
+            editor=GridEditor(server.gui, {}, lambda _e: None, lambda *_a: None),
+            exercise_hint=types.SimpleNamespace(content=""),
+            _hint=None,
+            notify=lambda _title, body, *_a: sent.append(body),
+        )
+        ex13 = {"kind": "Ex", "name": "Ex_13", "complexity": 1, "speed": 3}
+        running = {"mode": "passive", "selected_mode": "passive", "run_state": "running"}
+        status = {**running, "exercise": ex13, "fsm_state": "both_up", "tolerance_deg": 3.0}
+        show = ClientPanel.show_hint
+        for waited in (0.0, 0.0, 11.0, 11.5, 12.0, 0.0, 0.0, 11.0):
+            show(panel, {**status, "setpoint_waiting_s": waited})  # type: ignore[arg-type]
+        # The passive-mode note once; the waiting note each time it appears, alone; nothing
+        # when it goes.
+        assert len(sent) == 3, sent
+        assert "patient leads" in sent[0] and "waits for the patient" not in sent[0]
+        for body in sent[1:]:
+            assert body.startswith("The exercise waits for the patient at both_up")
+        assert "waits for the patient" in panel.exercise_hint.content
     finally:
         server.stop()
 

@@ -28,6 +28,10 @@ InputError or an observer's use, notify and call ``revert``."""
 _ANY = 1e9  # a typed number's own range is the device's to check; this only refuses garbage
 
 
+NOTE_SEPARATOR = "\n\n"
+"""Between the notes of one :meth:`ExerciseEditor.hint` (a Markdown paragraph break)."""
+
+
 class ExerciseEditor(ABC):
     """Widgets for one device's exercise.
 
@@ -68,8 +72,9 @@ class ExerciseEditor(ABC):
         """Display ``exercise`` (the one in force) without submitting it."""
 
     def hint(self, status: Mapping[str, Any]) -> str | None:
-        """A note on what the mode does with the exercise (``status``: the engine's), in
-        Markdown, when that is not what a therapist would expect; None otherwise."""
+        """Notes on what the mode does with the exercise (``status``: the engine's), in
+        Markdown, when that is not what a therapist would expect; None otherwise. Several notes
+        are joined by ``NOTE_SEPARATOR``: the panel notifies each one when it appears."""
         return None
 
 
@@ -221,12 +226,13 @@ class GridEditor(ExerciseEditor):
         mode with the patient's own movement: the robot plays its state machine regardless; and,
         running, a set point that has waited ``WAITING_NOTE_S`` at a limit point for the arm."""
         notes = [n for n in (self._mode_note(status), self._waiting_note(status)) if n]
-        return "\n\n".join(notes) if notes else None
+        return NOTE_SEPARATOR.join(notes) if notes else None
 
-    WAITING_NOTE_S = 5.0
-    """How long the set point may wait at a limit point before the console says so [s]: a few
-    times the 1-3 s a move of the exercise library takes, so a patient who is merely slow to
-    arrive is not flagged."""
+    WAITING_NOTE_S = 10.0
+    """How long the set point may wait at a limit point before the console says so [s]. An
+    impaired (0.5) simulated patient leading in passive mode waits 1-15 s at limit points they
+    do reach (their effort builds up) and for good at those they do not; 10 s, several times
+    the 1-3 s of a move of the library, leaves most of the slow arrivals unflagged."""
 
     def _waiting_note(self, status: Mapping[str, Any]) -> str | None:
         waited = float(status.get("setpoint_waiting_s") or 0.0)
@@ -246,7 +252,7 @@ class GridEditor(ExerciseEditor):
                 else "In passive mode"
             )
             return text + (
-                f"{lead}: the patient leads, and their own effort falls short of it. Mode "
+                f"{lead}: the patient leads, and their own effort has not got them there. Mode "
                 "**active** has the robot carry the arm there."
             )
         return text + "The robot has not brought the arm there: look at the patient and the arm."

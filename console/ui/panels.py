@@ -26,7 +26,7 @@ import viser
 from viser import uplot
 
 from console.profiles import SessionRecord
-from console.ui.exercises import ExerciseEditor, editor_for
+from console.ui.exercises import NOTE_SEPARATOR, ExerciseEditor, editor_for
 from console.ui.inputs import InputError, format_number, parse_number
 from console.ui.presets import PRESETS, preset
 from console.ui.session import exercise_finished
@@ -643,14 +643,18 @@ class ClientPanel:
             self.editor.show(status.get("exercise") or {})
 
     def show_hint(self, status: Mapping[str, Any]) -> None:
-        """The exercise editor's note on mode and exercise; a notification when one appears."""
+        """The exercise editor's notes on mode and exercise; a notification for each note when
+        it appears (not again while it stays, nor when another note comes or goes beside it)."""
         if self.editor is None or self.exercise_hint is None:
             return
         hint = self.editor.hint(status)
         if hint == self._hint:
             return
-        if hint is not None:
-            self.notify("Mode and exercise", hint.replace("**", ""), "yellow", 12.0)
+        shown = set((self._hint or "").split(NOTE_SEPARATOR))
+        fresh = [note for note in (hint or "").split(NOTE_SEPARATOR) if note and note not in shown]
+        if fresh:
+            body = NOTE_SEPARATOR.join(fresh).replace("**", "")
+            self.notify("Mode and exercise", body, "yellow", 12.0)
         self._hint = hint
         self.exercise_hint.content = hint or ""
 

@@ -78,6 +78,7 @@ from sim.control.raupex_exercises import (
     DEFAULT_EXERCISE_FILE,
     ExerciseError,
     ExerciseLibrary,
+    ExerciseStateMachine,
     load_exercises,
 )
 from sim.control.raupex_impedance import (
@@ -455,17 +456,21 @@ class Raupex(Device):
             "exercise": dict(self._plan.description),
             "fsm_exercise": fsm.exercise.name,
             "fsm_state": fsm.state_name,
-            "setpoint_waiting_s": self._setpoint_waiting_s(),
+            "setpoint_waiting_s": self._setpoint_waiting_s(fsm),
             "tolerance_deg": math.degrees(fsm.exercise.tolerance_rad),
             "selected_mode": self._poc.selector.mode,
             "patient_profile": self.patient.to_dict(),
         }
 
-    def _setpoint_waiting_s(self) -> float:
-        """How long the state machine's set point has waited at a limit point for the arm to
-        come within the exercise's tolerance [s] (a patient who leads in passive mode may never
-        get there); 0 for the patient's own movement, which has no limit points."""
-        return self._poc.state_machine.waiting_s if self._plan.intention is None else 0.0
+    def _setpoint_waiting_s(self, fsm: ExerciseStateMachine) -> float:
+        """How long ``fsm``'s set point has waited at a limit point for the arm to come within
+        the exercise's tolerance [s] (a patient who leads in passive mode may never get there).
+        0 unless running (the machine is not stepped then), and while the passive mode follows
+        the patient's own movement, where the machine's limit points are not the exercise."""
+        own_movement_followed = (
+            self._plan.intention is not None and self._poc.selector.mode != "active"
+        )
+        return fsm.waiting_s if self._running and not own_movement_followed else 0.0
 
     def set_mode(self, mode: str) -> None:
         super().set_mode(mode)
@@ -914,7 +919,7 @@ class Raupex(Device):
             "setpoint_elbow_rad": self._last_setpoint[1],
             "setpoint_rate_shoulder_rad_s": self._last_setpoint_rate[0],
             "setpoint_rate_elbow_rad_s": self._last_setpoint_rate[1],
-            "setpoint_waiting_s": self._setpoint_waiting_s(),
+            "setpoint_waiting_s": self._setpoint_waiting_s(fsm),
             "target_shoulder_rad": target[0],
             "target_elbow_rad": target[1],
             "intention_shoulder_rad": self._plan_target[0],
