@@ -232,7 +232,8 @@ class GridEditor(ExerciseEditor):
     """How long the set point may wait at a limit point before the console says so [s]. An
     impaired (0.5) simulated patient leading in passive mode waits 1-15 s at limit points they
     do reach (their effort builds up) and for good at those they do not; 10 s, several times
-    the 1-3 s of a move of the library, leaves most of the slow arrivals unflagged."""
+    the longest move of the library at its set-point ramp (0.3-2.7 s), leaves most of the slow
+    arrivals unflagged."""
 
     def _waiting_note(self, status: Mapping[str, Any]) -> str | None:
         waited = float(status.get("setpoint_waiting_s") or 0.0)
