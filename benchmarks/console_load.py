@@ -8,7 +8,8 @@ these frames), and the server's resident memory with the clients connected and i
 ``--soak`` seconds.
 
     python benchmarks/console_load.py [--clients 3] [--duration 60] [--soak 600] [--device myoshirt]
-                                      [--client-nice 0]
+                                      [--client-nice 0] [--priority serve|fifo|rt-all]
+                                      [--without scene|plots|recording ...] [--no-deadline]
 
 The clients are driven from a separate process, as a browser on another machine would be:
 Playwright's Python side handles every websocket frame event, and in the server's interpreter
@@ -19,13 +20,22 @@ and ``--clients 0`` gives the server's own baseline. To tell the server's share 
 from the machine's, a separate process runs a bare 1 kHz sleep loop (no Python threads, no GIL,
 at the engine thread's priority) through the same window; its lateness is the floor any loop on
 this machine sees under this load, printed beside the engine's.
+
+To find where the loop's lateness comes from: ``--priority fifo`` runs the engine thread (and
+the floor loop) at real-time priority (``SCHED_FIFO``), ``rt-all`` also every other thread of
+the server (``SCHED_RR``, below the engine); ``--without`` switches off the 3D view's
+updates, the plots' redraws or the session recording; ``--no-deadline`` switches the
+supervisor's deadline check off, so that a trip does not pause the device part-way through.
+The run ends with the device's safety state.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
+import math
 import os
 import select
 import socket
@@ -33,8 +43,11 @@ import stat
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import psutil
@@ -49,6 +62,10 @@ RSS_SAMPLE_S = 60.0
 """Sampling period of the server's resident memory during the soak [s]."""
 LOAD_TIME_S = 5.0
 """Time the clients get to load the page, the scene and the plots before measuring [s]."""
+ENGINE_RT_PRIORITY = 20
+"""``SCHED_FIFO`` priority of the engine thread (and the floor loop) with ``--priority fifo``
+or ``rt-all``; the server's other threads get ``OTHER_RT_PRIORITY`` with ``rt-all``."""
+OTHER_RT_PRIORITY = 10
 
 
 def _free_port() -> int:
@@ -106,10 +123,15 @@ def _chromium_executable(nice: int, scratch: Path) -> str:
     return str(wrapper)
 
 
-def sleep_floor(duration_s: float, nice: int) -> None:
-    """The floor process: a bare 1 kHz sleep loop; prints its lateness p50, p99, max [ms] as JSON."""
+def sleep_floor(duration_s: float, nice: int, realtime: bool) -> None:
+    """The floor process: a bare 1 kHz sleep loop; prints its lateness p50, p99, max [ms] as JSON.
+
+    ``realtime``: run at ``SCHED_FIFO`` priority ``ENGINE_RT_PRIORITY`` instead of ``nice``.
+    """
     with contextlib.suppress(OSError):
         os.setpriority(os.PRIO_PROCESS, 0, nice)
+        if realtime:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(ENGINE_RT_PRIORITY))
     late = np.zeros(round(duration_s * 1000))
     start = time.perf_counter()
     for i in range(late.size):
@@ -177,6 +199,39 @@ def _read_message(child: subprocess.Popen[str], key: str) -> object:
     raise RuntimeError(f"client process ended without sending {key!r} (exit {child.wait()})")
 
 
+def _set_priorities(priority: str) -> None:
+    """Apply ``--priority`` to the server's threads (threads started later inherit it)."""
+    if priority == "serve":
+        return
+    engine = next(t.native_id for t in threading.enumerate() if t.name == "engine")
+    os.sched_setscheduler(engine, os.SCHED_FIFO, os.sched_param(ENGINE_RT_PRIORITY))
+    if priority == "rt-all":
+        for tid in (int(name) for name in os.listdir("/proc/self/task")):
+            if tid != engine:
+                os.sched_setscheduler(tid, os.SCHED_RR, os.sched_param(OTHER_RT_PRIORITY))
+
+
+def _switch_off(parts: Sequence[str]) -> None:
+    """Make the console's per-frame work named in ``--without`` do nothing."""
+    from console.ui.plots import PlotBoard
+    from console.ui.scene import SceneView
+    from protocols.recording import McapRecorder
+
+    methods = {
+        "scene": (SceneView, "update"),
+        "plots": (PlotBoard, "redraw"),
+        "recording": (McapRecorder, "write_snapshot"),
+    }
+    for part in parts:
+        cls, name = methods[part]
+        setattr(cls, name, lambda *_args, **_kwargs: None)
+
+
+def _no_deadline(engine: Any) -> None:
+    supervisor = engine.supervisor
+    supervisor.limits = dataclasses.replace(supervisor.limits, deadline_s=math.inf)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clients", type=int, default=3)
@@ -191,20 +246,30 @@ def main() -> None:
         metavar="0..19",
         help="scheduling niceness of the browser clients (0: same priority as the server)",
     )
+    parser.add_argument("--priority", choices=("serve", "fifo", "rt-all"), default="serve")
+    parser.add_argument(
+        "--without", action="append", default=[], choices=("scene", "plots", "recording")
+    )
+    parser.add_argument("--no-deadline", action="store_true")
     parser.add_argument("--client-process", metavar="URL", help=argparse.SUPPRESS)
     parser.add_argument("--floor-process", type=int, metavar="NICE", help=argparse.SUPPRESS)
+    parser.add_argument("--floor-realtime", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.client_process:
         run_clients(args.client_process, args.clients, args.duration, args.client_nice)
         return
     if args.floor_process is not None:
-        sleep_floor(args.duration, args.floor_process)
+        sleep_floor(args.duration, args.floor_process, args.floor_realtime)
         return
 
     from console.serve import ENGINE_NICE, start_services
 
     data_dir = Path(tempfile.mkdtemp(prefix="rehab-bench-"))
+    _switch_off(args.without)
     services = start_services(device=args.device, port=_free_port(), data_dir=data_dir, bus=False)
+    if args.no_deadline:
+        _no_deadline(services.engine)
+    _set_priorities(args.priority)
     process = psutil.Process()
     probe = LatenessProbe(services.engine, int(args.duration * 1000) + 1000)
     child = None
@@ -232,6 +297,7 @@ def main() -> None:
                 sys.executable,
                 __file__,
                 *("--floor-process", str(ENGINE_NICE), "--duration", str(args.duration)),
+                *(("--floor-realtime",) if args.priority != "serve" else ()),
             ],
             stdout=subprocess.PIPE,
             text=True,
@@ -290,6 +356,12 @@ def main() -> None:
             + " ".join(f"{r / 2**20:.1f}" for r in rss)
         )
         print(f"load average: {psutil.getloadavg()[0]:.1f} on {psutil.cpu_count()} cores")
+        safety = services.engine.status()["safety"]
+        print(
+            f"priority {args.priority}, without {', '.join(args.without) or '-'}, deadline "
+            f"{'off' if args.no_deadline else 'on'}; safety at the end: {safety['state']}"
+            + (f" ({safety['reason']})" if safety["reason"] else "")
+        )
     finally:
         if child is not None:
             assert child.stdin is not None

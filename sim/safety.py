@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 TripCategory = Literal["torque_off", "hold"]
+DEADLINE_REASON = "control tick"
+"""How a deadline trip's reason begins ("control tick 7.4 ms late (deadline 5.0 ms)")."""
 SafetyState = Literal["ok", "tripped", "estop"]
 CommandKind = Literal["effort", "velocity"]
 
@@ -200,7 +202,8 @@ class SafetySupervisor:
                 return
         if late_s > self.limits.deadline_s:
             self.trip(
-                f"control tick {late_s * 1e3:.1f} ms late (deadline {self.limits.deadline_s * 1e3:.1f} ms)",
+                f"{DEADLINE_REASON} {late_s * 1e3:.1f} ms late "
+                f"(deadline {self.limits.deadline_s * 1e3:.1f} ms)",
                 self.limits.deadline_category,
             )
 

@@ -59,7 +59,13 @@ from sim.devices.base import Device, DeviceError
 from sim.engine import Engine
 from sim.params import ParamSpec, ParamTable
 from sim.patient import PATIENT_RANGES, PatientError, PatientProfile
-from sim.safety import ActuatorCommand, SafetyLimits, SafetyReading, SafetyStatus
+from sim.safety import (
+    ActuatorCommand,
+    SafetyLimits,
+    SafetyReading,
+    SafetyStatus,
+    SafetySupervisor,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -399,6 +405,13 @@ def test_banner_says_ok_or_stopped_with_the_reason():
     )
     text = banner_html(snap)
     assert "Drives hold the posture" in text and "Drives off" not in text
+    assert "behind real time" not in text
+    # A deadline trip is caused by the host, not the device: the banner says so.
+    supervisor = SafetySupervisor(("a",), SafetyLimits((1.0,), (1.0,), deadline_s=0.005))
+    _, late = supervisor.filter(ActuatorCommand((0.0,), ("effort",)), (), 0.0074, None)
+    text = banner_html(types.SimpleNamespace(run_state="paused", safety=late))
+    assert "STOPPED: control tick 7.4 ms late (deadline 5.0 ms)" in text
+    assert "fell behind real time" in text
 
 
 def test_slider_steps_are_round_and_fine():

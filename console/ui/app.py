@@ -33,6 +33,7 @@ from console.ui.scene import SceneView
 from console.ui.server import ConsoleServer
 from console.ui.session import SessionManager, exercise_finished
 from sim.engine import CommandResult, Engine, Event, Snapshot
+from sim.safety import DEADLINE_REASON
 
 log = logging.getLogger(__name__)
 
@@ -63,6 +64,16 @@ def _advance(due: dict[str, float], key: str, now: float, rate_hz: float) -> boo
     return True
 
 
+BEHIND_REAL_TIME_HINT = (
+    "The simulation fell behind real time because the computer running it was busy (on a "
+    "two-core machine without a graphics card, one browser drawing the 3D view is enough). "
+    "Reset, then Start again."
+)
+"""Added to a deadline trip's banner. The trip is the device's response timeout (a control
+tick later than its deadline), but in the simulation the host is what makes a tick late, and
+the therapist needs to know that nothing is wrong with the device or the patient."""
+
+
 def banner_html(snapshot: Snapshot | None) -> str:
     """The safety banner: green while ok, red with the reason once anything tripped."""
     if snapshot is None:
@@ -81,6 +92,8 @@ def banner_html(snapshot: Snapshot | None) -> str:
             state, color = "tripped", "#c62828"
             reaction = "Drives hold the posture" if safety.category == "hold" else "Drives off"
             text = f"STOPPED: {safety.reason}. {reaction}; Reset to clear."
+            if (safety.reason or "").startswith(DEADLINE_REASON):
+                text += f" {BEHIND_REAL_TIME_HINT}"
     return (
         f'<div id="safety-banner" data-state="{state}" style="background:{color};color:white;'
         f'padding:8px 10px;font-weight:700;border-radius:4px">{html.escape(text)}</div>'
