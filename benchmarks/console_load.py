@@ -269,7 +269,11 @@ def main() -> None:
     services = start_services(device=args.device, port=_free_port(), data_dir=data_dir, bus=False)
     if args.no_deadline:
         _no_deadline(services.engine)
-    _set_priorities(args.priority)
+    try:
+        _set_priorities(args.priority)
+    except PermissionError:
+        services.close()
+        sys.exit(f"--priority {args.priority} needs root or CAP_SYS_NICE")
     process = psutil.Process()
     probe = LatenessProbe(services.engine, int(args.duration * 1000) + 1000)
     child = None
