@@ -1,14 +1,14 @@
 """Console under load: tick lateness of the 1 kHz loop with browser clients, their update rates, memory.
 
-Starts what ``rehab serve`` runs (in this process, bus off), starts a session, and connects N
-headless Chromium clients (Debian's ``/usr/bin/chromium`` through Playwright) with the plots
-running. It then prints the loop's tick lateness (p50, p99, max) over ``--duration`` seconds,
+Starts what ``rehab serve`` runs (in this process, bus off), connects N headless Chromium
+clients (Debian's ``/usr/bin/chromium`` through Playwright) with the plots running, then
+starts a session. It prints the loop's tick lateness (p50, p99, max) over ``--duration`` seconds,
 the websocket update frames per second each client receives (scene and plot updates arrive in
 these frames), and the server's resident memory with the clients connected and its growth over
 ``--soak`` seconds.
 
     python benchmarks/console_load.py [--clients 3] [--duration 60] [--soak 600] [--device myoshirt]
-                                      [--client-nice 0] [--priority serve|fifo|rt-all]
+                                      [--client-nice 0] [--priority serve|nice|fifo]
                                       [--without scene|plots|recording ...] [--no-deadline]
 
 The clients are driven from a separate process, as a browser on another machine would be:
@@ -21,12 +21,14 @@ from the machine's, a separate process runs a bare 1 kHz sleep loop (no Python t
 at the engine thread's priority) through the same window; its lateness is the floor any loop on
 this machine sees under this load, printed beside the engine's.
 
-To find where the loop's lateness comes from: ``--priority fifo`` runs the engine thread (and
-the floor loop) at real-time priority (``SCHED_FIFO``), ``rt-all`` also every other thread of
-the server (``SCHED_RR``, below the engine); ``--without`` switches off the 3D view's
-updates, the plots' redraws or the session recording; ``--no-deadline`` switches the
-supervisor's deadline check off, so that a trip does not pause the device part-way through.
-The run ends with the device's safety state.
+To find where the loop's lateness comes from: ``--priority`` ``serve`` keeps the threads as
+``rehab serve`` starts them (the engine at ``SCHED_FIFO``, the services' threads at
+``SCHED_RR`` where the process may); ``nice`` puts them back at normal priority and the engine
+at nice -10 (``rehab serve`` without the right to real-time priority); ``fifo`` is ``nice`` with
+the engine alone at ``SCHED_FIFO``. The floor loop runs at the engine's priority.
+``--without`` switches off the 3D view's updates, the plots' redraws or the session
+recording; ``--no-deadline`` switches the supervisor's deadline check off, so that a trip
+does not pause the device part-way through. The run ends with the device's safety state.
 """
 
 from __future__ import annotations
@@ -43,7 +45,6 @@ import stat
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -62,10 +63,6 @@ RSS_SAMPLE_S = 60.0
 """Sampling period of the server's resident memory during the soak [s]."""
 LOAD_TIME_S = 5.0
 """Time the clients get to load the page, the scene and the plots before measuring [s]."""
-ENGINE_RT_PRIORITY = 20
-"""``SCHED_FIFO`` priority of the engine thread (and the floor loop) with ``--priority fifo``
-or ``rt-all``; the server's other threads get ``OTHER_RT_PRIORITY`` with ``rt-all``."""
-OTHER_RT_PRIORITY = 10
 
 
 def _free_port() -> int:
@@ -123,15 +120,15 @@ def _chromium_executable(nice: int, scratch: Path) -> str:
     return str(wrapper)
 
 
-def sleep_floor(duration_s: float, nice: int, realtime: bool) -> None:
+def sleep_floor(duration_s: float, nice: int, fifo_priority: int | None) -> None:
     """The floor process: a bare 1 kHz sleep loop; prints its lateness p50, p99, max [ms] as JSON.
 
-    ``realtime``: run at ``SCHED_FIFO`` priority ``ENGINE_RT_PRIORITY`` instead of ``nice``.
+    ``fifo_priority``: run at this ``SCHED_FIFO`` priority instead of at ``nice``.
     """
     with contextlib.suppress(OSError):
         os.setpriority(os.PRIO_PROCESS, 0, nice)
-        if realtime:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(ENGINE_RT_PRIORITY))
+        if fifo_priority is not None:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))
     late = np.zeros(round(duration_s * 1000))
     start = time.perf_counter()
     for i in range(late.size):
@@ -199,16 +196,25 @@ def _read_message(child: subprocess.Popen[str], key: str) -> object:
     raise RuntimeError(f"client process ended without sending {key!r} (exit {child.wait()})")
 
 
-def _set_priorities(priority: str) -> None:
-    """Apply ``--priority`` to the server's threads (threads started later inherit it)."""
+def _set_priorities(priority: str, engine: Any) -> None:
+    """Apply ``--priority`` to the server's threads, starting from what ``rehab serve`` set.
+
+    ``nice``: every thread back at normal priority, the engine at nice ``ENGINE_NICE`` (what
+    ``rehab serve`` falls back to without the right to real-time priority); ``fifo``: the same,
+    but the engine at ``SCHED_FIFO``. Threads started later inherit their creator's.
+    """
     if priority == "serve":
         return
-    engine = next(t.native_id for t in threading.enumerate() if t.name == "engine")
-    os.sched_setscheduler(engine, os.SCHED_FIFO, os.sched_param(ENGINE_RT_PRIORITY))
-    if priority == "rt-all":
-        for tid in (int(name) for name in os.listdir("/proc/self/task")):
-            if tid != engine:
-                os.sched_setscheduler(tid, os.SCHED_RR, os.sched_param(OTHER_RT_PRIORITY))
+    from console.serve import ENGINE_NICE, ENGINE_RT_PRIORITY
+
+    for tid in (int(name) for name in os.listdir("/proc/self/task")):
+        os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+    if priority == "fifo":
+        os.sched_setscheduler(
+            engine.loop_thread_id, os.SCHED_FIFO, os.sched_param(ENGINE_RT_PRIORITY)
+        )
+    else:
+        os.setpriority(os.PRIO_PROCESS, engine.loop_thread_id, ENGINE_NICE)
 
 
 def _switch_off(parts: Sequence[str]) -> None:
@@ -246,23 +252,23 @@ def main() -> None:
         metavar="0..19",
         help="scheduling niceness of the browser clients (0: same priority as the server)",
     )
-    parser.add_argument("--priority", choices=("serve", "fifo", "rt-all"), default="serve")
+    parser.add_argument("--priority", choices=("serve", "nice", "fifo"), default="serve")
     parser.add_argument(
         "--without", action="append", default=[], choices=("scene", "plots", "recording")
     )
     parser.add_argument("--no-deadline", action="store_true")
     parser.add_argument("--client-process", metavar="URL", help=argparse.SUPPRESS)
     parser.add_argument("--floor-process", type=int, metavar="NICE", help=argparse.SUPPRESS)
-    parser.add_argument("--floor-realtime", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--floor-fifo", type=int, metavar="PRIORITY", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.client_process:
         run_clients(args.client_process, args.clients, args.duration, args.client_nice)
         return
     if args.floor_process is not None:
-        sleep_floor(args.duration, args.floor_process, args.floor_realtime)
+        sleep_floor(args.duration, args.floor_process, args.floor_fifo)
         return
 
-    from console.serve import ENGINE_NICE, start_services
+    from console.serve import ENGINE_NICE, ENGINE_RT_PRIORITY, start_services
 
     data_dir = Path(tempfile.mkdtemp(prefix="rehab-bench-"))
     _switch_off(args.without)
@@ -270,7 +276,7 @@ def main() -> None:
     if args.no_deadline:
         _no_deadline(services.engine)
     try:
-        _set_priorities(args.priority)
+        _set_priorities(args.priority, services.engine)
     except PermissionError:
         services.close()
         sys.exit(f"--priority {args.priority} needs root or CAP_SYS_NICE")
@@ -278,7 +284,6 @@ def main() -> None:
     probe = LatenessProbe(services.engine, int(args.duration * 1000) + 1000)
     child = None
     try:
-        services.engine.submit({"op": "start"}, source="benchmark")
         if args.clients > 0:
             child = subprocess.Popen(
                 [
@@ -295,13 +300,16 @@ def main() -> None:
             _read_message(child, "ready")
         else:
             time.sleep(LOAD_TIME_S)
+        # As a therapist does: the page is open before Start. A browser connecting while a
+        # session runs costs the loop one longer stall (docs/console.md).
+        services.engine.submit({"op": "start"}, source="benchmark")
         rss_start = process.memory_info().rss
         floor = subprocess.Popen(
             [
                 sys.executable,
                 __file__,
                 *("--floor-process", str(ENGINE_NICE), "--duration", str(args.duration)),
-                *(("--floor-realtime",) if args.priority != "serve" else ()),
+                *(("--floor-fifo", str(ENGINE_RT_PRIORITY)) if args.priority != "nice" else ()),
             ],
             stdout=subprocess.PIPE,
             text=True,

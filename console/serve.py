@@ -17,6 +17,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,11 +34,23 @@ GIL_SWITCH_INTERVAL_S = 0.0005
 """The engine shares the interpreter with the console's threads; Python's default 5 ms
 switch interval would let a console thread hold the GIL for a whole 5 ms deadline. 0.5 ms
 keeps a tick's wait for the GIL well below the supervisor's deadline."""
+ENGINE_RT_PRIORITY = 20
+"""``SCHED_FIFO`` priority of the engine thread where the process may use real-time priority
+(root, ``CAP_SYS_NICE`` or an ``RLIMIT_RTPRIO``), as control loops run (ros2_control's
+controller manager, for one, uses ``SCHED_FIFO``). The loop is paced to the wall clock, and
+on a busy machine (a browser on the same cores) the OS preempts even a nice -10 thread for
+longer than the supervisor's deadline: a bare 1 kHz loop at nice -10 is 17-31 ms late at p99
+under one software-rendering browser on two cores, at ``SCHED_FIFO`` 0.04 ms."""
+SERVICE_RT_PRIORITY = 10
+"""``SCHED_RR`` priority, below the engine's, of the threads the services start (console,
+websocket server, session recorder, bus). The engine shares the interpreter lock with them: a
+thread the OS preempts while it holds the lock stops the engine with it, whatever the engine's
+own priority (measured: the engine alone at ``SCHED_FIFO`` was still 13-32 ms late at p99;
+with these threads at ``SCHED_RR`` too, 1.5-2.3 ms, docs/console.md). The thread that starts
+the services keeps its own priority."""
 ENGINE_NICE = -10
-"""OS priority of the engine thread where the process may raise it (root or CAP_SYS_NICE):
-the loop is paced to the wall clock, and a busy machine (a browser on the same cores) would
-otherwise preempt it for longer than the supervisor's deadline. Without the right it runs
-at normal priority."""
+"""Fallback without the right to real-time priority: the engine thread's nice value, where
+the process may lower it; otherwise it runs at normal priority."""
 
 
 def default_data_dir() -> Path:
@@ -172,40 +185,67 @@ def start_services(
     engine = Engine(make_device(device), seed=0, device_factory=make_device)
     store = ProfileStore(data_dir)
     sessions = SessionManager(engine, store, data_dir, station)
-    sessions.start()
     services = Services(engine, store, sessions)
-    try:
-        if ui:
-            from console.ui.app import ConsoleApp
+    # Threads inherit their creator's scheduling: those started here get the services' priority.
+    with _service_priority() if realtime else contextlib.nullcontext():
+        sessions.start()
+        try:
+            if ui:
+                from console.ui.app import ConsoleApp
 
-            services.app = ConsoleApp(
-                engine, store, sessions, host=host, port=port, station=station
-            )
-        # Sleeping right up to each tick (no spin) leaves the interpreter lock to the
-        # console's websocket loop and the bus for most of every period.
-        engine.start_thread(realtime=realtime, spin_s=0.0)
-        if realtime:
-            _raise_priority("engine", ENGINE_NICE)
-        if ui:
-            services.app.start()
-        if bus:
-            services.bus = _start_bus(engine, station, zenoh_config, state_rate_hz, bus_commands)
-    except BaseException:
-        services.close()
-        raise
+                services.app = ConsoleApp(
+                    engine, store, sessions, host=host, port=port, station=station
+                )
+            # Sleeping right up to each tick (no spin) leaves the interpreter lock to the
+            # console's websocket loop and the bus for most of every period.
+            engine.start_thread(realtime=realtime, spin_s=0.0)
+            if realtime:
+                _raise_engine_priority(engine)
+            if ui:
+                services.app.start()
+            if bus:
+                services.bus = _start_bus(
+                    engine, station, zenoh_config, state_rate_hz, bus_commands
+                )
+        except BaseException:
+            services.close()
+            raise
     return services
 
 
-def _raise_priority(thread_name: str, nice: int) -> bool:
-    """Give the thread called ``thread_name`` the nice value ``nice``; False if not allowed."""
-    for thread in threading.enumerate():
-        if thread.name == thread_name and thread.native_id is not None:
-            try:
-                os.setpriority(os.PRIO_PROCESS, thread.native_id, nice)
-            except OSError:
-                return False
-            return True
-    return False
+@contextlib.contextmanager
+def _service_priority() -> Iterator[None]:
+    """Run the block with the calling thread at ``SCHED_RR`` ``SERVICE_RT_PRIORITY`` (where
+    allowed), so that the threads it starts inherit it; the caller's own policy is restored."""
+    try:
+        previous = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(SERVICE_RT_PRIORITY))
+    except OSError:
+        yield  # no right to real-time priority: the threads run at normal priority
+        return
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, *previous)
+
+
+def _raise_engine_priority(engine: Engine) -> None:
+    """Put the engine's loop thread at ``SCHED_FIFO`` ``ENGINE_RT_PRIORITY``, else at nice
+    ``ENGINE_NICE``, and log which it got."""
+    thread_id = engine.loop_thread_id
+    if thread_id is None:
+        return
+    try:
+        os.sched_setscheduler(thread_id, os.SCHED_FIFO, os.sched_param(ENGINE_RT_PRIORITY))
+        log.info("engine thread at real-time priority (SCHED_FIFO %d)", ENGINE_RT_PRIORITY)
+        return
+    except OSError:
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, thread_id, ENGINE_NICE)
+        log.info("engine thread at nice %d (no right to real-time priority)", ENGINE_NICE)
+    except OSError:
+        log.info("engine thread at normal priority (no right to raise it)")
 
 
 def _start_bus(

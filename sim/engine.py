@@ -401,6 +401,11 @@ class Engine:
         )
         self._thread.start()
 
+    @property
+    def loop_thread_id(self) -> int | None:
+        """The OS thread id of the loop started by ``start_thread`` (None if not running)."""
+        return None if self._thread is None else self._thread.native_id
+
     def stop_loop(self) -> None:
         """End ``run`` after the present tick and join its thread."""
         self._stop_loop.set()
