@@ -30,7 +30,7 @@ from viser.infra._async_message_buffer import AsyncMessageBuffer
 
 from console.cli import build_parser
 from console.profiles import ProfileStore
-from console.serve import Services, start_services
+from console.serve import ENGINE_RT_PRIORITY, SERVICE_RT_PRIORITY, Services, start_services
 from console.ui import panels
 from console.ui.app import SCENE_HZ, ConsoleApp, _advance, banner_html
 from console.ui.control import ControlArbiter
@@ -625,6 +625,35 @@ def test_console_serves_and_frees_its_port_on_close(tmp_path, monkeypatch):
         services.close()
     assert _port_is_free(port)
     assert services.engine.run_state == "idle"
+
+
+def test_the_loop_and_the_services_run_at_real_time_priority_where_allowed(tmp_path, monkeypatch):
+    """Engine at SCHED_FIFO above the services' SCHED_RR threads; the caller keeps its own.
+
+    The services share the interpreter lock with the engine: one preempted while holding it
+    would stall the loop whatever the engine's own priority (docs/console.md, Performance).
+    """
+    caller = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(SERVICE_RT_PRIORITY))
+    except PermissionError:
+        pytest.skip("this process may not use real-time priority")
+    os.sched_setscheduler(0, *caller)
+    monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
+    services: Services = start_services(data_dir=tmp_path, port=_free_port(), bus=False)
+    try:
+        engine = services.engine.loop_thread_id
+        assert engine is not None
+        assert os.sched_getscheduler(engine) == os.SCHED_FIFO
+        assert os.sched_getparam(engine).sched_priority == ENGINE_RT_PRIORITY
+        threads = {t.name: t.native_id for t in threading.enumerate()}
+        for name in ("console", "sessions"):
+            assert os.sched_getscheduler(threads[name]) == os.SCHED_RR, name
+            assert os.sched_getparam(threads[name]).sched_priority == SERVICE_RT_PRIORITY
+        assert os.sched_getscheduler(0) == caller[0]
+        assert os.sched_getparam(0).sched_priority == caller[1].sched_priority
+    finally:
+        services.close()
 
 
 def test_view_is_drawn_only_while_a_browser_watches(tmp_path):

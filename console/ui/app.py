@@ -66,7 +66,7 @@ def _advance(due: dict[str, float], key: str, now: float, rate_hz: float) -> boo
 
 BEHIND_REAL_TIME_HINT = (
     "The simulation fell behind real time because the computer running it was busy (on a "
-    "two-core machine without a graphics card, one browser drawing the 3D view is enough). "
+    "two-core machine without a graphics card, a browser drawing the 3D view can be enough). "
     "Reset, then Start again."
 )
 """Added to a deadline trip's banner. The trip is the device's response timeout (a control
