@@ -36,8 +36,7 @@ switch interval would let a console thread hold the GIL for a whole 5 ms deadlin
 keeps a tick's wait for the GIL well below the supervisor's deadline."""
 ENGINE_RT_PRIORITY = 20
 """``SCHED_FIFO`` priority of the engine thread where the process may use real-time priority
-(root, ``CAP_SYS_NICE`` or an ``RLIMIT_RTPRIO``), as control loops run (ros2_control's
-controller manager, for one, uses ``SCHED_FIFO``). The loop is paced to the wall clock, and
+(root, ``CAP_SYS_NICE`` or an ``RLIMIT_RTPRIO``). The loop is paced to the wall clock, and
 on a busy machine (a browser on the same cores) the OS preempts even a nice -10 thread for
 longer than the supervisor's deadline: a bare 1 kHz loop at nice -10 is 17-31 ms late at p99
 under one software-rendering browser on two cores, at ``SCHED_FIFO`` 0.04 ms."""
@@ -45,8 +44,8 @@ SERVICE_RT_PRIORITY = 10
 """``SCHED_RR`` priority, below the engine's, of the threads the services start (console,
 websocket server, session recorder, bus). The engine shares the interpreter lock with them: a
 thread the OS preempts while it holds the lock stops the engine with it, whatever the engine's
-own priority (measured: the engine alone at ``SCHED_FIFO`` was still 13-32 ms late at p99;
-with these threads at ``SCHED_RR`` too, 1.5-2.3 ms, docs/console.md). The thread that starts
+own priority (measured: the engine alone at ``SCHED_FIFO`` was still 4-32 ms late at p99;
+with these threads at ``SCHED_RR`` too, 1.3-2.3 ms, docs/console.md). The thread that starts
 the services keeps its own priority."""
 ENGINE_NICE = -10
 """Fallback without the right to real-time priority: the engine thread's nice value, where
@@ -217,16 +216,17 @@ def start_services(
 def _service_priority() -> Iterator[None]:
     """Run the block with the calling thread at ``SCHED_RR`` ``SERVICE_RT_PRIORITY`` (where
     allowed), so that the threads it starts inherit it; the caller's own policy is restored."""
+    previous = os.sched_getscheduler(0), os.sched_getparam(0)
     try:
-        previous = os.sched_getscheduler(0), os.sched_getparam(0)
         os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(SERVICE_RT_PRIORITY))
+        raised = True
     except OSError:
-        yield  # no right to real-time priority: the threads run at normal priority
-        return
+        raised = False  # no right to real-time priority: the threads run at normal priority
     try:
         yield
     finally:
-        os.sched_setscheduler(0, *previous)
+        if raised:
+            os.sched_setscheduler(0, *previous)
 
 
 def _raise_engine_priority(engine: Engine) -> None:

@@ -656,6 +656,24 @@ def test_the_loop_and_the_services_run_at_real_time_priority_where_allowed(tmp_p
         services.close()
 
 
+def test_services_start_without_the_right_to_real_time_priority(tmp_path, monkeypatch):
+    """A user without CAP_SYS_NICE still gets a running console, at normal priority."""
+
+    def refuse(*_args: object) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr("console.serve.os.sched_setscheduler", refuse)
+    monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
+    services: Services = start_services(data_dir=tmp_path, port=_free_port(), bus=False)
+    try:
+        time.sleep(0.05)
+        assert services.engine.seq > 0 and services.url is not None
+        engine = services.engine.loop_thread_id
+        assert engine is not None and os.sched_getscheduler(engine) == os.SCHED_OTHER
+    finally:
+        services.close()
+
+
 def test_view_is_drawn_only_while_a_browser_watches(tmp_path):
     """No CPU on the 3D view for nobody; a browser that connects gets it updated."""
     port = _free_port()
