@@ -38,7 +38,7 @@ ENGINE_RT_PRIORITY = 20
 """``SCHED_FIFO`` priority of the engine thread where the process may use real-time priority
 (root, ``CAP_SYS_NICE`` or an ``RLIMIT_RTPRIO``). The loop is paced to the wall clock, and
 on a busy machine (a browser on the same cores) the OS preempts even a nice -10 thread for
-longer than the supervisor's deadline: a bare 1 kHz loop at nice -10 is 17-31 ms late at p99
+longer than the supervisor's deadline: a bare 1 kHz loop at nice -10 is 11-31 ms late at p99
 under one software-rendering browser on two cores, at ``SCHED_FIFO`` 0.04 ms."""
 SERVICE_RT_PRIORITY = 10
 """``SCHED_RR`` priority, below the engine's, of the threads the services start (console,
