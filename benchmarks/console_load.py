@@ -10,6 +10,7 @@ these frames), and the server's resident memory with the clients connected and i
     python benchmarks/console_load.py [--clients 3] [--duration 60] [--soak 600] [--device myoshirt]
                                       [--client-nice 0] [--priority serve|nice|fifo]
                                       [--without scene|plots|recording ...] [--no-deadline]
+                                      [--join-after S] [--no-gc-freeze]
 
 The clients are driven from a separate process, as a browser on another machine would be:
 Playwright's Python side handles every websocket frame event, and in the server's interpreter
@@ -29,6 +30,13 @@ the engine alone at ``SCHED_FIFO``. The floor loop runs at the engine's priority
 ``--without`` switches off the 3D view's updates, the plots' redraws or the session
 recording; ``--no-deadline`` switches the supervisor's deadline check off, so that a trip
 does not pause the device part-way through. The run ends with the device's safety state.
+
+``--join-after S`` opens one more browser S seconds into the window, as a second therapist
+joining a running session does (with ``--clients 0`` it is the first browser the console
+sees); the loop's largest lateness in the ``JOIN_WINDOW_S`` after it is printed beside the
+largest before. ``--no-gc-freeze`` starts the services without ``rehab serve``'s collection
+and freeze of its start-up objects (``console.serve._freeze_long_lived_objects``), to measure
+what they buy; the full garbage collections in the window are counted either way.
 """
 
 from __future__ import annotations
@@ -36,6 +44,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import gc
 import json
 import math
 import os
@@ -45,6 +54,7 @@ import stat
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -63,6 +73,9 @@ RSS_SAMPLE_S = 60.0
 """Sampling period of the server's resident memory during the soak [s]."""
 LOAD_TIME_S = 5.0
 """Time the clients get to load the page, the scene and the plots before measuring [s]."""
+JOIN_WINDOW_S = 5.0
+"""Window after ``--join-after`` in which the joining browser's cost is looked for [s]: it
+loads the page, the scene and the plots within ``LOAD_TIME_S``."""
 
 
 def _free_port() -> int:
@@ -91,6 +104,34 @@ class LatenessProbe:
     def summary_ms(self) -> tuple[float, float, float]:
         v = self.values[: self.count] * 1e3
         return float(np.percentile(v, 50)), float(np.percentile(v, 99)), float(v.max())
+
+    def max_ms(self, start_s: float, end_s: float) -> float:
+        """Largest lateness of the ticks recorded between ``start_s`` and ``end_s`` [ms] (a
+        tick per millisecond of the window: ticks late by more than 0.1 s are not caught up,
+        so the index drifts by at most the time lost to those)."""
+        v = self.values[: self.count][round(start_s * 1000) : round(end_s * 1000)]
+        return float(v.max() * 1e3) if v.size else math.nan
+
+
+class CollectorProbe:
+    """Records the pauses of the garbage collector's full (oldest-generation) passes [s]."""
+
+    def __init__(self) -> None:
+        self.pauses_s: list[float] = []
+        self.recording = False
+        self._started = 0.0
+        gc.callbacks.append(self._callback)
+
+    def _callback(self, phase: str, info: dict[str, int]) -> None:
+        if info["generation"] != 2 or not self.recording:
+            return
+        if phase == "start":
+            self._started = time.perf_counter()
+        else:
+            self.pauses_s.append(time.perf_counter() - self._started)
+
+    def close(self) -> None:
+        gc.callbacks.remove(self._callback)
 
 
 def _cpu_seconds(
@@ -257,6 +298,10 @@ def main() -> None:
         "--without", action="append", default=[], choices=("scene", "plots", "recording")
     )
     parser.add_argument("--no-deadline", action="store_true")
+    parser.add_argument(
+        "--join-after", type=float, metavar="S", help="open one more browser S s into the window"
+    )
+    parser.add_argument("--no-gc-freeze", action="store_true")
     parser.add_argument("--client-process", metavar="URL", help=argparse.SUPPRESS)
     parser.add_argument("--floor-process", type=int, metavar="NICE", help=argparse.SUPPRESS)
     parser.add_argument("--floor-fifo", type=int, metavar="PRIORITY", help=argparse.SUPPRESS)
@@ -272,6 +317,10 @@ def main() -> None:
 
     data_dir = Path(tempfile.mkdtemp(prefix="rehab-bench-"))
     _switch_off(args.without)
+    if args.no_gc_freeze:
+        import console.serve
+
+        console.serve._freeze_long_lived_objects = lambda: None  # as before the freeze
     services = start_services(device=args.device, port=_free_port(), data_dir=data_dir, bus=False)
     if args.no_deadline:
         _no_deadline(services.engine)
@@ -282,21 +331,32 @@ def main() -> None:
         sys.exit(f"--priority {args.priority} needs root or CAP_SYS_NICE")
     process = psutil.Process()
     probe = LatenessProbe(services.engine, int(args.duration * 1000) + 1000)
+    collector = CollectorProbe()
+
+    def open_clients(count: int, duration_s: float) -> subprocess.Popen[str]:
+        return subprocess.Popen(
+            [
+                sys.executable,
+                __file__,
+                *("--client-process", services.url or ""),
+                *("--clients", str(count), "--duration", str(duration_s)),
+                *("--client-nice", str(args.client_nice)),
+            ],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+
     child = None
+    joined: list[subprocess.Popen[str]] = []
+    join_timer = None
+    if args.join_after is not None:
+        join_timer = threading.Timer(
+            args.join_after, lambda: joined.append(open_clients(1, JOIN_WINDOW_S))
+        )
     try:
         if args.clients > 0:
-            child = subprocess.Popen(
-                [
-                    sys.executable,
-                    __file__,
-                    *("--client-process", services.url or ""),
-                    *("--clients", str(args.clients), "--duration", str(args.duration)),
-                    *("--client-nice", str(args.client_nice)),
-                ],
-                stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE,
-                text=True,
-            )
+            child = open_clients(args.clients, args.duration)
             _read_message(child, "ready")
         else:
             time.sleep(LOAD_TIME_S)
@@ -317,15 +377,17 @@ def main() -> None:
         scene_view = services.app.scene_view if services.app is not None else None
         scene_start = scene_view.frames if scene_view is not None else 0
         cpu_start = _cpu_seconds(process, child)
-        probe.recording = True
+        probe.recording = collector.recording = True
         t0 = time.monotonic()
+        if join_timer is not None:
+            join_timer.start()
         if child is not None:
             rates = list(_read_message(child, "frames_per_s"))  # type: ignore[call-overload]
         else:
             time.sleep(args.duration)
             rates = []
         floor_message = _read_message(floor, "floor_ms")
-        probe.recording = False
+        probe.recording = collector.recording = False
         elapsed = time.monotonic() - t0
         server_cpu, clients_cpu = (
             (end - start) / elapsed
@@ -351,6 +413,19 @@ def main() -> None:
             f"{clients_cpu:.2f} (of {psutil.cpu_count()})"
         )
         print(f"scene updates sent [1/s]: {scene_rate:.1f}")
+        pauses = collector.pauses_s
+        print(
+            f"full garbage collections in the window: {len(pauses)}"
+            + (f", longest {max(pauses) * 1e3:.1f} ms" if pauses else "")
+        )
+        if args.join_after is not None:
+            join = args.join_after
+            after = probe.max_ms(join, join + JOIN_WINDOW_S)
+            print(
+                f"browser joining at {join:g} s: max lateness {after:.1f} ms in the "
+                f"{JOIN_WINDOW_S:g} s after, {probe.max_ms(0.0, join):.1f} ms before; "
+                f"start-up objects {'not ' if args.no_gc_freeze else ''}frozen"
+            )
         print(
             "websocket frames received per client [1/s]: "
             + (", ".join(f"{r:.1f}" for r in rates) or "-")
@@ -375,13 +450,16 @@ def main() -> None:
             + (f" ({safety['reason']})" if safety["reason"] else "")
         )
     finally:
-        if child is not None:
-            assert child.stdin is not None
-            child.stdin.close()
+        collector.close()
+        if join_timer is not None:
+            join_timer.cancel()
+        for clients in ([child] if child is not None else []) + joined:
+            assert clients.stdin is not None
+            clients.stdin.close()
             try:
-                child.wait(timeout=30)
+                clients.wait(timeout=30)
             except subprocess.TimeoutExpired:
-                child.kill()
+                clients.kill()
         services.close()
 
 

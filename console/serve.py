@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import logging
 import os
 import signal
@@ -162,6 +163,7 @@ class Services:
         self.engine.stop_loop()
         self.sessions.close("shutdown")
         self.store.close()
+        gc.unfreeze()  # the process's collector as it was (several services may run in tests)
 
 
 def start_services(
@@ -209,7 +211,27 @@ def start_services(
         except BaseException:
             services.close()
             raise
+    if realtime:
+        _freeze_long_lived_objects()
     return services
+
+
+def _freeze_long_lived_objects() -> None:
+    """Leave what start-up built out of the cyclic garbage collector's full passes.
+
+    A full collection (the oldest generation) holds the interpreter lock while it walks every
+    tracked object, and the engine shares that lock with the console. After start-up that is
+    about 140 000 objects (models, viser, numpy, the console): one full pass took 58-62 ms
+    here, longer than any device's deadline. An allocation burst sets one off; a browser
+    opening the console for the first time during a session did (viser reads its icon archive
+    for the first panel): the loop was 60-74 ms late. Frozen (``gc.freeze``), start-up's
+    objects are never walked again, and a full pass walks the few thousand made since (2 400
+    after switching through all three devices). The cost: an object frozen here that later
+    becomes garbage in a reference cycle stays allocated. Measured: after 12 device switches
+    none of the replaced devices was still alive; reference counting frees them.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 @contextlib.contextmanager

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import math
 import os
 import signal
@@ -17,6 +18,7 @@ import sys
 import threading
 import time
 import types
+import weakref
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any, ClassVar
@@ -670,6 +672,39 @@ def test_services_start_without_the_right_to_real_time_priority(tmp_path, monkey
         assert services.engine.seq > 0 and services.url is not None
         engine = services.engine.loop_thread_id
         assert engine is not None and os.sched_getscheduler(engine) == os.SCHED_OTHER
+    finally:
+        services.close()
+
+
+def test_a_full_garbage_collection_leaves_what_start_up_built_alone(tmp_path):
+    """A full collection holds the interpreter lock, and so the loop, while it walks every
+    object it tracks: walking the 140 000 start-up built made a browser joining a running
+    session 60-90 ms late, a deadline trip (benchmarks/console_load.py --join-after). Frozen,
+    they are not walked; closing gives the process its collector back."""
+    services: Services = start_services(data_dir=tmp_path, port=_free_port(), bus=False)
+    try:
+        walked = gc.get_objects()
+        assert gc.get_freeze_count() > 10 * len(walked)
+        for built in (services.engine, services.engine.device, services.app, services.sessions):
+            assert not any(o is built for o in walked), type(built).__name__
+    finally:
+        services.close()
+    assert gc.get_freeze_count() == 0
+
+
+def test_a_replaced_device_is_freed_although_start_up_is_frozen(tmp_path):
+    """Frozen objects are never collected; a device the therapist switches away from must not
+    be among what that keeps alive (reference counting frees it, with its model)."""
+    services: Services = start_services(data_dir=tmp_path, port=_free_port(), bus=False)
+    try:
+        first = weakref.ref(services.engine.device)
+        assert services.engine.submit({"op": "select_device", "device": "raupex"}).ok
+        deadline = time.monotonic() + 10.0
+        while services.app._device != "raupex" and time.monotonic() < deadline:
+            time.sleep(0.02)  # the console rebuilds its scene and plots for the new device
+        assert services.app._device == "raupex"
+        gc.collect()
+        assert first() is None
     finally:
         services.close()
 
