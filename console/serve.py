@@ -18,7 +18,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -143,27 +143,33 @@ class Services:
         return None if self.app is None else self.app.url
 
     def close(self) -> None:
-        """Stop motion, close the session and its recording, the bus, the console, the loop."""
+        """Stop motion, close the session and its recording, the bus, the console, the loop.
+
+        Every step runs even if one before it fails (the failure is logged): a console that
+        fails to close must not leave the bus open or the recording unfinished.
+        """
         self.sessions.end_reason = "shutdown"
-        self.engine.submit({"op": "stop"}, source="serve")
+        _attempt("stopping the device", lambda: self.engine.submit({"op": "stop"}, source="serve"))
         deadline = time.monotonic() + 1.0
         while self.engine.run_state != "idle" and time.monotonic() < deadline:
             time.sleep(0.005)
         if self.app is not None:
-            try:
-                self.app.close()
-            except Exception:
-                log.exception("closing the console failed")
+            _attempt("closing the console", self.app.close)
         if self.bus is not None:
-            try:
-                self.bus.close()
-            except Exception:
-                log.exception("closing the bus failed")
-        self.sessions.flush(timeout_s=2.0)
-        self.engine.stop_loop()
-        self.sessions.close("shutdown")
-        self.store.close()
+            _attempt("closing the bus", self.bus.close)
+        _attempt("writing the session's last samples", lambda: self.sessions.flush(timeout_s=2.0))
+        _attempt("stopping the loop", self.engine.stop_loop)
+        _attempt("closing the session", lambda: self.sessions.close("shutdown"))
+        _attempt("closing the profile store", self.store.close)
         gc.unfreeze()  # the process's collector as it was (several services may run in tests)
+
+
+def _attempt(what: str, step: Callable[[], object]) -> None:
+    """Run one shutdown step; log its failure instead of skipping the steps after it."""
+    try:
+        step()
+    except Exception:
+        log.exception("%s failed", what)
 
 
 def start_services(

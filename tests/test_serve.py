@@ -616,6 +616,46 @@ def test_no_ui_runs_engine_and_passes_flags_to_the_bus(tmp_path, monkeypatch):
     assert made[0].closed
 
 
+def test_a_step_of_shutdown_that_fails_does_not_skip_the_rest(tmp_path, monkeypatch, caplog):
+    """Flushing the session's samples failing still leaves the loop stopped, the session and
+    its recording closed, the bus closed and the port free, and the log says what failed."""
+    closed = []
+
+    class FakeBus:
+        def __init__(self, engine, station, **_kwargs):
+            pass
+
+        def start(self) -> None:
+            pass
+
+        def close(self) -> None:
+            closed.append("bus")
+
+    module = types.ModuleType("console.bus.station")
+    module.BusStation = FakeBus
+    monkeypatch.setitem(sys.modules, "console.bus.station", module)
+    monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
+    port = _free_port()
+    services: Services = start_services(data_dir=tmp_path, port=port, realtime=False)
+    assert services.engine.submit({"op": "start"}).ok
+    deadline = time.monotonic() + 5.0
+    while services.sessions.open_session_id is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert services.sessions.open_session_id is not None
+
+    def fail(**_kwargs: object) -> bool:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(services.sessions, "flush", fail)
+    services.close()
+    assert "writing the session's last samples failed" in caplog.text
+    assert services.engine.loop_thread_id is None
+    record = services.sessions.last_closed
+    assert record is not None and record.end_reason == "shutdown"
+    assert record.mcap_path is not None and list(read_messages(record.mcap_path))
+    assert closed == ["bus"] and _port_is_free(port)
+
+
 def test_console_serves_and_frees_its_port_on_close(tmp_path, monkeypatch):
     monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
     port = _free_port()
