@@ -10,7 +10,7 @@ these frames), and the server's resident memory with the clients connected and i
     python benchmarks/console_load.py [--clients 3] [--duration 60] [--soak 600] [--device myoshirt]
                                       [--client-nice 0] [--priority serve|nice|fifo]
                                       [--without scene|plots|recording ...] [--no-deadline]
-                                      [--join-after S] [--no-gc-freeze]
+                                      [--join-after S] [--no-gc-freeze] [--gil-switch-ms MS]
 
 The clients are driven from a separate process, as a browser on another machine would be:
 Playwright's Python side handles every websocket frame event, and in the server's interpreter
@@ -37,6 +37,8 @@ sees); the loop's largest lateness in the ``JOIN_WINDOW_S`` after it is printed 
 largest before. ``--no-gc-freeze`` starts the services without ``rehab serve``'s collection
 and freeze of its start-up objects (``console.serve._freeze_long_lived_objects``), to measure
 what they buy; the full garbage collections in the window are counted either way.
+``--gil-switch-ms`` replaces ``rehab serve``'s interpreter switch interval
+(``console.serve.GIL_SWITCH_INTERVAL_S``).
 """
 
 from __future__ import annotations
@@ -302,6 +304,11 @@ def main() -> None:
         "--join-after", type=float, metavar="S", help="open one more browser S s into the window"
     )
     parser.add_argument("--no-gc-freeze", action="store_true")
+    parser.add_argument(
+        "--gil-switch-ms",
+        type=float,
+        help="interpreter switch interval [ms] (default: rehab serve's GIL_SWITCH_INTERVAL_S)",
+    )
     parser.add_argument("--client-process", metavar="URL", help=argparse.SUPPRESS)
     parser.add_argument("--floor-process", type=int, metavar="NICE", help=argparse.SUPPRESS)
     parser.add_argument("--floor-fifo", type=int, metavar="PRIORITY", help=argparse.SUPPRESS)
@@ -317,6 +324,10 @@ def main() -> None:
 
     data_dir = Path(tempfile.mkdtemp(prefix="rehab-bench-"))
     _switch_off(args.without)
+    if args.gil_switch_ms is not None:
+        import console.serve
+
+        console.serve.GIL_SWITCH_INTERVAL_S = args.gil_switch_ms * 1e-3
     if args.no_gc_freeze:
         import console.serve
 
