@@ -227,10 +227,10 @@ def _freeze_long_lived_objects() -> None:
 
     A full collection (the oldest generation) holds the interpreter lock while it walks every
     tracked object, and the engine shares that lock with the console. After start-up that is
-    about 140 000 objects (models, viser, numpy, the console): one full pass took 58-62 ms
+    about 140 000 objects (models, viser, numpy, the console): one full pass took 58-88 ms
     here, longer than any device's deadline. An allocation burst sets one off; a browser
     opening the console for the first time during a session did (viser reads its icon archive
-    for the first panel): the loop was 60-74 ms late. Frozen (``gc.freeze``), start-up's
+    for the first panel): the loop was 60-91 ms late. Frozen (``gc.freeze``), start-up's
     objects are never walked again, and a full pass walks the few thousand made since (2 400
     after switching through all three devices). The cost: an object frozen here that later
     becomes garbage in a reference cycle stays allocated. Measured: after 12 device switches

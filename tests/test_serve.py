@@ -719,7 +719,7 @@ def test_services_start_without_the_right_to_real_time_priority(tmp_path, monkey
 def test_a_full_garbage_collection_leaves_what_start_up_built_alone(tmp_path):
     """A full collection holds the interpreter lock, and so the loop, while it walks every
     object it tracks: walking the 140 000 start-up built made a browser joining a running
-    session 60-90 ms late, a deadline trip (benchmarks/console_load.py --join-after). Frozen,
+    session 60-91 ms late, a deadline trip (benchmarks/console_load.py --join-after). Frozen,
     they are not walked; closing gives the process its collector back."""
     services: Services = start_services(data_dir=tmp_path, port=_free_port(), bus=False)
     try:
