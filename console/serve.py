@@ -16,7 +16,6 @@ import logging
 import os
 import signal
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -24,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from console.profiles import ProfileStore
+from console.stopping import StopRequest
 from console.ui.session import SessionManager
 from sim.devices import DEVICE_NAMES, make_device
 from sim.engine import Engine
@@ -309,35 +309,51 @@ def _serve(args: argparse.Namespace) -> int:
     if args.zenoh_config is not None and not args.zenoh_config.is_file():
         print(f"error: --zenoh-config {args.zenoh_config} is not a file", file=sys.stderr)
         return 2
-    stop = threading.Event()
-    previous = signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
-    try:
-        services = start_services(
-            device=args.device,
-            host=args.host,
-            port=args.port,
-            station=args.station,
-            data_dir=args.data_dir,
-            ui=not args.no_ui,
-            zenoh_config=args.zenoh_config,
-            bus_commands=args.bus_commands,
-            state_rate_hz=args.state_rate,
-        )
-    except (OSError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1 if isinstance(exc, OSError) else 2
-    try:
-        if services.url is not None:
-            print(f"console: {services.url}", flush=True)
-        else:
-            print("console: disabled (--no-ui)", flush=True)
-        print(f"data: {services.store.data_dir}", flush=True)
-        while not stop.wait(0.5):
-            pass
-    except KeyboardInterrupt:
-        pass
-    finally:
-        print("stopping...", flush=True)
-        services.close()
-        signal.signal(signal.SIGTERM, previous)
+    # Ctrl-C and SIGTERM only request the stop: one arriving while the services start or
+    # close does not cut that short (a session's recording is closed whatever comes).
+    with StopRequest((signal.SIGINT, signal.SIGTERM)) as stop:
+        try:
+            services = start_services(
+                device=args.device,
+                host=args.host,
+                port=args.port,
+                station=args.station,
+                data_dir=args.data_dir,
+                ui=not args.no_ui,
+                zenoh_config=args.zenoh_config,
+                bus_commands=args.bus_commands,
+                state_rate_hz=args.state_rate,
+            )
+        except (OSError, ValueError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1 if isinstance(exc, OSError) else 2
+        try:
+            if services.url is not None:
+                _say(f"console: {services.url}")
+            else:
+                _say("console: disabled (--no-ui)")
+            _say(f"data: {services.store.data_dir}")
+            while not stop.wait(0.5):
+                pass
+        finally:
+            try:
+                _say("stopping...")
+            finally:
+                services.close()
     return 0
+
+
+def _say(line: str) -> None:
+    """Print a line of ``rehab serve``'s output; a reader that has gone does not stop it.
+
+    ``rehab serve | head -1`` closes the pipe after the first line. The next print would raise
+    BrokenPipeError, and one raised on the way out skipped the shutdown: the process hung with
+    the loop still running. The rest of the output goes to /dev/null instead (the recipe of
+    Python's signal documentation, which also keeps the interpreter's last flush quiet).
+    """
+    try:
+        print(line, flush=True)
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)

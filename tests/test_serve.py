@@ -826,6 +826,40 @@ def test_rehab_serve_stops_cleanly_on_a_signal(tmp_path, sig):
     assert _port_is_free(port)
 
 
+def test_rehab_serve_stops_cleanly_when_its_reader_has_gone(tmp_path):
+    """``rehab serve | head -1``: once the pipe is closed, a signal still stops it cleanly.
+
+    Printing "stopping..." into the closed pipe raised BrokenPipeError, which skipped the
+    shutdown: the process hung with the loop running and the port taken.
+    """
+    port = _free_port()
+    argv = [sys.executable, "-m", "console.cli", "serve", "--port", str(port)]
+    proc = subprocess.Popen(
+        [*argv, "--data-dir", str(tmp_path)],
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None and proc.stderr is not None
+        for line in proc.stdout:
+            if line.startswith("console: "):
+                break
+        proc.stdout.close()  # as head does after its line
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+        errors = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, errors
+    assert "Traceback" not in errors and "BrokenPipeError" not in errors, errors
+    assert _port_is_free(port)
+
+
 def test_scene_schedule_keeps_its_rate_under_polling_jitter() -> None:
     """A therapist's 3D view gets the nominal update rate, not the rate rounded down to polls."""
     rng = np.random.default_rng(3)

@@ -18,9 +18,7 @@ import contextlib
 import json
 import math
 import queue
-import signal
 import sys
-import threading
 import time
 from collections.abc import Mapping
 from typing import Any, TextIO
@@ -46,6 +44,7 @@ from console.bus.keys import (
     station_of,
 )
 from console.bus.recorder import BusRecorder, RecorderError
+from console.stopping import StopRequest
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -137,24 +136,6 @@ def _fail(message: str, code: int = 2) -> int:
 def _positive(name: str, value: float | None) -> None:
     if value is not None and not (math.isfinite(value) and value > 0):
         raise BusConfigError(f"--{name} must be a positive number, got {value}")
-
-
-class _Stopper:
-    """SIGINT/SIGTERM end the loop cleanly (the recorder writes its summary)."""
-
-    def __init__(self) -> None:
-        self.event = threading.Event()
-        self._previous: dict[int, Any] = {}
-
-    def __enter__(self) -> threading.Event:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._previous[sig] = signal.signal(sig, lambda *_: self.event.set())
-        return self.event
-
-    def __exit__(self, *_exc: object) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
 
 
 def _deadline(duration_s: float | None) -> float:
@@ -266,7 +247,7 @@ def run_sub(args: argparse.Namespace, out: TextIO | None = None) -> int:
     deadline = _deadline(args.duration)
     tty = out.isatty()
     try:
-        with _Stopper() as stop:
+        with StopRequest() as stop:
             subscriber = session.declare_subscriber(
                 args.keyexpr, lambda s: inbox.put((str(s.key_expr), s.payload.to_bytes()))
             )
@@ -337,7 +318,7 @@ def run_record(args: argparse.Namespace) -> int:
     seen: set[str] = set()
     deadline = _deadline(args.duration)
     try:
-        with _Stopper() as stop:
+        with StopRequest() as stop:
             subscribers = [session.declare_subscriber(k, on_sample) for k in keys]
             print(f"recording {', '.join(keys)} to {args.out}", file=sys.stderr, flush=True)
             while not stop.is_set() and time.monotonic() < deadline:
@@ -436,7 +417,7 @@ def run_router(args: argparse.Namespace) -> int:
     print(f"router {session.zid()} listening on {endpoints}", flush=True)
     deadline = _deadline(args.duration)
     try:
-        with _Stopper() as stop:
+        with StopRequest() as stop:
             while not stop.is_set() and time.monotonic() < deadline:
                 stop.wait(min(0.2, max(0.0, deadline - time.monotonic())))
     finally:
