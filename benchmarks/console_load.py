@@ -320,18 +320,15 @@ def main() -> None:
         sleep_floor(args.duration, args.floor_process, args.floor_fifo)
         return
 
+    import console.serve as serve
     from console.serve import ENGINE_NICE, ENGINE_RT_PRIORITY, start_services
 
     data_dir = Path(tempfile.mkdtemp(prefix="rehab-bench-"))
     _switch_off(args.without)
     if args.gil_switch_ms is not None:
-        import console.serve
-
-        console.serve.GIL_SWITCH_INTERVAL_S = args.gil_switch_ms * 1e-3
+        serve.GIL_SWITCH_INTERVAL_S = args.gil_switch_ms * 1e-3
     if args.no_gc_freeze:
-        import console.serve
-
-        console.serve._freeze_long_lived_objects = lambda: None  # as before the freeze
+        serve._freeze_long_lived_objects = lambda: None  # as before the freeze
     services = start_services(device=args.device, port=_free_port(), data_dir=data_dir, bus=False)
     if args.no_deadline:
         _no_deadline(services.engine)

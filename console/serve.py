@@ -227,7 +227,7 @@ def _freeze_long_lived_objects() -> None:
 
     A full collection (the oldest generation) holds the interpreter lock while it walks every
     tracked object, and the engine shares that lock with the console. After start-up that is
-    about 140 000 objects (models, viser, numpy, the console): one full pass took 58-88 ms
+    about 140 000 objects (models, viser, numpy, the console): one full pass took 58-90 ms
     here, longer than any device's deadline. An allocation burst sets one off; a browser
     opening the console for the first time during a session did (viser reads its icon archive
     for the first panel): the loop was 60-91 ms late. Frozen (``gc.freeze``), start-up's
