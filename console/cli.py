@@ -12,6 +12,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from console.pipe import discard_stdout
+
 # Modules that provide subcommands, in help order.
 _SUBCOMMAND_MODULES = (
     "console.run_cmd",
@@ -44,7 +46,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if handler is None:
         parser.print_help()
         return 2
-    return int(handler(args) or 0)
+    try:
+        return int(handler(args) or 0)
+    except BrokenPipeError:
+        # The reader of the output has gone (``rehab sub --json | head``): that ends the job,
+        # which has closed what it opened on the way out; no traceback for it.
+        discard_stdout()
+        return 0
 
 
 if __name__ == "__main__":

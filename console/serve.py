@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from console.pipe import discard_stdout
 from console.profiles import ProfileStore
 from console.stopping import StopRequest
 from console.ui.session import SessionManager
@@ -348,12 +349,9 @@ def _say(line: str) -> None:
 
     ``rehab serve | head -1`` closes the pipe after the first line. The next print would raise
     BrokenPipeError, and one raised on the way out skipped the shutdown: the process hung with
-    the loop still running. The rest of the output goes to /dev/null instead (the recipe of
-    Python's signal documentation, which also keeps the interpreter's last flush quiet).
+    the loop still running. The rest of the output goes to /dev/null instead.
     """
     try:
         print(line, flush=True)
     except BrokenPipeError:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-        os.close(devnull)
+        discard_stdout()

@@ -134,6 +134,31 @@ def test_sub_json_lines_carry_each_sample(engine, station, capsys):
     assert seqs == list(range(seqs[0], seqs[0] + 20))
 
 
+def test_sub_ends_quietly_when_its_reader_has_gone(engine, station):
+    """``rehab sub --json | head -2``: the reader closing the pipe ends the subscriber with
+    status 0 and no traceback (a BrokenPipeError traceback and status 1 before)."""
+    _, endpoint = station
+    engine.start_thread(realtime=True)
+    sub = rehab(
+        *("sub", "--json", "--duration", "30", "--connect", endpoint),
+        *("--zenoh-config", str(EXAMPLES / "viewer.json5")),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        assert sub.stdout is not None and sub.stderr is not None
+        assert read_line(sub.stdout, 20.0).startswith('{"key":"rehab/bench1/state"')
+        sub.stdout.close()  # as head does after its lines
+        assert sub.wait(timeout=20) == 0
+        errors = sub.stderr.read()
+    finally:
+        engine.stop_loop()
+        if sub.poll() is None:
+            sub.kill()
+            sub.wait()
+    assert "Traceback" not in errors and "BrokenPipeError" not in errors, errors
+
+
 def test_sub_table_shows_rate_drops_and_latest_values(engine, station, capsys):
     _, endpoint = station
     engine.start_thread(realtime=True)
