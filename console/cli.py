@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -50,9 +51,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(handler(args) or 0)
     except BrokenPipeError:
         # The reader of the output has gone (``rehab sub --json | head``): that ends the job,
-        # which has closed what it opened on the way out; no traceback for it.
+        # which has closed what it opened on the way out. No traceback; the status a tool
+        # killed by SIGPIPE reports, so that a pipeline under ``pipefail`` sees the cut.
         discard_stdout()
-        return 0
+        return 128 + signal.SIGPIPE
 
 
 if __name__ == "__main__":

@@ -135,8 +135,8 @@ def test_sub_json_lines_carry_each_sample(engine, station, capsys):
 
 
 def test_sub_ends_quietly_when_its_reader_has_gone(engine, station):
-    """``rehab sub --json | head -2``: the reader closing the pipe ends the subscriber with
-    status 0 and no traceback (a BrokenPipeError traceback and status 1 before)."""
+    """``rehab sub --json | head -2``: the reader closing the pipe ends the subscriber without a
+    traceback (a BrokenPipeError traceback before), with the status of a tool SIGPIPE ends."""
     _, endpoint = station
     engine.start_thread(realtime=True)
     sub = rehab(
@@ -149,7 +149,7 @@ def test_sub_ends_quietly_when_its_reader_has_gone(engine, station):
         assert sub.stdout is not None and sub.stderr is not None
         assert read_line(sub.stdout, 20.0).startswith('{"key":"rehab/bench1/state"')
         sub.stdout.close()  # as head does after its lines
-        assert sub.wait(timeout=20) == 0
+        assert sub.wait(timeout=20) == 128 + signal.SIGPIPE
         errors = sub.stderr.read()
     finally:
         engine.stop_loop()
