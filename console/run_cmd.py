@@ -66,6 +66,13 @@ def _run(args: argparse.Namespace) -> int:
         bar.close()
         _report_failure(exc, args.debug)
         return 1
+    except KeyboardInterrupt:
+        bar.close()
+        parts = out / "parts"
+        kept = sorted(parts.glob("*.mcap")) if parts.is_dir() else []
+        where = f"; the recordings of the conditions run so far are in {parts}" if kept else ""
+        print(f"interrupted: no results written{where}", file=sys.stderr)
+        return 130
     bar.close()
     print(f"results: {out / 'results.json'}")
     print(f"report:  {out / 'report.md'}")

@@ -299,17 +299,38 @@ def _run_conditions(
                 progress(len(results), total, condition.id)
         return results
     context = multiprocessing.get_context("spawn")
+    waiting = iter(indices)
     with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-        futures = {pool.submit(_run_indexed, (protocol, i, parts_dir)): i for i in indices}
-        for future in concurrent.futures.as_completed(futures):
-            condition = protocol.conditions[futures[future]]
-            try:
-                results.append(future.result())
-            except Exception as exc:
-                pool.shutdown(wait=True, cancel_futures=True)
-                raise _condition_error(condition, exc, parts_dir) from exc
-            if progress:
-                progress(len(results), total, condition.id)
+        # At most one condition per worker is handed to the pool: the pool queues what it is
+        # given ahead of its workers, and a queued condition can no longer be cancelled.
+        running: dict[concurrent.futures.Future[ConditionResult], int] = {}
+
+        def hand_on_next() -> None:
+            i = next(waiting, None)
+            if i is not None:
+                running[pool.submit(_run_indexed, (protocol, i, parts_dir))] = i
+
+        for _ in range(jobs):
+            hand_on_next()
+        try:
+            while running:
+                done, _ = concurrent.futures.wait(
+                    running, return_when=concurrent.futures.FIRST_COMPLETED
+                )
+                for future in done:
+                    condition = protocol.conditions[running.pop(future)]
+                    try:
+                        results.append(future.result())
+                    except Exception as exc:
+                        raise _condition_error(condition, exc, parts_dir) from exc
+                    if progress:
+                        progress(len(results), total, condition.id)
+                    hand_on_next()
+        except BaseException:
+            # A failed condition or Ctrl-C: no further condition starts; the running ones end
+            # first (a Ctrl-C from the terminal reaches them too), so their recordings close.
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
     return results
 
 

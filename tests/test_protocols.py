@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import jsonschema
@@ -290,6 +293,43 @@ def test_a_crash_keeps_what_the_finished_conditions_recorded(
     (kept,) = sorted((out / "parts").glob("*.mcap"))
     topics = {topic for topic, _ in read_messages(kept)}
     assert topics and all(t.startswith("/") for t in topics), "the finished run is readable"
+    assert not (out / "results.json").exists()
+
+
+def test_ctrl_c_stops_a_parallel_run_and_keeps_what_it_recorded(tmp_path: Path) -> None:
+    """Ctrl-C from the terminal (SIGINT to the whole process group): no further condition
+    starts, the running ones stop with their recordings readable, a one-line message, status
+    130. Before, the conditions the pool had queued still ran and a traceback ended it."""
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "console.cli", "run", "protocols/raupex_active.toml"]
+    run = subprocess.Popen(
+        [*argv, "--jobs", "2", "--out", str(out)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a terminal's foreground job
+    )
+    parts = out / "parts"
+    try:
+        for _ in range(1200):  # the third of the five conditions has started
+            if parts.is_dir() and len(list(parts.glob("*.mcap"))) >= 3:
+                break
+            time.sleep(0.1)
+        os.killpg(run.pid, signal.SIGINT)
+        _, errors = run.communicate(timeout=120)
+    finally:
+        if run.poll() is None:
+            os.killpg(run.pid, signal.SIGKILL)
+            run.wait()
+    assert run.returncode == 130, errors
+    assert "Traceback" not in errors, errors
+    message = "interrupted: no results written; the recordings of the conditions run so far"
+    assert f"{message} are in {parts}" in errors
+    kept = sorted(parts.glob("*.mcap"))
+    assert 3 <= len(kept) < 5, [k.name for k in kept]  # the last condition never started
+    for recording in kept:
+        assert any(True for _ in read_messages(recording)), recording.name
     assert not (out / "results.json").exists()
 
 
