@@ -4,7 +4,7 @@ A Python signal handler runs in the main thread between two bytecodes, possibly 
 thread holds a lock. ``threading.Event.set`` takes the event's own lock, so an ``Event.set`` in
 a handler deadlocks when the signal lands while the main thread is inside ``Event.wait`` on the
 same event and holds it (between ``with self._cond`` and the lock's release in
-``Condition.wait``): ``rehab serve`` hung so in 3 of 12 SIGTERM shutdowns run under pytest,
+``Condition.wait``): ``rehab serve`` hung so in 6 of 26 SIGTERM shutdowns run under pytest,
 with the loop still running and the port taken. The handler here only assigns an attribute, which
 takes no lock; ``wait`` polls it.
 """
