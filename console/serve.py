@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import gc
+import ipaddress
 import logging
 import os
 import signal
@@ -201,6 +202,14 @@ def start_services(
             if ui:
                 from console.ui.app import ConsoleApp
 
+                if not _is_loopback(host):
+                    log.warning(
+                        "console on %s, beyond this computer: it has no login, so anyone who "
+                        "reaches this address can operate the device (to view it from another "
+                        "computer, keep loopback and forward the port over ssh -L)",
+                        host,
+                    )
+
                 services.app = ConsoleApp(
                     engine, store, sessions, host=host, port=port, station=station
                 )
@@ -221,6 +230,16 @@ def start_services(
     if realtime:
         _freeze_long_lived_objects()
     return services
+
+
+def _is_loopback(host: str) -> bool:
+    """Whether ``host`` (an address or a name) is this computer's loopback only."""
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a name: it may resolve to any interface
 
 
 def _freeze_long_lived_objects() -> None:

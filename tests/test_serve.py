@@ -656,6 +656,22 @@ def test_a_step_of_shutdown_that_fails_does_not_skip_the_rest(tmp_path, monkeypa
     assert closed == ["bus"] and _port_is_free(port)
 
 
+def test_a_console_beyond_loopback_is_served_with_a_warning(tmp_path, monkeypatch, caplog):
+    """Binding to a network address is allowed (deliberately, --host), but the console has no
+    login: the log says so; on loopback it says nothing."""
+    monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
+    for host, warned in (("127.0.0.1", False), ("0.0.0.0", True)):
+        caplog.clear()
+        services: Services = start_services(
+            data_dir=tmp_path, host=host, port=_free_port(), bus=False, realtime=False
+        )
+        try:
+            assert services.url is not None and host in services.url
+        finally:
+            services.close()
+        assert ("no login" in caplog.text) is warned, (host, caplog.text)
+
+
 def test_console_serves_and_frees_its_port_on_close(tmp_path, monkeypatch):
     monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
     port = _free_port()
