@@ -32,7 +32,13 @@ from viser.infra._async_message_buffer import AsyncMessageBuffer
 
 from console.cli import build_parser
 from console.profiles import ProfileStore
-from console.serve import ENGINE_RT_PRIORITY, SERVICE_RT_PRIORITY, Services, start_services
+from console.serve import (
+    ENGINE_RT_PRIORITY,
+    SERVICE_RT_PRIORITY,
+    Services,
+    _is_loopback,
+    start_services,
+)
 from console.ui import panels
 from console.ui.app import SCENE_HZ, ConsoleApp, _advance, banner_html
 from console.ui.control import ControlArbiter
@@ -670,6 +676,23 @@ def test_a_console_beyond_loopback_is_served_with_a_warning(tmp_path, monkeypatc
         finally:
             services.close()
         assert ("no login" in caplog.text) is warned, (host, caplog.text)
+
+
+@pytest.mark.parametrize(
+    ("host", "loopback"),
+    [
+        ("127.0.0.1", True),
+        ("127.0.0.5", True),
+        ("::1", True),
+        ("localhost", True),
+        ("0.0.0.0", False),
+        ("::", False),
+        ("10.0.0.2", False),
+        ("station.lan", False),  # a name may resolve to any interface
+    ],
+)
+def test_only_loopback_addresses_count_as_loopback(host, loopback):
+    assert _is_loopback(host) is loopback
 
 
 def test_console_serves_and_frees_its_port_on_close(tmp_path, monkeypatch):
