@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import traceback
 from pathlib import Path
@@ -42,6 +43,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=_run)
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread as Ctrl-C raises KeyboardInterrupt: the run stops the
+    same way (no further condition, the running ones interrupted, no results)."""
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    # A second SIGTERM ends the process at once; its workers end with it (their initializer).
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    raise _Terminated
+
+
 def _run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -56,6 +68,7 @@ def _run(args: argparse.Namespace) -> int:
         bar.set_postfix_str(condition_id)
         bar.update(1)
 
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         run_protocol(args.protocol, out, jobs=args.jobs, progress=progress, only=args.only)
     except ProtocolError as exc:
@@ -66,13 +79,15 @@ def _run(args: argparse.Namespace) -> int:
         bar.close()
         _report_failure(exc, args.debug)
         return 1
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         bar.close()
         parts = out / "parts"
         kept = sorted(parts.glob("*.mcap")) if parts.is_dir() else []
         where = f"; the recordings of the conditions run so far are in {parts}" if kept else ""
         print(f"interrupted: no results written{where}", file=sys.stderr)
-        return 130
+        return 128 + (signal.SIGTERM if isinstance(exc, _Terminated) else signal.SIGINT)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     bar.close()
     print(f"results: {out / 'results.json'}")
     print(f"report:  {out / 'report.md'}")

@@ -17,6 +17,7 @@ from __future__ import annotations
 import concurrent.futures
 import json
 import multiprocessing
+import os
 import re
 import shutil
 from collections.abc import Callable, Iterator, Sequence
@@ -27,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from protocols import worker_processes
 from protocols.analysis import Analysis, analysis_for
 from protocols.recording import McapRecorder, merge_recordings
 from protocols.schema import Condition, Protocol, ProtocolError, load_protocol, protocol_error
@@ -125,7 +127,8 @@ def run_condition(protocol: Protocol, condition: Condition, parts_dir: Path) -> 
 
 def _run_indexed(args: tuple[Protocol, int, Path]) -> ConditionResult:
     protocol, index, parts_dir = args
-    return run_condition(protocol, protocol.conditions[index], parts_dir)
+    with worker_processes.busy():
+        return run_condition(protocol, protocol.conditions[index], parts_dir)
 
 
 def select_conditions(protocol: Protocol, only: Sequence[str] | None) -> list[int]:
@@ -300,7 +303,13 @@ def _run_conditions(
         return results
     context = multiprocessing.get_context("spawn")
     waiting = iter(indices)
-    with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+    before = multiprocessing.active_children()
+    with concurrent.futures.ProcessPoolExecutor(
+        max_workers=jobs,
+        mp_context=context,
+        initializer=worker_processes.init_worker,
+        initargs=(os.getpid(),),
+    ) as pool:
         # At most one condition per worker is handed to the pool: the pool queues what it is
         # given ahead of its workers, and a queued condition can no longer be cancelled.
         running: dict[concurrent.futures.Future[ConditionResult], int] = {}
@@ -326,9 +335,12 @@ def _run_conditions(
                     if progress:
                         progress(len(results), total, condition.id)
                     hand_on_next()
-        except BaseException:
-            # A failed condition or Ctrl-C: no further condition starts; the running ones end
-            # first (a Ctrl-C from the terminal reaches them too), so their recordings close.
+        except BaseException as exc:
+            # A failed condition or an interruption: no further condition starts. After a
+            # failure the running ones end first; an interruption (Ctrl-C reaches them too,
+            # a signal to this process only does not) stops them, and their recordings close.
+            if isinstance(exc, KeyboardInterrupt):
+                worker_processes.interrupt(running, worker_processes.workers_since(before))
             pool.shutdown(wait=True, cancel_futures=True)
             raise
     return results

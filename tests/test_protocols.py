@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import jsonschema
+import psutil
 import pytest
 
 from protocols.myoshirt_analysis import excess_deg_per_newton
@@ -296,11 +297,12 @@ def test_a_crash_keeps_what_the_finished_conditions_recorded(
     assert not (out / "results.json").exists()
 
 
-def test_ctrl_c_stops_a_parallel_run_and_keeps_what_it_recorded(tmp_path: Path) -> None:
-    """Ctrl-C from the terminal (SIGINT to the whole process group): no further condition
-    starts, the running ones stop with their recordings readable, a one-line message, status
-    130. Before, the conditions the pool had queued still ran and a traceback ended it."""
-    out = tmp_path / "out"
+def _parallel_run_signalled(
+    out: Path, sig: signal.Signals, whole_group: bool, after_parts: int = 3
+) -> tuple[subprocess.Popen[str], str, list[psutil.Process]]:
+    """``rehab run raupex_active.toml --jobs 2`` (five conditions) in its own process group,
+    sent ``sig`` once ``after_parts`` conditions have started: (the ended run, its stderr, the
+    processes it had started)."""
     argv = [sys.executable, "-m", "console.cli", "run", "protocols/raupex_active.toml"]
     run = subprocess.Popen(
         [*argv, "--jobs", "2", "--out", str(out)],
@@ -312,25 +314,85 @@ def test_ctrl_c_stops_a_parallel_run_and_keeps_what_it_recorded(tmp_path: Path) 
     )
     parts = out / "parts"
     try:
-        for _ in range(1200):  # the third of the five conditions has started
-            if parts.is_dir() and len(list(parts.glob("*.mcap"))) >= 3:
+        for _ in range(1200):
+            if parts.is_dir() and len(list(parts.glob("*.mcap"))) >= after_parts:
                 break
             time.sleep(0.1)
-        os.killpg(run.pid, signal.SIGINT)
+        children = psutil.Process(run.pid).children()
+        if whole_group:
+            os.killpg(run.pid, sig)
+        else:
+            os.kill(run.pid, sig)
         _, errors = run.communicate(timeout=120)
     finally:
         if run.poll() is None:
             os.killpg(run.pid, signal.SIGKILL)
             run.wait()
-    assert run.returncode == 130, errors
+    return run, errors, children
+
+
+def _ended(processes: list[psutil.Process], timeout_s: float = 30.0) -> list[psutil.Process]:
+    """Those of ``processes`` still running after ``timeout_s`` (a zombie has ended)."""
+    _, alive = psutil.wait_procs(processes, timeout=timeout_s)
+    return [p for p in alive if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+
+
+def _check_interrupted(out: Path, errors: str) -> None:
+    """No traceback, the one-line message, the conditions started so far recorded and each
+    recording readable, a condition running at the signal stopped before its exercise's end,
+    the last condition never started, no results."""
     assert "Traceback" not in errors, errors
+    parts = out / "parts"
     message = "interrupted: no results written; the recordings of the conditions run so far"
     assert f"{message} are in {parts}" in errors
     kept = sorted(parts.glob("*.mcap"))
-    assert 3 <= len(kept) < 5, [k.name for k in kept]  # the last condition never started
+    assert 3 <= len(kept) < 5, [k.name for k in kept]
+    finished = []
     for recording in kept:
-        assert any(True for _ in read_messages(recording)), recording.name
+        states = [m for topic, m in read_messages(recording) if topic == "/state"]
+        assert states, recording.name
+        finished.append(states[-1]["exercise_finished"] == 1.0)
+    assert not all(finished), "the conditions running at the signal went on to their end"
     assert not (out / "results.json").exists()
+
+
+def test_ctrl_c_stops_a_parallel_run_and_keeps_what_it_recorded(tmp_path: Path) -> None:
+    """Ctrl-C from the terminal (SIGINT to the whole process group): no further condition
+    starts, the running ones stop with their recordings readable, a one-line message, status
+    130. Before, the conditions the pool had queued still ran and a traceback ended it."""
+    out = tmp_path / "out"
+    run, errors, _ = _parallel_run_signalled(out, signal.SIGINT, whole_group=True)
+    assert run.returncode == 130, errors
+    _check_interrupted(out, errors)
+
+
+@pytest.mark.parametrize(("sig", "status"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_to_the_run_alone_stops_its_workers_too(
+    tmp_path: Path, sig: signal.Signals, status: int
+) -> None:
+    """A signal to the run's main process only (a job scheduler's SIGTERM, ``kill -INT``):
+    the running conditions are interrupted as by Ctrl-C, their recordings stay readable, and
+    no worker outlives the run. Before, SIGTERM ended the main process alone and its workers
+    waited for work for ever; SIGINT let the running conditions go on to their end."""
+    out = tmp_path / "out"
+    run, errors, children = _parallel_run_signalled(out, sig, whole_group=False)
+    assert run.returncode == status, errors
+    _check_interrupted(out, errors)
+    assert not _ended(children), "a worker outlived the run"
+
+
+def test_the_workers_of_a_killed_run_end_with_it(tmp_path: Path) -> None:
+    """SIGKILL (or the OOM killer) to a parallel run: its workers end with it instead of
+    waiting for work for ever; what they recorded stays readable."""
+    out = tmp_path / "out"
+    run, _, children = _parallel_run_signalled(
+        out, signal.SIGKILL, whole_group=False, after_parts=2
+    )
+    assert run.returncode == -signal.SIGKILL
+    assert len(children) >= 2
+    assert not _ended(children), "a worker outlived the killed run"
+    for recording in sorted((out / "parts").glob("*.mcap")):
+        assert any(True for _ in read_messages(recording)), recording.name
 
 
 # -- end to end -----------------------------------------------------------------------------------------------
