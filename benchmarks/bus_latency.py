@@ -75,7 +75,7 @@ def subscribe(endpoint: str, key: str) -> None:
     session.close()
     lat_ms = np.array(latencies, dtype=float) / 1e6
     gaps = int(np.sum(np.diff(np.array(seqs)) - 1)) if len(seqs) > 1 else 0
-    result = {"samples": len(latencies), "lost": gaps}
+    result: dict[str, float] = {"samples": len(latencies), "lost": gaps}
     if len(lat_ms):
         result.update(
             p50_ms=float(np.percentile(lat_ms, 50)),
@@ -124,7 +124,8 @@ def baseline(
         congestion_control=zenoh.CongestionControl.DROP,
     )
     child = _start_subscriber(endpoint, "rehab/baseline/state")
-    _wait_matching(lambda: publisher.matching_status.matching)
+    # zenoh 1.10's stubs type matching_status as a bool; at run time it is a MatchingStatus.
+    _wait_matching(lambda: publisher.matching_status.matching)  # type: ignore[attr-defined]
     pad = "x" * max(
         0, payload_bytes - len(json.dumps({"seq": 0, "wall_ns": time.time_ns(), "pad": ""}))
     )

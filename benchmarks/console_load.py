@@ -228,7 +228,7 @@ def run_clients(url: str, count: int, duration_s: float, nice: int) -> None:
         browser.close()
 
 
-def _read_message(child: subprocess.Popen[str], key: str) -> object:
+def _read_message(child: subprocess.Popen[str], key: str) -> Any:
     assert child.stdout is not None
     for line in child.stdout:
         line = line.strip()
@@ -390,7 +390,7 @@ def main() -> None:
         if join_timer is not None:
             join_timer.start()
         if child is not None:
-            rates = list(_read_message(child, "frames_per_s"))  # type: ignore[call-overload]
+            rates = list(_read_message(child, "frames_per_s"))
         else:
             time.sleep(args.duration)
             rates = []
@@ -402,7 +402,7 @@ def main() -> None:
             for start, end in zip(cpu_start, _cpu_seconds(process, child), strict=True)
         )
         p50, p99, worst = probe.summary_ms()
-        f50, f99, fmax = floor_message  # type: ignore[misc]
+        f50, f99, fmax = floor_message
         scene_rate = (scene_view.frames - scene_start) / elapsed if scene_view is not None else 0.0
         print(
             f"device {args.device}, {args.clients} browser clients in their own process at nice "

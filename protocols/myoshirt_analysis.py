@@ -27,7 +27,7 @@ LOG_HZ = 200.0
 REQUIRED_BANDWIDTH_HZ = 0.67
 """Minimum movement bandwidth for daily-life assistance (paper II-A)."""
 
-PAPER_TABLE_I = {
+PAPER_TABLE_I: dict[str, dict[str, float | None]] = {
     "DF": {
         "overshoot_pct": None,
         "rise_time_s": 0.63,
@@ -55,7 +55,7 @@ PAPER_TRACKING_CUTOFF_HZ = {
     "DF": "0.63 (text) / 0.68 (Fig. 4)",
     "IF": "0.78 (text) / 0.82 (Fig. 4)",
 }
-PAPER_FIG5_MEDIANS = {
+PAPER_FIG5_MEDIANS: dict[str, dict[str, float | None]] = {
     "DF": {"pos_rmse_deg": 3.9, "pos_sparc": -4.3, "force_rmse_N": 10.4, "force_sparc": -6.6},
     "IF": {"pos_rmse_deg": 3.4, "pos_sparc": -4.1, "force_rmse_N": 3.4, "force_sparc": -4.5},
     "unpowered": {
@@ -501,8 +501,9 @@ class MyoshirtAnalysis:
         if "unpowered" in medians:
             base = medians["unpowered"]["pos_rmse_deg"]
             for c in ("DF", "IF"):
-                if c in medians and base:
-                    value = medians[c]["pos_rmse_deg"]
+                value = medians[c]["pos_rmse_deg"] if c in medians else None
+                # None when the controller's first run was cut short by a safety trip.
+                if base and value is not None:
                     checks.append(
                         (
                             f"{c} position RMSE close to unpowered (within 1.5 deg or 40 %)",
@@ -639,12 +640,15 @@ def _displacement_lines(medians: dict[str, dict[str, float | None]]) -> list[str
 def _tracking_difference_lines(medians: dict[str, dict[str, float | None]]) -> list[str]:
     """Why the simulated Fig. 5 medians differ from the paper's, with this run's numbers."""
     unpowered = medians["unpowered"]["pos_rmse_deg"]
-    paper = PAPER_FIG5_MEDIANS
+    paper_unpowered = PAPER_FIG5_MEDIANS["unpowered"]["pos_rmse_deg"]
+    paper_df_force = PAPER_FIG5_MEDIANS["DF"]["force_rmse_N"]
+    # Only the unpowered condition's force entries are missing from the paper's table.
+    assert paper_unpowered is not None and paper_df_force is not None
     lines = []
-    if unpowered is not None and unpowered < paper["unpowered"]["pos_rmse_deg"]:
+    if unpowered is not None and unpowered < paper_unpowered:
         lines.append(
             f"- **Position RMSE** is below the paper's in the unpowered condition too "
-            f"({_fmt(unpowered)} against {_fmt(paper['unpowered']['pos_rmse_deg'])} deg), so the "
+            f"({_fmt(unpowered)} against {_fmt(paper_unpowered)} deg), so the "
             "gap is the simulated person's, not a controller's: their errors against the screen "
             f"are the {MotorControl().anticipation_error_s * 1e3:.0f} ms residual lag of their "
             "plan, motor noise and what their delayed feedback leaves (sim/patient.py); "
@@ -653,12 +657,12 @@ def _tracking_difference_lines(medians: dict[str, dict[str, float | None]]) -> l
             "so what a controller adds over unpowered is what its force error still does to them."
         )
     df = medians.get("DF", {}).get("force_rmse_N")
-    if df is not None and df > paper["DF"]["force_rmse_N"]:
+    if df is not None and df > paper_df_force:
         plant = Plant()
         winding = 100.0 * plant.capstan_factor("wearable")
         paying_out = 100.0 * plant.capstan_factor_paying_out("wearable")
         lines.append(
-            f"- **DF's force RMSE** ({_fmt(df)} against {_fmt(paper['DF']['force_rmse_N'])} N) "
+            f"- **DF's force RMSE** ({_fmt(df)} against {_fmt(paper_df_force)} N) "
             "is mostly the Bowden friction that DF, without a model of it, leaves in the force: "
             "eq. 11's levels plus the capstan share that grows with tension "
             f"({winding:.1f} % of the tension winding, {paying_out:.1f} % paying out, "

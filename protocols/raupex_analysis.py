@@ -742,8 +742,13 @@ def _table_5_section(passive: list[Any], active: list[Any], out: Path, checks: l
             if a is None or p is None:
                 continue
             holds = p < 0.5 * a
-            paper = PAPER_TABLE_5["A"][k * 2 - 2] * 1e-3 / PAPER_TABLE_4["A"]["Ex_32"][k * 2 - 2]
-            evidence = f"passive {_fmt(p)} vs active {_fmt(a)} (ratio {p / a:.2f}; paper {paper:.2f} for A)"
+            paper_ratio = (
+                PAPER_TABLE_5["A"][k * 2 - 2] * 1e-3 / PAPER_TABLE_4["A"]["Ex_32"][k * 2 - 2]
+            )
+            evidence = (
+                f"passive {_fmt(p)} vs active {_fmt(a)} "
+                f"(ratio {p / a:.2f}; paper {paper_ratio:.2f} for A)"
+            )
             evidence += _static_split_ratio_text(passive, active, k)
             if not holds:
                 evidence += f". {_WHY_NOT[f'passive_{k}']}"

@@ -204,7 +204,7 @@ def _field_of_command(
         return test
     match = re.search(r"exercise\.(\w+)", error)
     key = match.group(1) if match else None
-    if key in condition.exercise:
+    if key is not None and key in condition.exercise:
         return (*test, "exercise", key)
     if key == "repetitions" and condition.participant is not None:
         # Not in the test's exercise table: the device's analysis filled it in from the

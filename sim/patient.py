@@ -38,6 +38,8 @@ import numpy as np
 from sim.anthropometry import SEXES, Person
 
 Side = Literal["right", "left"]
+JointValues = Sequence[float] | np.ndarray
+"""One value per joint: a plain sequence, or a 1-D array (a slice of the MuJoCo state is one)."""
 
 
 class PatientError(ValueError):
@@ -356,12 +358,12 @@ class VolitionalTorque:
 
     def step(
         self,
-        theta: Sequence[float],
-        dtheta: Sequence[float],
-        target: Sequence[float],
-        dtarget: Sequence[float],
-        ddtarget: Sequence[float],
-        gravity_nm: Sequence[float],
+        theta: JointValues,
+        dtheta: JointValues,
+        target: JointValues,
+        dtarget: JointValues,
+        ddtarget: JointValues,
+        gravity_nm: JointValues,
     ) -> tuple[float, ...]:
         """tau_b for this tick [N m], one per joint.
 

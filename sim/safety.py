@@ -132,7 +132,7 @@ class SafetySupervisor:
         self._lock = threading.RLock()
         self._zero = ActuatorCommand(
             values=(0.0,) * len(actuator_names),
-            kinds=("effort",) * len(actuator_names),
+            kinds=tuple("effort" for _ in actuator_names),
             enabled=False,
         )
 

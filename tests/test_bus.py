@@ -56,7 +56,7 @@ class Collector:
         )
 
     def take(self, n: int, timeout_s: float = 5.0) -> list[dict[str, Any]]:
-        out = []
+        out: list[dict[str, Any]] = []
         deadline = time.monotonic() + timeout_s
         while len(out) < n and time.monotonic() < deadline:
             with contextlib.suppress(queue.Empty):

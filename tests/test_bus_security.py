@@ -53,7 +53,7 @@ def states_seen(session: zenoh.Session, bus: BusStation, engine: Engine) -> list
         time.sleep(0.01)
     for _ in range(25):
         engine.tick()
-    samples = []
+    samples: list[dict[str, Any]] = []
     try:
         while len(samples) < 5:
             samples.append(got.get(timeout=2.0))

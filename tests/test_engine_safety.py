@@ -9,7 +9,7 @@ import pytest
 
 from sim.commands import CommandError, parse_command
 from sim.devices.myoshirt import Myoshirt
-from sim.engine import Engine, Snapshot
+from sim.engine import Engine, Event, Snapshot
 from sim.safety import (
     ActuatorCommand,
     SafetyLimits,
@@ -118,7 +118,7 @@ def test_a_refusal_can_be_asked_for_without_sending_the_command() -> None:
 
 def test_rejections_are_events_and_the_loop_keeps_running() -> None:
     engine = Engine(Myoshirt(mode="IF"), seed=0)
-    events = []
+    events: list[Event] = []
     engine.add_listener(events.append)
     engine.submit({"op": "start"})
     engine.run(0.2)

@@ -146,6 +146,7 @@ def test_if_is_deactivated_inside_the_deadband() -> None:
 def test_controllers_are_pure() -> None:
     """sim/control never imports the simulator; controllers see only ForceInput numbers."""
     for module in (myoshirt, ga_estimator, filters):
+        assert module.__file__ is not None  # imported from source, not a namespace package
         tree = ast.parse(Path(module.__file__).read_text())
         imported = {
             alias.name.split(".")[0]

@@ -12,7 +12,7 @@ from sim.anthropometry import arm_of
 from sim.control.ga_estimator import GaEstimator, lever_arm
 from sim.devices import myoshirt_model as mdl
 from sim.devices.myoshirt import GAINS, HARNESS, Myoshirt
-from sim.safety import ActuatorCommand
+from sim.safety import ActuatorCommand, CommandKind
 
 VARIANTS = ("wearable", "testbench")
 
@@ -64,7 +64,7 @@ def test_asset_files_load_and_match_the_generator() -> None:
 @pytest.mark.parametrize("variant", VARIANTS)
 @pytest.mark.parametrize("kind", ["effort", "velocity"])
 def test_one_second_of_noisy_commands_raises_no_warning_and_never_pushes(
-    variant: str, kind: str
+    variant: str, kind: CommandKind
 ) -> None:
     device = _device(variant)
     limit = device.plant.force_limit_n if kind == "effort" else device.plant.max_spool_speed_rad_s

@@ -38,6 +38,7 @@ from sim.control.raupex_mode import (
     ModeError,
     ModeSelector,
     ModeSelectorParams,
+    ModeSetting,
     PatientOrientedController,
     TrackingGains,
     tracking_torque,
@@ -801,6 +802,7 @@ def test_force_loop_adds_kd_times_filtered_rate_of_force_error(force_kd_s: float
         expected = kp * out.force_error_nm + force_kd_s * rate * (1.0 - a**n)
         assert out.torque_nm == pytest.approx(expected, rel=1e-9, abs=1e-12)
     # 300 ticks are 19 filter time constants: the derivative share is k_d de/dt itself.
+    assert out is not None
     assert out.torque_nm - kp * out.force_error_nm == pytest.approx(force_kd_s * rate, rel=1e-6)
 
 
@@ -900,7 +902,7 @@ def _slow_exercise() -> Exercise:
     return _exercise([(90.0, 60.0), (0.0, 0.0)], speed=0.01, accel=0.1)
 
 
-def _poc(blend_time_s: float, setting: str = "active") -> PatientOrientedController:
+def _poc(blend_time_s: float, setting: ModeSetting = "active") -> PatientOrientedController:
     return PatientOrientedController(
         CHAIN,
         rd.FrictionParams((0.2, 0.1), (0.9, 0.6), (0.3, 0.15)),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -71,6 +72,7 @@ def _first_tripped(snaps: list[Snapshot]) -> int:
 # -- loading, sensors ---------------------------------------------------------------------------
 def test_default_device_loads_and_runs_with_its_signals() -> None:
     device = make_device("raupex")
+    assert isinstance(device, Raupex)
     assert device.name == "raupex" and device.modes == ("automatic", "active", "passive")
     engine = Engine(device, seed=1)
     assert engine.submit({"op": "start"}).ok
@@ -387,7 +389,7 @@ def _running(
     mode: str = "active",
     exercise: dict | None = None,
     seconds: float = 1.0,
-    **options: object,
+    **options: Any,
 ):
     engine, device, snaps, events = _engine(patient, mode, exercise or {"name": "Ex_21"}, **options)
     engine.submit({"op": "start"})
@@ -655,7 +657,8 @@ def test_joint_speed_limit_trips_to_a_posture_hold() -> None:
     engine.run(4.0)  # Ex_22 moves at 5 pi / 8 rad/s = 112.5 deg/s
     first = _first_tripped(snaps)
     trip = snaps[first]
-    assert "speed" in (trip.safety.reason or "") and "beyond limit 90.0 deg/s" in trip.safety.reason
+    reason = trip.safety.reason or ""
+    assert "speed" in reason and "beyond limit 90.0 deg/s" in reason
     assert trip.safety.category == "hold" and _trip(events).data["category"] == "hold"
     _assert_holds_present_posture(device, trip)  # braking from the trip's own tick
     held = device.hold_command()

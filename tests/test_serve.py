@@ -28,7 +28,9 @@ import numpy as np
 import pytest
 import viser
 import websockets
+from viser.infra import ClientId
 from viser.infra._async_message_buffer import AsyncMessageBuffer
+from websockets.typing import Subprotocol
 
 from console.cli import build_parser
 from console.profiles import ProfileStore
@@ -76,6 +78,8 @@ from sim.safety import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
+VISER_SUBPROTOCOL = Subprotocol(f"viser-v{viser.__version__}")
+"""What viser's browser client offers when it opens the websocket."""
 
 FAKE_XML = """<mujoco><worldbody><body name="link" pos="0 0 1">
 <joint name="hinge" type="hinge" axis="0 1 0"/>
@@ -262,7 +266,7 @@ def test_share_request_from_a_client_opens_no_tunnel(monkeypatch):
 
         async def request_share() -> None:
             uri = f"ws://127.0.0.1:{port}"
-            async with websockets.connect(uri, subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+            async with websockets.connect(uri, subprotocols=[VISER_SUBPROTOCOL]) as ws:
                 await ws.send(msgspec.msgpack.encode({"type": "ShareUrlRequest"}))
                 for _ in range(200):
                     if server.share_requests_refused:
@@ -801,7 +805,7 @@ def test_view_is_drawn_only_while_a_browser_watches(tmp_path):
         async def watch(updates: int, timeout_s: float = 30.0) -> int:
             """Connect as a viewer and read until the view has been updated ``updates`` times."""
             uri = f"ws://127.0.0.1:{port}"
-            async with websockets.connect(uri, subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+            async with websockets.connect(uri, subprotocols=[VISER_SUBPROTOCOL]) as ws:
                 await ws.send(msgspec.msgpack.encode(CAMERA_MESSAGE))
                 start = services.app.scene_view.frames
                 end = time.monotonic() + timeout_s
@@ -1002,8 +1006,10 @@ def _raupex_session(tmp_path: Path, mode: str, exercise: dict[str, Any], run_s: 
         engine.tick()
         assert engine.submit({"op": "start"}).ok
         engine.run(run_s)
-        finished_at = engine.last_snapshot.signals["exercise_time_s"]
-        signals = dict(engine.last_snapshot.signals)
+        snap = engine.last_snapshot
+        assert snap is not None
+        finished_at = snap.signals["exercise_time_s"]
+        signals = dict(snap.signals)
         assert engine.submit({"op": "stop"}).ok
         engine.tick()
         assert sessions.flush()
@@ -1266,7 +1272,7 @@ def _console_page(
 
     async def view() -> None:
         uri = f"ws://127.0.0.1:{port}"
-        async with websockets.connect(uri, subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+        async with websockets.connect(uri, subprotocols=[VISER_SUBPROTOCOL]) as ws:
             await ws.send(msgspec.msgpack.encode(CAMERA_MESSAGE))
             while not closing.is_set():
                 with contextlib.suppress(TimeoutError):
@@ -1294,7 +1300,7 @@ def _send_as_page(services: Services, panel: ClientPanel, handle: Any, value: An
 
     future = asyncio.run_coroutine_threadsafe(
         panel.gui._handle_gui_updates(
-            panel.client.client_id, GuiUpdateMessage(element_id(handle), {"value": value})
+            ClientId(panel.client.client_id), GuiUpdateMessage(element_id(handle), {"value": value})
         ),
         services.app.server._event_loop,
     )

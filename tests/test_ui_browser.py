@@ -23,11 +23,13 @@ import socket
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import pytest
 
 pytest.importorskip("playwright.sync_api")
-from playwright.sync_api import Browser, Locator, Page, expect, sync_playwright
+from playwright.sync_api import Browser, Locator, Page, ViewportSize, expect, sync_playwright
+from viser.infra import ClientId
 
 from console.browser import CHROMIUM, CHROMIUM_ARGS
 from console.serve import Services, start_services
@@ -36,8 +38,10 @@ from sim.devices import available_devices
 
 pytestmark = pytest.mark.browser
 
+T = TypeVar("T")
+
 SCREENSHOTS = Path(__file__).resolve().parents[1] / "docs" / "screenshots"
-VIEWPORT = {"width": 1280, "height": 820}
+VIEWPORT: ViewportSize = {"width": 1280, "height": 820}
 TIMEOUT_MS = 60_000
 
 expect.set_options(timeout=TIMEOUT_MS)
@@ -46,9 +50,7 @@ if not CHROMIUM.exists():
     pytest.skip("Debian's chromium is not installed", allow_module_level=True)
 
 
-def wait_until(
-    condition: Callable[[], object], timeout_s: float = 20.0, what: str = "condition"
-) -> object:
+def wait_until(condition: Callable[[], T], timeout_s: float = 20.0, what: str = "condition") -> T:
     deadline = time.monotonic() + timeout_s
     while True:
         value = condition()
@@ -118,6 +120,7 @@ def open_console(browser: Browser, services: Services) -> tuple[Page, ClientPane
     known = set(services.app.panels)
     page = browser.new_page(viewport=VIEWPORT)
     page.set_default_timeout(TIMEOUT_MS)
+    assert services.url is not None  # started with the console, not the bus alone
     page.goto(services.url)
     page.get_by_role("button", name="EMERGENCY STOP").wait_for()
     new = wait_until(lambda: set(services.app.panels) - known, what="the page's panel")
@@ -152,7 +155,8 @@ def send_as_page(services: Services, panel: ClientPanel, handle, value) -> None:
     api = panel.gui
     future = asyncio.run_coroutine_threadsafe(
         api._handle_gui_updates(
-            panel.client.client_id, GuiUpdateMessage(element_id(handle), {"value": value})
+            ClientId(panel.client.client_id),
+            GuiUpdateMessage(element_id(handle), {"value": value}),
         ),
         services.app.server._event_loop,
     )
@@ -472,7 +476,9 @@ def _switch_to(page: Page, panel: ClientPanel, services: Services, device: str) 
         choose(page, panel.device_dd, device)
     wait_until(
         lambda: (
-            services.app._device == device and panel.mode_dd.value in services.engine.device.modes
+            services.app._device == device
+            and panel.mode_dd is not None
+            and panel.mode_dd.value in services.engine.device.modes
         ),
         what=f"{device} built",
     )

@@ -27,7 +27,7 @@ import viser
 
 from console.profiles import ProfileStore, SessionRecord
 from console.ui.control import ControlArbiter
-from console.ui.panels import ClientPanel, session_summary, status_line
+from console.ui.panels import ClientPanel, NoticeColor, session_summary, status_line
 from console.ui.plots import SAMPLE_PERIOD_S, PlotBoard, charts_for
 from console.ui.scene import SceneView
 from console.ui.server import ConsoleServer
@@ -386,9 +386,9 @@ class ConsoleApp:
             # Refused when applied (the state changed since it was queued): tell its sender.
             source = str(event.data.get("source", ""))
             if source.startswith("ui:"):
-                panel = self.panels.get(int(source[3:]))
-                if panel is not None:
-                    panel.notify("Refused", str(event.data.get("reason")))
+                sender = self.panels.get(int(source[3:]))
+                if sender is not None:
+                    sender.notify("Refused", str(event.data.get("reason")))
 
     def _session_closed(self, record: SessionRecord) -> None:
         self._notify_all("Session stored", session_summary(record), "green", 10.0)
@@ -398,7 +398,7 @@ class ConsoleApp:
             with contextlib.suppress(Exception):
                 panel.refresh_history(keep_metric=True)
 
-    def _notify_all(self, title: str, body: str, color: str, seconds: float) -> None:
+    def _notify_all(self, title: str, body: str, color: NoticeColor, seconds: float) -> None:
         with self._lock:
             panels = list(self.panels.values())
         for panel in panels:

@@ -17,6 +17,10 @@ import viser
 from console.ui.inputs import InputError, format_number, parse_number
 from sim.devices.cable4_exercise import EXPERIMENT_JOINT_SIGNS, SEGMENT_LABELS
 
+# mypy takes viser's handle ``value`` as read-only (viser declares its setter after another
+# method, which mypy does not recognise; assigning works), and cannot type a lambda whose
+# argument is bound by a default: hence the ``type: ignore[misc]`` comments in this module.
+
 Submit = Callable[[dict[str, Any]], None]
 """Called with a candidate exercise (not yet validated by the device)."""
 Validate = Callable[[dict[str, Any]], str | None]
@@ -112,14 +116,14 @@ class SineEditor(ExerciseEditor):
             try:
                 out[key] = parse_number(self.texts[key].value, label, -_ANY, _ANY)
             except InputError:
-                self.texts[key].value = format_number(self.accepted[key])
+                self.texts[key].value = format_number(self.accepted[key])  # type: ignore[misc]
                 raise
         self.submit(out)
 
     def revert(self) -> None:
         """Back to the exercise in force."""
         for key, text in self.texts.items():
-            text.value = format_number(self.accepted[key])
+            text.value = format_number(self.accepted[key])  # type: ignore[misc]
 
     def show(self, exercise: Mapping[str, Any]) -> None:
         if exercise.get("kind") != "sine":
@@ -127,7 +131,7 @@ class SineEditor(ExerciseEditor):
         for key, text in self.texts.items():
             if key in exercise:
                 self.accepted[key] = float(exercise[key])
-                text.value = format_number(float(exercise[key]))
+                text.value = format_number(float(exercise[key]))  # type: ignore[misc]
 
 
 class GridEditor(ExerciseEditor):
@@ -159,7 +163,11 @@ class GridEditor(ExerciseEditor):
             )
             self.groups.append(group)
             self.controls.append(group)
-            self.wire(group, lambda g=group: self.submit(self.exercise_of(g.value)), None)
+            self.wire(
+                group,
+                lambda g=group: self.submit(self.exercise_of(g.value)),  # type: ignore[misc]
+                None,
+            )
         self._build_own_movement(current)
 
     def _build_own_movement(self, current: dict[str, Any]) -> None:
@@ -185,10 +193,10 @@ class GridEditor(ExerciseEditor):
         exercise = self.own_movement(self.movements.value)  # wire() reverts on InputError
         self.submit(exercise)
         self.accepted_movements = format_number(float(exercise["repetitions"]))
-        self.movements.value = self.accepted_movements
+        self.movements.value = self.accepted_movements  # type: ignore[misc]
 
     def _revert_movements(self) -> None:
-        self.movements.value = self.accepted_movements
+        self.movements.value = self.accepted_movements  # type: ignore[misc]
 
     @classmethod
     def own_movement(cls, text: object) -> dict[str, Any]:
@@ -350,11 +358,11 @@ class JsonEditor(ExerciseEditor):
         return value
 
     def revert(self) -> None:
-        self.text.value = self.accepted
+        self.text.value = self.accepted  # type: ignore[misc]
 
     def show(self, exercise: Mapping[str, Any]) -> None:
         self.accepted = json.dumps(dict(exercise))
-        self.text.value = self.accepted
+        self.text.value = self.accepted  # type: ignore[misc]
 
 
 EDITORS: dict[str, type[ExerciseEditor]] = {

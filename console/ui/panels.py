@@ -19,7 +19,7 @@ import datetime
 import math
 import time
 from collections.abc import Callable, Mapping
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import viser
@@ -40,7 +40,13 @@ if TYPE_CHECKING:
     from console.ui.app import ConsoleApp
     from sim.engine import Snapshot
 
+# mypy takes viser's handle ``value`` as read-only (viser declares its setter after another
+# method, which mypy does not recognise; assigning works), and cannot type a lambda whose
+# argument is bound by a default: hence the ``type: ignore[misc]`` comments in this module.
+
 SUPPORT_PARAM = "support_pct"
+NoticeColor = Literal["red", "yellow", "green", "blue"]
+"""The notification colours the console uses (a subset of viser's)."""
 NEW_PROFILE = "(new profile)"
 NO_PRESET = "(choose a preset)"
 
@@ -121,7 +127,9 @@ class ClientPanel:
         self._build()
 
     # -- helpers -------------------------------------------------------------------------------
-    def notify(self, title: str, body: str, color: str = "red", seconds: float = 6.0) -> None:
+    def notify(
+        self, title: str, body: str, color: NoticeColor = "red", seconds: float = 6.0
+    ) -> None:
         with contextlib.suppress(Exception):  # the browser may be gone
             self.client.add_notification(title, body, auto_close_seconds=seconds, color=color)
 
@@ -271,7 +279,7 @@ class ClientPanel:
                 gui.add_html(f"<style>{' '.join(styles)}</style>")
         devices = available_devices()
         self.device_dd.options = devices if device.name in devices else (device.name, *devices)
-        self.device_dd.value = device.name
+        self.device_dd.value = device.name  # type: ignore[misc]
         self.set_role(self._is_operator)
 
     def _add_param_slider(self, spec: ParamSpec, label: str) -> None:
@@ -301,10 +309,14 @@ class ClientPanel:
         self.typed[spec.name] = typed
         self._device_controls += [slider, typed]
         self.wire(
-            slider, lambda n=spec.name: self._set_param(n), lambda n=spec.name: self._sync_param(n)
+            slider,
+            lambda n=spec.name: self._set_param(n),  # type: ignore[misc]
+            lambda n=spec.name: self._sync_param(n),  # type: ignore[misc]
         )
         self.wire(
-            typed, lambda n=spec.name: self._typing(n), lambda n=spec.name: self._sync_param(n)
+            typed,
+            lambda n=spec.name: self._typing(n),  # type: ignore[misc]
+            lambda n=spec.name: self._sync_param(n),  # type: ignore[misc]
         )
 
     # -- roles ---------------------------------------------------------------------------------
@@ -353,7 +365,7 @@ class ClientPanel:
         self.command({"op": "select_device", "device": name})
 
     def _sync_device(self) -> None:
-        self.device_dd.value = self.app.engine.device.name
+        self.device_dd.value = self.app.engine.device.name  # type: ignore[misc]
 
     def _set_mode(self) -> None:
         assert self.mode_dd is not None
@@ -365,7 +377,7 @@ class ClientPanel:
 
     def _sync_mode(self) -> None:
         if self.mode_dd is not None:
-            self.mode_dd.value = self.app.engine.device.mode
+            self.mode_dd.value = self.app.engine.device.mode  # type: ignore[misc]
 
     def _param_spec(self, name: str) -> ParamSpec:
         spec = self.app.engine.device.params.specs.get(name)
@@ -383,9 +395,9 @@ class ClientPanel:
             self.command({"op": "set_params", "params": {name: checked}})
         # The engine takes the request at its next tick: show it, not the target still in force.
         slider, _ = self.sliders[name]
-        slider.value = checked
+        slider.value = checked  # type: ignore[misc]
         if name in self.typed:
-            self.typed[name].value = format_number(checked, 4)
+            self.typed[name].value = format_number(checked, 4)  # type: ignore[misc]
 
     def _set_param(self, name: str) -> None:
         slider, _ = self.sliders[name]
@@ -423,9 +435,9 @@ class ClientPanel:
         slider, _ = self.sliders[name]
         target = self.app.engine.device.params.targets().get(name)
         if target is not None:
-            slider.value = float(target)
+            slider.value = float(target)  # type: ignore[misc]
             if name in self.typed:
-                self.typed[name].value = format_number(float(target), 4)
+                self.typed[name].value = format_number(float(target), 4)  # type: ignore[misc]
 
     def _exercise_refusal(self, exercise: dict[str, Any]) -> str | None:
         try:
@@ -456,12 +468,13 @@ class ClientPanel:
         )
         self.form_handles: dict[str, Any] = {}
         for key, label, kind in _PATIENT_FIELDS:
+            handle: viser.GuiDropdownHandle[str] | viser.GuiTextHandle
             if kind == "choice":
                 handle = gui.add_dropdown(label, _CHOICES[key], initial_value=str(self.form[key]))
                 self.wire(
                     handle,
-                    lambda k=key: self._choice_changed(k),
-                    lambda k=key: self._revert_field(k),
+                    lambda k=key: self._choice_changed(k),  # type: ignore[misc]
+                    lambda k=key: self._revert_field(k),  # type: ignore[misc]
                 )
             else:
                 handle = gui.add_text(label, self._field_text(key), hint=f"patient.{key}")
@@ -545,7 +558,7 @@ class ClientPanel:
     def _save_profile(self) -> None:
         stored = self.app.store.save_patient(self._read_form())
         self.app.profiles_changed()
-        self.profile_dd.value = stored.profile.pseudonym
+        self.profile_dd.value = stored.profile.pseudonym  # type: ignore[misc]
         self.notify("Saved", f"profile {stored.profile.pseudonym} (id {stored.id})", "green", 3.0)
 
     def _apply_patient(self) -> None:
@@ -557,7 +570,7 @@ class ClientPanel:
         self.command({"op": "set_patient", "patient": profile.to_dict()})
         self.app.store.save_patient(profile)
         self.app.profiles_changed()
-        self.profile_dd.value = profile.pseudonym
+        self.profile_dd.value = profile.pseudonym  # type: ignore[misc]
 
     def refresh_patient(self) -> None:
         patient = self.app.engine.patient
@@ -591,10 +604,17 @@ class ClientPanel:
             scales={"x": uplot.Scale(time=False)},
             aspect=2.0,
         )
-        self.history_patient_dd.on_update(lambda e: e.client is not None and self.refresh_history())
-        self.history_metric_dd.on_update(
-            lambda e: e.client is not None and self.refresh_history(keep_metric=True)
-        )
+
+        def patient_chosen(event: viser.GuiEvent) -> None:
+            if event.client is not None:
+                self.refresh_history()
+
+        def metric_chosen(event: viser.GuiEvent) -> None:
+            if event.client is not None:
+                self.refresh_history(keep_metric=True)
+
+        self.history_patient_dd.on_update(patient_chosen)
+        self.history_metric_dd.on_update(metric_chosen)
         refresh = gui.add_button("Refresh history", icon=viser.Icon.REFRESH)
         refresh.on_click(lambda _: self.refresh_history(keep_metric=True))
         self.refresh_history()
@@ -611,7 +631,7 @@ class ClientPanel:
             else options[0]
         )
         self.history_metric_dd.options = options
-        self.history_metric_dd.value = chosen
+        self.history_metric_dd.value = chosen  # type: ignore[misc]
         self.history_md.content = history_table(closed)
         points = [(i + 1, s.metrics[chosen]) for i, s in enumerate(closed) if chosen in s.metrics]
         # One empty slot either side so a single session still shows as a point mid-chart.
@@ -634,7 +654,7 @@ class ClientPanel:
         for name, (_, shown) in self.sliders.items():
             value = snapshot.params.get(name)
             if value is not None and name in specs:
-                shown.value = (
+                shown.value = (  # type: ignore[misc]
                     f"{format_number(value, 4)} {specs[name].unit}"  # viser skips equal values
                 )
         if not self._is_operator:
@@ -703,7 +723,7 @@ def status_line(
         return "waiting for the engine..."
     who = patient.get("pseudonym", "default profile") if patient else "default profile"
     session = f"session #{session_id}" if session_id is not None else "no session"
-    state = snapshot.run_state
+    state: str = snapshot.run_state
     if state == "running" and exercise_finished(snapshot.signals):
         state = "running · exercise finished"
     return (

@@ -114,7 +114,7 @@ def charts_for(device: str, signal_names: Sequence[str]) -> tuple[Chart, ...]:
             _chart(c.title, [s for s in c.signals if s in present], c.scale) for c in curated
         )
         return tuple(c for c in charts if c.signals)
-    charts = []
+    generic: list[Chart] = []
     for suffix, title, scale in _GENERIC:
         names = [
             n
@@ -122,8 +122,8 @@ def charts_for(device: str, signal_names: Sequence[str]) -> tuple[Chart, ...]:
             if n.endswith(suffix) and not (suffix == "_n" and n.endswith("_nm"))
         ]
         if names:
-            charts.append(_chart(title, names[:MAX_SERIES], scale))
-    return tuple(charts)
+            generic.append(_chart(title, names[:MAX_SERIES], scale))
+    return tuple(generic)
 
 
 class RollingWindow:

@@ -19,6 +19,7 @@ import numpy as np
 import viser
 from mjviser import ViserMujocoScene
 from mjviser.conversions import merge_geoms
+from numpy.typing import ArrayLike
 
 TARGET_SIGNALS: dict[str, dict[str, str]] = {
     "myoshirt": {"theta_ref_rad": "shoulder_elevation"},
@@ -139,7 +140,7 @@ class SceneView:
         direction = np.array([0.75, -0.6, 0.3])
         return center + distance * direction / np.linalg.norm(direction), center
 
-    def update(self, qpos: Sequence[float], signals: Mapping[str, float]) -> None:
+    def update(self, qpos: ArrayLike, signals: Mapping[str, float]) -> None:
         """Pose the model from a snapshot's qpos and the ghost from its references."""
         q = np.asarray(qpos, dtype=float)
         if q.shape != (self.model.nq,):

@@ -616,8 +616,8 @@ class ArmLoadModel:
             bodies = [b for b in arm.bodies if b.frame == frame]
             if not bodies:
                 continue
-            mass = sum(b.mass_kg for b in bodies)
-            com = sum(b.mass_kg * np.asarray(b.com_m) for b in bodies) / mass
+            mass = float(sum(b.mass_kg for b in bodies))
+            com = np.asarray(sum(b.mass_kg * np.asarray(b.com_m) for b in bodies)) / mass
             inertia = np.zeros((3, 3))
             for b in bodies:
                 r = np.asarray(b.com_m) - com

@@ -160,6 +160,7 @@ class ConstantVelocityKalman:
             # One row of H: index j, scalar innovation variance.
             j = 0 if angle_rad is not None else 1
             z = angle_rad if angle_rad is not None else rate_rad_s
+            assert z is not None  # both None returned above
             var = c.angle_noise_std_rad**2 if j == 0 else c.rate_noise_std_rad_s**2
             pj = ((p00, p10), (p01, p11))[j]  # column j of P
             sj = (p00, p11)[j] + var

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -247,7 +248,8 @@ def forward_dynamics(
     """
     dth = _vec2("dtheta", dtheta)
     rhs = _vec2("torque", torque) - coriolis_matrix(theta, dth, p) @ dth - gravity_torque(theta, p)
-    return np.linalg.solve(mass_matrix(theta, p), rhs)
+    # numpy's hints give solve a generic floating result; of float64 operands it is float64.
+    return cast(FloatArray, np.linalg.solve(mass_matrix(theta, p), rhs))
 
 
 @dataclass(frozen=True)

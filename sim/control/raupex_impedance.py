@@ -83,7 +83,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -298,7 +298,9 @@ class RaupexMeasurement:
             self.dtheta_robot_rad_s,
             self.theta_operator_rad,
             self.dtheta_operator_rad_s,
-            cuff_force_n,
+            # __post_init__ converts and checks it; validating here too would do it twice
+            # on every control tick.
+            cast(FloatArray, cuff_force_n),
         )
 
 

@@ -106,7 +106,7 @@ from sim.devices.cable4_exercise import (
 )
 from sim.params import ParamSpec, ParamTable
 from sim.patient import PatientError, PatientProfile, VolitionalTorque
-from sim.safety import ActuatorCommand, SafetyLimits, SafetyReading
+from sim.safety import ActuatorCommand, CommandKind, SafetyLimits, SafetyReading
 
 # -- drives -----------------------------------------------------------------------------------------
 TENSION_TIME_CONSTANT_S = 0.005
@@ -186,7 +186,8 @@ JOINT_SIGNALS = tuple(f"q{j + 1}_rad" for j in range(N_JOINTS))
 JOINT_REF_SIGNALS = tuple(f"q{j + 1}_ref_rad" for j in range(N_JOINTS))
 JOINT_TRUE_SIGNALS = tuple(f"q{j + 1}_true_rad" for j in range(N_JOINTS))
 
-_IDLE_COMMAND = ActuatorCommand((0.0,) * N_CABLES, ("effort",) * N_CABLES, enabled=False)
+_EFFORT: tuple[CommandKind, ...] = tuple("effort" for _ in range(N_CABLES))
+_IDLE_COMMAND = ActuatorCommand((0.0,) * N_CABLES, _EFFORT, enabled=False)
 
 
 def _specs() -> list[ParamSpec]:
@@ -772,7 +773,7 @@ class Cable4(Device):
         except Cable4ControlError:
             # A broken encoder: hand the supervisor a command its NaN guard refuses.
             self._command = None
-            return ActuatorCommand((math.nan,) * N_CABLES, ("effort",) * N_CABLES, enabled=True)
+            return ActuatorCommand((math.nan,) * N_CABLES, _EFFORT, enabled=True)
         command = self._controller.compute(reference, measurement)
         self._qp_us = self._controller.qp_time_s * 1e6
         self.qp_time_total_s += self._controller.qp_time_s
@@ -784,7 +785,7 @@ class Cable4(Device):
             self._qp_fault_text = ff.shoulder_fault or ff.elbow_fault
         if bool(command.saturated.any()):
             self.saturated_ticks += 1
-        return ActuatorCommand(tuple(command.tensions_n.tolist()), ("effort",) * N_CABLES, True)
+        return ActuatorCommand(tuple(command.tensions_n.tolist()), _EFFORT, True)
 
     def safety_readings(self) -> tuple[SafetyReading, ...]:
         filtered = self._tension_filtered

@@ -196,7 +196,7 @@ def build_mjcf(
     fore_r = abs(routing.cables[4].anchor_m[1])
     base_quat = _v(_mat_to_quat(FRAME0_IN_WORLD))
     vis = 'contype="0" conaffinity="0"'
-    sites = {"exit": {}, "anchor": {}}  # body -> lines
+    sites: dict[str, dict[str, list[str]]] = {"exit": {}, "anchor": {}}  # body -> lines
     for c, en, an in zip(routing.cables, EXIT_SITE_NAMES, ANCHOR_SITE_NAMES, strict=True):
         sites["exit"].setdefault(c.exit_body, []).append(
             f'<site name="{en}" pos="{_v(c.exit_m)}" size="0.008" rgba="0.9 0.5 0.1 1"/>'

@@ -261,7 +261,7 @@ class Myoshirt(Device):
         testbench_kinds = ("step", "ramp", "force_sweep")
         wearable_kinds = ("sine", "sweep")
         valid = testbench_kinds if self.variant == "testbench" else wearable_kinds
-        if kind not in valid:
+        if not isinstance(kind, str) or kind not in valid:
             raise DeviceError(
                 f"exercise.kind must be one of {list(valid)} on the {self.variant}, got {kind!r}"
             )

@@ -743,7 +743,8 @@ class Raupex(Device):
             self._last_setpoint_rate = (0.0, 0.0)  # the set point stands still meanwhile
             if self._idle_hold is not None:
                 hold = self._hold(self._idle_hold)
-                self._tau_cmd = hold.values
+                hold0, hold1 = hold.values
+                self._tau_cmd = (hold0, hold1)
                 return hold
             return _DISABLED
         self._update_params()

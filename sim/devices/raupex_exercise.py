@@ -100,7 +100,7 @@ class RandomIntention:
         """
         moves, starts, t = [], [], 0.0
         for _ in range(repetitions):
-            rep = []
+            rep: list[JointMove] = []
             for k, (lo, hi) in enumerate(cls.amplitude_range_deg):
                 amplitude = math.radians(rng.uniform(lo, hi))
                 speed = rng.uniform(*speed_range_rad_s)

@@ -373,7 +373,8 @@ def volitional_torque(
         if hold is not None:  # the robot carries them: nothing to push on for
             hold.step((0.0, 0.0), False, dt_s)
         u = volition.acceleration_command(theta, dtheta, target, rate, accel)
-        return volition.torque(((o11, o12), (o12, o22)), u)
+        tau0, tau1 = volition.torque(((o11, o12), (o12, o22)), u)
+        return tau0, tau1
     felt11, felt12, felt21, felt22 = coupling.felt_inertia(o, worn.mass_matrix(theta[1]))
     f11 = o11 + passive_weight * (felt11 - o11)
     f12 = o12 + passive_weight * (felt12 - o12)
@@ -401,7 +402,8 @@ def volitional_torque(
         h0, h1 = hold.step((b11 * err0 + b12 * err1, b21 * err0 + b22 * err1), holding, dt_s)
         tau0 += passive_weight * h0
         tau1 += passive_weight * h1
-    return volition.clip((tau0, tau1))
+    clipped0, clipped1 = volition.clip((tau0, tau1))
+    return clipped0, clipped1
 
 
 __all__ = [
