@@ -193,6 +193,21 @@ def test_page_opens_as_operator_with_banner_and_estop(operator, services):
     assert services.app.server.share_requests_refused == 0
 
 
+def test_the_3d_view_lies_between_the_plots_and_the_controls(operator):
+    """Neither panel covers the 3D view, so the device and patient the camera centres on are
+    in sight. The control panel used to float over the right of the view, where the arm sat
+    half behind it."""
+    page, _ = operator
+    boxes = [box for box in (c.bounding_box() for c in page.locator("canvas").all()) if box]
+    view = max(boxes, key=lambda box: box["width"] * box["height"])  # the charts' are smaller
+    plots = page.locator(".uplot").first.bounding_box()
+    controls = page.get_by_role("button", name="EMERGENCY STOP").bounding_box()
+    assert plots is not None and controls is not None
+    assert plots["x"] + plots["width"] <= view["x"] + 1.0
+    assert view["x"] + view["width"] <= controls["x"] + 1.0
+    assert view["width"] >= 0.3 * VIEWPORT["width"]
+
+
 def test_choose_patient_from_a_preset(operator, services):
     page, panel = operator
     page.get_by_role("tab", name="Patient").click()

@@ -12,6 +12,7 @@ follow that naming shows its ghost without UI changes.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 import mujoco
@@ -122,23 +123,8 @@ class SceneView:
         self._last: tuple[np.ndarray, tuple[float | None, ...]] | None = None
 
     def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """(camera position, look-at point) [m] framing the moving bodies from the front-right.
-
-        The model's own extent includes floors and frames; the therapist wants the limb, so
-        the view centres on the bodies that move, at a distance that shows their spread.
-        """
-        data = mujoco.MjData(self.model)
-        mujoco.mj_kinematics(self.model, data)
-        moving = [b for b in range(1, self.model.nbody) if self.model.body_weldid[b] != 0]
-        if not moving:
-            center = np.asarray(self.model.stat.center, dtype=float)
-            return center + float(self.model.stat.extent) * np.array([1.6, -1.6, 0.6]), center
-        points = data.xpos[moving]
-        center = points.mean(axis=0)
-        spread = float(np.max(np.linalg.norm(points - center, axis=1)))
-        distance = max(0.9, 3.0 * spread + 0.5)
-        direction = np.array([0.75, -0.6, 0.3])
-        return center + distance * direction / np.linalg.norm(direction), center
+        """(camera position, look-at point) [m] for this model (:func:`camera_pose`)."""
+        return camera_pose(self.model)
 
     def update(self, qpos: ArrayLike, signals: Mapping[str, float]) -> None:
         """Pose the model from a snapshot's qpos and the ghost from its references."""
@@ -168,3 +154,85 @@ class SceneView:
                     handle.position = self.ghost_data.xpos[body].copy()
                     handle.wxyz = self.ghost_data.xquat[body].copy()
         self.frames += 1
+
+
+def range_of_motion_points(model: mujoco.MjModel, bodies: Sequence[int]) -> np.ndarray:
+    """Positions [m] of ``bodies`` and of their geoms over the model's range of motion.
+
+    Poses: the model's reference pose, every limited hinge alone at either end of its range,
+    and all of them together at their lower ends, their upper ends and mid-range. The limbs
+    turn about hinges; the slides of these models are drive internals (the Myoshirt's spool
+    carriage travels over a metre of tendon). Corners of the joint space are left out: n
+    joints would need 2^n poses, and the extremes of each joint already mark out where the
+    limb goes.
+
+    Returns:
+        (k, 3) array, world frame.
+    """
+    data = mujoco.MjData(model)
+    hinge = int(mujoco.mjtJoint.mjJNT_HINGE)
+    joints = [j for j in range(model.njnt) if model.jnt_limited[j] and model.jnt_type[j] == hinge]
+    addresses = [int(model.jnt_qposadr[j]) for j in joints]
+    low = np.array([model.jnt_range[j][0] for j in joints])
+    high = np.array([model.jnt_range[j][1] for j in joints])
+    poses = [model.qpos0.copy()]
+    for k, address in enumerate(addresses):
+        for end in (low[k], high[k]):
+            q = model.qpos0.copy()
+            q[address] = end
+            poses.append(q)
+    for together in (low, high, (low + high) / 2.0):
+        q = model.qpos0.copy()
+        q[addresses] = together
+        poses.append(q)
+    geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] in set(bodies)]
+    points = []
+    for q in poses:
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        points.append(data.xpos[list(bodies)].copy())
+        points.append(data.geom_xpos[geoms].copy())
+    return np.concatenate(points)
+
+
+VIEW_FOV_RAD = math.radians(75.0)
+"""The vertical field of view of viser's camera (its default)."""
+VIEW_ASPECT = 0.65
+"""Width over height of the 3D view the framing is made for: between the docked panels of a
+1280 x 820 window it is 532 x 820 px; a wider window shows more around the limb."""
+VIEW_DIRECTION = np.array([0.75, -0.6, 0.3]) / np.linalg.norm([0.75, -0.6, 0.3])
+"""From the look-at point towards the camera: front-right and a little above the limb."""
+FRAMING_MARGIN_M = 0.15
+"""Added to the distance at which the limb's body and geom centres just fit [m]: it widens the
+view by about 8 cm either side, more than the limbs' geoms reach beyond their centres."""
+MIN_DISTANCE_M = 0.9
+
+
+def camera_pose(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+    """(camera position, look-at point) [m] framing the moving bodies from the front-right.
+
+    The model's own extent includes floors and frames; the therapist wants the limb, so the
+    view centres on the bodies that move, at the nearest distance from which every place they
+    can reach (:func:`range_of_motion_points`) is in view: a raised arm stays in view as well
+    as a hanging one, without the camera moving. A point p (relative to the look-at point) is
+    in view from distance d if |p . right| <= tan(half width) (d + p . forward), and the same
+    with up and the half height, so d follows in closed form.
+    """
+    moving = [b for b in range(1, model.nbody) if model.body_weldid[b] != 0]
+    if not moving:
+        center = np.asarray(model.stat.center, dtype=float)
+        return center + float(model.stat.extent) * np.array([1.6, -1.6, 0.6]), center
+    points = range_of_motion_points(model, moving)
+    center = (points.min(axis=0) + points.max(axis=0)) / 2.0
+    forward = -VIEW_DIRECTION
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    half_height = math.tan(VIEW_FOV_RAD / 2.0)
+    half_width = half_height * VIEW_ASPECT
+    relative = points - center
+    needed = np.maximum(
+        np.abs(relative @ right) / half_width, np.abs(relative @ up) / half_height
+    ) - (relative @ forward)
+    distance = max(MIN_DISTANCE_M, float(needed.max()) + FRAMING_MARGIN_M)
+    return center + distance * VIEW_DIRECTION, center

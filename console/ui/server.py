@@ -95,6 +95,9 @@ class ConsoleServer(viser.ViserServer):
         websock.register_handler(_messages.ShareUrlRequest, self._refuse_share_message)
         websock.register_handler(_messages.ShareUrlDisconnect, lambda client_id, msg: None)
         self.gui.configure_theme(show_share_button=False, show_logo=False, control_width="medium")
+        # Docked, not floating over the 3D view: floating, it hid the right-hand part of the
+        # view, where the camera's subject (the arm) sat.
+        self.gui.main_panel.dock_right()
 
     def _refuse_share_message(self, client_id: int, message: object) -> None:
         log.warning("share URL requested by client %s: refused (sharing is disabled)", client_id)
