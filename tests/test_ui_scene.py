@@ -31,8 +31,7 @@ def _view_coordinates(points: np.ndarray, position: np.ndarray, look_at: np.ndar
 @pytest.mark.parametrize("device", available_devices())
 def test_the_limb_stays_in_view_over_its_whole_range_of_motion(device: str) -> None:
     """Every pose the limb can take, raised as well as hanging, is inside the view the console
-    opens with, and spans more than half of it. Framed on the resting pose instead, the Myoshirt's
-    arm raised to 85 deg left the view on the right."""
+    opens with, and spans more than half of it."""
     model = mujoco.MjModel.from_xml_string(make_device(device).model_xml)
     position, look_at = camera_pose(model)
     points = range_of_motion_points(model, _moving_bodies(model))
