@@ -424,14 +424,7 @@ class MyoshirtAnalysis:
                 for r in results
                 if r.condition.test == "tracking" and r.condition.controller == controller
             ]
-            medians[controller] = {
-                key: (
-                    float(np.median([m[key] for m in rows]))
-                    if rows and rows[0].get(key) is not None
-                    else None
-                )
-                for key in ("pos_rmse_deg", "pos_sparc", "force_rmse_N", "force_sparc")
-            }
+            medians[controller] = participant_medians(rows, TRACKING_MEDIAN_KEYS)
         table = []
         for controller in controllers:
             paper = PAPER_FIG5_MEDIANS[controller]
@@ -635,6 +628,25 @@ def _displacement_lines(medians: dict[str, dict[str, float | None]]) -> list[str
         + ", ".join(parts)
         + "."
     ]
+
+
+TRACKING_MEDIAN_KEYS = ("pos_rmse_deg", "pos_sparc", "force_rmse_N", "force_sparc")
+"""The Fig. 5 metrics whose medians over participants the report compares with the paper's."""
+
+
+def participant_medians(
+    rows: list[dict[str, Any]], keys: tuple[str, ...]
+) -> dict[str, float | None]:
+    """Each metric's median over the participants' runs that have it; None where none has.
+
+    A run cut short by a safety trip is scored on its part before the trip, where a metric may
+    not be computable (None): the median is then over the other participants.
+    """
+    medians: dict[str, float | None] = {}
+    for key in keys:
+        values = [float(m[key]) for m in rows if m.get(key) is not None]
+        medians[key] = float(np.median(values)) if values else None
+    return medians
 
 
 def _tracking_difference_lines(medians: dict[str, dict[str, float | None]]) -> list[str]:

@@ -15,7 +15,7 @@ import jsonschema
 import psutil
 import pytest
 
-from protocols.myoshirt_analysis import excess_deg_per_newton
+from protocols.myoshirt_analysis import excess_deg_per_newton, participant_medians
 from protocols.recording import read_messages
 from protocols.runner import run_protocol
 from protocols.schema import ProtocolError, load_protocol
@@ -393,6 +393,19 @@ def test_the_workers_of_a_killed_run_end_with_it(tmp_path: Path) -> None:
     assert not _ended(children), "a worker outlived the killed run"
     for recording in sorted((out / "parts").glob("*.mcap")):
         assert any(True for _ in read_messages(recording)), recording.name
+
+
+def test_tracking_medians_leave_out_a_participant_without_the_metric() -> None:
+    """A participant whose tracking run a trip cut short before a metric could be computed
+    is left out of that metric's median over participants. The report failed on such a run
+    (None in the median) unless it was the first participant's, whose None hid the others'."""
+    rows: list[dict[str, float | None]] = [
+        {"pos_rmse_deg": 2.0, "force_rmse_N": None},
+        {"pos_rmse_deg": None, "force_rmse_N": 6.0},
+        {"pos_rmse_deg": 4.0, "force_rmse_N": 8.0},
+    ]
+    medians = participant_medians(rows, ("pos_rmse_deg", "force_rmse_N", "pos_sparc"))
+    assert medians == {"pos_rmse_deg": 3.0, "force_rmse_N": 7.0, "pos_sparc": None}
 
 
 # -- end to end -----------------------------------------------------------------------------------------------
