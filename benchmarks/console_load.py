@@ -95,7 +95,7 @@ class LatenessProbe:
         self.recording = False
         original = engine.tick  # type: ignore[attr-defined]
 
-        def tick(late_s: float = 0.0):  # type: ignore[no-untyped-def]
+        def tick(late_s: float = 0.0):
             if self.recording and self.count < capacity:
                 self.values[self.count] = late_s
                 self.count += 1
@@ -201,8 +201,8 @@ def run_clients(url: str, count: int, duration_s: float, nice: int) -> None:
         pages = []
         for i in range(count):
 
-            def on_ws(ws, index=i):  # type: ignore[no-untyped-def]
-                def on_frame(_payload):  # type: ignore[no-untyped-def]
+            def on_ws(ws, index=i):
+                def on_frame(_payload):
                     frames[index] += 1
 
                 ws.on("framereceived", on_frame)

@@ -300,7 +300,7 @@ def _start_bus(
     engine: Engine, station: str, zenoh_config: Path | None, state_rate_hz: float, commands: bool
 ) -> Any:
     try:
-        from console.bus.station import BusStation  # type: ignore[import-not-found]
+        from console.bus.station import BusStation
     except ImportError:
         log.info("no Zenoh bus in this build")
         return None

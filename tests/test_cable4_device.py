@@ -413,4 +413,4 @@ def test_an_infeasible_qp_is_a_reported_fault_not_an_exception() -> None:
     assert snaps[-1].signals["qp_fault_count"] == len(faults) or not snaps[-1].safety.ok
     for s in faults:
         assert min(_commanded(s)) >= 2.0 and max(_commanded(s)) <= 60.0
-    assert engine.device.status_extra()["qp_fault"] is not None  # type: ignore[attr-defined]
+    assert engine.device.status_extra()["qp_fault"] is not None

@@ -58,7 +58,7 @@ class _ParamSpy(Myoshirt):
         super().__init__(mode="IF")
         self.support_used: list[float] = []
 
-    def control(self, t_s: float, running: bool):  # type: ignore[no-untyped-def]
+    def control(self, t_s: float, running: bool):
         self.support_used.append(self.params["support_pct"])
         return super().control(t_s, running)
 
@@ -256,7 +256,7 @@ class _Overdriven(Myoshirt):
     """A Myoshirt whose controller asks a thousand times its drive's limit, unwinding (the tendon
     goes slack, so nothing trips)."""
 
-    def control(self, t_s: float, running: bool) -> ActuatorCommand:  # type: ignore[override]
+    def control(self, t_s: float, running: bool) -> ActuatorCommand:
         command = super().control(t_s, running)
         limits = self.limits.effort_limits, self.limits.velocity_limits
         values = tuple(

@@ -171,7 +171,7 @@ def test_the_device_hands_controllers_only_force_inputs() -> None:
         seen.append(x)
         return real(x, dt_s)
 
-    device._controllers["IF"].step = recording  # type: ignore[method-assign]
+    device._controllers["IF"].step = recording
     engine.submit({"op": "start"})
     engine.run(0.05)
     assert len(seen) == 50

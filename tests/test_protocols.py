@@ -282,7 +282,7 @@ def test_a_crash_keeps_what_the_finished_conditions_recorded(
 
     real = protocols.runner.run_condition
 
-    def crash_on_the_second(protocol, condition, parts_dir):  # type: ignore[no-untyped-def]
+    def crash_on_the_second(protocol, condition, parts_dir):
         if condition.id == "ramp/IF":
             raise ZeroDivisionError("float division by zero")
         return real(protocol, condition, parts_dir)

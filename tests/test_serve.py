@@ -1066,7 +1066,7 @@ def test_the_console_says_once_that_the_exercise_finished():
         return types.SimpleNamespace(signals={"exercise_finished": finished}, run_state=state)
 
     for finished in (0.0, 0.0, 1.0, 1.0, 1.0):
-        ConsoleApp._watch_exercise(app, sample(finished))  # type: ignore[arg-type]
+        ConsoleApp._watch_exercise(app, sample(finished))
     assert [n[0] for n in notices] == ["Exercise finished"]
     assert "Stop" in notices[0][1]
     ConsoleApp._watch_exercise(app, sample(0.0))  # played again
@@ -1076,7 +1076,7 @@ def test_the_console_says_once_that_the_exercise_finished():
         run_state="running", signals={"exercise_finished": 1.0}, device="raupex", mode="active"
     )
     snap.t_s = 9.0
-    assert "running · exercise finished" in status_line(snap, {}, 3)  # type: ignore[arg-type]
+    assert "running · exercise finished" in status_line(snap, {}, 3)
 
 
 # -- how a session ended -------------------------------------------------------------------------
@@ -1231,7 +1231,7 @@ def test_each_exercise_note_is_notified_once_when_it_appears():
         status = {**running, "exercise": ex13, "fsm_state": "both_up", "tolerance_deg": 3.0}
         show = ClientPanel.show_hint
         for waited in (0.0, 0.0, 11.0, 11.5, 12.0, 0.0, 0.0, 11.0):
-            show(panel, {**status, "setpoint_waiting_s": waited})  # type: ignore[arg-type]
+            show(panel, {**status, "setpoint_waiting_s": waited})
         # The passive-mode note once; the waiting note each time it appears, alone; nothing
         # when it goes.
         assert len(sent) == 3, sent
@@ -1286,7 +1286,7 @@ def _console_page(
             time.sleep(0.02)
         panel = next(iter(services.app.panels.values()))
         notes: list[tuple[str, str]] = []
-        panel.notify = lambda title, body, *_args: notes.append((title, body))  # type: ignore[method-assign]
+        panel.notify = lambda title, body, *_args: notes.append((title, body))
         yield services, panel, notes
     finally:
         closing.set()
@@ -1349,7 +1349,7 @@ def test_reset_while_running_is_refused_before_asking(tmp_path, monkeypatch):
     with _console_page(tmp_path, monkeypatch) as (services, panel, notes):
         modals: list[str] = []
         real_modal = panel.gui.add_modal
-        panel.gui.add_modal = lambda title, *a, **k: modals.append(title) or real_modal(title)  # type: ignore[method-assign]
+        panel.gui.add_modal = lambda title, *a, **k: modals.append(title) or real_modal(title)
         assert services.engine.submit({"op": "start"}).ok
         _wait_for(lambda: services.engine.run_state == "running")
         _send_as_page(services, panel, panel.reset_button, True)

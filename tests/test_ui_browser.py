@@ -103,7 +103,7 @@ def services(tmp_path_factory):
     svc.engine.submit({"op": "reset", "confirm": True})  # clear a trip from start-up, if any
     recorder = Recorder()
     svc.engine.add_observer(recorder)
-    svc.recorder = recorder  # type: ignore[attr-defined]
+    svc.recorder = recorder
     yield svc
     svc.close()
 

@@ -155,7 +155,7 @@ class ModeSelectorParams:
 def _check_setting(setting: str) -> ModeSetting:
     if setting not in MODE_SETTINGS:
         raise ModeError(f"mode setting must be one of {MODE_SETTINGS}, got {setting!r}")
-    return setting  # type: ignore[return-value]
+    return setting
 
 
 def cuff_force_signal(mean_cuff_force_n: ArrayLike) -> float:
@@ -240,8 +240,8 @@ class ModeSelector:
         self._sum_t = 0.0
         self._sum_ft = [0.0, 0.0, 0.0, 0.0]
         if mode is None:
-            mode = self._initial if self._setting == "automatic" else self._setting  # type: ignore[assignment]
-        self._mode = mode  # type: ignore[assignment]
+            mode = self._initial if self._setting == "automatic" else self._setting
+        self._mode = mode
         self._time_in_mode_s = 0.0
         self._quiet_s = 0.0
 
@@ -277,7 +277,7 @@ class ModeSelector:
         mean = self.mean_force_n
         self._quiet_s = self._quiet_s + dt_s if mean < self._params.exit_passive_force_n else 0.0
         if self._setting != "automatic":
-            wanted: Mode = self._setting  # type: ignore[assignment]
+            wanted: Mode = self._setting
         elif self._time_in_mode_s < self._params.min_dwell_s:
             wanted = self._mode
         elif self._mode == "active" and mean > self._params.enter_passive_force_n:

@@ -16,11 +16,11 @@ def make_device(name: str, **kwargs: Any) -> Device:
 
         return Myoshirt(**kwargs)
     if name == "raupex":
-        from sim.devices.raupex import Raupex  # type: ignore[import-not-found]
+        from sim.devices.raupex import Raupex
 
         return Raupex(**kwargs)
     if name == "cable4":
-        from sim.devices.cable4 import Cable4  # type: ignore[import-not-found]
+        from sim.devices.cable4 import Cable4
 
         return Cable4(**kwargs)
     raise DeviceError(f"device must be one of {list(DEVICE_NAMES)}, got {name!r}")
