@@ -204,9 +204,22 @@ def test_the_table_counts_drops_from_seq_gaps():
     }
     assert rows["station"] == ["a", "b"]
     assert rows["drops"] == ["2", "0"]
-    assert rows["rate_hz"] == ["4.0", "2.0"]
+    assert rows["rate_hz"] == ["6.7", "20.0"]  # 4 samples in 0.6 s, 2 in 0.1 s
     assert rows["actuators.motor"] == ["1.5", "-"]
     assert stats["b"].restarts == 1
+
+
+def test_a_stream_just_joined_reads_its_rate_not_half_of_it():
+    """Half a second into a 200 Hz stream the table says about 200 Hz, and still does a second
+    later; it said 100 Hz at first, counting half a second's samples against a whole one."""
+    stats = StreamStats(window_s=1.0)
+    for seq in range(1, 101):
+        stats.update({"seq": seq}, now_s=seq / 200.0)
+    assert stats.rate_hz(now_s=0.5) == pytest.approx(200.0, rel=0.02)
+    for seq in range(101, 301):
+        stats.update({"seq": seq}, now_s=seq / 200.0)
+    assert stats.rate_hz(now_s=1.5) == pytest.approx(200.0, rel=0.02)
+    assert StreamStats().rate_hz(now_s=3.0) == 0.0  # nothing received
 
 
 # -- record -----------------------------------------------------------------------------------------

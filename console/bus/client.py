@@ -122,6 +122,7 @@ class StreamStats:
     last_seq: int | None = None
     latest: dict[str, Any] = field(default_factory=dict)
     _times: collections.deque[float] = field(default_factory=collections.deque, repr=False)
+    _first_s: float | None = field(default=None, repr=False)
 
     def update(self, sample: Mapping[str, Any], now_s: float) -> None:
         """Count one sample received at ``now_s`` [s, monotonic]."""
@@ -135,6 +136,8 @@ class StreamStats:
             self.last_seq = seq
         self.received += 1
         self.latest = dict(sample)
+        if self._first_s is None:
+            self._first_s = now_s
         self._times.append(now_s)
         self._trim(now_s)
 
@@ -143,6 +146,13 @@ class StreamStats:
             self._times.popleft()
 
     def rate_hz(self, now_s: float) -> float:
-        """Samples per second over the last ``window_s`` [Hz]."""
+        """Samples per second over the last ``window_s`` [Hz].
+
+        Until the stream has run for a whole window, over the time it has run: counting the
+        first half second's samples against a full second read a 200 Hz stream as 100 Hz.
+        """
         self._trim(now_s)
-        return len(self._times) / self.window_s
+        if self._first_s is None:
+            return 0.0
+        span = min(self.window_s, now_s - self._first_s)
+        return len(self._times) / span if span > 0.0 else 0.0
