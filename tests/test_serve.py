@@ -1126,7 +1126,7 @@ def test_grid_editor_offers_the_patients_own_movement():
     try:
         submitted: list[dict[str, Any]] = []
         editor = GridEditor(server.gui, {}, submitted.append, lambda *_a: None)
-        assert editor.own.label == "Own movement (random, passive mode)"
+        assert editor.own.label == "Own movement (passive mode)"
         assert editor.movements.value == "6"
         exercise = editor.own_movement("4")
         assert exercise == {"kind": "random", "repetitions": 4}

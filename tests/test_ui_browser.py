@@ -175,6 +175,16 @@ def operator(browser, services):
         page.close()
 
 
+def clipped_buttons(page: Page) -> list[str]:
+    """The labels of the page's buttons whose text does not fit them (cut off at the edge)."""
+    return page.evaluate(
+        """() => [...document.querySelectorAll('button')]
+            .filter(b => { const l = b.querySelector('.mantine-Button-label') || b;
+                           return l.scrollWidth > l.clientWidth; })
+            .map(b => b.innerText.trim())"""
+    )
+
+
 # -- the operator's session ------------------------------------------------------------------
 
 
@@ -191,6 +201,7 @@ def test_page_opens_as_operator_with_banner_and_estop(operator, services):
         > 2 * page.get_by_role("button", name="Start").bounding_box()["height"]
     )
     assert services.app.server.share_requests_refused == 0
+    assert clipped_buttons(page) == []
 
 
 def test_the_3d_view_lies_between_the_plots_and_the_controls(operator):
@@ -469,6 +480,8 @@ def test_other_device_runs_and_is_shown(operator, services, device):
         services.engine.device.mode
     )
     label, expected = EXERCISE_BUTTON[device]
+    expect(page.get_by_role("button", name=label, exact=True)).to_be_visible()
+    assert clipped_buttons(page) == []  # e.g. RAUPEX's own-movement button, cut off before
     page.get_by_role("button", name=label, exact=True).click()
     wait_until(
         lambda: expected.items() <= services.engine.status()["exercise"].items(),
@@ -523,7 +536,7 @@ def test_raupex_passive_mode_follows_the_patients_own_movement(operator, service
 
     movements = row(page, panel.editor.movements).locator("input")
     movements.fill("1")
-    page.get_by_role("button", name="Own movement (random, passive mode)").click()
+    page.get_by_role("button", name="Own movement (passive mode)").click()
     wait_until(
         lambda: services.engine.status()["exercise"].get("kind") == "random", what="own movement"
     )

@@ -147,7 +147,7 @@ class GridEditor(ExerciseEditor):
 
     ROWS = 5
     COLUMNS = 3
-    OWN_MOVEMENT = "Own movement (random, passive mode)"
+    OWN_MOVEMENT = "Own movement (passive mode)"
     MOVEMENTS = "Movements"
     MOVEMENTS_RANGE = (1, 100)
     DEFAULT_MOVEMENTS = 6
