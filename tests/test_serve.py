@@ -46,6 +46,7 @@ from console.ui.app import SCENE_HZ, ConsoleApp, _advance, banner_html
 from console.ui.control import ControlArbiter
 from console.ui.exercises import GridEditor, SegmentEditor
 from console.ui.inputs import InputError, format_number, parse_number
+from console.ui.labels import param_label
 from console.ui.metrics import (
     RepetitionCounter,
     metric_specs,
@@ -295,6 +296,35 @@ def test_parse_number_accepts_numbers_and_refuses_garbage():
     with pytest.raises(InputError, match=r"weight must be within 30\.\.200 kg, got 250"):
         parse_number("250", "weight", 30, 200, "kg")
     assert format_number(0.5000) == "0.5" and format_number(-0.0) == "0"
+
+
+@pytest.mark.parametrize(
+    ("name", "unit", "label"),
+    [
+        ("k_shoulder_nm_rad", "N m/rad", "K shoulder [N m/rad]"),
+        ("d_elbow_nm_s_rad", "N m s/rad", "D elbow [N m s/rad]"),
+        ("j_shoulder_kgm2", "kg m^2", "J shoulder [kg m^2]"),
+        ("tracking_error_limit_deg", "deg", "Tracking error limit [deg]"),
+        ("joint_speed_limit_deg_s", "deg/s", "Joint speed limit [deg/s]"),
+        ("df_kp", "N/N", "DF Kp [N/N]"),
+        ("if_ks", "-", "IF Ks [-]"),
+        ("kd_ns_m", "N s/m", "Kd [N s/m]"),
+        ("force_kd_s", "s", "Force Kd [s]"),
+        ("support_pct", "%", "Support [%]"),
+        ("n", "N", "N [N]"),  # a name that is all unit keeps it
+    ],
+)
+def test_parameters_are_labelled_in_words_with_their_unit(name: str, unit: str, label: str):
+    """The sliders say what a therapist reads, not the command key: the unit suffix of the
+    declared name becomes the unit in brackets."""
+    assert param_label(name, unit) == label
+
+
+def test_every_shipped_parameter_gets_a_label_without_its_unit_suffix():
+    for device_name in available_devices():
+        for spec in make_device(device_name).params.specs.values():
+            label = param_label(spec.name, spec.unit)
+            assert label.endswith(f" [{spec.unit}]") and "_" not in label, (spec.name, label)
 
 
 def test_arbiter_hands_control_on_and_never_leaves_it_empty_while_someone_is_connected():

@@ -28,6 +28,7 @@ from viser import uplot
 from console.profiles import SessionRecord
 from console.ui.exercises import NOTE_SEPARATOR, ExerciseEditor, editor_for
 from console.ui.inputs import InputError, format_number, parse_number
+from console.ui.labels import param_label
 from console.ui.presets import PRESETS, preset
 from console.ui.session import exercise_finished
 from sim.anthropometry import SEXES
@@ -272,7 +273,7 @@ class ClientPanel:
             with params_folder:
                 for name, spec in device.params.specs.items():
                     if name != SUPPORT_PARAM:
-                        self._add_param_slider(spec, name)
+                        self._add_param_slider(spec, param_label(spec.name, spec.unit))
                 styles = (
                     SLIDER_BOX_STYLE.format(id=element_id(h)) for h, _ in self.sliders.values()
                 )
