@@ -4,10 +4,10 @@ A process pool's workers wait for work on a queue whose writing end they hold th
 a run's main process that dies (SIGTERM, SIGKILL, the OOM killer) left them waiting for ever.
 :func:`init_worker` is the workers' initializer: on Linux the kernel sends them SIGTERM when
 the process that started them ends. SIGINT and SIGTERM interrupt the condition a worker runs
-(:func:`busy`), so its recording closes; SIGTERM then ends the worker. :func:`interrupt` stops the conditions still running when a signal interrupted
-the run's main process only: it sends their workers the SIGINT a terminal's Ctrl-C would have,
-so they close their recordings, and terminates them if they have not ended after a grace
-period.
+(:func:`busy`), so its recording closes; SIGTERM then ends the worker. :func:`interrupt` stops
+the conditions still running when a signal interrupted the run's main process only: it sends
+their workers the SIGINT a terminal's Ctrl-C would have, so they close their recordings, and
+terminates them if they have not ended after a grace period.
 """
 
 from __future__ import annotations

@@ -185,7 +185,8 @@ def range_of_motion_points(model: mujoco.MjModel, bodies: Sequence[int]) -> np.n
         q = model.qpos0.copy()
         q[addresses] = together
         poses.append(q)
-    geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] in set(bodies)]
+    wanted = set(bodies)
+    geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] in wanted]
     points = []
     for q in poses:
         data.qpos[:] = q
