@@ -205,7 +205,8 @@ VIEW_DIRECTION = np.array([0.75, -0.6, 0.3]) / np.linalg.norm([0.75, -0.6, 0.3])
 """From the look-at point towards the camera: front-right and a little above the limb."""
 FRAMING_MARGIN_M = 0.15
 """Added to the distance at which the limb's body and geom centres just fit [m]: it widens the
-view by about 8 cm either side, more than the limbs' geoms reach beyond their centres."""
+view by 7.5 cm at either side (0.15 m x tan(half width)) at the limb, for the part of a geom
+beyond the points taken; the farthest is a hand's end, 7 cm past its centre (geom_rbound)."""
 MIN_DISTANCE_M = 0.9
 
 
