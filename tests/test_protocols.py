@@ -331,7 +331,9 @@ def _parallel_run_signalled(
     return run, errors, children
 
 
-def _ended(processes: list[psutil.Process], timeout_s: float = 30.0) -> list[psutil.Process]:
+def _still_running(
+    processes: list[psutil.Process], timeout_s: float = 30.0
+) -> list[psutil.Process]:
     """Those of ``processes`` still running after ``timeout_s`` (a zombie has ended)."""
     _, alive = psutil.wait_procs(processes, timeout=timeout_s)
     return [p for p in alive if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
@@ -378,7 +380,7 @@ def test_a_signal_to_the_run_alone_stops_its_workers_too(
     run, errors, children = _parallel_run_signalled(out, sig, whole_group=False)
     assert run.returncode == status, errors
     _check_interrupted(out, errors)
-    assert not _ended(children), "a worker outlived the run"
+    assert not _still_running(children), "a worker outlived the run"
 
 
 def test_the_workers_of_a_killed_run_end_with_it(tmp_path: Path) -> None:
@@ -390,7 +392,7 @@ def test_the_workers_of_a_killed_run_end_with_it(tmp_path: Path) -> None:
     )
     assert run.returncode == -signal.SIGKILL
     assert len(children) >= 2
-    assert not _ended(children), "a worker outlived the killed run"
+    assert not _still_running(children), "a worker outlived the killed run"
     for recording in sorted((out / "parts").glob("*.mcap")):
         assert any(True for _ in read_messages(recording)), recording.name
 

@@ -8,12 +8,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from console.ui.scene import VIEW_ASPECT, VIEW_FOV_RAD, camera_pose, range_of_motion_points
+from console.ui.scene import (
+    VIEW_ASPECT,
+    VIEW_FOV_RAD,
+    camera_pose,
+    moving_bodies,
+    range_of_motion_points,
+)
 from sim.devices import available_devices, make_device
-
-
-def _moving_bodies(model: mujoco.MjModel) -> list[int]:
-    return [b for b in range(1, model.nbody) if model.body_weldid[b] != 0]
 
 
 def _view_coordinates(points: np.ndarray, position: np.ndarray, look_at: np.ndarray) -> np.ndarray:
@@ -34,7 +36,7 @@ def test_the_limb_stays_in_view_over_its_whole_range_of_motion(device: str) -> N
     opens with, and spans more than half of it."""
     model = mujoco.MjModel.from_xml_string(make_device(device).model_xml)
     position, look_at = camera_pose(model)
-    points = range_of_motion_points(model, _moving_bodies(model))
+    points = range_of_motion_points(model, moving_bodies(model))
     half_height = math.tan(VIEW_FOV_RAD / 2.0)
     half_width = half_height * VIEW_ASPECT
     view = _view_coordinates(points, position, look_at)
@@ -44,7 +46,7 @@ def test_the_limb_stays_in_view_over_its_whole_range_of_motion(device: str) -> N
     assert fill > 0.5, "the limb is lost in a view much wider than where it goes"
 
 
-def test_the_range_of_motion_reaches_each_joint_limit() -> None:
+def test_the_framed_poses_reach_the_ends_of_a_joints_range() -> None:
     """The framing's poses include each hinge at either end of its range: the Myoshirt's hand
     rises from below the shoulder to above the head over its 0..175 deg elevation."""
     model = mujoco.MjModel.from_xml_string(make_device("myoshirt").model_xml)

@@ -156,6 +156,11 @@ class SceneView:
         self.frames += 1
 
 
+def moving_bodies(model: mujoco.MjModel) -> list[int]:
+    """The bodies not welded to the world: the limb and the device's moving links."""
+    return [b for b in range(1, model.nbody) if model.body_weldid[b] != 0]
+
+
 def range_of_motion_points(model: mujoco.MjModel, bodies: Sequence[int]) -> np.ndarray:
     """Positions [m] of ``bodies`` and of their geoms over the model's range of motion.
 
@@ -205,8 +210,8 @@ VIEW_DIRECTION = np.array([0.75, -0.6, 0.3]) / np.linalg.norm([0.75, -0.6, 0.3])
 """From the look-at point towards the camera: front-right and a little above the limb."""
 FRAMING_MARGIN_M = 0.15
 """Added to the distance at which the limb's body and geom centres just fit [m]: it widens the
-view by 7.5 cm at either side (0.15 m x tan(half width)) at the limb, for the part of a geom
-beyond the points taken; the farthest is a hand's end, 7 cm past its centre (geom_rbound)."""
+view by 7.5 cm at either side (0.15 m x tan(half width)) at the limb, for the parts of geoms
+beyond the points taken (a hand reaches 7 cm past its centre, its geom_rbound)."""
 MIN_DISTANCE_M = 0.9
 
 
@@ -220,7 +225,7 @@ def camera_pose(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
     in view from distance d if |p . right| <= tan(half width) (d + p . forward), and the same
     with up and the half height, so d follows in closed form.
     """
-    moving = [b for b in range(1, model.nbody) if model.body_weldid[b] != 0]
+    moving = moving_bodies(model)
     if not moving:
         center = np.asarray(model.stat.center, dtype=float)
         return center + float(model.stat.extent) * np.array([1.6, -1.6, 0.6]), center
