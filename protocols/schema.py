@@ -406,7 +406,9 @@ def _participant(c: _Checker, raw: Any, i: int, device: str) -> Participant:
     try:
         profile = PatientProfile.from_mapping(profile_fields)
     except PatientError as exc:
+        # The profile's message already says what was expected ("mass_kg must be ..."), so it
+        # is not dressed as "expected ...".
         field_name = str(exc).split(" ", 1)[0]
         at = (*where, field_name) if field_name in raw else where
-        raise c.fail(at, str(exc)) from None
+        raise field_error(c.path, c.text, at, str(exc)) from None
     return Participant(pid, profile, repetitions, tuple(exercises))

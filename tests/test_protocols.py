@@ -93,7 +93,12 @@ BAD_FILES = {
     "bad_participant": (
         "[protocol]\nname='x'\ndevice='myoshirt'\n[[tests]]\ntest='tracking'\ncontrollers=['IF']\n"
         "[[participants]]\nid='P1'\nsex='male'\nheight_m=1.8\nmass_kg=500.0\n",
-        ":11: field 'participants[0].mass_kg'",
+        ":11: field 'participants[0].mass_kg': mass_kg must be within",
+    ),
+    "participant_wrong_type": (
+        "[protocol]\nname='x'\ndevice='myoshirt'\n[[tests]]\ntest='tracking'\ncontrollers=['IF']\n"
+        "[[participants]]\nid='P1'\nsex='male'\nheight_m=1.8\nmass_kg='heavy'\n",
+        ":11: field 'participants[0].mass_kg': mass_kg must be a number, got str",
     ),
     "unknown_test": (
         "[protocol]\nname='x'\ndevice='myoshirt'\n[[tests]]\ntest='jump'\ncontrollers=['IF']\n",
