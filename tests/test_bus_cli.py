@@ -274,6 +274,7 @@ def test_a_killed_recorder_loses_at_most_the_last_second(engine, station, tmp_pa
         stderr=subprocess.PIPE,
     )
     try:
+        assert recorder.stderr is not None
         assert read_line(recorder.stderr, 60.0).startswith("recording rehab/*/state, rehab/*/event")
         assert wait_for(lambda: bus.has_subscribers, 10.0)
         assert engine.submit({"op": "set_mode", "mode": "DF"}).ok  # taken whatever the safety state
@@ -348,6 +349,7 @@ def test_two_stations_behind_one_router_reach_one_subscriber(tmp_path):
     }
     stations: list[BusStation] = []
     try:
+        assert router.stdout is not None
         assert read_line(router.stdout, 60.0).startswith("router ")
         behind = tmp_path / "behind.json5"
         behind.write_text(
@@ -363,7 +365,7 @@ def test_two_stations_behind_one_router_reach_one_subscriber(tmp_path):
             for _ in range(20):
                 for eng in engines.values():
                     eng.tick()
-            keys = set()
+            keys: set[str] = set()
             deadline = time.monotonic() + 5.0
             while len(keys) < 2 and time.monotonic() < deadline:
                 with contextlib.suppress(queue.Empty):

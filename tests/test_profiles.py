@@ -45,7 +45,9 @@ def test_profiles_persist_across_reopen(tmp_path):
     s.save_patient(PatientProfile("keep-me", mass_kg=81.0))
     s.close()
     again = ProfileStore(tmp_path)
-    assert again.find_patient("keep-me").profile.mass_kg == 81.0
+    kept = again.find_patient("keep-me")
+    assert kept is not None
+    assert kept.profile.mass_kg == 81.0
     again.close()
 
 

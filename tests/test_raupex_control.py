@@ -570,6 +570,7 @@ def test_fsm_ramps_at_speed_and_transitions_on_measured_arrival():
     out = None
     for _ in range(10):
         out = fsm.step(fsm.setpoint_rad, 0.01)
+    assert out is not None
     assert out.theta_rad == pytest.approx([0.1, 0.0])
     assert out.dtheta_rad_s == pytest.approx([1.0, 0.0])
     assert out.state_index == 0
@@ -699,7 +700,7 @@ def test_param_specs_declare_paper_ranges():
     with pytest.raises(ParamError, match=r"stiffness_shoulder_nm must be within 20\.\.40 N m/rad"):
         ImpedanceParams(stiffness_shoulder_nm=50.0)
     with pytest.raises(ParamError, match="damping_elbow_nms"):
-        ImpedanceParams(damping_elbow_nms="3")
+        ImpedanceParams(damping_elbow_nms="3")  # type: ignore[arg-type]  # a str, refused
 
 
 def test_impedance_torque_eq6_hand_computed():
@@ -735,6 +736,7 @@ def test_impedance_inertia_term_uses_filtered_deviation_acceleration():
     for k in range(1000):  # deviation accelerates at 2 rad/s^2 for 1 s (>> 1 / (2 pi 10 Hz))
         t = k * DT
         out = ctrl.step(meas(theta_o=(t * t, 0.0), dtheta_o=(2 * t, 0.0)), DT)
+    assert out is not None
     t = 999 * DT
     expected = 0.2 * 2.0 + p.damping_shoulder_nms * 2 * t + p.stiffness_shoulder_nm * t * t
     assert out.impedance_torque_nm[0] == pytest.approx(expected, rel=1e-3)
@@ -890,7 +892,7 @@ def test_selector_fixed_settings_and_validation():
     sel.set_setting("passive")
     assert sel.step(_forces(0.0), DT) == "passive"
     with pytest.raises(ModeError, match=r"one of \('active', 'passive', 'automatic'\)"):
-        sel.set_setting("manual")
+        sel.set_setting("manual")  # type: ignore[arg-type]  # not a setting: refused
     with pytest.raises(ModeError, match="hysteresis"):
         ModeSelectorParams(enter_passive_force_n=2.0, exit_passive_force_n=2.0)
     with pytest.raises(ParamError, match="window_s must be within"):

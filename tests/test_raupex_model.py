@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.anthropometry import Person, arm_of
+from sim.anthropometry import Arm, Person, arm_of
 from sim.control import raupex_dynamics as rd
 from sim.devices import raupex_model as rm
 from sim.devices.raupex_wearer import ArmDynamics
@@ -40,7 +40,9 @@ def _warnings(data: mujoco.MjData) -> list[int]:
 @pytest.mark.parametrize("attachment", rm.ATTACHMENTS)
 @pytest.mark.parametrize("passive_joints", [True, False])
 @pytest.mark.parametrize(("arm", "lengths"), [(MALE, (0.290, 0.270)), (FEMALE, (0.250, 0.220))])
-def test_compiles_and_names_resolve(attachment, passive_joints, arm, lengths):
+def test_compiles_and_names_resolve(
+    attachment: rm.Attachment, passive_joints: bool, arm: Arm, lengths: tuple[float, float]
+) -> None:
     spec = rm.RaupexModelSpec(*lengths, attachment=attachment, passive_joints=passive_joints)
     model = rm.compile_model(spec, arm)
     for j in rm.ACTUATED_JOINTS:
@@ -271,9 +273,9 @@ def test_spec_validation_and_fitting():
         ("forearm_link_m", 0.271),
     ):
         with pytest.raises(rm.RaupexModelError, match=rf"{name} must be within"):
-            rm.RaupexModelSpec(**{name: value})
+            rm.RaupexModelSpec(**{name: value})  # type: ignore[arg-type]  # any field by name
     with pytest.raises(rm.RaupexModelError, match="attachment"):
-        rm.RaupexModelSpec(attachment="glued")
+        rm.RaupexModelSpec(attachment="glued")  # type: ignore[arg-type]  # not an attachment
     with pytest.raises(rm.RaupexModelError, match="needs the wearer"):
         rm.build_mjcf(rm.RaupexModelSpec())
     assert rm.fitted_link_lengths(MALE) == pytest.approx((MALE.upper_arm.length_m, 0.27))

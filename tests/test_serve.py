@@ -21,7 +21,7 @@ import types
 import weakref
 from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import msgspec
 import numpy as np
@@ -67,7 +67,7 @@ from console.ui.session import SessionManager
 from protocols.recording import read_messages
 from sim.devices import available_devices, make_device
 from sim.devices.base import Device, DeviceError
-from sim.engine import Engine
+from sim.engine import Engine, RunState, Snapshot
 from sim.params import ParamSpec, ParamTable
 from sim.patient import PATIENT_RANGES, PatientError, PatientProfile
 from sim.safety import (
@@ -427,22 +427,47 @@ def test_raupex_sessions_get_ae_and_if_of_eq7():
     assert metrics == pytest.approx({"ae_shoulder": 0.01, "if_shoulder_n2_rad2": 16.0})
 
 
+def _snapshot(
+    run_state: RunState,
+    safety: SafetyStatus | None = None,
+    signals: Mapping[str, float] | None = None,
+    device: str = "fake",
+    mode: str = "passive",
+    t_s: float = 0.0,
+) -> Snapshot:
+    """A real snapshot with the fields given; the rest neutral (no tick, drive or parameter)."""
+    return Snapshot(
+        seq=0,
+        t_s=t_s,
+        wall_ns=0,
+        device=device,
+        mode=mode,
+        controller="fake",
+        run_state=run_state,
+        safety=SafetyStatus() if safety is None else safety,
+        actuators={},
+        signals={} if signals is None else signals,
+        params={},
+        qpos=np.zeros(0),
+    )
+
+
 def test_banner_says_ok_or_stopped_with_the_reason():
     assert 'data-state="waiting"' in banner_html(None)
-    snap = types.SimpleNamespace(run_state="running", safety=SafetyStatus())
+    snap = _snapshot(run_state="running", safety=SafetyStatus())
     assert "SAFETY OK · running" in banner_html(snap)
-    snap = types.SimpleNamespace(
+    snap = _snapshot(
         run_state="paused", safety=SafetyStatus("estop", "pressed <here>", "torque_off")
     )
     text = banner_html(snap)
     assert 'data-state="estop"' in text and "STOPPED" in text and "pressed &lt;here&gt;" in text
-    snap = types.SimpleNamespace(
+    snap = _snapshot(
         run_state="paused", safety=SafetyStatus("tripped", "tendon force 310 N", "torque_off")
     )
     assert "STOPPED: tendon force 310 N" in banner_html(snap)
     assert "Drives off" in banner_html(snap)
     # A hold trip (RAUPEX) keeps the arm supported: the banner must not say the drives are off.
-    snap = types.SimpleNamespace(
+    snap = _snapshot(
         run_state="paused", safety=SafetyStatus("tripped", "shoulder flexion 132.6 deg", "hold")
     )
     text = banner_html(snap)
@@ -451,7 +476,7 @@ def test_banner_says_ok_or_stopped_with_the_reason():
     # A deadline trip is caused by the host, not the device: the banner says so.
     supervisor = SafetySupervisor(("a",), SafetyLimits((1.0,), (1.0,), deadline_s=0.005))
     _, late = supervisor.filter(ActuatorCommand((0.0,), ("effort",)), (), 0.0074, None)
-    text = banner_html(types.SimpleNamespace(run_state="paused", safety=late))
+    text = banner_html(_snapshot(run_state="paused", safety=late))
     assert "STOPPED: control tick 7.4 ms late (deadline 5.0 ms)" in text
     assert "fell behind real time" in text
 
@@ -518,7 +543,10 @@ def test_session_is_stored_with_metrics_and_a_readable_recording(tmp_path):
         assert record.duration_s == pytest.approx(1.0, abs=0.01)
         assert record.metrics["force_rmse_n"] == pytest.approx(2.0)
         assert record.metrics["hinge_rmse_deg"] == pytest.approx(math.degrees(0.1))
-        assert record.patient_id == store.find_patient("p-7").id
+        patient = store.find_patient("p-7")
+        assert patient is not None
+        assert record.patient_id == patient.id
+        assert record.mcap_path is not None
         messages = list(read_messages(record.mcap_path))
         states = [m for topic, m in messages if topic == "/state"]
         events = [m["kind"] for topic, m in messages if topic == "/event"]
@@ -570,10 +598,11 @@ def test_repetitions_add_up_when_a_start_replays_the_exercise(tmp_path):
         exercise = {"kind": "cubic", "segment": "q1", "repetitions": 20, "stroke_s": 1.5}
         assert engine.submit({"op": "select_exercise", "exercise": exercise}).ok
         engine.tick()
-        counts = []
+        counts: list[float] = []
         for _ in range(2):
             assert engine.submit({"op": "start"}).ok
             engine.run(9.0)
+            assert engine.last_snapshot is not None
             counts.append(engine.last_snapshot.signals["repetitions"])
             assert engine.submit({"op": "pause"}).ok
             engine.run(0.2)
@@ -581,6 +610,7 @@ def test_repetitions_add_up_when_a_start_replays_the_exercise(tmp_path):
         engine.tick()
         assert sessions.flush()
         assert counts[0] >= 2 and counts[1] >= 2
+        assert sessions.last_closed is not None
         assert sessions.last_closed.metrics["repetitions"] == counts[0] + counts[1]
 
 
@@ -605,6 +635,7 @@ def test_reset_after_estop_closes_the_session_with_the_trip(tmp_path):
         engine.tick()
         assert sessions.flush()
         record = sessions.last_closed
+        assert record is not None
         assert record.end_reason == "reset after trip: pressed"
         assert record.mcap_path is None
         assert engine.run_state == "idle"
@@ -634,7 +665,7 @@ def test_no_ui_runs_engine_and_passes_flags_to_the_bus(tmp_path, monkeypatch):
             self.closed = True
 
     module = types.ModuleType("console.bus.station")
-    module.BusStation = FakeBus
+    monkeypatch.setattr(module, "BusStation", FakeBus, raising=False)  # a new attribute
     monkeypatch.setitem(sys.modules, "console.bus.station", module)
     monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
     services = start_services(
@@ -672,7 +703,7 @@ def test_a_step_of_shutdown_that_fails_does_not_skip_the_rest(tmp_path, monkeypa
             closed.append("bus")
 
     module = types.ModuleType("console.bus.station")
-    module.BusStation = FakeBus
+    monkeypatch.setattr(module, "BusStation", FakeBus, raising=False)  # a new attribute
     monkeypatch.setitem(sys.modules, "console.bus.station", module)
     monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
     port = _free_port()
@@ -763,8 +794,10 @@ def test_the_loop_and_the_services_run_at_real_time_priority_where_allowed(tmp_p
         assert os.sched_getparam(engine).sched_priority == ENGINE_RT_PRIORITY
         threads = {t.name: t.native_id for t in threading.enumerate()}
         for name in ("console", "sessions"):
-            assert os.sched_getscheduler(threads[name]) == os.SCHED_RR, name
-            assert os.sched_getparam(threads[name]).sched_priority == SERVICE_RT_PRIORITY
+            native_id = threads[name]
+            assert native_id is not None, name
+            assert os.sched_getscheduler(native_id) == os.SCHED_RR, name
+            assert os.sched_getparam(native_id).sched_priority == SERVICE_RT_PRIORITY
         assert os.sched_getscheduler(0) == caller[0]
         assert os.sched_getparam(0).sched_priority == caller[1].sched_priority
     finally:
@@ -968,8 +1001,12 @@ def test_viewer_updates_pushed_from_another_thread_always_wake_the_sender():
         loop_busy, release = threading.Event(), threading.Event()
         woken = threading.Event()
 
+        def hold_the_loop() -> None:
+            loop_busy.set()
+            release.wait(10.0)
+
         async def consumer() -> None:
-            loop.call_soon(lambda: (loop_busy.set(), release.wait(10.0)))
+            loop.call_soon(hold_the_loop)
             await event.wait()
             woken.set()
 
@@ -1012,12 +1049,13 @@ def test_raupex_counts_every_repetition_it_completes():
         assert engine.submit({"op": "select_exercise", "exercise": exercise}).ok
         engine.tick()
         assert engine.submit({"op": "start"}).ok
-        counts = []
+        counts: list[float] = []
         for _ in range(round(run_s / engine.dt_s)):
             count = engine.tick().signals["repetitions"]
             if not counts or count != counts[-1]:
                 counts.append(count)
         assert counts == [0.0, *map(float, expected)], exercise
+        assert engine.last_snapshot is not None
         assert engine.last_snapshot.signals["exercise_finished"] == 1.0
         # The next start plays a finished exercise again from its beginning.
         assert engine.submit({"op": "stop"}).ok
@@ -1088,12 +1126,16 @@ def test_tracking_metrics_use_only_the_samples_where_the_set_point_leads():
 
 def test_the_console_says_once_that_the_exercise_finished():
     notices: list[tuple[Any, ...]] = []
-    app = types.SimpleNamespace(
-        _exercise_finished=False, _notify_all=lambda *args: notices.append(args)
+    # A real ConsoleApp serves a viser server; _watch_exercise reads only these two attributes.
+    app = cast(
+        ConsoleApp,
+        types.SimpleNamespace(
+            _exercise_finished=False, _notify_all=lambda *args: notices.append(args)
+        ),
     )
 
-    def sample(finished: float, state: str = "running") -> Any:
-        return types.SimpleNamespace(signals={"exercise_finished": finished}, run_state=state)
+    def sample(finished: float, state: RunState = "running") -> Snapshot:
+        return _snapshot(run_state=state, signals={"exercise_finished": finished})
 
     for finished in (0.0, 0.0, 1.0, 1.0, 1.0):
         ConsoleApp._watch_exercise(app, sample(finished))
@@ -1102,10 +1144,13 @@ def test_the_console_says_once_that_the_exercise_finished():
     ConsoleApp._watch_exercise(app, sample(0.0))  # played again
     ConsoleApp._watch_exercise(app, sample(1.0))
     assert len(notices) == 2
-    snap = types.SimpleNamespace(
-        run_state="running", signals={"exercise_finished": 1.0}, device="raupex", mode="active"
+    snap = _snapshot(
+        run_state="running",
+        signals={"exercise_finished": 1.0},
+        device="raupex",
+        mode="active",
+        t_s=9.0,
     )
-    snap.t_s = 9.0
     assert "running · exercise finished" in status_line(snap, {}, 3)
 
 
@@ -1129,6 +1174,7 @@ def test_stop_after_a_trip_records_the_trip(tmp_path):
         _trip_then(engine, {"op": "stop"})
         assert sessions.flush()
         record = sessions.last_closed
+        assert record is not None
         assert record.end_reason == "stop after trip: pressed"
         assert "trip, stop" in history_table([record])
 
@@ -1143,6 +1189,7 @@ def test_shutdown_after_a_trip_records_the_trip(tmp_path):
         assert sessions.flush()
     finally:
         sessions.close()
+    assert sessions.last_closed is not None
     assert sessions.last_closed.end_reason == "shutdown after trip: pressed"
     store.close()
 
@@ -1261,7 +1308,8 @@ def test_each_exercise_note_is_notified_once_when_it_appears():
         status = {**running, "exercise": ex13, "fsm_state": "both_up", "tolerance_deg": 3.0}
         show = ClientPanel.show_hint
         for waited in (0.0, 0.0, 11.0, 11.5, 12.0, 0.0, 0.0, 11.0):
-            show(panel, {**status, "setpoint_waiting_s": waited})
+            # A real ClientPanel needs a connected client; show_hint reads only the fake's parts.
+            show(cast(ClientPanel, panel), {**status, "setpoint_waiting_s": waited})
         # The passive-mode note once; the waiting note each time it appears, alone; nothing
         # when it goes.
         assert len(sent) == 3, sent
@@ -1379,7 +1427,12 @@ def test_reset_while_running_is_refused_before_asking(tmp_path, monkeypatch):
     with _console_page(tmp_path, monkeypatch) as (services, panel, notes):
         modals: list[str] = []
         real_modal = panel.gui.add_modal
-        panel.gui.add_modal = lambda title, *a, **k: modals.append(title) or real_modal(title)
+
+        def add_modal(title: str, *_a: Any, **_k: Any) -> Any:
+            modals.append(title)
+            return real_modal(title)
+
+        monkeypatch.setattr(panel.gui, "add_modal", add_modal)
         assert services.engine.submit({"op": "start"}).ok
         _wait_for(lambda: services.engine.run_state == "running")
         _send_as_page(services, panel, panel.reset_button, True)

@@ -103,7 +103,7 @@ def services(tmp_path_factory):
     svc.engine.submit({"op": "reset", "confirm": True})  # clear a trip from start-up, if any
     recorder = Recorder()
     svc.engine.add_observer(recorder)
-    svc.recorder = recorder
+    svc.recorder = recorder  # type: ignore[attr-defined]  # the tests' own, not a Services field
     yield svc
     svc.close()
 
@@ -450,7 +450,7 @@ def test_second_browser_observes_and_can_only_press_the_estop(browser, operator,
 # -- the other devices ---------------------------------------------------------------------------
 
 
-EXERCISE_BUTTON = {
+EXERCISE_BUTTON: dict[str, tuple[str, dict[str, object]]] = {
     "raupex": ("Ex_12", {"complexity": 1, "speed": 2}),
     # q4 is played with the experiment's sign (elbow flexion); printed as is it is refused.
     "cable4": ("q4", {"segment": "q4", "joint_signs": [1, 1, 1, -1]}),
