@@ -493,6 +493,53 @@ def test_deadline_miss_trips_to_a_posture_hold() -> None:
     _assert_hold(device, snaps, len(snaps) - 501)
 
 
+def _tracking_loop_rates(device: Raupex, posture_rad: tuple[float, float]) -> np.ndarray:
+    """|eigenvalues| [1/s] of the tracking PD on the robot's joint-space inertia at a posture,
+    alone (cuffs infinitely soft: the fastest case) and with the arm's added (cuffs rigid).
+
+    The roots of det(M s^2 + K_d s + K_p) = 0, as the cable exoskeleton's deadline is argued from
+    eig(M^-1 J^T K_d J). The passive joints' own modes (wrist, abduction) are left out: no
+    controller acts on them, so a late tick does not change them."""
+    m = device.model
+    d = mujoco.MjData(m)
+    for joints in (rm.ACTUATED_JOINTS, rm.WEARER_FLEXION_JOINTS):
+        for joint, angle in zip(joints, posture_rad, strict=True):
+            d.qpos[m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, joint)]] = angle
+    mujoco.mj_forward(m, d)
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, full)
+    robot = [_dof(device, j) for j in rm.ACTUATED_JOINTS]
+    arm = [_dof(device, j) for j in rm.WEARER_FLEXION_JOINTS]
+    gains = TrackingGains()
+    kp, kd = np.diag(gains.kp_nm_rad), np.diag(gains.kd_nms_rad)
+    rates = []
+    for inertia in (
+        full[np.ix_(robot, robot)],
+        full[np.ix_(robot, robot)] + full[np.ix_(arm, arm)],
+    ):
+        inv = np.linalg.inv(inertia)
+        state_matrix = np.block([[np.zeros((2, 2)), np.eye(2)], [-inv @ kp, -inv @ kd]])
+        rates.append(np.abs(np.linalg.eigvals(state_matrix)))
+    return np.concatenate(rates)
+
+
+@pytest.mark.parametrize(
+    "patient", [RELAXED, PatientProfile(sex="female", height_m=1.55, mass_kg=50.0)]
+)
+def test_the_deadline_is_short_against_the_loops_fastest_mode(patient: PatientProfile) -> None:
+    """While ticks are late the drives hold their last torque: within the deadline the loop's
+    fastest mode acts at most twice unobserved (the rule of the cable exoskeleton's deadline).
+    Over postures across the exercises' range, for a large and a small wearer."""
+    device = Raupex(patient, mode="active")
+    fastest = max(
+        float(np.max(_tracking_loop_rates(device, (math.radians(s), math.radians(e)))))
+        for s in (0.0, 45.0, 90.0, 125.0)
+        for e in (0.0, 60.0, 125.0)
+    )
+    assert 50.0 < fastest < 200.0
+    assert device.limits.deadline_s * fastest <= 2.0, fastest
+
+
 def test_a_late_tick_leaves_a_limp_robot_that_nothing_runs_limp() -> None:
     engine, _, _, events = _engine(RELAXED, "active", {"name": "Ex_21"})
     snap = engine.tick(late_s=0.02)

@@ -48,7 +48,7 @@ value in force the snapshot shows is the one the controller uses.
 Safety readings (docs/safety.md): limit switches and cuff force (torque off), soft joint limits
 2.5 deg before the stops, robot-wearer error and set-point error above 10 deg (hold: a PD on the
 encoders at the posture when tripped, with gravity compensation, :meth:`Raupex.hold_command`);
-drive limits 44.8 / 32.5 N m are clamped and reported by the supervisor; deadline 5 ms (hold).
+drive limits 44.8 / 32.5 N m are clamped and reported by the supervisor; deadline 10 ms (hold).
 """
 
 from __future__ import annotations
@@ -149,8 +149,13 @@ the fastest exercise speed (3 pi / 2 rad/s = 270 deg/s, sec. 3.3) and three time
 passive-mode movements of sec. 4.3 (1.2-2 rad/s). Beyond it the robot is running away (a
 controller fault, or robot and arm coasting together in passive mode, where eq. 6 leaves no
 damping to ground) faster than anything the exercises ask for."""
-DEADLINE_S = 0.005
-"""Response timeout (sec. 3.2): five missed 1 kHz periods (stated estimate)."""
+DEADLINE_S = 0.010
+"""Response timeout (sec. 3.2, which gives no value) [s]: a tick this late trips a hold. The
+drives hold their last torque meanwhile. Ten 1 kHz periods, as on the other two devices: the
+tracking PD's fastest mode on the robot's own inertia (cuffs infinitely soft, the fastest case)
+is 59-121 1/s over the exercises' postures (tested), so within 10 ms it acts at most 1.2 times
+unobserved; the cable exoskeleton's rule allows twice (16 ms here). Until this was derived the
+value was an unargued 5 ms."""
 BLEND_TIME_S = 0.5
 """Duration of a bumpless mode blend (the controller default, raupex_mode.py)."""
 DEFAULT_EXERCISE = "Ex_11"
