@@ -154,8 +154,8 @@ DEADLINE_S = 0.010
 drives hold their last torque meanwhile. Ten 1 kHz periods, as on the other two devices: the
 tracking PD's fastest mode on the robot's own inertia (cuffs infinitely soft, the fastest case)
 is 59-121 1/s over the exercises' postures (tested), so within 10 ms it acts at most 1.2 times
-unobserved; the cable exoskeleton's rule allows twice (16 ms here). Until this was derived the
-value was an unargued 5 ms."""
+unobserved; the cable exoskeleton's rule allows twice (16 ms here). The passive mode's
+impedance and force loop is not linearised for this."""
 BLEND_TIME_S = 0.5
 """Duration of a bumpless mode blend (the controller default, raupex_mode.py)."""
 DEFAULT_EXERCISE = "Ex_11"
