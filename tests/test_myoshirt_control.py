@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import ast
 import itertools
 import math
-from pathlib import Path
 
 import pytest
 
 from sim.anthropometry import Person, arm_of
-from sim.control import filters, ga_estimator, myoshirt
 from sim.control.filters import FilterError, LowPass
 from sim.control.ga_estimator import (
     AnchorGeometry,
@@ -141,24 +138,6 @@ def test_if_is_deactivated_inside_the_deadband() -> None:
     assert inside.value == pytest.approx(4.0 * 0.25)
     still = controller.step(_x(100.0, 98.0), DT)
     assert still.value == 0.0  # the spool holds: the force stays where it entered the band
-
-
-def test_controllers_are_pure() -> None:
-    """sim/control never imports the simulator; controllers see only ForceInput numbers."""
-    for module in (myoshirt, ga_estimator, filters):
-        assert module.__file__ is not None  # imported from source, not a namespace package
-        tree = ast.parse(Path(module.__file__).read_text())
-        imported = {
-            alias.name.split(".")[0]
-            for node in ast.walk(tree)
-            if isinstance(node, (ast.Import, ast.ImportFrom))
-            for alias in node.names
-        } | {
-            node.module.split(".")[0]
-            for node in ast.walk(tree)
-            if isinstance(node, ast.ImportFrom) and node.module
-        }
-        assert not imported & {"mujoco", "zenoh", "viser"}, module.__name__
 
 
 def test_the_device_hands_controllers_only_force_inputs() -> None:

@@ -176,8 +176,41 @@ def _tension_command(force_n: float, limit_n: float) -> float:
     return max(0.0, min(limit_n, force_n))
 
 
-class DirectForce:
-    """DF, eq. 9: F_DF = F_fb + F_ga, current-controlled, bounded to 0..force_limit_n.
+class _CurrentForceLoop:
+    """PI on the deadbanded force error plus a feed-forward force, current-controlled, bounded
+    to 0..force_limit_n. DF and DFF differ only in the feed-forward (``feedforward_n``).
+
+    Args:
+        gains: the controller's P and I.
+        force_limit_n: largest spool force the drive delivers [N] (anti-windup bound).
+    """
+
+    name = ""
+
+    def __init__(self, gains: ForceGains, force_limit_n: float) -> None:
+        self.pi = PI(gains.kp, gains.ki, force_limit_n, output_floor=0.0)
+
+    def set_gains(self, gains: ForceGains) -> None:
+        """New P and I; the integrator keeps its value so the output does not jump."""
+        self.pi.kp, self.pi.ki = gains.kp, gains.ki
+
+    def reset(self) -> None:
+        self.pi.reset()
+
+    def feedforward_n(self, x: ForceInput) -> float:
+        """The feed-forward force of this tick [N]."""
+        raise NotImplementedError
+
+    def step(self, x: ForceInput, dt_s: float) -> DriveRequest:
+        """Spool force for this tick [N]."""
+        error = deadband(x.reference_n - x.measured_n)
+        feedforward = self.feedforward_n(x)
+        force = self.pi.step(error, dt_s, feedforward) + feedforward
+        return DriveRequest("effort", _tension_command(force, self.pi.output_limit))
+
+
+class DirectForce(_CurrentForceLoop):
+    """DF, eq. 9: F_DF = F_fb + F_ga, with the GA reference F_ga as the feed-forward.
 
     Args:
         gains: P_DF, I_DF.
@@ -186,29 +219,15 @@ class DirectForce:
 
     name = "DF"
 
-    def __init__(self, gains: ForceGains, force_limit_n: float) -> None:
-        self.pi = PI(gains.kp, gains.ki, force_limit_n, output_floor=0.0)
-
-    def set_gains(self, gains: ForceGains) -> None:
-        """New P_DF, I_DF; the integrator keeps its value so the output does not jump."""
-        self.pi.kp, self.pi.ki = gains.kp, gains.ki
-
-    def reset(self) -> None:
-        self.pi.reset()
-
-    def step(self, x: ForceInput, dt_s: float) -> DriveRequest:
-        """Spool force for this tick [N]."""
-        error = deadband(x.reference_n - x.measured_n)
-        force = self.pi.step(error, dt_s, x.reference_n) + x.reference_n
-        return DriveRequest("effort", _tension_command(force, self.pi.output_limit))
+    def feedforward_n(self, x: ForceInput) -> float:
+        return x.reference_n
 
 
-class DirectForceFriction:
-    """DFF, eq. 10-11: F_DFF = F_fb + F_ff(omega_m), current-controlled.
+class DirectForceFriction(_CurrentForceLoop):
+    """DFF, eq. 10-11: F_DFF = F_fb + F_ff(omega_m), with the friction model as the feed-forward.
 
     Eq. 10 is implemented as printed: the friction model replaces, rather than adds to, DF's
-    F_ga feed-forward, so the force itself comes from the PI and F_ff. Bounded to
-    0..force_limit_n like DF.
+    F_ga feed-forward, so the force itself comes from the PI and F_ff.
 
     Args:
         gains: P_DFF, I_DFF.
@@ -217,22 +236,8 @@ class DirectForceFriction:
 
     name = "DFF"
 
-    def __init__(self, gains: ForceGains, force_limit_n: float) -> None:
-        self.pi = PI(gains.kp, gains.ki, force_limit_n, output_floor=0.0)
-
-    def set_gains(self, gains: ForceGains) -> None:
-        """New P_DFF, I_DFF; the integrator keeps its value."""
-        self.pi.kp, self.pi.ki = gains.kp, gains.ki
-
-    def reset(self) -> None:
-        self.pi.reset()
-
-    def step(self, x: ForceInput, dt_s: float) -> DriveRequest:
-        """Spool force for this tick [N]."""
-        error = deadband(x.reference_n - x.measured_n)
-        feedforward = friction_feedforward(x.spool_velocity_rad_s)
-        force = self.pi.step(error, dt_s, feedforward) + feedforward
-        return DriveRequest("effort", _tension_command(force, self.pi.output_limit))
+    def feedforward_n(self, x: ForceInput) -> float:
+        return friction_feedforward(x.spool_velocity_rad_s)
 
 
 class IndirectForce:
