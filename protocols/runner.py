@@ -94,25 +94,28 @@ def run_condition(protocol: Protocol, condition: Condition, parts_dir: Path) -> 
     engine = Engine(device, seed=condition.seed)
     recording = parts_dir / f"{_safe_name(condition.id)}.mcap"
     recorder = McapRecorder(recording)
-    engine.add_listener(recorder.write_event)
-    for command in analysis.setup_commands(protocol, condition):
-        result = engine.submit(command, source="protocol")
-        if not result.ok:
-            recorder.close()
-            raise RuntimeError(
-                f"{condition.id}: protocol command {command} refused: {result.error}"
-            )
-    engine.tick()
-    every = max(1, round(1.0 / (LOG_RATE_HZ * engine.dt_s)))
-    collector = _Collector(analysis.logged_signals(condition), every, recorder)
-    engine.add_observer(collector)
-    engine.submit({"op": "start"}, source="protocol")
-    duration = analysis.duration_s(device, condition)
+    # From here on the recording is closed whatever ends the run, an interrupt during the
+    # set-up included, so that what it holds is complete.
     try:
-        engine.run(duration)
-    finally:
-        engine.submit({"op": "stop"}, source="protocol")
+        engine.add_listener(recorder.write_event)
+        for command in analysis.setup_commands(protocol, condition):
+            result = engine.submit(command, source="protocol")
+            if not result.ok:
+                raise RuntimeError(
+                    f"{condition.id}: protocol command {command} refused: {result.error}"
+                )
         engine.tick()
+        every = max(1, round(1.0 / (LOG_RATE_HZ * engine.dt_s)))
+        collector = _Collector(analysis.logged_signals(condition), every, recorder)
+        engine.add_observer(collector)
+        engine.submit({"op": "start"}, source="protocol")
+        duration = analysis.duration_s(device, condition)
+        try:
+            engine.run(duration)
+        finally:
+            engine.submit({"op": "stop"}, source="protocol")
+            engine.tick()
+    finally:
         recorder.close()
     signals = collector.arrays()
     if collector.trip_index is None:

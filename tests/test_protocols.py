@@ -14,10 +14,12 @@ from pathlib import Path
 import jsonschema
 import psutil
 import pytest
+from mcap.reader import make_reader
 
+from protocols.analysis import analysis_for
 from protocols.myoshirt_analysis import excess_deg_per_newton, participant_medians
 from protocols.recording import read_messages
-from protocols.runner import run_protocol
+from protocols.runner import run_condition, run_protocol
 from protocols.schema import ProtocolError, load_protocol
 from tests.protocol_support import edited_copy
 
@@ -320,7 +322,7 @@ def _parallel_run_signalled(
     parts = out / "parts"
     try:
         for _ in range(1200):
-            if parts.is_dir() and len(list(parts.glob("*.mcap"))) >= after_parts:
+            if _all_recording(parts, after_parts):
                 break
             time.sleep(0.1)
         children = psutil.Process(run.pid).children()
@@ -334,6 +336,16 @@ def _parallel_run_signalled(
             os.killpg(run.pid, signal.SIGKILL)
             run.wait()
     return run, errors, children
+
+
+def _all_recording(parts: Path, count: int) -> bool:
+    """Whether ``count`` conditions have started and each has recorded a state (flushed within
+    1 s), so that a signal lands in a running exercise, not in the few ticks between a
+    condition opening its recording and logging its first state."""
+    recordings = sorted(parts.glob("*.mcap")) if parts.is_dir() else []
+    return len(recordings) >= count and all(
+        any(topic == "/state" for topic, _ in read_messages(r)) for r in recordings
+    )
 
 
 def _still_running(
@@ -400,6 +412,25 @@ def test_the_workers_of_a_killed_run_end_with_it(tmp_path: Path) -> None:
     assert not _still_running(children), "a worker outlived the killed run"
     for recording in sorted((out / "parts").glob("*.mcap")):
         assert any(True for _ in read_messages(recording)), recording.name
+
+
+def test_an_interrupt_during_a_conditions_set_up_still_closes_its_recording(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Ctrl-C between a condition opening its recording and starting its exercise: the
+    recording is finished (summary written), not left open."""
+    protocol = load_protocol(ROOT / "protocols" / "raupex_active.toml")
+    analysis = analysis_for(protocol.device)
+
+    def interrupted(*_args: object) -> list[dict[str, object]]:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(analysis, "setup_commands", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_condition(protocol, protocol.conditions[0], tmp_path)
+    [recording] = tmp_path.glob("*.mcap")
+    with recording.open("rb") as stream:
+        assert make_reader(stream).get_summary() is not None
 
 
 def test_tracking_medians_leave_out_a_participant_without_the_metric() -> None:
