@@ -33,7 +33,7 @@ from viser.infra._async_message_buffer import AsyncMessageBuffer
 from websockets.typing import Subprotocol
 
 from console.cli import build_parser
-from console.profiles import ProfileStore
+from console.profiles import ProfileStore, SessionRecord
 from console.serve import (
     ENGINE_RT_PRIORITY,
     SERVICE_RT_PRIORITY,
@@ -46,7 +46,7 @@ from console.ui.app import SCENE_HZ, ConsoleApp, _advance, banner_html
 from console.ui.control import ControlArbiter
 from console.ui.exercises import GridEditor, SegmentEditor
 from console.ui.inputs import InputError, format_number, parse_number
-from console.ui.labels import param_label
+from console.ui.labels import metric_label, param_label
 from console.ui.metrics import (
     RepetitionCounter,
     metric_specs,
@@ -325,6 +325,53 @@ def test_every_shipped_parameter_gets_a_label_without_its_unit_suffix():
         for spec in make_device(device_name).params.specs.values():
             label = param_label(spec.name, spec.unit)
             assert label.endswith(f" [{spec.unit}]") and "_" not in label, (spec.name, label)
+
+
+@pytest.mark.parametrize(
+    ("name", "label"),
+    [
+        ("force_rmse_n", "Force RMSE [N]"),
+        ("theta_rmse_deg", "θ RMSE [deg]"),
+        ("pos_sparc", "Position SPARC"),
+        ("ae_shoulder", "AE shoulder"),
+        ("if_elbow_n2_rad2", "IF elbow [N²/rad²]"),
+        ("shoulder_tracking_rmse_deg", "Shoulder tracking RMSE [deg]"),
+        ("tension_shoulder_1_rmse_n", "Tension shoulder 1 RMSE [N]"),
+        ("q1_rmse_deg", "q1 RMSE [deg]"),
+        ("repetitions", "Repetitions"),
+    ],
+)
+def test_session_metrics_are_labelled_in_words_with_their_unit(name: str, label: str):
+    assert metric_label(name) == label
+
+
+def test_every_metric_a_session_can_get_has_a_label_without_underscores():
+    names = {"repetitions"}
+    for device_name in available_devices():
+        snapshot = Engine(make_device(device_name), seed=0).tick()
+        names |= {spec.name for spec in metric_specs(device_name, list(snapshot.signals))}
+    assert len(names) > 10
+    for name in names:
+        assert "_" not in metric_label(name), name
+
+
+def test_history_and_the_session_notice_show_metric_labels_not_keys():
+    record = SessionRecord(
+        id=3,
+        patient_id=1,
+        device="myoshirt",
+        mode="IF",
+        station="bench",
+        exercise={},
+        started_s=0.0,
+        stopped_s=10.0,
+        duration_s=9.5,
+        metrics={"force_rmse_n": 2.04, "repetitions": 4.0},
+        end_reason="stop",
+    )
+    table = history_table([record])
+    assert "Force RMSE [N] 2.04; Repetitions 4" in table and "force_rmse_n" not in table
+    assert "Force RMSE [N] = 2.04, Repetitions = 4" in panels.session_summary(record)
 
 
 def test_arbiter_hands_control_on_and_never_leaves_it_empty_while_someone_is_connected():

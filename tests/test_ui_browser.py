@@ -393,6 +393,8 @@ def test_the_session_is_stored_and_listed_in_history(operator, services):
     page.get_by_role("tab", name="History").click()
     choose(page, panel.history_patient_dd, "myoshirt-heavy")
     expect(page.get_by_text("trip, reset", exact=False).first).to_be_visible()
+    # The metrics read in words with their unit, not as the keys they are stored under.
+    expect(page.get_by_text("Force RMSE [N]", exact=False).first).to_be_visible()
     page.screenshot(path=str(SCREENSHOTS / "history.png"))
     page.get_by_role("tab", name="Session").click()
 

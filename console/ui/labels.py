@@ -1,4 +1,5 @@
-"""What the console calls a device's parameters: a label derived from the declared name.
+"""What the console calls a device's parameters and a session's metrics: labels derived from
+the declared names.
 
 Parameters are declared for commands and snapshots, with their unit as a suffix of the name
 (``k_shoulder_nm_rad``, ``tracking_error_limit_deg``). The console shows them to a therapist as
@@ -39,3 +40,38 @@ def param_label(name: str, unit: str) -> str:
     if first not in GAIN_TOKENS:
         words[0] = first.upper() if len(first) <= SHORT_TOKEN_CHARS else first.capitalize()
     return f"{' '.join(words)} [{unit}]"
+
+
+METRIC_UNITS = (
+    ("_n2_rad2", "N²/rad²"),
+    ("_deg", "deg"),
+    ("_nm", "N m"),
+    ("_rad", "rad"),
+    ("_n", "N"),
+    ("_m", "m"),
+)
+"""A metric name's unit suffix and the unit it stands for, the longer suffix first."""
+METRIC_TOKENS = {"rmse": "RMSE", "sparc": "SPARC", "ae": "AE", "if": "IF", "theta": "θ"}
+"""Measures and symbols, written as the papers write them."""
+METRIC_WORDS = {"pos": "position"}
+
+
+def metric_label(name: str) -> str:
+    """A session metric as the console shows it, e.g. ``force_rmse_n`` -> ``Force RMSE [N]``,
+    ``if_shoulder_n2_rad2`` -> ``IF shoulder [N²/rad²]``, ``q1_rmse_deg`` -> ``q1 RMSE [deg]``.
+
+    The unit suffix (``METRIC_UNITS``) goes into brackets; a name without one (an index, a
+    count) gets none. A leading word is capitalised; a measure, a symbol (``θ``) or a joint's
+    name (``q1``) is not.
+    """
+    unit = ""
+    for suffix, spelled in METRIC_UNITS:
+        if name.endswith(suffix) and len(name) > len(suffix):
+            name, unit = name[: -len(suffix)], spelled
+            break
+    tokens = name.split("_")
+    words = [METRIC_TOKENS.get(t, METRIC_WORDS.get(t, t)) for t in tokens]
+    if tokens[0] not in METRIC_TOKENS and words[0].isalpha():
+        words[0] = words[0].capitalize()
+    label = " ".join(words)
+    return f"{label} [{unit}]" if unit else label

@@ -28,7 +28,7 @@ from viser import uplot
 from console.profiles import SessionRecord
 from console.ui.exercises import NOTE_SEPARATOR, ExerciseEditor, editor_for
 from console.ui.inputs import InputError, format_number, parse_number
-from console.ui.labels import param_label
+from console.ui.labels import metric_label, param_label
 from console.ui.presets import PRESETS, preset
 from console.ui.session import exercise_finished
 from sim.anthropometry import SEXES
@@ -624,16 +624,18 @@ class ClientPanel:
         stored = self.app.store.find_patient(self.history_patient_dd.value)
         sessions: list[SessionRecord] = [] if stored is None else self.app.store.sessions(stored.id)
         closed = [s for s in sessions if s.stopped_s is not None]
-        metrics = sorted({m for s in closed for m in s.metrics})
-        options = tuple(metrics) or ("(no sessions)",)
-        chosen = (
+        # The dropdown shows each metric's label; the sessions store it under its name.
+        names = {metric_label(m): m for s in closed for m in s.metrics}
+        options = tuple(sorted(names)) or ("(no sessions)",)
+        shown = (
             self.history_metric_dd.value
             if keep_metric and self.history_metric_dd.value in options
             else options[0]
         )
         self.history_metric_dd.options = options
-        self.history_metric_dd.value = chosen  # type: ignore[misc]
+        self.history_metric_dd.value = shown  # type: ignore[misc]
         self.history_md.content = history_table(closed)
+        chosen = names.get(shown, "")
         points = [(i + 1, s.metrics[chosen]) for i, s in enumerate(closed) if chosen in s.metrics]
         # One empty slot either side so a single session still shows as a point mid-chart.
         x = np.array([0.0, *(p[0] for p in points), len(closed) + 1.0])
@@ -698,7 +700,8 @@ def history_table(sessions: list[SessionRecord]) -> str:
     lines = ["| # | date | device, mode | s | metrics | ended |", "|---|---|---|---|---|---|"]
     for i, s in enumerate(sessions, start=1):
         date = datetime.datetime.fromtimestamp(s.started_s).strftime("%m-%d %H:%M")
-        metrics = "; ".join(f"{k} {v:.3g}" for k, v in sorted(s.metrics.items())) or "-"
+        metrics = "; ".join(f"{metric_label(k)} {v:.3g}" for k, v in sorted(s.metrics.items()))
+        metrics = metrics or "-"
         duration = "-" if s.duration_s is None else f"{s.duration_s:.0f}"
         reason = s.end_reason or "-"
         how, after_trip, _ = reason.partition(" after trip: ")
@@ -709,7 +712,7 @@ def history_table(sessions: list[SessionRecord]) -> str:
 
 def session_summary(record: SessionRecord) -> str:
     """One-line summary of a closed session for a notification."""
-    metrics = ", ".join(f"{k} = {v:.3g}" for k, v in sorted(record.metrics.items()))
+    metrics = ", ".join(f"{metric_label(k)} = {v:.3g}" for k, v in sorted(record.metrics.items()))
     duration = 0.0 if record.duration_s is None else record.duration_s
     return (
         f"Session #{record.id} ({record.device}, {record.mode}) ended ({record.end_reason}): {duration:.1f} s running"
