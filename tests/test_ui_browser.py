@@ -23,7 +23,7 @@ import socket
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import pytest
 
@@ -298,14 +298,25 @@ def test_parameter_change_ramps_the_value_in_force(operator, services):
     slider, shown = panel.sliders["support_pct"]
     expect(row(page, slider).locator("input").last).to_be_hidden()  # viser's box: see below
     start = services.recorder.seq
-    box = row(page, panel.typed["support_pct"]).locator("input")
-    box.fill("30")
-    wait_until(
-        lambda: services.engine.device.params.in_force()["support_pct"] == 30.0, what="support 30 %"
-    )
+    requests: list[Any] = []  # who asked for which value, should the ramp not fall throughout
+
+    def record_request(event: Any) -> None:
+        if event.kind == "command_accepted" and event.data.get("op") == "set_params":
+            requests.append((event.t_s, event.data.get("source"), event.data.get("args")))
+
+    services.engine.add_listener(record_request)
+    try:
+        box = row(page, panel.typed["support_pct"]).locator("input")
+        box.fill("30")
+        wait_until(
+            lambda: services.engine.device.params.in_force()["support_pct"] == 30.0,
+            what="support 30 %",
+        )
+    finally:
+        services.engine.remove_listener(record_request)
     seen = [s.params["support_pct"] for s in services.recorder.since(start)]
     assert any(30.0 < v < 70.0 for v in seen), "the value in force jumped instead of ramping"
-    assert seen == sorted(seen, reverse=True)
+    assert seen == sorted(seen, reverse=True), requests
     expect(row(page, shown).locator("input")).to_have_value("30 %")
     assert slider.value == 30.0
 
