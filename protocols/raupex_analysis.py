@@ -13,11 +13,13 @@ controller sees: theta_O from the inclinometers, theta_R from the encoders, f_O 
 quasi-interaction forces (normal component at each cuff):
 
 * ``AE_1``, ``AE_2``: normalised square sum of the operator-robot error at shoulder and elbow;
-* ``AE_k_static``, ``AE_k_beyond_static``: the same sum of the deviation the arm's weight alone
-  leaves in the cuffs (``static_cuff_deviation`` at each sample's posture), and of the error
-  beyond it, e - static sag: what movement adds (inertia, damping, the robot dragged by the
-  impedance law, the filters' lag). Both are normalised as AE, so they do not add up to it (the
-  cross term is left out). Absent in an active test whose wearer is not relaxed;
+* ``AE_k_static``, ``AE_k_beyond_static``, ``AE_k_cross``: the same sum of the deviation the arm's
+  weight alone leaves in the cuffs (``static_cuff_deviation`` at each sample's posture), of the
+  error beyond it, e - static sag: what movement adds (inertia, damping, the robot dragged by
+  the impedance law, the filters' lag), and twice the sum of their product, all normalised as
+  AE, so that the three add up to AE. The cross term is negative where movement takes the arm
+  out of its sag (the robot leads and the arm's inertia lags it upwards) and positive where it
+  deepens it. Absent in an active test whose wearer is not relaxed;
 * ``IF_1``, ``IF_2``: square sum of the upper-arm / forearm cuff force normalised by the
   operator's shoulder / elbow angle in radians (SI; ``IF_*_deg`` with the angle in degrees, the
   other reading of the paper, see docs/metrics.md);
@@ -142,8 +144,11 @@ _LOGGED = (
 _WHY_NOT = {
     "speed_1": "The shoulder error is mostly the arm's static sag in the cuffs, which depends on "
     "posture, not speed: the forearm cuff, 0.4 m from the axis, couples the shoulder stiffly (about "
-    "390 N m/rad), so what speed adds (the error beyond the sag) stays small beside the sag, and "
-    "which postures a run dwells in (it changes with speed) decides",
+    "390 N m/rad). What movement adds beyond the sag grows with j, but the cross term, negative, "
+    "grows faster: at the raised end of a move the robot's acceleration points down (braking on "
+    "arrival, setting off on the way back), and the relaxed arm's inertia lags it there above the "
+    "robot, out of its sag where the sag is largest. The set point's acceleration limit is the "
+    "same at every level, so a faster level spends more of each move accelerating and braking",
     "speed_2": "The elbow error is dominated by the forearm's lag and ringing at the ramp's "
     "accelerations; without growth here those are smaller than the static sag and misalignment",
     "passive_1": "The static sag alone is smaller in passive mode: the impedance law adds its "
@@ -151,7 +156,9 @@ _WHY_NOT = {
     "and the random movements dwell lower. The wearer-led movement adds what the state machine's "
     "holds do not: the impedance law drags the robot along only through a deviation, which "
     "follows the robot's acceleration, and a sinusoid-like movement decelerates at its peaks, "
-    "where the arm's weight pulls hardest, so there the two add up",
+    "where the arm's weight pulls hardest, so there the two add up. The cross term changes sign "
+    "with the mode: the arm leads in passive mode and deepens its sag at the peaks, the robot "
+    "leads in active mode and its braking lifts the arm out of it",
     "passive_2": "The elbow error is the forearm's static sag and misalignment in both modes",
 }
 
@@ -165,7 +172,9 @@ _METRIC_KEYS = (
     "max_tracking_error_deg",
     "overshoot_pct",
 )
-_AE_SPLIT_KEYS = ("AE_1_static", "AE_1_beyond_static", "AE_2_static", "AE_2_beyond_static")
+_AE_SPLIT_KEYS = tuple(
+    f"AE_{k}_{part}" for k in (1, 2) for part in ("static", "beyond_static", "cross")
+)
 
 
 class RaupexAnalysis:
@@ -380,10 +389,12 @@ def _indices(s: dict[str, np.ndarray]) -> dict[str, Any]:
     sag = (s.get("static_sag_shoulder_rad"), s.get("static_sag_elbow_rad"))
     for k in range(2):
         out[f"AE_{k + 1}"] = _safe(mx.absolute_error, th_o[k], th_r[k])
-        if sag[k] is not None:
+        sag_k = sag[k]
+        if sag_k is not None:
             # e = sag alone, and e - sag: absolute_error(theta_O, theta_O - e).
-            out[f"AE_{k + 1}_static"] = _safe(mx.absolute_error, th_o[k], th_o[k] - sag[k])
-            out[f"AE_{k + 1}_beyond_static"] = _safe(mx.absolute_error, th_o[k], th_r[k] + sag[k])
+            out[f"AE_{k + 1}_static"] = _safe(mx.absolute_error, th_o[k], th_o[k] - sag_k)
+            out[f"AE_{k + 1}_beyond_static"] = _safe(mx.absolute_error, th_o[k], th_r[k] + sag_k)
+            out[f"AE_{k + 1}_cross"] = _sag_cross_term(th_o[k], th_o[k] - th_r[k], sag_k)
         out[f"IF_{k + 1}"] = _safe(mx.interaction_force_index, force[k], th_o[k])
         out[f"IF_{k + 1}_deg"] = _safe(mx.interaction_force_index, force[k], th_o[k], "deg")
     out["peak_interaction_upper_N"] = float(np.max(np.abs(force[0])))
@@ -393,6 +404,23 @@ def _indices(s: dict[str, np.ndarray]) -> dict[str, Any]:
     out["max_tracking_error_shoulder_deg"] = float(math.degrees(float(np.max(err[0]))))
     out["max_tracking_error_elbow_deg"] = float(math.degrees(float(np.max(err[1]))))
     return out
+
+
+def _sag_cross_term(theta_operator: np.ndarray, error: np.ndarray, sag: np.ndarray) -> float | None:
+    """2 sum(sag (e - sag)) / sum(theta_O^2): what AE holds beyond its two parts (dimensionless).
+
+    With e = sag + d, AE = static + beyond + this. Negative where the error beyond the sag,
+    d, points against the sag (the arm above where its weight alone would leave it).
+
+    Args:
+        theta_operator: the operator's joint angle theta_O [rad], the normaliser of eq. 7.
+        error: e = theta_O - theta_R [rad].
+        sag: the static deviation the arm's weight leaves at each sample [rad].
+    """
+    norm = float(np.sum(theta_operator**2))
+    if norm == 0.0:
+        return None
+    return float(2.0 * np.sum(sag * (error - sag)) / norm)
 
 
 def _static_sag_rad(
@@ -765,29 +793,34 @@ def _table_5_section(passive: list[Any], active: list[Any], out: Path, checks: l
 
 
 def _static_split_text(rows: list[dict[str, Any]], k: int) -> str:
-    """``rows``' AE_k split into the cuffs' static sag and the error beyond it, as text."""
+    """``rows``' AE_k split into the cuffs' static sag, the error beyond it and their cross term."""
     static = [row.get(f"AE_{k}_static") for row in rows]
     beyond = [row.get(f"AE_{k}_beyond_static") for row in rows]
-    if any(v is None for v in static + beyond):
+    cross = [row.get(f"AE_{k}_cross") for row in rows]
+    if any(v is None for v in static + beyond + cross):
         return ""
     return (
         f"; the arm's static sag in the cuffs alone gives {', '.join(_fmt(v) for v in static)}, "
-        f"the error beyond it {', '.join(_fmt(v) for v in beyond)}"
+        f"the error beyond it {', '.join(_fmt(v) for v in beyond)}, "
+        f"their cross term {', '.join(_fmt(v) for v in cross)}"
     )
 
 
 def _static_split_ratio_text(passive: list[Any], active: list[Any], k: int) -> str:
-    """The passive / active comparison of AE_k's static part and of the rest, as text."""
+    """The passive / active comparison of AE_k's three parts, as text."""
     parts = []
     for key, label in (
         (f"AE_{k}_static", "static sag alone"),
         (f"AE_{k}_beyond_static", "beyond it"),
+        (f"AE_{k}_cross", "cross term"),
     ):
         p = _mean_of_every([r.metrics.get(key) for r in passive])
         a = _mean_of_every([r.metrics.get(key) for r in active])
         if p is None or a is None or a == 0.0:
             return ""
-        parts.append(f"{label}: passive {_fmt(p)} vs active {_fmt(a)} (ratio {p / a:.2f})")
+        # A ratio of two cross terms of opposite sign would say nothing.
+        ratio = f" (ratio {p / a:.2f})" if p * a > 0.0 else ""
+        parts.append(f"{label}: passive {_fmt(p)} vs active {_fmt(a)}{ratio}")
     return "; " + ", ".join(parts)
 
 
@@ -829,7 +862,8 @@ def _differences_section(active: list[Any], passive: list[Any]) -> list[str]:
         "",
         "- **AE is an operator-robot error (eq. 7)**: in the simulation it comes from the arm's "
         "sag in the compliant cuffs (its weight on a 2000 N/m strap; `AE_k_static` in results.json "
-        "is what the sag alone gives, `AE_k_beyond_static` what remains beyond it), the arm "
+        "is what the sag alone gives, `AE_k_beyond_static` what remains beyond it, `AE_k_cross` "
+        "their cross term, and the three add up to AE), the arm "
         "lagging and ringing in them at every acceleration, in passive mode the deviation through "
         "which the impedance law drags the robot, the inclinometers' noise and filter lag, and the "
         "kinematic misalignment where a wearer's upper arm is longer than the 290 mm slider "

@@ -301,14 +301,23 @@ def test_ae_splits_into_the_arms_static_sag_and_what_movement_adds(
     active_run: tuple[Path, dict], passive_run: tuple[Path, dict]
 ) -> None:
     rows = _condition(active_run[1], "active/fsm/A")["metrics"]["exercises"]
+    passive = _condition(passive_run[1], "passive/impedance/B")["metrics"]
+    for metrics in [*rows, passive]:
+        for k in (1, 2):
+            parts = [metrics[f"AE_{k}_{part}"] for part in ("static", "beyond_static", "cross")]
+            assert sum(parts) == pytest.approx(metrics[f"AE_{k}"], rel=1e-9), (k, metrics)
     for row in rows:
         # A relaxed arm: its sag in the cuffs is of the size of the whole shoulder error.
         assert 0.5 < row["AE_1_static"] / row["AE_1"] < 2.0, row
+        # The robot leads: braking at the raised end of a move lifts the arm out of its sag.
+        assert row["AE_1_cross"] < 0.0, row
+    # The arm leads: where it decelerates at a peak the robot overshoots, the sag deepens.
+    assert passive["AE_1_cross"] > 0.0
     for key in ("AE_1_beyond_static", "AE_2_beyond_static"):
         # What movement adds beyond the sag grows with the speed level (sec. 4.2's reading).
         values = [row[key] for row in rows]
         assert values[0] < values[1] < values[2], (key, values)
-    passive = _condition(passive_run[1], "passive/impedance/B")["metrics"]
     # In passive mode the impedance law drags the robot through a deviation: more than the sag.
     assert passive["AE_1"] > passive["AE_1_static"] > 0.0
     assert "static sag alone: passive" in _check_rows(passive_run[0], "passive-mode AE_1")
+    assert "cross term: passive" in _check_rows(passive_run[0], "passive-mode AE_1")
