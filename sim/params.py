@@ -67,7 +67,10 @@ class ParamTable:
         self.specs: dict[str, ParamSpec] = {s.name: s for s in specs}
         self._target = {name: s.default for name, s in self.specs.items()}
         self._in_force = dict(self._target)
-        self._view: Mapping[str, float] | None = None
+        # Rebuilt by the thread that changes the values (the engine's), never by a reader: a
+        # reader on another thread (status, panels) that built it lazily could store a copy
+        # taken before the engine's last step, and that stale copy would stay in force.
+        self._view: Mapping[str, float] = MappingProxyType(dict(self._in_force))
         self._moving = False
 
     def validate(self, values: Mapping[str, object]) -> dict[str, float]:
@@ -87,14 +90,13 @@ class ParamTable:
         self._target.update(values)
         if immediately:
             self._in_force.update(values)
+            self._view = MappingProxyType(dict(self._in_force))
         self._moving = True
-        self._view = None
 
     def advance(self, dt_s: float) -> None:
         """Move every value in force towards its target by at most its ramp rate times ``dt_s``."""
         if not self._moving:
             return
-        self._view = None
         self._moving = False
         for name, target in self._target.items():
             current = self._in_force[name]
@@ -111,14 +113,16 @@ class ParamTable:
             else:
                 self._in_force[name] = current + math.copysign(step, delta)
                 self._moving = True
+        self._view = MappingProxyType(dict(self._in_force))
 
     def __getitem__(self, name: str) -> float:
         return self._in_force[name]
 
     def in_force(self) -> Mapping[str, float]:
-        """Read-only view of the values in force (a new one only after a change, so cheap per tick)."""
-        if self._view is None:
-            self._view = MappingProxyType(dict(self._in_force))
+        """Read-only view of the values in force (a new one only after a change, so cheap per tick).
+
+        Safe from any thread: the view is replaced whole, never changed.
+        """
         return self._view
 
     def targets(self) -> dict[str, float]:
