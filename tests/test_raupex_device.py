@@ -484,6 +484,24 @@ def test_set_point_error_trips_to_a_posture_hold() -> None:
     _assert_hold(device, snaps, first)
 
 
+@pytest.mark.parametrize("seed", [4, 7, 8])
+def test_a_wearer_leaving_the_set_point_as_the_mode_blends_into_passive_is_not_stopped(
+    seed: int,
+) -> None:
+    # A healthy wearer moving on their own in automatic mode: after the 2 s dwell in active
+    # mode the selection blends into passive, the robot follows them and leaves the state
+    # machine's set point behind. The set point no longer drives the robot, so leaving it is
+    # no stall (these seeds tripped the set-point error 0.5 s into the blend when it was
+    # read unweighted).
+    engine, _, snaps, events = _engine(
+        PatientProfile(), mode="automatic", exercise={"kind": "random"}, seed=seed
+    )
+    engine.submit({"op": "start"})
+    engine.run(5.0)
+    assert not [e.data["reason"] for e in events if e.kind == "safety_trip"]
+    assert snaps[-1].signals["passive_weight"] == 1.0 and snaps[-1].controller == "impedance"
+
+
 def test_deadline_miss_trips_to_a_posture_hold() -> None:
     engine, device, snaps, events = _running(seconds=2.0)
     snap = engine.tick(late_s=0.02)

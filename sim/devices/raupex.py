@@ -45,10 +45,11 @@ tracking-error limit and the interaction-force limit. The ParamTable ramps live 
 change); the impedance controller's own ramp is switched off, so values are ramped once and the
 value in force the snapshot shows is the one the controller uses.
 
-Safety readings (docs/safety.md): limit switches and cuff force (torque off), soft joint limits
-2.5 deg before the stops, robot-wearer error and set-point error above 10 deg (hold: a PD on the
-encoders at the posture when tripped, with gravity compensation, :meth:`Raupex.hold_command`);
-drive limits 44.8 / 32.5 N m are clamped and reported by the supervisor; deadline 10 ms (hold).
+Safety readings (docs/safety.md): limit switches and cuff force (torque off), soft joint limits 2.5
+deg before the stops, robot-wearer error and set-point error (weighted by the active mode's share of
+the torque) above 10 deg (hold: a PD on the encoders at the posture when tripped, with gravity
+compensation, :meth:`Raupex.hold_command`); drive limits 44.8 / 32.5 N m are clamped and reported by
+the supervisor; deadline 10 ms (hold).
 """
 
 from __future__ import annotations
@@ -871,7 +872,13 @@ class Raupex(Device):
         if not (self._running and cmd is not None and cmd.setpoint is not None):
             return (switch, force, soft, wearer, speed)
         sp0, sp1 = cmd.setpoint.theta_rad.tolist()
-        s0, s1 = math.degrees(sp0) - t0, math.degrees(sp1) - t1
+        # Weighted by the active mode's share of the torque: over a blend into passive mode the
+        # robot follows the wearer, away from a set point it no longer tracks, and the push
+        # towards it is that share of an active mode's push. A stall in active mode (share 1)
+        # trips as before.
+        share = 1.0 - cmd.passive_weight
+        s0 = share * (math.degrees(sp0) - t0)
+        s1 = share * (math.degrees(sp1) - t1)
         setpoint = (
             SafetyReading("shoulder set-point error", s0, limit_deg, "deg", "hold")
             if abs(s0) >= abs(s1)
