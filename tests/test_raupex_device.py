@@ -99,6 +99,23 @@ def test_default_device_loads_and_runs_with_its_signals() -> None:
     assert not any(int(w.number) for w in device.data.warning)
 
 
+def test_status_names_the_segments_the_links_cannot_match() -> None:
+    # Operator D's upper arm (308 mm, Table 4) is beyond the 250-290 mm slider (Table 2): the
+    # therapist must learn that before his flexed exercises trip the robot-wearer interrupt.
+    operator_d = PatientProfile("D", "male", 1.72, 74.0, upper_arm_m=0.308, forearm_m=0.255)
+    misfit = Raupex(operator_d).status_extra()["link_misfit"]
+    assert [m["segment"] for m in misfit] == ["upper arm"]
+    assert misfit[0]["length_m"] == pytest.approx(0.308)
+    assert misfit[0]["link_m"] == pytest.approx(0.290)
+    assert misfit[0]["range_m"] == [0.250, 0.290]
+    # Within the sliders the links are set to the segments; with the links left at their
+    # defaults, a segment far from them is named.
+    assert Raupex(INCOMPLETE).status_extra()["link_misfit"] == []
+    short = PatientProfile("short", "female", 1.50, 50.0, upper_arm_m=0.250, forearm_m=0.220)
+    unfitted = Raupex(short, fit_links=False).status_extra()["link_misfit"]
+    assert [m["segment"] for m in unfitted] == ["upper arm", "forearm"]
+
+
 def test_encoders_are_quantised_and_inclinometers_filtered() -> None:
     engine, _, snaps, _ = _engine(exercise={"name": "Ex_12"})
     engine.submit({"op": "start"})

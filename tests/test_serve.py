@@ -1297,6 +1297,22 @@ def test_grid_editor_explains_what_the_mode_does_with_the_exercise():
         assert carried is not None and "The robot has not brought the arm there" in carried
         assert editor.hint({**waiting, "setpoint_waiting_s": 9.9}) is None
         assert editor.hint({**waiting, "run_state": "paused"}) is None
+        # A patient whose upper arm the slider cannot reach (RAUPEX's operator D).
+        misfit = [
+            {"segment": "upper arm", "length_m": 0.308, "link_m": 0.29, "range_m": [0.25, 0.29]}
+        ]
+        unfit = editor.hint(
+            {
+                "mode": "active",
+                "exercise": ex13,
+                "link_misfit": misfit,
+                "params": {"tracking_error_limit_deg": 10.0},
+            }
+        )
+        assert unfit is not None and "links do not match this patient's arm" in unfit
+        assert "upper arm 308 mm, its link 290 mm (slider 250-290 mm)" in unfit
+        assert "interrupt (10 deg)" in unfit
+        assert editor.hint({"mode": "active", "exercise": ex13, "link_misfit": []}) is None
     finally:
         server.stop()
 

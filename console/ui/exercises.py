@@ -231,10 +231,38 @@ class GridEditor(ExerciseEditor):
 
     def hint(self, status: Mapping[str, Any]) -> str | None:
         """Passive mode with an Ex exercise: the patient leads, the robot plays nothing; active
-        mode with the patient's own movement: the robot plays its state machine regardless; and,
-        running, a set point that has waited ``WAITING_NOTE_S`` at a limit point for the arm."""
-        notes = [n for n in (self._mode_note(status), self._waiting_note(status)) if n]
+        mode with the patient's own movement: the robot plays its state machine regardless;
+        running, a set point that has waited ``WAITING_NOTE_S`` at a limit point for the arm;
+        and a patient whose segments the robot's links cannot match."""
+        notes = [
+            n
+            for n in (self._mode_note(status), self._waiting_note(status), self._fit_note(status))
+            if n
+        ]
         return NOTE_SEPARATOR.join(notes) if notes else None
+
+    @staticmethod
+    def _fit_note(status: Mapping[str, Any]) -> str | None:
+        """The patient's segments the robot's links cannot match (status ``link_misfit``)."""
+        misfit = status.get("link_misfit") or []
+        if not misfit:
+            return None
+        parts = []
+        for m in misfit:
+            lo, hi = (round(v * 1000.0) for v in m["range_m"])
+            parts.append(
+                f"{m['segment']} {round(m['length_m'] * 1000.0)} mm, its link "
+                f"{round(m['link_m'] * 1000.0)} mm (slider {lo}-{hi} mm)"
+            )
+        limit = (status.get("params") or {}).get("tracking_error_limit_deg")
+        interrupt = "interrupt" if limit is None else f"interrupt ({format_number(limit)} deg)"
+        return (
+            "**The robot's links do not match this patient's arm**: "
+            + "; ".join(parts)
+            + ". The robot's joint axes then sit beside the patient's, so flexion turns the limb "
+            "against the link: the robot-wearer error grows in flexed postures, and its "
+            f"{interrupt} can stop an exercise there."
+        )
 
     WAITING_NOTE_S = 10.0
     """How long the set point may wait at a limit point before the console says so [s]. An

@@ -128,6 +128,12 @@ tuned to its sensor): 0.5 deg angle, 0.5 deg/s gyroscope rate (reasoning in kalm
 TIFS_NOISE_N = 0.1
 """TIFS force noise per component [N] (stated estimate: a strain-gauge bridge with amplifier,
 about 1 % of the +-10 N range the paper's cuff forces span)."""
+LINK_MISFIT_M = 0.005
+"""Largest difference of a robot link from the wearer's segment that ``link_misfit`` lets pass
+[m] (stated estimate). An upper-arm misfit d turns the forearm against its link by up to
+atan(d / 0.15 m) in flexed postures (assets/raupex/README.md, Kinematic misalignment): operator
+D's 18 mm (Table 4's 308 mm on the 290 mm slider) 6.8 deg, 5 mm 1.9 deg, a fifth of the
+robot-wearer interrupt."""
 LIMIT_SWITCH_MARGIN_DEG = 1.0
 """Magnetic switches close within 1 deg of a mechanical stop (stated estimate, Fig. 4c)."""
 SOFT_LIMIT_MARGIN_DEG = 2.5
@@ -466,7 +472,33 @@ class Raupex(Device):
             "tolerance_deg": math.degrees(fsm.exercise.tolerance_rad),
             "selected_mode": self._poc.selector.mode,
             "patient_profile": self.patient.to_dict(),
+            "link_misfit": self._link_misfit(),
         }
+
+    def _link_misfit(self) -> list[dict[str, Any]]:
+        """The wearer's segments the robot's links do not match (the sliders of Table 2 stop
+        short of them, or ``fit_links`` is off): segment and link length and the slider's
+        range [m]. Empty when every link is within ``LINK_MISFIT_M`` of its segment."""
+        out = []
+        for segment, length, link, reach in (
+            (
+                "upper arm",
+                self.estimated_arm.upper_arm.length_m,
+                self.spec.upper_arm_link_m,
+                rm.UPPER_ARM_LINK_RANGE_M,
+            ),
+            (
+                "forearm",
+                self.estimated_arm.forearm.length_m,
+                self.spec.forearm_link_m,
+                rm.FOREARM_LINK_RANGE_M,
+            ),
+        ):
+            if abs(length - link) > LINK_MISFIT_M:
+                out.append(
+                    {"segment": segment, "length_m": length, "link_m": link, "range_m": list(reach)}
+                )
+        return out
 
     def _setpoint_waiting_s(self, fsm: ExerciseStateMachine) -> float:
         """How long ``fsm``'s set point has waited at a limit point for the arm to come within
