@@ -31,7 +31,7 @@ from sim.devices.cable4 import (
     imu_joint_angles,
     table_ii_distance,
 )
-from sim.devices.cable4_exercise import PRETENSION_S, plan_exercise
+from sim.devices.cable4_exercise import EXPERIMENT_JOINT_SIGNS, PRETENSION_S, plan_exercise
 from sim.devices.cable4_model import fit
 from sim.engine import Engine, Event, Snapshot
 from sim.patient import PatientProfile
@@ -229,6 +229,26 @@ def test_person_wearer_runs_with_voluntary_torque() -> None:
     with pytest.raises(DeviceError, match="side"):
         device.validate_patient({"side": "left"})
     device.validate_patient({"id": "humanoid_arm"})
+
+
+@pytest.mark.parametrize("impairment", [0.0, 0.5])
+def test_a_person_holds_the_rest_posture_and_follows_the_segments_without_a_trip(
+    impairment: float,
+) -> None:
+    # The Z-Y-Z shoulder makes the arm's inertia strongly coupled (and singular at rest, where
+    # q1 and q3 share an axis). A person's per-joint law sized on its diagonal made the arm
+    # flail up to +-90 deg within 2 s with the drives off, and tripped every segment in
+    # under a second; in computed-torque form on the arm's inertia they hold and follow.
+    device = Cable4(patient=PatientProfile(impairment=impairment))
+    engine, snaps, events = _engine(
+        device, {"segments": ["q1", "q2"], "joint_signs": list(EXPERIMENT_JOINT_SIGNS)}
+    )
+    engine.run(2.0)  # idle: the drives are off, the person holds their arm at rest
+    assert np.degrees(np.abs(device.data.qpos[device._qpos])).max() < 3.0
+    engine.submit({"op": "start"})
+    engine.run(device.plan.duration_s + 1.0)
+    assert not [e.data["reason"] for e in events if e.kind == "safety_trip"]
+    assert snaps[-1].safety.ok and np.any(np.abs(device._tau_b) > 0.1)
 
 
 def test_500_hz_option_runs_two_physics_steps_per_tick() -> None:

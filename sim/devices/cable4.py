@@ -5,12 +5,13 @@ shoulder), two from the upper-arm cuff to the forearm cuff (elbow). MJCF, names 
 to a body: :mod:`sim.devices.cable4_model`; routing, kinematics, QP and control law:
 ``sim/control/cable4_*.py``; numbers and sources: assets/cable4/README.md ("On the engine").
 
-Wearer: by default the passive humanoid robotic arm of the paper's experiments (sec. IV-A; the
-de Leva reference male's segments, zero voluntary torque). A :class:`~sim.patient.PatientProfile`
-puts the simulated person of :mod:`sim.patient` in the exoskeleton instead; with impairment < 1
-they follow the exercise with their own joint torques (:class:`~sim.patient.VolitionalTorque`
-on the four hinges). The true body may differ from the anthropometric estimate the controller
-uses by the profile's ``body_error`` (mass, as for the other devices).
+Wearer: by default the passive humanoid robotic arm of the paper's experiments (sec. IV-A; the de
+Leva reference male's segments, zero voluntary torque). A :class:`~sim.patient.PatientProfile` puts
+the simulated person of :mod:`sim.patient` in the exoskeleton instead; with impairment < 1 they
+follow the exercise with their own joint torques (:class:`~sim.patient.ComputedTorqueVolition` on
+the four hinges, mapped through the arm's joint-space inertia, :meth:`Cable4._arm_mass_matrix`). The
+true body may differ from the anthropometric estimate the controller uses by the profile's
+``body_error`` (mass, as for the other devices).
 
 Drives (:class:`WinchDrives`, one per cable, tension-only). The paper commands motor torques
 (eq. 9) and measures the tensions with load cells, but closes no tension loop on them, so a drive
@@ -105,7 +106,7 @@ from sim.devices.cable4_exercise import (
     plan_exercise,
 )
 from sim.params import ParamSpec, ParamTable
-from sim.patient import PatientError, PatientProfile, VolitionalTorque
+from sim.patient import ComputedTorqueVolition, PatientError, PatientProfile
 from sim.safety import ActuatorCommand, CommandKind, SafetyLimits, SafetyReading
 
 # -- drives -----------------------------------------------------------------------------------------
@@ -481,6 +482,18 @@ class Cable4(Device):
         self._true_loads = ArmLoadModel(self.fitted.dynamics)
         self._plans.clear()
         self._wearer_inertia = self._joint_inertia()
+        self._full_mass = np.zeros((self.model.nv, self.model.nv))
+
+    def _arm_mass_matrix(self) -> np.ndarray:
+        """The joint-space inertia the arm's joint torques act on, at the present posture
+        [kg m^2], (4, 4). The joints' armature is in it: with the arm hanging (q2 = 0) the Z-Y-Z
+        gimbal's q1 and q3 share an axis and the arm's own inertia is singular, so without the
+        armature the person's law could neither see nor correct q1 turning against q3."""
+        m, d = self.model, self.data
+        full = self._full_mass
+        mujoco.mj_fullM(m, d, full)
+        dof = self._dof
+        return full[np.ix_(dof, dof)]
 
     def _joint_inertia(self) -> tuple[float, ...]:
         """Diagonal of the arm's joint-space inertia at rest [kg m^2] (the person's gains)."""
@@ -635,7 +648,7 @@ class Cable4(Device):
         self._reset_counters()
         self.qp_time_total_s = 0.0
         """Wall time spent in the tension QP since reset [s] (benchmarks)."""
-        self._wearer: VolitionalTorque | None = None
+        self._wearer: ComputedTorqueVolition | None = None
         self._tau_b = np.zeros(N_JOINTS)
         if self.patient is not None:
             arm = self.true_arm
@@ -644,14 +657,20 @@ class Cable4(Device):
             elbow_scale = GRAVITY_M_S2 * (
                 fore.mass_kg * fore.com_m + hand.mass_kg * (fore.length_m + hand.com_m)
             )
-            self._wearer = VolitionalTorque(
-                self._wearer_inertia,
+            # In computed-torque form, as on RAUPEX: the arm's joint-space inertia is strongly
+            # coupled, and per-joint gains sized on its diagonal with the 40 ms feedback delay
+            # made the free arm flail (up to +-90 deg within 2 s, even with the drives off).
+            inertia = self._wearer_inertia
+            scales = (shoulder_scale,) * 3 + (elbow_scale,)
+            self._wearer = ComputedTorqueVolition(
+                N_JOINTS,
                 self.patient.impairment,
                 self.control_dt_s,
                 np.random.default_rng(seeds[2]),
-                gravity_scale_nm=(shoulder_scale,) * 3 + (elbow_scale,),
+                noise_inertia_kgm2=inertia[3],
+                gravity_scale_rad_s2=tuple(g / i for g, i in zip(scales, inertia, strict=True)),
             )
-            self._wearer.reset(tuple(REST_Q), (0.0,) * N_JOINTS)
+            self._wearer.reset(tuple(REST_Q))
             self._anticipation_s = self._wearer.params.anticipation_error_s
         d.qfrc_applied[:] = 0.0
 
@@ -748,8 +767,15 @@ class Cable4(Device):
             plan = (REST_Q, np.zeros(4), np.zeros(4))
         target = plan[0]
         gravity = self._true_loads.gravity(chain_frames(target, self.fitted.dh)).joint_torque_nm
+        mass = self._arm_mass_matrix()
         tau = self._wearer.step(
-            d.qpos[self._qpos], d.qvel[self._dof], target, plan[1], plan[2], gravity
+            mass.tolist(),
+            d.qpos[self._qpos].tolist(),
+            d.qvel[self._dof].tolist(),
+            np.asarray(target).tolist(),
+            np.asarray(plan[1]).tolist(),
+            np.asarray(plan[2]).tolist(),
+            np.linalg.solve(mass, gravity).tolist(),
         )
         self._tau_b = np.asarray(tau)
         d.qfrc_applied[self._dof] = self._tau_b
