@@ -496,7 +496,8 @@ class Cable4(Device):
         return full[np.ix_(dof, dof)]
 
     def _joint_inertia(self) -> tuple[float, ...]:
-        """Diagonal of the arm's joint-space inertia at rest [kg m^2] (the person's gains)."""
+        """Diagonal of the arm's joint-space inertia at rest [kg m^2], without the armature (what
+        the person's motor noise and gravity adaptation are scaled to)."""
         m, d = self.model, mujoco.MjData(self.model)
         mujoco.mj_forward(m, d)
         full = np.zeros((m.nv, m.nv))
