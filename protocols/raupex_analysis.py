@@ -37,6 +37,9 @@ quasi-interaction forces (normal component at each cuff):
 * ``transition_outside_peak_gap_upper_s`` / ``_lower_s`` (active): how long after the last sample of a
   transition window the largest force outside the windows comes [s], which tells a transient
   outlasting its window from a cruise or hold force (null if it comes before any window);
+* ``interaction_torque_share_k`` (with ``peak_interaction_torque_k_Nm`` and
+  ``peak_arm_moment_k_Nm``): the largest quasi-interaction torque J_c^T f_q over the largest
+  moment the arm's own dynamics ask for (sec. 4.2 / 4.3's 12-16 % and 15-18 %);
 * ``intention_error_rms_deg`` (passive): how closely the simulated wearer follows their own plan.
 
 A run cut short by a safety trip is scored on the part before the trip (``partial_metrics``).
@@ -55,9 +58,15 @@ from protocols import metrics as mx
 from protocols.report_util import figure, markdown_table, safety_trips_section, save
 from protocols.schema import Condition, protocol_error
 from protocols.schema import Protocol as ProtocolFile
-from sim.control.raupex_dynamics import cuff_joint_stiffness, static_cuff_deviation
+from sim.control.raupex_dynamics import (
+    CuffGeometry,
+    cuff_interaction_torque_pair,
+    cuff_joint_stiffness,
+    static_cuff_deviation,
+)
 from sim.control.raupex_exercises import DEFAULT_EXERCISE_FILE, load_exercises
 from sim.devices.raupex import Raupex
+from sim.devices.raupex_wearer import ArmDynamics
 from sim.patient import PatientProfile
 
 LOG_HZ = 200.0
@@ -172,6 +181,17 @@ _METRIC_KEYS = (
     "max_tracking_error_deg",
     "overshoot_pct",
 )
+_TORQUE_SHARE_KEYS = tuple(
+    f"{name}_{k}{unit}"
+    for k in (1, 2)
+    for name, unit in (
+        ("interaction_torque_share", ""),
+        ("peak_interaction_torque", "_Nm"),
+        ("peak_arm_moment", "_Nm"),
+    )
+)
+PAPER_TORQUE_SHARE = {"active": (0.12, 0.16), "passive": (0.15, 0.18)}
+"""Sec. 4.2 / 4.3: equivalent interaction torques as a share of the arm's musculoskeletal moments."""
 _AE_SPLIT_KEYS = tuple(
     f"AE_{k}_{part}" for k in (1, 2) for part in ("static", "beyond_static", "cross")
 )
@@ -241,6 +261,7 @@ class RaupexAnalysis:
         if sag is not None:
             s["static_sag_shoulder_rad"], s["static_sag_elbow_rad"] = sag
         out = _indices(s)
+        out |= _torque_share_or_none(s, device)
         out["completed"] = bool(np.any(signals["exercise_finished"] > 0.5))
         out["duration_s"] = float(np.sum(window) / LOG_HZ)
         if condition.test == "passive":
@@ -272,6 +293,7 @@ class RaupexAnalysis:
                 "complexity": exercise.complexity,
                 "speed_level": exercise.speed_level,
                 **_indices(sub),
+                **_torque_share_or_none(sub, device),
                 "overshoot_pct": _fsm_overshoot_pct(sub),
                 "speed_level_deg_s": math.degrees(exercise.joint_speed_rad_s),
                 "peak_setpoint_speed_deg_s": _peak_setpoint_speed_deg_s(sub),
@@ -352,6 +374,7 @@ class RaupexAnalysis:
             lines += _table_4_section(active, out, checks)
         if passive:
             lines += _table_5_section(passive, active, out, checks)
+        lines += _torque_share_section(active + passive)
         lines += _differences_section(active, passive)
         lines += ["## What must hold", ""]
         lines += markdown_table(
@@ -403,6 +426,56 @@ def _indices(s: dict[str, np.ndarray]) -> dict[str, Any]:
     out["max_tracking_error_deg"] = float(math.degrees(float(np.max(err))))
     out["max_tracking_error_shoulder_deg"] = float(math.degrees(float(np.max(err[0]))))
     out["max_tracking_error_elbow_deg"] = float(math.degrees(float(np.max(err[1]))))
+    return out
+
+
+def _torque_share_or_none(s: dict[str, np.ndarray], device: Any) -> dict[str, float | None]:
+    """:func:`_interaction_torque_share` of the device's wearer, or nulls for a part too short."""
+    try:
+        return _interaction_torque_share(s, device.wearer_model, device.cuff)
+    except mx.MetricsError:
+        return {key: None for key in _TORQUE_SHARE_KEYS}
+
+
+def _interaction_torque_share(
+    s: dict[str, np.ndarray], arm: ArmDynamics, cuff: CuffGeometry
+) -> dict[str, float | None]:
+    """Peak equivalent interaction torque over the peak moment of the arm, per joint.
+
+    Sec. 4.2 and 4.3 state "the equivalent resulting interaction torques ... are from 12 % to
+    16 % [active; 15 % to 18 % passive] of musculoskeletal moments of human arm" without a
+    formula. Read here as: the TIFS quasi-interaction forces (normal components, what the sensors
+    give) through the cuff Jacobian, tau_q = J_c^T f_q at the robot's elbow angle
+    (:func:`~sim.control.raupex_dynamics.cuff_interaction_torque_pair`, no axial force), against
+    the joint moments the arm's own dynamics ask for, M_O ddtheta_O + C_O dtheta_O + G_O at the
+    wearer's true angles (:meth:`ArmDynamics.joint_torques`), the largest magnitude of each over
+    the interval ("as discussed above" points at the peak forces). The angles are smoothed by
+    the 10 Hz zero-phase low-pass of the analysis before they are differentiated twice, ten times
+    the 1 Hz operating band of Table 2, so the cuffs' 4-7 Hz ringing stays in the moment.
+    """
+    fs = LOG_HZ
+    theta = [mx.butter_lowpass(s[f"theta_wearer_{j}_true_rad"], fs) for j in ("shoulder", "elbow")]
+    rate = [np.gradient(t, 1.0 / fs) for t in theta]
+    accel = [np.gradient(w, 1.0 / fs) for w in rate]
+    moment = arm.joint_torques(theta, rate, accel)
+    interaction = np.array(
+        [
+            cuff_interaction_torque_pair(t2, fu, fl, 0.0, cuff)
+            for t2, fu, fl in zip(
+                s["theta_robot_elbow_rad"],
+                s["interaction_upper_n"],
+                s["interaction_lower_n"],
+                strict=True,
+            )
+        ]
+    ).reshape(-1, 2)
+    out: dict[str, float | None] = {}
+    for k in range(2):
+        peak_q = float(np.max(np.abs(interaction[:, k])))
+        peak_arm = float(np.max(np.abs(moment[k])))
+        out[f"peak_interaction_torque_{k + 1}_Nm"] = peak_q
+        out[f"peak_arm_moment_{k + 1}_Nm"] = peak_arm
+        out[f"interaction_torque_share_{k + 1}"] = peak_q / peak_arm if peak_arm > 0.0 else None
     return out
 
 
@@ -585,6 +658,10 @@ def _fmt(value: Any, scale: float = 1.0, digits: int = 3) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "-"
     return f"{value * scale:.{digits}g}"
+
+
+def _percent(share: Any) -> str:
+    return "-" if share is None else f"{share * 100.0:.0f} %"
 
 
 def _operator(participant: str | None) -> str:
@@ -822,6 +899,59 @@ def _static_split_ratio_text(passive: list[Any], active: list[Any], k: int) -> s
         ratio = f" (ratio {p / a:.2f})" if p * a > 0.0 else ""
         parts.append(f"{label}: passive {_fmt(p)} vs active {_fmt(a)}{ratio}")
     return "; " + ", ".join(parts)
+
+
+def _torque_share_section(results: list[Any]) -> list[str]:
+    """Sec. 4.2 / 4.3's interaction torques as a share of the arm's moments, per condition."""
+    rows = []
+    for r in results:
+        m = r.metrics
+        low, high = PAPER_TORQUE_SHARE[r.condition.test]
+        rows.append(
+            [
+                r.condition.test,
+                r.condition.participant.id if r.condition.participant else "-",
+                *(
+                    f"{_fmt(m.get(f'peak_interaction_torque_{k}_Nm'))} / "
+                    f"{_fmt(m.get(f'peak_arm_moment_{k}_Nm'))} = "
+                    f"{_percent(m.get(f'interaction_torque_share_{k}'))}"
+                    for k in (1, 2)
+                ),
+                f"{low * 100:.0f}-{high * 100:.0f} %",
+            ]
+        )
+    if not rows:
+        return []
+    return [
+        "## Interaction torques against the arm's moments (sec. 4.2, 4.3)",
+        "",
+        "The paper: the equivalent interaction torques are 12-16 % (active) and 15-18 % "
+        "(passive) of the arm's musculoskeletal moments. Simulated: the largest quasi-"
+        "interaction torque J_c^T f_q over the largest moment the arm's own dynamics ask for, "
+        "M_O ddtheta_O + C_O dtheta_O + G_O (docs/metrics.md).",
+        "",
+        *markdown_table(
+            [
+                "test",
+                "participant",
+                "shoulder: peak N m / arm's peak N m",
+                "elbow: peak N m / arm's peak N m",
+                "paper",
+            ],
+            rows,
+        ),
+        "",
+        "In active mode the quasi-interaction is what the relaxed arm's load model leaves of the "
+        "cuff forces, its inertia lagging in the cuffs at the transitions. In passive mode it is "
+        "the wearer's own effort, and the impedance law makes the wearer carry more than their "
+        "arm: it passes on (1 - k_p) of the cuff torque and adds k_p K of the deviation, so a "
+        "wearer accelerating arm and robot together at a feels about (M_O + M_R) / (1 - k_p) a, "
+        "twice the arm's and the robot's inertia at the default k_p = 0.5 "
+        "(raupex_impedance.py); docs/metrics.md gives the share measured at other k_p. Either "
+        "the paper's device helps its wearers more than that (its inner force loop's gains and "
+        "sign are not published) or its TIFS read only part of the force (sec. 3.1).",
+        "",
+    ]
 
 
 def _speed_levels_text() -> str:

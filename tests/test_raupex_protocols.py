@@ -321,3 +321,26 @@ def test_ae_splits_into_the_arms_static_sag_and_what_movement_adds(
     assert passive["AE_1"] > passive["AE_1_static"] > 0.0
     assert "static sag alone: passive" in _check_rows(passive_run[0], "passive-mode AE_1")
     assert "cross term: passive" in _check_rows(passive_run[0], "passive-mode AE_1")
+
+
+def test_interaction_torques_are_set_against_the_arms_moments(
+    active_run: tuple[Path, dict], passive_run: tuple[Path, dict]
+) -> None:
+    # Sec. 4.2 / 4.3: the equivalent interaction torques as a share of the arm's moments.
+    active = _condition(active_run[1], "active/fsm/A")["metrics"]
+    passive = _condition(passive_run[1], "passive/impedance/B")["metrics"]
+    for m in (active, passive, *active["exercises"]):
+        for k in (1, 2):
+            share = m[f"interaction_torque_share_{k}"]
+            peak, arm = m[f"peak_interaction_torque_{k}_Nm"], m[f"peak_arm_moment_{k}_Nm"]
+            assert share == pytest.approx(peak / arm)
+            # The arm's weight alone asks for several N m at the shoulder, about 1 at the elbow.
+            assert arm > (3.0 if k == 1 else 0.5), (k, m)
+    for k in (1, 2):
+        # Relaxed and carried, the arm loads the cuffs with what the load model leaves: a part.
+        assert 0.0 < active[f"interaction_torque_share_{k}"] < 0.5
+        # Moving on their own, the wearer pushes the robot along: the impedance law passes on
+        # only (1 - k_p) of the push, so the wearer's effort is a larger share (docs/metrics.md).
+        assert passive[f"interaction_torque_share_{k}"] > active[f"interaction_torque_share_{k}"]
+    section = (passive_run[0] / "report.md").read_text().split("## Interaction torques")[1]
+    assert "| passive | B |" in section and "15-18 %" in section

@@ -150,3 +150,31 @@ def test_a_range_wall_pushes_back_beyond_it_and_brakes_only_outwards() -> None:
         RangeWalls((1.0, None), (0.5, None))
     with pytest.raises(ParamError, match="damping_nms"):
         RangeWalls((None, None), (None, None), damping_nms=-1.0)
+
+
+def test_the_arms_joint_torques_are_eq_1_to_4_of_its_own_chain() -> None:
+    # The scalar arm model against the chain of eq. 2-4 built from the same segments (the
+    # paper's M, C and G, tested against MuJoCo in test_raupex_dynamics), at random states.
+    from sim.control.raupex_dynamics import ChainParams, MassProps, combine, inverse_dynamics
+
+    segments = measured_arm(PatientProfile())
+    ua, fa, hd = segments.upper_arm, segments.forearm, segments.hand
+    chain = ChainParams(
+        l1_m=ua.length_m,
+        link1=MassProps(ua.mass_kg, ua.com_m, ua.inertia_kgm2[1]),
+        link2=combine(
+            MassProps(fa.mass_kg, fa.com_m, fa.inertia_kgm2[1]),
+            MassProps(hd.mass_kg, fa.length_m + hd.com_m, hd.inertia_kgm2[1]),
+        ),
+    )
+    arm = ArmDynamics.of(segments)
+    rng = np.random.default_rng(5)
+    theta, rate, accel = (rng.uniform(-2.0, 2.0, (2, 50)) for _ in range(3))
+    tau1, tau2 = arm.joint_torques(theta, rate, accel)
+    expected = np.array(
+        [inverse_dynamics(theta[:, i], rate[:, i], accel[:, i], chain) for i in range(50)]
+    )
+    np.testing.assert_allclose(np.stack([tau1, tau2], axis=1), expected, rtol=1e-9, atol=1e-9)
+    # Held still, only the weight remains.
+    still = arm.joint_torques((0.7, 0.4), (0.0, 0.0), (0.0, 0.0))
+    assert still == pytest.approx(arm.gravity(0.7, 0.4))

@@ -26,10 +26,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from sim.anthropometry import Arm, Segment, arm_of
 from sim.control.raupex_dynamics import GRAVITY_M_S2, ChainParams
 from sim.patient import ComputedTorqueVolition, MotorControl, PatientProfile
+
+FloatArray = NDArray[np.float64]
 
 
 def measured_arm(profile: PatientProfile) -> Arm:
@@ -127,6 +130,34 @@ class ArmDynamics:
         """(g1, g2) [N m] of eq. 4 for the arm."""
         s12 = self.a2 * math.sin(th1 + th2)
         return self.a1 * math.sin(th1) + s12, s12
+
+    def joint_torques(
+        self, theta: ArrayLike, rate: ArrayLike, accel: ArrayLike
+    ) -> tuple[FloatArray, FloatArray]:
+        """M ddtheta + C dtheta + G (eq. 1-4 for this chain) at each sample [N m].
+
+        The moments the arm's own dynamics ask for at the shoulder and elbow: for a relaxed
+        arm what the cuffs and the passive tissues supply, for a moving wearer what their
+        muscles add to that. Coriolis and centrifugal terms as
+        :func:`~sim.control.raupex_dynamics.coriolis_matrix`, with h = -beta sin th2.
+
+        Args:
+            theta: (shoulder, elbow) angles [rad], shape (2,) or (2, n).
+            rate: their rates [rad/s], same shape.
+            accel: their accelerations [rad/s^2], same shape.
+
+        Returns:
+            (tau_1, tau_2) [N m], each of the samples' shape.
+        """
+        th, w, a = (np.asarray(x, dtype=np.float64) for x in (theta, rate, accel))
+        c2 = np.cos(th[1])
+        h = -self.beta * np.sin(th[1])
+        m11 = self.alpha + 2.0 * self.beta * c2
+        m12 = self.gamma + self.beta * c2
+        s12 = self.a2 * np.sin(th[0] + th[1])
+        tau1 = m11 * a[0] + m12 * a[1] + h * (2.0 * w[0] * w[1] + w[1] ** 2)
+        tau2 = m12 * a[0] + self.delta * a[1] - h * w[0] ** 2
+        return tau1 + self.a1 * np.sin(th[0]) + s12, tau2 + s12
 
     def gravity_acceleration(self, th1: float, th2: float) -> tuple[float, float]:
         """M^-1 G [rad/s^2]: the joint accelerations the arm's weight alone would cause."""
