@@ -592,10 +592,11 @@ class Cable4(Device):
             raise DeviceError(f"fault kind must be one of {list(_FAULT_KINDS)}, got {kind!r}")
         if cable not in CABLE_NAMES:
             raise DeviceError(f"cable must be one of {list(CABLE_NAMES)}, got {cable!r}")
-        self._faults[CABLE_NAMES.index(cable)] = kind
+        # Copy on write: the status (another thread) iterates the dict it last saw.
+        self._faults = {**self._faults, CABLE_NAMES.index(cable): kind}
 
     def clear_faults(self) -> None:
-        self._faults.clear()
+        self._faults = {}
 
     # -- lifecycle --------------------------------------------------------------------------------
     def reset(self, seed: int) -> None:
@@ -606,7 +607,7 @@ class Cable4(Device):
         mujoco.mj_resetData(m, d)
         d.qpos[self._qpos] = REST_Q
         mujoco.mj_forward(m, d)
-        self._faults.clear()
+        self._faults = {}
         self.exercise_note: str | None = None
         try:
             self.select_exercise(self._exercise)
