@@ -853,14 +853,36 @@ def test_selector_threshold_hysteresis_and_dwell():
 
 def test_selector_dwell_blocks_quick_return():
     sel = ModeSelector(ModeSelectorParams(window_s=0.1, exit_delay_s=0.0, min_dwell_s=2.0))
-    for _ in range(2500):
+    for _ in range(300):  # passive once the window is full, 0.1 s in
         sel.step(_forces(10.0), DT)
     assert sel.mode == "passive"
-    for _ in range(1000):
+    for _ in range(1700):  # relaxed from 0.3 s: the dwell holds passive until 2.1 s
         assert sel.step(_forces(0.0), DT) == "passive"
-    for _ in range(1200):
+    for _ in range(200):
         sel.step(_forces(0.0), DT)
     assert sel.mode == "active"
+
+
+def test_selector_exit_needs_the_force_below_the_exit_threshold_even_without_delay():
+    # With no exit delay the quiet time is zero at once; an effort above the exit threshold
+    # must still keep passive mode (it returned to active when the dwell ran out).
+    sel = ModeSelector(ModeSelectorParams(window_s=0.1, exit_delay_s=0.0, min_dwell_s=0.5))
+    steps = [sel.step(_forces(10.0), DT) for _ in range(3000)]
+    first = steps.index("passive")
+    assert set(steps[first:]) == {"passive"}
+
+
+def test_selector_decides_on_a_full_window_and_the_dwell_counts_from_a_switch():
+    # At the start nothing has switched: a patient pushing from the first instant gets passive
+    # mode as soon as the 1 s window holds their effort, not after the 2 s dwell; before the
+    # window is full even a large force decides nothing.
+    sel = ModeSelector(ModeSelectorParams(window_s=1.0, exit_delay_s=0.0, min_dwell_s=2.0))
+    steps = [sel.step(_forces(40.0), DT) for _ in range(1200)]
+    assert steps.index("passive") == pytest.approx(999, abs=1)
+    # After that switch the dwell holds: relaxed 0.2 s after it (the mean below 1 N 0.975 s
+    # later), passive stays until 2 s after the switch.
+    steps = [sel.step(_forces(0.0), DT) for _ in range(3000)]
+    assert steps.index("active") == pytest.approx(2000 - 201, abs=2)
 
 
 def test_selector_exit_delay_keeps_passive_through_movement_reversals():

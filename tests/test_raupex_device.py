@@ -505,8 +505,8 @@ def test_set_point_error_trips_to_a_posture_hold() -> None:
 def test_a_wearer_leaving_the_set_point_as_the_mode_blends_into_passive_is_not_stopped(
     seed: int,
 ) -> None:
-    # A healthy wearer moving on their own in automatic mode: after the 2 s dwell in active
-    # mode the selection blends into passive, the robot follows them and leaves the state
+    # A healthy wearer moving on their own in automatic mode: once the selection's 1 s window
+    # holds their effort it blends into passive, the robot follows them and leaves the state
     # machine's set point behind. The set point no longer drives the robot, so leaving it is
     # no stall (these seeds tripped the set-point error 0.5 s into the blend when it was
     # read unweighted).
@@ -517,6 +517,11 @@ def test_a_wearer_leaving_the_set_point_as_the_mode_blends_into_passive_is_not_s
     engine.run(5.0)
     assert not [e.data["reason"] for e in events if e.kind == "safety_trip"]
     assert snaps[-1].signals["passive_weight"] == 1.0 and snaps[-1].controller == "impedance"
+    # Nothing had switched before, so no dwell holds them in active mode: the switch comes
+    # with the first full window (1 s), not after 2 s of fighting the state machine.
+    start = snaps[0].t_s
+    switch = next(s.t_s for s in snaps if s.signals["passive_weight"] > 0.0)
+    assert switch - start < 1.5
 
 
 def test_deadline_miss_trips_to_a_posture_hold() -> None:

@@ -21,14 +21,20 @@ magnitude of that mean, averaged over the two cuffs. Signed, because the load of
 reverses between accelerating and braking and the arm's ringing on the soft cuffs alternates, so
 both cancel in the mean, whereas a patient's own effort along a movement does not (with a relaxed
 simulated arm the signed mean is 3-5 times smaller than the mean of |f|, with voluntary movement
-nearly the same). 1 s is one period of the 1 Hz maximum operating frequency (Table 2), so the
-window holds a complete accelerate-brake pair of a move, and it is short against an exercise
-(tens of seconds). Chattering is prevented three ways: hysteresis (enter passive above 3 N,
-return to active below 1 N by default, set from the paper's force levels: +-0.45 N in active mode
-outside transitions, up to 4.75 N in passive mode); an exit delay: the force must stay below the
-exit threshold for 2 s before passive mode is left, because a patient moving on their own is
-followed closely in passive mode and the signed mean passes through zero at every reversal of
-the movement; and a minimum dwell of 2 s in a mode before any automatic switch. The threshold is the therapist's ("pre-defined"): the
+nearly the same). 1 s is one period of the 1 Hz maximum operating frequency (Table 2), so the window
+holds a complete accelerate-brake pair of a move, and it is short against an exercise (tens of
+seconds). Chattering is prevented three ways: hysteresis (enter passive above 3 N, return to active
+below 1 N by default, set from the paper's force levels: +-0.45 N in active mode outside
+transitions, up to 4.75 N in passive mode); an exit delay: the force must stay below the exit
+threshold for 2 s before passive mode is left, because a patient moving on their own is followed
+closely in passive mode and the signed mean passes through zero at every reversal of the movement;
+and a minimum dwell of 2 s after an automatic switch before the next. The dwell counts from a
+switch, not from the start: at the start nothing has switched yet, and a patient who pushes from the
+first second would otherwise fight the state machine until the dwell ran out (measured, a healthy
+wearer moving on their own from the start: the mean passed 3 N after 0.06-1.2 s, the switch waited
+until 2 s, with cuff forces up to 41 N and 9 deg of robot-wearer error meanwhile, one degree short
+of the interrupt). No decision is taken before the window holds its first full second: a mean over
+fewer samples is not the selection signal. The threshold is the therapist's ("pre-defined"): the
 fastest full-range exercises load the cuffs more (about 6 N for Ex_53 with a relaxed arm in
 simulation), so for them the mode is best fixed or the threshold raised. The therapist can fix the
 mode ("active" | "passive") or leave it "automatic".
@@ -128,7 +134,7 @@ MODE_SELECTOR_SPECS: tuple[ParamSpec, ...] = (
         0.0,
         30.0,
         "s",
-        "minimum time in a mode before an automatic switch",
+        "minimum time after an automatic switch before the next",
     ),
 )
 
@@ -190,6 +196,7 @@ class ModeSelector:
         self._sum_ft = [0.0, 0.0, 0.0, 0.0]
         self._mode: Mode = initial_mode
         self._time_in_mode_s = 0.0
+        self._since_switch_s = math.inf
         self._quiet_s = 0.0
         self.reset()
 
@@ -243,6 +250,7 @@ class ModeSelector:
             mode = self._initial if self._setting == "automatic" else self._setting
         self._mode = mode
         self._time_in_mode_s = 0.0
+        self._since_switch_s = math.inf  # no automatic switch yet: nothing to chatter against
         self._quiet_s = 0.0
 
     def _push(self, force: list[float], dt_s: float) -> None:
@@ -274,19 +282,28 @@ class ModeSelector:
             raise ModeError(f"cuff_force_n must be finite with shape (2, 2), got {f!r}")
         self._push(values, dt_s)
         self._time_in_mode_s += dt_s
+        self._since_switch_s += dt_s
         mean = self.mean_force_n
         self._quiet_s = self._quiet_s + dt_s if mean < self._params.exit_passive_force_n else 0.0
         if self._setting != "automatic":
             wanted: Mode = self._setting
-        elif self._time_in_mode_s < self._params.min_dwell_s:
+        elif self._sum_t < self._params.window_s * (1.0 - 1e-9):
+            wanted = self._mode  # the window's mean is not yet the selection signal
+        elif self._since_switch_s < self._params.min_dwell_s:
             wanted = self._mode
         elif self._mode == "active" and mean > self._params.enter_passive_force_n:
             wanted = "passive"
-        elif self._mode == "passive" and self._quiet_s >= self._params.exit_delay_s:
+        elif (
+            self._mode == "passive"
+            and mean < self._params.exit_passive_force_n
+            and self._quiet_s >= self._params.exit_delay_s
+        ):
             wanted = "active"
         else:
             wanted = self._mode
         if wanted != self._mode:
+            if self._setting == "automatic":
+                self._since_switch_s = 0.0
             self._mode = wanted
             self._time_in_mode_s = 0.0
         return self._mode
