@@ -1313,21 +1313,59 @@ def test_grid_editor_explains_what_the_mode_does_with_the_exercise():
         assert "upper arm 308 mm, its link 290 mm (slider 250-290 mm)" in unfit
         assert "interrupt (10 deg)" in unfit
         assert editor.hint({"mode": "active", "exercise": ex13, "link_misfit": []}) is None
+        # Passive mode in force for a patient without voluntary torque.
+        relaxed = {"exercise": own, "patient_profile": {"impairment": 1.0}}
+        fixed = editor.hint({**relaxed, "mode": "passive", "selected_mode": "passive"})
+        assert fixed is not None and "does not hold their arm up" in fixed
+        assert "Mode **active** carries such patients" in fixed
+        switched = editor.hint({**relaxed, "mode": "automatic", "selected_mode": "passive"})
+        assert switched is not None and "raise the **Mode threshold**" in switched
+        assert editor.hint({**relaxed, "mode": "automatic", "selected_mode": "active"}) is None
+        some_effort = {"exercise": own, "patient_profile": {"impairment": 0.5}}
+        assert editor.hint({**some_effort, "mode": "passive", "selected_mode": "passive"}) is None
     finally:
         server.stop()
+
+
+@contextlib.contextmanager
+def _relaxed_raupex_running(
+    mode: str, exercise: str, seed: int
+) -> Iterator[tuple[Engine, GridEditor]]:
+    """A relaxed patient (impairment 1) started on ``exercise`` in ``mode``, and the editor."""
+    relaxed = PatientProfile("relaxed", "male", 1.70, 72.0, impairment=1.0)
+    engine = Engine(make_device("raupex", patient=relaxed, mode=mode), seed=seed)
+    assert engine.submit({"op": "select_exercise", "exercise": {"name": exercise}}).ok
+    assert engine.submit({"op": "start"}).ok
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        yield engine, GridEditor(server.gui, {}, lambda _e: None, lambda *_a: None)
+    finally:
+        server.stop()
+
+
+def test_grid_editor_says_when_automatic_selection_takes_a_relaxed_arm_into_passive():
+    # Ex_53's fast transitions load the cuffs with a relaxed arm's own inertia beyond the 3 N
+    # default threshold (a signal of 4.5 N measured): the selection switches into passive
+    # mode, where nothing holds the arm up, and the therapist must be told why.
+    with _relaxed_raupex_running("automatic", "Ex_53", seed=1) as (engine, editor):
+        engine.run(2.0)
+        assert engine.status()["selected_mode"] == "active"
+        assert "does not hold their arm up" not in (editor.hint(engine.status()) or "")
+        for _ in range(80):
+            engine.run(0.1)
+            if engine.status()["selected_mode"] == "passive":
+                break
+        status = engine.status()
+        assert status["selected_mode"] == "passive"
+        note = editor.hint(status)
+        assert note is not None and "switched on the arm's own load" in note
 
 
 def test_grid_editor_says_when_the_exercise_waits_for_a_patient_who_falls_short():
     # A relaxed arm in passive mode: the patient leads but does nothing, so Ex_11's set point
     # stands at its first limit point (30 deg) and waits, with no trip: a therapist must be
     # told, or the exercise simply never ends.
-    relaxed = PatientProfile("relaxed", "male", 1.70, 72.0, impairment=1.0)
-    engine = Engine(make_device("raupex", patient=relaxed, mode="passive"), seed=4)
-    assert engine.submit({"op": "select_exercise", "exercise": {"name": "Ex_11"}}).ok
-    assert engine.submit({"op": "start"}).ok
-    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
-    try:
-        editor = GridEditor(server.gui, {}, lambda _e: None, lambda *_a: None)
+    with _relaxed_raupex_running("passive", "Ex_11", seed=4) as (engine, editor):
         engine.run(2.0)
         early = engine.status()
         assert 0.0 < early["setpoint_waiting_s"] < GridEditor.WAITING_NOTE_S
@@ -1352,8 +1390,6 @@ def test_grid_editor_says_when_the_exercise_waits_for_a_patient_who_falls_short(
         assert engine.last_snapshot is not None
         assert engine.last_snapshot.signals["setpoint_waiting_s"] == 0.0
         assert "waits for the patient" not in (editor.hint(engine.status()) or "")
-    finally:
-        server.stop()
 
 
 def test_each_exercise_note_is_notified_once_when_it_appears():

@@ -232,14 +232,40 @@ class GridEditor(ExerciseEditor):
     def hint(self, status: Mapping[str, Any]) -> str | None:
         """Passive mode with an Ex exercise: the patient leads, the robot plays nothing; active
         mode with the patient's own movement: the robot plays its state machine regardless;
-        running, a set point that has waited ``WAITING_NOTE_S`` at a limit point for the arm;
-        and a patient whose segments the robot's links cannot match."""
+        passive mode in force for a patient without voluntary torque; running, a set point that
+        has waited ``WAITING_NOTE_S`` at a limit point for the arm; and a patient whose segments
+        the robot's links cannot match."""
         notes = [
             n
-            for n in (self._mode_note(status), self._waiting_note(status), self._fit_note(status))
+            for n in (
+                self._mode_note(status),
+                self._relaxed_note(status),
+                self._waiting_note(status),
+                self._fit_note(status),
+            )
             if n
         ]
         return NOTE_SEPARATOR.join(notes) if notes else None
+
+    @staticmethod
+    def _relaxed_note(status: Mapping[str, Any]) -> str | None:
+        """Passive mode in force for a patient without voluntary torque (impairment 1)."""
+        profile = status.get("patient_profile") or {}
+        if profile.get("impairment") != 1.0 or status.get("selected_mode") != "passive":
+            return None
+        text = (
+            "**This patient has no voluntary torque, and passive mode does not hold their arm "
+            "up.** The robot follows the arm, and the arm's weight sags it in the cuffs, which "
+            "the impedance law reads as a movement: from a raised posture the arm is lowered to "
+            "its hanging posture, and swings past it. "
+        )
+        if status.get("mode") == "automatic":
+            return text + (
+                "The automatic selection switched on the arm's own load at this exercise's "
+                "transitions, not on an effort: fix the mode to **active**, or raise the "
+                "**Mode threshold** above that load."
+            )
+        return text + "Mode **active** carries such patients."
 
     @staticmethod
     def _fit_note(status: Mapping[str, Any]) -> str | None:

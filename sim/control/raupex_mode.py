@@ -35,9 +35,11 @@ wearer moving on their own from the start: the mean passed 3 N after 0.06-1.2 s,
 until 2 s, with cuff forces up to 41 N and 9 deg of robot-wearer error meanwhile, one degree short
 of the interrupt). No decision is taken before the window holds its first full second: a mean over
 fewer samples is not the selection signal. The threshold is the therapist's ("pre-defined"): the
-fastest full-range exercises load the cuffs more (about 6 N for Ex_53 with a relaxed arm in
-simulation), so for them the mode is best fixed or the threshold raised. The therapist can fix the
-mode ("active" | "passive") or leave it "automatic".
+fastest full-range exercises load the cuffs more with a relaxed arm's own inertia (the signal's peak
+over one repetition in simulation: 1.7-2.9 N for Ex_11..Ex_43, 3.1, 4.0 and 4.5 N for Ex_51..Ex_53),
+so for them the mode is best fixed or the threshold raised: switched into passive mode, a relaxed
+arm is lowered to its hanging posture (raupex_impedance.py; the console says so). The therapist can
+fix the mode ("active" | "passive") or leave it "automatic".
 
 Bumpless switching: the torque is blended, tau = (1 - s(w)) tau_active + s(w) tau_passive, with w
 moving towards 1 (passive) or 0 (active) at 1 / blend_time (default 0.5 s) and s the smoothstep
