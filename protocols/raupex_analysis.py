@@ -790,10 +790,18 @@ def _outside_peak_text(active: list[Any], cuff: str) -> str:
             if gap <= OVERSHOOT_SETTLE_S
             else "a cruise or hold force larger than the transients"
         )
-        parts.append(
+        text = (
             f"{r.condition.id.split('/')[-1]}: the largest force outside comes {gap:.2f} s after "
             f"a window's end, {cause}"
         )
+        trip = r.metrics.get("safety_trip")
+        if trip and not r.metrics.get("completed"):
+            duration = r.metrics.get("duration_s")
+            text += (
+                f"; its run ended {_fmt(duration)} s in with a safety trip ({trip}), so the "
+                "transitions after that, the return to zero among them, are not in its windows"
+            )
+        parts.append(text)
     return "; ".join(parts) + " (see the recording)"
 
 

@@ -344,3 +344,20 @@ def test_interaction_torques_are_set_against_the_arms_moments(
         assert passive[f"interaction_torque_share_{k}"] > active[f"interaction_torque_share_{k}"]
     section = (passive_run[0] / "report.md").read_text().split("## Interaction torques")[1]
     assert "| passive | B |" in section and "15-18 %" in section
+
+
+def test_the_outside_peak_text_says_when_a_trip_cut_the_run_short() -> None:
+    from types import SimpleNamespace
+
+    from protocols.raupex_analysis import _outside_peak_text
+
+    def result(metrics: dict) -> SimpleNamespace:
+        return SimpleNamespace(condition=SimpleNamespace(id="active/fsm/D"), metrics=metrics)
+
+    below = {"transition_peak_ratio_upper": 0.72, "transition_outside_peak_gap_upper_s": 0.075}
+    tripped = {**below, "completed": False, "duration_s": 4.355, "safety_trip": "elbow error"}
+    text = _outside_peak_text([result(tripped)], "upper")
+    assert "D: the largest force outside comes 0.07 s after" in text
+    assert "ended 4.36 s in with a safety trip (elbow error)" in text
+    assert "the return to zero among them" in text
+    assert "safety trip" not in _outside_peak_text([result({**below, "completed": True})], "upper")
