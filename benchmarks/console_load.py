@@ -87,7 +87,8 @@ def _free_port() -> int:
 
 
 class LatenessProbe:
-    """Wraps ``engine.tick`` to record the lateness the real-time loop hands it [s]."""
+    """Wraps ``engine.tick`` to record how far behind its schedule the real-time loop started
+    each tick (``engine.behind_s``) [s]."""
 
     def __init__(self, engine: object, capacity: int) -> None:
         self.values = np.zeros(capacity)
@@ -95,11 +96,11 @@ class LatenessProbe:
         self.recording = False
         original = engine.tick  # type: ignore[attr-defined]
 
-        def tick(late_s: float = 0.0):
+        def tick(late_s: float = 0.0, timed: bool = False):
             if self.recording and self.count < capacity:
-                self.values[self.count] = late_s
+                self.values[self.count] = engine.behind_s  # type: ignore[attr-defined]
                 self.count += 1
-            return original(late_s)
+            return original(late_s, timed)
 
         engine.tick = tick  # type: ignore[attr-defined]
 
@@ -340,6 +341,10 @@ def main() -> None:
     process = psutil.Process()
     probe = LatenessProbe(services.engine, int(args.duration * 1000) + 1000)
     collector = CollectorProbe()
+    behind: list[float] = []
+    services.engine.add_listener(
+        lambda e: behind.append(e.data["behind_s"]) if e.kind == "behind_real_time" else None
+    )
 
     def open_clients(count: int, duration_s: float) -> subprocess.Popen[str]:
         return subprocess.Popen(
@@ -451,6 +456,10 @@ def main() -> None:
             + " ".join(f"{r / 2**20:.1f}" for r in rss)
         )
         print(f"load average: {psutil.getloadavg()[0]:.1f} on {psutil.cpu_count()} cores")
+        print(
+            f"real-time factor at the end: {services.engine.real_time_factor or 0.0:.2f}; "
+            f"time given up behind real time: {sum(behind):.2f} s in {len(behind)} events"
+        )
         safety = services.engine.status()["safety"]
         print(
             f"priority {args.priority}, without {', '.join(args.without) or '-'}, deadline "

@@ -35,13 +35,13 @@ log = logging.getLogger(__name__)
 DEFAULT_STATION = "station1"
 GIL_SWITCH_INTERVAL_S = 0.0005
 """The engine shares the interpreter with the console's threads; Python's default 5 ms
-switch interval would let a console thread hold the GIL for a whole 5 ms deadline. 0.5 ms
-keeps a tick's wait for the GIL well below the supervisor's deadline."""
+switch interval would let a console thread hold the GIL for five 1 ms periods. 0.5 ms keeps
+a tick's wait for the GIL within one period, so the loop keeps real time."""
 ENGINE_RT_PRIORITY = 20
 """``SCHED_FIFO`` priority of the engine thread where the process may use real-time priority
 (root, ``CAP_SYS_NICE`` or an ``RLIMIT_RTPRIO``). The loop is paced to the wall clock, and
 on a busy machine (a browser on the same cores) the OS preempts even a nice -10 thread for
-longer than the supervisor's deadline: a bare 1 kHz loop at nice -10 is 11-31 ms late at p99
+tens of milliseconds: a bare 1 kHz loop at nice -10 is 11-31 ms late at p99
 under one software-rendering browser on two cores, at ``SCHED_FIFO`` 0.04 ms."""
 SERVICE_RT_PRIORITY = 10
 """``SCHED_RR`` priority, below the engine's, of the threads the services start (console,

@@ -33,6 +33,14 @@ RunState = Literal["idle", "running", "paused"]
 SCHEMA_VERSION = 1
 CLAMP_EVENT_INTERVAL_S = 1.0
 """Shortest simulated time between two ``drive_limit`` events of one actuator [s]."""
+MAX_CATCH_UP_S = 0.1
+"""How far a real-time loop may fall behind its schedule before it gives the lost time up [s]:
+within it the loop ticks back to back to catch up (the live view sees a short burst); beyond
+it the schedule is re-anchored and a ``behind_real_time`` event says how much was lost."""
+BEHIND_EVENT_INTERVAL_S = 5.0
+"""Shortest wall-clock time between two ``behind_real_time`` events [s]."""
+REAL_TIME_WINDOW_S = 2.0
+"""Wall-clock window over which the real-time factor is measured [s]."""
 
 
 @dataclass(frozen=True)
@@ -109,6 +117,15 @@ class Engine:
         self.run_state: RunState = "idle"
         self.patient: dict[str, Any] = {}
         self.last_snapshot: Snapshot | None = None
+        self.real_time_factor: float | None = None
+        """Simulated over wall-clock time in the last ``REAL_TIME_WINDOW_S`` of a real-time
+        loop (1.0 while it keeps its schedule, below 1 when the computer cannot keep up);
+        None outside one."""
+        self.behind_s = 0.0
+        """How far behind its schedule the real-time loop started the last tick [s]."""
+        self.response_s = 0.0
+        """CPU time this engine's thread spent sensing and computing the last timed tick's
+        command [s], what the supervisor's deadline sees (with any injected lateness)."""
         self._install(device)
 
     # -- set-up --------------------------------------------------------------------------------
@@ -279,26 +296,48 @@ class Engine:
             self._emit("device_changed", device=self.device.name)
 
     # -- the loop --------------------------------------------------------------------------------
-    def tick(self, late_s: float = 0.0) -> Snapshot:
+    def tick(self, late_s: float = 0.0, timed: bool = False) -> Snapshot:
         """Run one control period and return its snapshot.
 
+        The supervisor's deadline sees ``late_s`` and, in a ``timed`` tick (the real-time
+        loop's), the tick's response time: the CPU time this thread spends sensing and
+        computing the command (``response_s``; the simulated wearer and the physics are the
+        plant, not the controller). CPU time, not wall time: in simulation nothing moves while
+        the host makes the loop wait, the plant waits with it, so a busy computer slows the
+        simulation down (``run`` reports it) but is no timing fault of the device; a
+        controller whose own computation outgrows the deadline is. Untimed ticks (protocols,
+        tests, anything run faster than real time) never trip on it, so that their results do
+        not depend on the computer.
+
         Args:
-            late_s: how late this tick started against its schedule [s]. It counts towards the
-                deadline trip only while a session runs: idle or paused, no controller acts on
-                time (the drives are off or hold a posture), and a trip there would only latch
-                a reset on a loaded machine (or, where the deadline's reaction is a hold,
-                energise a limp robot).
+            late_s: a delay of this tick's command beyond its computation [s], for a caller
+                emulating a late tick (tests, fault training).
+            timed: count the response time towards the deadline.
+
+        Both count only while a session runs: idle or paused, no controller acts on time
+        (the drives are off or hold a posture), and a trip there would only latch a reset (or,
+        where the deadline's reaction is a hold, energise a limp robot).
         """
         self._apply_pending()
         device = self.device
         running = self.run_state == "running"
-        device.sense(self.t_s)
-        device.drive_wearer(self.t_s)
-        command = device.control(self.t_s, running)
+        if timed:
+            sensing = time.thread_time()
+            device.sense(self.t_s)
+            response = time.thread_time() - sensing
+            device.drive_wearer(self.t_s)
+            computing = time.thread_time()
+            command = device.control(self.t_s, running)
+            self.response_s = response + time.thread_time() - computing
+        else:  # nothing to time: faster than real time, the clock reads cost a few per cent
+            device.sense(self.t_s)
+            device.drive_wearer(self.t_s)
+            command = device.control(self.t_s, running)
+        late = late_s + (self.response_s if timed else 0.0)
         was_ok = self.supervisor.status.ok
         was_category = self.supervisor.status.category
         gated, status = self.supervisor.filter(
-            command, device.safety_readings(), late_s if running else 0.0, device.hold_command()
+            command, device.safety_readings(), late if running else 0.0, device.hold_command()
         )
         if was_ok and not status.ok:
             device.deactivate()
@@ -369,27 +408,43 @@ class Engine:
     ) -> None:
         """Tick for ``duration_s`` of simulated time (forever if None) or until ``stop_loop``.
 
-        With ``realtime`` the loop sleeps to its schedule and passes each tick's lateness to
-        the supervisor; a tick that falls far behind re-anchors the schedule after it is
-        reported, so one stall is one trip, not a burst.
+        With ``realtime`` the loop sleeps to its schedule. Behind it (the computer busy), it
+        ticks back to back to catch up, up to ``MAX_CATCH_UP_S``; beyond that it gives the lost
+        time up, re-anchors the schedule and emits ``behind_real_time`` (data: ``behind_s``, the
+        time given up, and ``real_time_factor``), at most every ``BEHIND_EVENT_INTERVAL_S``.
+        ``real_time_factor`` follows the loop's pace. The simulation itself is the same at any
+        pace: the plant waits while the loop waits.
         """
         self._stop_loop.clear()
         n_ticks = None if duration_s is None else round(duration_s / self.dt_s)
         done = 0
         start = time.perf_counter()
+        meter = _RealTimeMeter(start, self.t_s) if realtime else None
+        given_up = 0.0
+        reported = -math.inf
         while not self._stop_loop.is_set() and (n_ticks is None or done < n_ticks):
-            late = 0.0
-            if realtime:
+            if meter is not None:
                 due = start + done * self.dt_s
                 now = time.perf_counter()
                 if now < due:
                     _sleep_until(due, spin_s)
                     now = time.perf_counter()
-                late = now - due
-                if late > 0.1:
+                behind = self.behind_s = now - due
+                if behind > MAX_CATCH_UP_S:
                     start = now - done * self.dt_s
-            self.tick(late)
+                    given_up += behind
+                self.real_time_factor = meter.update(now, self.t_s)
+                if given_up > 0.0 and now - reported >= BEHIND_EVENT_INTERVAL_S:
+                    reported = now
+                    self._emit(
+                        "behind_real_time",
+                        behind_s=given_up,
+                        real_time_factor=self.real_time_factor,
+                    )
+                    given_up = 0.0
+            self.tick(timed=meter is not None)
             done += 1
+        self.real_time_factor = None
 
     def start_thread(self, realtime: bool = True, spin_s: float = 0.001) -> None:
         """Run the loop on a background thread named "engine"."""
@@ -431,8 +486,28 @@ class Engine:
                 "state": self.supervisor.status.state,
                 "reason": self.supervisor.status.reason,
             },
+            "real_time_factor": self.real_time_factor,
             **device.status_extra(),
         }
+
+
+class _RealTimeMeter:
+    """Simulated over wall-clock time over the last ``REAL_TIME_WINDOW_S`` of a loop."""
+
+    def __init__(self, wall_s: float, sim_s: float) -> None:
+        self._marks: collections.deque[tuple[float, float]] = collections.deque([(wall_s, sim_s)])
+        self._factor = 1.0
+
+    def update(self, wall_s: float, sim_s: float) -> float:
+        """Add a sample every tenth of the window; the factor over the window so far."""
+        if wall_s - self._marks[-1][0] >= 0.1 * REAL_TIME_WINDOW_S:
+            self._marks.append((wall_s, sim_s))
+            while len(self._marks) > 2 and wall_s - self._marks[1][0] >= REAL_TIME_WINDOW_S:
+                self._marks.popleft()
+            wall0, sim0 = self._marks[0]
+            if wall_s > wall0:
+                self._factor = (sim_s - sim0) / (wall_s - wall0)
+        return self._factor
 
 
 def _op_of(raw: object) -> str | None:

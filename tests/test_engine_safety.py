@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 
 import pytest
 
@@ -216,6 +217,58 @@ def test_a_late_tick_counts_only_while_a_session_runs() -> None:
     assert engine.tick(late_s=0.05).safety.ok
     assert engine.submit({"op": "start"}).ok
     assert engine.tick(late_s=0.05).safety.state == "tripped"
+
+
+def _spend_cpu(seconds: float) -> None:
+    start = time.thread_time()
+    while time.thread_time() - start < seconds:
+        pass
+
+
+def test_a_controller_whose_own_computation_outgrows_the_deadline_trips() -> None:
+    # A timed tick (the real-time loop's) counts the CPU time of sensing and control: a
+    # controller that needs 15 ms of it for one 1 ms tick misses its 10 ms deadline whatever
+    # the computer around it does. Untimed ticks (protocols) do not depend on the computer.
+    engine, _ = _running_engine(seconds=0.1)
+    device = engine.device
+    control = device.control
+
+    def slow_control(t_s: float, running: bool) -> ActuatorCommand:
+        _spend_cpu(0.015)
+        return control(t_s, running)
+
+    device.control = slow_control  # type: ignore[method-assign]
+    assert engine.tick().safety.ok
+    snap = engine.tick(timed=True)
+    assert engine.response_s > 0.015
+    assert snap.safety.state == "tripped" and "late" in (snap.safety.reason or "")
+    assert snap.actuators["motor"] == 0.0
+
+
+def test_a_computer_that_makes_the_loop_wait_is_no_deadline_miss() -> None:
+    # Waiting is not computing: in simulation the plant waits with the loop. A controller that
+    # is descheduled for 0.3 s (sleeping here, as a busy host or another thread holding the
+    # interpreter would make it wait) does not trip; the real-time loop reports the time lost.
+    engine, _ = _running_engine(seconds=0.1)
+    device = engine.device
+    control = device.control
+    calls = {"n": 0}
+
+    def waiting_control(t_s: float, running: bool) -> ActuatorCommand:
+        calls["n"] += 1
+        if calls["n"] == 100:
+            time.sleep(0.3)
+        return control(t_s, running)
+
+    device.control = waiting_control  # type: ignore[method-assign]
+    events: list = []
+    engine.add_listener(events.append)
+    engine.run(duration_s=0.5, realtime=True)
+    assert engine.last_snapshot is not None and engine.last_snapshot.safety.ok
+    behind = [e for e in events if e.kind == "behind_real_time"]
+    assert len(behind) == 1 and behind[0].data["behind_s"] >= 0.2
+    assert behind[0].data["real_time_factor"] < 1.0
+    assert engine.real_time_factor is None  # only while a real-time loop runs
 
 
 def test_a_trip_reason_tells_the_reading_from_its_limit() -> None:

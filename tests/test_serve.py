@@ -519,13 +519,14 @@ def test_banner_says_ok_or_stopped_with_the_reason():
     )
     text = banner_html(snap)
     assert "Drives hold the posture" in text and "Drives off" not in text
-    assert "behind real time" not in text
-    # A deadline trip is caused by the host, not the device: the banner says so.
+    assert "took longer than the deadline" not in text
+    # A deadline trip is the controller's own computation (a busy host only slows the loop):
+    # the banner says so.
     supervisor = SafetySupervisor(("a",), SafetyLimits((1.0,), (1.0,), deadline_s=0.005))
     _, late = supervisor.filter(ActuatorCommand((0.0,), ("effort",)), (), 0.0074, None)
     text = banner_html(_snapshot(run_state="paused", safety=late))
     assert "STOPPED: control tick 7.4 ms late (deadline 5.0 ms)" in text
-    assert "fell behind real time" in text
+    assert "own computation for one tick took longer than the deadline" in text
 
 
 def test_slider_steps_are_round_and_fine():
@@ -1199,6 +1200,10 @@ def test_the_console_says_once_that_the_exercise_finished():
         t_s=9.0,
     )
     assert "running · exercise finished" in status_line(snap, {}, 3)
+    # A loop that cannot keep real time says so, and that the simulation is still exact.
+    assert "real time" not in status_line(snap, {}, 3, 1.0)
+    slow = status_line(snap, {}, 3, 0.62)
+    assert "**simulation at 0.62x real time**" in slow and "only slower" in slow
 
 
 # -- how a session ended -------------------------------------------------------------------------

@@ -64,14 +64,13 @@ def _advance(due: dict[str, float], key: str, now: float, rate_hz: float) -> boo
     return True
 
 
-BEHIND_REAL_TIME_HINT = (
-    "The simulation fell behind real time because the computer running it was busy (on a "
-    "two-core machine without a graphics card, a browser drawing the 3D view can be enough). "
-    "Reset, then Start again."
+DEADLINE_HINT = (
+    "The controller's own computation for one tick took longer than the deadline (CPU time of "
+    "sensing and control; a busy computer slows the simulation down instead, the status line "
+    "says so)."
 )
-"""Added to a deadline trip's banner. The trip is the device's response timeout (a control
-tick later than its deadline), but in the simulation the host is what makes a tick late, and
-the therapist needs to know that nothing is wrong with the device or the patient."""
+"""Added to a deadline trip's banner: the trip is the device's response timeout, and in the
+simulation only the controller's computation makes a tick late (sim/engine.py)."""
 
 
 def banner_html(snapshot: Snapshot | None) -> str:
@@ -93,7 +92,7 @@ def banner_html(snapshot: Snapshot | None) -> str:
             reaction = "Drives hold the posture" if safety.category == "hold" else "Drives off"
             text = f"STOPPED: {safety.reason}. {reaction}; Reset to clear."
             if (safety.reason or "").startswith(DEADLINE_REASON):
-                text += f" {BEHIND_REAL_TIME_HINT}"
+                text += f" {DEADLINE_HINT}"
     return (
         f'<div id="safety-banner" data-state="{state}" style="background:{color};color:white;'
         f'padding:8px 10px;font-weight:700;border-radius:4px">{html.escape(text)}</div>'
@@ -294,7 +293,12 @@ class ConsoleApp:
             if text != self._banner_text:
                 self._banner_text = text
                 self.banner.content = text
-            status = status_line(snapshot, self.engine.patient, self.sessions.open_session_id)
+            status = status_line(
+                snapshot,
+                self.engine.patient,
+                self.sessions.open_session_id,
+                self.engine.real_time_factor,
+            )
             with self._lock:
                 panels = list(self.panels.values())
             for panel in panels:

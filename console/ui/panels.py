@@ -720,9 +720,17 @@ def session_summary(record: SessionRecord) -> str:
     )
 
 
+SLOW_FACTOR = 0.95
+"""Below this real-time factor the status line says the simulation runs slow."""
+
+
 def status_line(
-    snapshot: Snapshot | None, patient: Mapping[str, Any], session_id: int | None
+    snapshot: Snapshot | None,
+    patient: Mapping[str, Any],
+    session_id: int | None,
+    real_time_factor: float | None = None,
 ) -> str:
+    """The console's one-line status; ``real_time_factor`` is the engine's (None: not paced)."""
     if snapshot is None:
         return "waiting for the engine..."
     who = patient.get("pseudonym", "default profile") if patient else "default profile"
@@ -730,7 +738,14 @@ def status_line(
     state: str = snapshot.run_state
     if state == "running" and exercise_finished(snapshot.signals):
         state = "running · exercise finished"
-    return (
+    line = (
         f"**{state}** · {snapshot.device} · mode {snapshot.mode} · "
         f"t = {snapshot.t_s:.0f} s · {who} · {session}"
     )
+    if real_time_factor is not None and real_time_factor < SLOW_FACTOR:
+        line += (
+            f" · **simulation at {real_time_factor:.2f}x real time**: the computer is busy "
+            "(a browser drawing the 3D view on a machine without a graphics card can be "
+            "enough); the device and patient are simulated exactly, only slower"
+        )
+    return line
