@@ -403,6 +403,12 @@ def test_charts_are_chosen_from_signal_names():
         ("theta_ref_rad", "theta_meas_rad"),
     ]
     assert myo[1].scale == pytest.approx(180 / math.pi)
+    # Legends in words; the title carries the quantity and unit.
+    assert myo[0].labels == ("reference", "measured")
+    raupex = charts_for("raupex", ["setpoint_shoulder_rad", "interaction_upper_n"])
+    assert [c.labels for c in raupex] == [("shoulder set point",), ("upper-arm cuff",)]
+    cable = charts_for("cable4", ["q2_ref_rad", "q2_rad", "tension_elbow_flexor_n"])
+    assert [c.labels for c in cable] == [("q2 reference", "q2"), ("elbow flexor",)]
     names = [f"tension_{i}_n" for i in range(1, 7)] + [
         "shoulder_rad",
         "elbow_torque_nm",
@@ -1503,10 +1509,10 @@ def test_a_typed_parameter_out_of_range_or_garbage_is_refused_by_name(tmp_path, 
         box = panel.typed["gain"]
         assert box.value == "1"
         for text, refusal in (
-            ("5", "gain must be within 0..2 -, got 5"),
-            ("-1", "gain must be within 0..2 -, got -1"),
-            ("1e9", "gain must be within 0..2 -, got 1e+09"),
-            ("abc", "gain must be a number within 0..2 -, got 'abc'"),
+            ("5", "Gain [-] must be within 0..2 -, got 5"),
+            ("-1", "Gain [-] must be within 0..2 -, got -1"),
+            ("1e9", "Gain [-] must be within 0..2 -, got 1e+09"),
+            ("abc", "Gain [-] must be a number within 0..2 -, got 'abc'"),
         ):
             notes.clear()
             _send_as_page(services, panel, box, text)
@@ -1580,3 +1586,36 @@ def test_raupex_passive_mode_with_an_ex_exercise_says_the_patient_leads(tmp_path
         assert services.engine.status()["exercise"]["repetitions"] == 3
         _wait_for(lambda: panel.exercise_hint.content == "")
         assert "own movement" in panel.editor.selected.content
+
+
+def test_the_target_ghost_shows_only_a_target_the_robot_has():
+    # After a reset (idle) the state machine's set point stands where it was left, and in
+    # passive mode the robot follows the patient: a ghost there would read as where the robot
+    # is about to take the arm.
+    from console.ui.scene import SceneView
+
+    engine = Engine(make_device("raupex"), seed=1)
+    snap = engine.tick()
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        view = SceneView(server, engine.device.model_xml, "raupex", list(snap.signals))
+        assert view._ghosts
+        signals = {**snap.signals, "setpoint_shoulder_rad": 1.2, "passive_weight": 0.0}
+
+        def shown() -> set[bool]:
+            return {handle.visible for _, handle in view._ghosts}
+
+        view.update(snap.qpos, signals, running=True)
+        assert shown() == {True}
+        moved = [handle.position.copy() for _, handle in view._ghosts]
+        view.update(snap.qpos, signals, running=False)  # idle, e.g. after a reset
+        assert shown() == {False}
+        view.update(snap.qpos, {**signals, "passive_weight": 1.0}, running=True)  # passive
+        assert shown() == {False}
+        view.update(snap.qpos, {**signals, "passive_weight": 0.4}, running=True)  # blending
+        assert shown() == {True}
+        assert all(
+            np.allclose(h.position, p) for (_, h), p in zip(view._ghosts, moved, strict=True)
+        )
+    finally:
+        server.stop()

@@ -321,7 +321,7 @@ def test_parameter_change_ramps_the_value_in_force(operator, services):
     assert slider.value == 30.0
 
     box.fill("250")  # beyond the parameter's range: refused on the server, value kept
-    expect_notification(page, "support_pct must be within 0..100 %, got 250")
+    expect_notification(page, "Support [%] must be within 0..100 %, got 250")
     expect(box).to_have_value("30")
     assert services.engine.device.params.targets()["support_pct"] == 30.0
 
@@ -338,7 +338,7 @@ def test_typed_parameters_are_read_when_the_typing_settles(operator, services):
     box.click()
     box.press("Control+a")
     box.press_sequentially("abc", delay=150)
-    expect_notification(page, "support_pct must be a number within 0..100 %, got 'abc'")
+    expect_notification(page, "Support [%] must be a number within 0..100 %, got 'abc'")
     expect(box).to_have_value("35")
     assert services.engine.device.params.targets()["support_pct"] == 35.0
 
@@ -358,7 +358,10 @@ def test_emergency_stop_zeroes_effort_from_the_next_tick(operator, services):
         lambda: any(abs(v) > 1.0 for v in services.engine.last_snapshot.actuators.values()),
         what="effort",
     )
-    page.get_by_role("button", name="EMERGENCY STOP").click()
+    estop = page.get_by_role("button", name="EMERGENCY STOP")
+    banner = page.locator("#safety-banner")
+    before = estop.bounding_box(), banner.bounding_box()
+    estop.click()
     wait_until(lambda: services.app.last_estop is not None, what="e-stop")
     _, after = services.app.last_estop
     wait_until(lambda: services.recorder.seq > after + 50, what="ticks after the e-stop")
@@ -370,8 +373,12 @@ def test_emergency_stop_zeroes_effort_from_the_next_tick(operator, services):
         assert snaps[seq].safety.state == "estop"
     if snaps[after + 1].safety.state == "estop":
         assert all(v == 0.0 for v in snaps[after + 1].actuators.values())
-    expect(page.locator("#safety-banner")).to_have_attribute("data-state", "estop")
-    expect(page.locator("#safety-banner")).to_contain_text("STOPPED")
+    expect(banner).to_have_attribute("data-state", "estop")
+    expect(banner).to_contain_text("STOPPED")
+    # The banner grew with the reason, and the emergency stop did not move: it sits above it.
+    estop_box, banner_box = estop.bounding_box(), banner.bounding_box()
+    assert banner_box["height"] > before[1]["height"]
+    assert estop_box["y"] == before[0]["y"] and estop_box["y"] < banner_box["y"]
     page.get_by_role("button", name="Start").click()
     expect_notification(page, "start refused: safety estop")
 
@@ -543,7 +550,9 @@ def test_raupex_passive_mode_follows_the_patients_own_movement(operator, service
     k = row(page, panel.typed["k_shoulder_nm_rad"]).locator("input")
     for typed, shown in (("100", "100"), ("-5", "-5"), ("1e9", "1e+09")):
         k.fill(typed)
-        expect_notification(page, f"k_shoulder_nm_rad must be within 20..40 N m/rad, got {shown}")
+        expect_notification(
+            page, f"K shoulder [N m/rad] must be within 20..40 N m/rad, got {shown}"
+        )
         expect(k).to_have_value("30")
     assert services.engine.device.params.targets()["k_shoulder_nm_rad"] == 30.0
 

@@ -285,7 +285,9 @@ class ConsoleApp:
         # samples above still fill the window, so a browser that connects sees the last 10 s.
         watched = bool(self.server.get_clients())
         if watched and scene_view is not None and _advance(due, "scene", now, SCENE_HZ):
-            scene_view.update(snapshot.qpos, snapshot.signals)
+            scene_view.update(
+                snapshot.qpos, snapshot.signals, running=snapshot.run_state == "running"
+            )
         if watched and board is not None and _advance(due, "plot", now, PLOT_HZ):
             board.redraw()
         if _advance(due, "panel", now, PANEL_HZ):

@@ -177,6 +177,10 @@ class ClientPanel:
 
     # -- layout --------------------------------------------------------------------------------
     def _build(self) -> None:
+        # The emergency stop and the run buttons come first, above the shared safety banner
+        # (order 0): the banner grows by several lines when something trips, and the largest
+        # button on the page must not move at that moment, nor when the role line's "Take
+        # control" comes and goes.
         gui = self.gui
         self.role_md = gui.add_markdown("", order=1.0)
         self.take_button = gui.add_button(
@@ -187,21 +191,21 @@ class ClientPanel:
             "EMERGENCY STOP",
             color="red",
             icon=viser.Icon.HAND_STOP,
-            order=2.0,
+            order=-1.0,
             hint="Latched: drives off from the next control tick. Reset to clear.",
         )
         self.wire(self.estop_button, lambda: self.app.emergency_stop(self), operator_only=False)
-        gui.add_html(ESTOP_STYLE.format(id=element_id(self.estop_button)), order=2.01)
+        gui.add_html(ESTOP_STYLE.format(id=element_id(self.estop_button)), order=-0.99)
         self.start_button = gui.add_button(
-            "Start", color="green", icon=viser.Icon.PLAYER_PLAY, order=3.0
+            "Start", color="green", icon=viser.Icon.PLAYER_PLAY, order=-0.9
         )
         self.pause_button = gui.add_button(
-            "Pause", color="yellow", icon=viser.Icon.PLAYER_PAUSE, order=3.1
+            "Pause", color="yellow", icon=viser.Icon.PLAYER_PAUSE, order=-0.8
         )
         self.stop_button = gui.add_button(
-            "Stop", color="gray", icon=viser.Icon.PLAYER_STOP, order=3.2
+            "Stop", color="gray", icon=viser.Icon.PLAYER_STOP, order=-0.7
         )
-        self.reset_button = gui.add_button("Reset", icon=viser.Icon.REFRESH, order=3.3)
+        self.reset_button = gui.add_button("Reset", icon=viser.Icon.REFRESH, order=-0.6)
         self.wire(self.start_button, lambda: self.command({"op": "start"}))
         self.wire(self.pause_button, lambda: self.command({"op": "pause"}))
         self.wire(self.stop_button, lambda: self.command({"op": "stop"}))
@@ -412,7 +416,8 @@ class ClientPanel:
         """Read the parameter boxes whose typing settled ``TYPED_SETTLE_S`` before ``now``.
 
         Text that is not a number within the parameter's range is refused with a notification
-        naming the parameter and range, and the box shows the requested value again.
+        naming the parameter as its label does and its range, and the box shows the requested
+        value again.
         """
         for name, since in list(self._typed_at.items()):
             if now - since < TYPED_SETTLE_S or self._typed_at.get(name) != since:
@@ -425,7 +430,9 @@ class ClientPanel:
             try:
                 if not self.app.arbiter.is_operator(self.id):
                     raise InputError("this browser observes; press 'Take control' first")
-                value = parse_number(box.value, name, spec.minimum, spec.maximum, spec.unit)
+                # Named as the console labels it; the slider's hint gives the command's name.
+                label = param_label(name, spec.unit)
+                value = parse_number(box.value, label, spec.minimum, spec.maximum, spec.unit)
                 self._request_param(name, value)
             except InputError as exc:
                 self.notify("Refused", str(exc))

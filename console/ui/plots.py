@@ -17,6 +17,8 @@ import numpy as np
 import viser
 from viser import uplot
 
+from sim.control.cable4_cables import CABLE_NAMES
+
 WINDOW_S = 10.0
 """Rolling window of every chart [s]."""
 SAMPLE_PERIOD_S = 0.02
@@ -43,11 +45,35 @@ class Chart:
     scale: float = 1.0
 
 
+SIGNAL_LABELS: dict[str, str] = {
+    "force_ref_n": "reference",
+    "force_meas_n": "measured",
+    "theta_ref_rad": "reference",
+    "theta_meas_rad": "measured",
+    "setpoint_shoulder_rad": "shoulder set point",
+    "theta_robot_shoulder_rad": "shoulder (robot)",
+    "setpoint_elbow_rad": "elbow set point",
+    "theta_robot_elbow_rad": "elbow (robot)",
+    "interaction_upper_n": "upper-arm cuff",
+    "interaction_lower_n": "forearm cuff",
+    "tau_cmd_shoulder_nm": "shoulder",
+    "tau_cmd_elbow_nm": "elbow",
+    **{f"q{j}_ref_rad": f"q{j} reference" for j in range(1, 5)},
+    **{f"q{j}_rad": f"q{j}" for j in range(1, 5)},
+    **{f"tension_{cable}_n": cable.replace("_", " ") for cable in CABLE_NAMES},
+}
+"""Legend labels of the curated charts' signals (the chart's title carries the quantity and
+unit); any other signal is labelled by its name without the unit suffix, in words."""
+
+
 def _label(name: str) -> str:
+    if name in SIGNAL_LABELS:
+        return SIGNAL_LABELS[name]
     for suffix in ("_rad", "_nm", "_n"):
         if name.endswith(suffix):
-            return name[: -len(suffix)]
-    return name
+            name = name[: -len(suffix)]
+            break
+    return name.replace("_", " ")
 
 
 def _chart(title: str, names: Sequence[str], scale: float = 1.0) -> Chart:
@@ -81,17 +107,7 @@ DEVICE_CHARTS: dict[str, tuple[Chart, ...]] = {
         ),
         _chart(
             "Cable tensions [N]",
-            tuple(
-                f"tension_{name}_n"
-                for name in (
-                    "shoulder_1",
-                    "shoulder_2",
-                    "shoulder_3",
-                    "shoulder_4",
-                    "elbow_flexor",
-                    "elbow_extensor",
-                )
-            ),
+            tuple(f"tension_{name}_n" for name in CABLE_NAMES),
         ),
     ),
 }

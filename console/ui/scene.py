@@ -13,7 +13,7 @@ follow that naming shows its ghost without UI changes.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import mujoco
 import numpy as np
@@ -36,6 +36,14 @@ TARGET_SIGNALS: dict[str, dict[str, str]] = {
     },
 }
 """device -> {reference signal [rad] -> joint name}."""
+
+TARGET_ACTIVE: dict[str, Callable[[Mapping[str, float]], bool]] = {
+    "raupex": lambda signals: signals.get("passive_weight", 0.0) < 1.0,
+}
+"""device -> whether its references are the robot's target now, from the snapshot's signals.
+RAUPEX in passive mode follows the patient: the state machine's set point stands still (at 0
+with the patient's own movement), and a ghost there would show a target the robot does not
+have."""
 
 GHOST_COLOR = (80, 200, 255)
 GHOST_OPACITY = 0.35
@@ -97,6 +105,8 @@ class SceneView:
         self.scene.camera_tracking_enabled = False
         self.scene.show_tendons = True
         self.targets = target_joints(device, self.model, signal_names)
+        self._target_active = TARGET_ACTIVE.get(device, lambda _signals: True)
+        self._ghost_shown = True
         self._ghosts: list[tuple[int, viser.MeshHandle]] = []
         for body in _moved_bodies(self.model, list(self.targets.values())):
             geoms = [
@@ -126,23 +136,35 @@ class SceneView:
         """(camera position, look-at point) [m] for this model (:func:`camera_pose`)."""
         return camera_pose(self.model)
 
-    def update(self, qpos: ArrayLike, signals: Mapping[str, float]) -> None:
-        """Pose the model from a snapshot's qpos and the ghost from its references."""
+    def update(self, qpos: ArrayLike, signals: Mapping[str, float], running: bool = True) -> None:
+        """Pose the model from a snapshot's qpos and the ghost from its references.
+
+        The ghost shows only while a session runs and the references are the robot's target
+        (``TARGET_ACTIVE``): idle after a reset, or in a mode that follows the patient, a ghost
+        at a stale reference would read as where the robot is about to go.
+        """
         q = np.asarray(qpos, dtype=float)
         if q.shape != (self.model.nq,):
             return  # a snapshot of another model (device switch in flight)
-        targets = tuple(signals.get(name) for name in self.targets)
+        shown = running and self._target_active(signals)
+        targets = tuple(signals.get(name) for name in self.targets) if shown else ()
         if (
             self._last is not None
             and np.allclose(q, self._last[0], atol=1e-5)
             and targets == self._last[1]
+            and shown == self._ghost_shown
         ):
             return  # nothing moved: sending the same pose would only make every browser redraw
         self._last = (q.copy(), targets)
         self.data.qpos[:] = q
         mujoco.mj_kinematics(self.model, self.data)
         self.scene.update_from_mjdata(self.data)
-        if self._ghosts:
+        if shown != self._ghost_shown:
+            self._ghost_shown = shown
+            with self.server.atomic():
+                for _, handle in self._ghosts:
+                    handle.visible = shown
+        if self._ghosts and shown:
             self.ghost_data.qpos[:] = q
             for signal, address in self.targets.items():
                 value = signals.get(signal)
