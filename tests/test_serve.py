@@ -370,7 +370,8 @@ def test_history_and_the_session_notice_show_metric_labels_not_keys():
         end_reason="stop",
     )
     table = history_table([record])
-    assert "Force RMSE [N] 2.04; Repetitions 4" in table and "force_rmse_n" not in table
+    assert "Force RMSE [N] 2.04 · Repetitions 4" in table and "force_rmse_n" not in table
+    assert "| running [s] |" in table and "| 10 |" in table  # 9.5 s rounded
     assert "Force RMSE [N] = 2.04, Repetitions = 4" in panels.session_summary(record)
 
 

@@ -230,6 +230,7 @@ def test_choose_patient_from_a_preset(operator, services):
     )
     assert services.engine.patient["height_m"] == 1.90
     assert services.store.find_patient("myoshirt-heavy") is not None
+    expect_notification(page, "the device now wears myoshirt-heavy")
 
 
 def test_typed_garbage_is_refused_and_the_previous_value_kept(operator, services):

@@ -373,11 +373,13 @@ class ConsoleApp:
             self._device_stale = True
         elif event.kind == "patient_changed":
             self._scene_stale = True
+            who = (event.data.get("patient") or {}).get("pseudonym") or "the default profile"
             with self._lock:
                 panels = list(self.panels.values())
             for panel in panels:
                 with contextlib.suppress(Exception):
                     panel.refresh_patient()
+                    panel.notify("Patient applied", f"the device now wears {who}", "green", 3.0)
         elif event.kind == "safety_trip":
             title = "EMERGENCY STOP" if event.data.get("state") == "estop" else "Safety trip"
             reaction = (

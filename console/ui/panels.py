@@ -704,10 +704,13 @@ def history_table(sessions: list[SessionRecord]) -> str:
     """Markdown table of closed sessions (oldest first) with their summary metrics."""
     if not sessions:
         return "No finished sessions for this patient yet."
-    lines = ["| # | date | device, mode | s | metrics | ended |", "|---|---|---|---|---|---|"]
+    lines = [
+        "| # | date | device, mode | running [s] | metrics | ended |",
+        "|---|---|---|---|---|---|",
+    ]
     for i, s in enumerate(sessions, start=1):
         date = datetime.datetime.fromtimestamp(s.started_s).strftime("%m-%d %H:%M")
-        metrics = "; ".join(f"{metric_label(k)} {v:.3g}" for k, v in sorted(s.metrics.items()))
+        metrics = " · ".join(f"{metric_label(k)} {v:.3g}" for k, v in sorted(s.metrics.items()))
         metrics = metrics or "-"
         duration = "-" if s.duration_s is None else f"{s.duration_s:.0f}"
         reason = s.end_reason or "-"
