@@ -329,7 +329,7 @@ class Engine:
             computing = time.thread_time()
             command = device.control(self.t_s, running)
             self.response_s = response + time.thread_time() - computing
-        else:  # nothing to time: faster than real time, the clock reads cost a few per cent
+        else:  # untimed: nothing here may depend on the computer it runs on
             device.sense(self.t_s)
             device.drive_wearer(self.t_s)
             command = device.control(self.t_s, running)

@@ -49,14 +49,14 @@ eq. 1; cuff torque tau_O,phys = k_c Delta theta):
   Delta theta: a relaxed arm held at three postures by an outside spring sits 0.15-0.36 deg
   off at the shoulder and 0.005-0.44 deg at the elbow, inside the friction's band and nearer
   the prediction than the deviation the cuffs alone would leave (tests/test_raupex_device.py).
-* A completely relaxed arm sags in the cuffs, reads as Delta theta < 0 and is lowered towards
-  the hanging rest posture (the safe direction); the active mode is the one for such patients.
-  Not slowly at the elbow, whose cuff is soft (K_c22 about 52 N m/rad): robot and arm accelerate
-  together at about k_p K Delta theta_sag / (M_R + M_O), 10-15 % of the forearm's free fall,
-  with nothing to brake them but the stops. Measured, a relaxed patient switched into passive
-  mode at Ex_13's 45 / 60 deg reached the hanging posture within 0.8 s at up to 145 deg/s, and
-  the shoulder swung on into 14-21 deg of extension (the console says so,
-  console/ui/exercises.py).
+* A completely relaxed arm sags in the cuffs, reads as Delta theta < 0 and is lowered towards the
+  hanging rest posture (the safe direction); the active mode is the one for such patients. Not
+  slowly at the elbow, whose cuff is soft (K_c22 about 52 N m/rad): robot and arm accelerate
+  together at about k_p K Delta theta_sag / (M_R + M_O) (estimated from the statics, not measured:
+  about a tenth of the forearm's free fall), with nothing to brake them but the stops. Measured, a
+  relaxed patient switched into passive mode at Ex_13's 45 / 60 deg reached the hanging posture
+  within 0.8 s at up to 145 deg/s, and the shoulder swung on into 14 deg of extension (21 deg from
+  Ex_11's 34 / 49 deg; the console says so, console/ui/exercises.py).
 * Eq. 6 acts on the operator-robot deviation only. With gravity and the viscous terms of eq. 5
   compensated there is no damping to ground, so robot and arm keep their common momentum when
   the patient relaxes mid-movement (in simulation a 1.3 rad/s movement coasted into the -30 deg
