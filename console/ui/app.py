@@ -379,7 +379,7 @@ class ConsoleApp:
             for panel in panels:
                 with contextlib.suppress(Exception):
                     panel.refresh_patient()
-                    panel.notify("Patient applied", f"the device now wears {who}", "green", 3.0)
+            self._notify_all("Patient applied", f"the device now wears {who}", "green", 3.0)
         elif event.kind == "safety_trip":
             title = "EMERGENCY STOP" if event.data.get("state") == "estop" else "Safety trip"
             reaction = (
