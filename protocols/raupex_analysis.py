@@ -451,7 +451,8 @@ def _interaction_torque_share(
     wearer's true angles (:meth:`ArmDynamics.joint_torques`), the largest magnitude of each over
     the interval ("as discussed above" points at the peak forces). The angles are smoothed by
     the 10 Hz zero-phase low-pass of the analysis before they are differentiated twice, ten times
-    the 1 Hz operating band of Table 2, so the cuffs' 4-7 Hz ringing stays in the moment.
+    the 1 Hz operating band of Table 2, so the forearm's ringing in its cuff (4.1-4.8 Hz,
+    ``TRANSITION_FOLLOW_S``) stays in the moment.
     """
     fs = LOG_HZ
     theta = [mx.butter_lowpass(s[f"theta_wearer_{j}_true_rad"], fs) for j in ("shoulder", "elbow")]
