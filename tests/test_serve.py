@@ -566,7 +566,10 @@ def test_segment_editor_offers_only_what_the_exoskeleton_plays():
             assert refusal(editor.exercise_of(label)) is None, label
         assert editor.exercise_of("all")["segments"] == ["q1", "q2", "q4"]
         assert editor.withheld is not None
-        assert "q3" in editor.withheld.content and "Table II" in editor.withheld.content
+        text = editor.withheld.content
+        assert "q3" in text and "Table II" in text
+        # Said as a therapist reads it: when, which joint and its range, no sample index.
+        assert "s in, q3 (shoulder lateral medial rotation)" in text and "sample" not in text
     finally:
         server.stop()
 
@@ -1211,6 +1214,15 @@ def test_the_console_says_once_that_the_exercise_finished():
     assert "real time" not in status_line(snap, {}, 3, 1.0)
     slow = status_line(snap, {}, 3, 0.62)
     assert "**simulation at 0.62x real time**" in slow and "only slower" in slow
+    # A latched trip pauses the session; the status line names the stop, not the pause.
+    tripped = SafetyStatus("tripped", "shoulder flexion 132.6 deg", "hold")
+    line = status_line(_snapshot(run_state="paused", safety=tripped), {}, 3)
+    assert line.startswith("**stopped by safety**") and "paused" not in line
+    pressed = SafetyStatus("estop", "pressed", "torque_off")
+    assert status_line(_snapshot(run_state="idle", safety=pressed), {}, 3).startswith(
+        "**emergency stop**"
+    )
+    assert status_line(_snapshot(run_state="paused"), {}, 3).startswith("**paused**")
 
 
 # -- how a session ended -------------------------------------------------------------------------

@@ -8,6 +8,7 @@ place. A device without an editor here gets the generic one: the exercise as JSO
 from __future__ import annotations
 
 import json
+import re
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -342,6 +343,25 @@ class GridEditor(ExerciseEditor):
         return None
 
 
+_REFUSAL_PREFIX = re.compile(
+    r"^exercise refused before motion: [^:]+: sample \d+ \(t = (?P<t>[-+.\deE]+) s\): "
+)
+
+
+def plain_refusal(reason: str) -> str:
+    """A cable4 exercise refusal as a therapist reads it: the device's "exercise refused
+    before motion: q3: sample 5022 (t = 5.022 s): q3 (shoulder_lateral_medial_rotation) = ..."
+    becomes "5.0 s in, q3 (shoulder lateral medial rotation) = ...". The control sample's
+    index and the repeated label are for a developer; the time and the joint's angle and
+    range are what tells a therapist why."""
+    match = _REFUSAL_PREFIX.match(reason)
+    if match is None:
+        return reason
+    rest = reason[match.end() :]
+    rest = re.sub(r"\((\w+)\)", lambda m: "(" + m.group(1).replace("_", " ") + ")", rest)
+    return f"{float(match['t']):.1f} s in, {rest}"
+
+
 class SegmentEditor(ExerciseEditor):
     """Cable exoskeleton: the experiment's cubic segments (one joint each), or all of them.
 
@@ -361,7 +381,11 @@ class SegmentEditor(ExerciseEditor):
         self.selected = self.gui.add_markdown(self._text(current))
         refused = {label: self.validate(self.exercise_of(label)) for label in self.SEGMENTS}
         self.offered = tuple(label for label in self.SEGMENTS if refused[label] is None)
-        withheld = [f"- **{label}**: {why}" for label, why in refused.items() if why is not None]
+        withheld = [
+            f"- **{label}**: {plain_refusal(why)}"
+            for label, why in refused.items()
+            if why is not None
+        ]
         self.withheld = (
             self.gui.add_markdown("Not offered (the device refuses them):\n" + "\n".join(withheld))
             if withheld

@@ -249,7 +249,7 @@ class ClientPanel:
         status = self.app.engine.status()
         gui = self.gui
         with self.session_tab:
-            mode_folder = gui.add_folder("Mode", order=1.0)
+            mode_folder = gui.add_folder("Control", order=1.0)
             self._device_containers.append(mode_folder)
             with mode_folder:
                 self.mode_dd = gui.add_dropdown(
@@ -748,6 +748,10 @@ def status_line(
     state: str = snapshot.run_state
     if state == "running" and exercise_finished(snapshot.signals):
         state = "running · exercise finished"
+    elif not snapshot.safety.ok:
+        # The engine pauses a tripped session, but "paused" under a red banner reads as if Start
+        # would go on; the latched stop has to be reset first.
+        state = "emergency stop" if snapshot.safety.state == "estop" else "stopped by safety"
     line = (
         f"**{state}** · {snapshot.device} · mode {snapshot.mode} · "
         f"t = {snapshot.t_s:.0f} s · {who} · {session}"
