@@ -9,6 +9,8 @@
             rgba="0.55 0.65 0.8 0.6" contype="0" conaffinity="0"/>
       <geom name="pelvis" type="box" pos="0 0 0.780" size="0.15 0.09 0.12"
             rgba="0.55 0.65 0.8 0.6" contype="0" conaffinity="0"/>
+      <geom name="neck" type="capsule" fromto="0 0 1.400 0 0 1.560" size="0.045"
+            rgba="0.9 0.8 0.7 1" contype="0" conaffinity="0"/>
       <geom name="head" type="sphere" pos="0 0 1.650" size="0.1" rgba="0.9 0.8 0.7 1"
             contype="0" conaffinity="0"/>
       <site name="anchor_acromion" pos="0.19997 -0.04500 1.47453"/>

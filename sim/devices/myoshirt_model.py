@@ -486,6 +486,8 @@ def wearable_xml(arm: Arm, geometry: AnchorGeometry, plant: Plant, scene: bool =
             rgba="0.55 0.65 0.8 0.6" contype="0" conaffinity="0"/>
       <geom name="pelvis" type="box" pos="0 0 {rz - 0.62:.3f}" size="0.15 0.09 0.12"
             rgba="0.55 0.65 0.8 0.6" contype="0" conaffinity="0"/>
+      <geom name="neck" type="capsule" fromto="0 0 {rz:.3f} 0 0 {rz + 0.16:.3f}" size="0.045"
+            rgba="0.9 0.8 0.7 1" contype="0" conaffinity="0"/>
       <geom name="head" type="sphere" pos="0 0 {rz + 0.25:.3f}" size="0.1" rgba="0.9 0.8 0.7 1"
             contype="0" conaffinity="0"/>
       <site name="{SITE_A}" pos="{ax:.5f} {ay:.5f} {az:.5f}"/>
