@@ -27,7 +27,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--out", type=Path, default=None, help="output folder (default: runs/<protocol name>)"
     )
     parser.add_argument(
-        "--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="parallel processes"
+        "--jobs",
+        type=int,
+        default=max(1, min(2, os.cpu_count() or 1)),
+        help="parallel processes (default: 2, or 1 on a one-core machine)",
     )
     parser.add_argument(
         "--only",

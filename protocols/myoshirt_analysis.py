@@ -132,10 +132,11 @@ class MyoshirtAnalysis:
         commands: list[dict[str, Any]] = [
             {"op": "select_exercise", "exercise": dict(condition.exercise)}
         ]
-        if "support_pct" in protocol.settings:
-            commands.append(
-                {"op": "set_params", "params": {"support_pct": protocol.settings["support_pct"]}}
-            )
+        if protocol.settings:
+            # Every setting goes to the device, which refuses an unknown name or a value out
+            # of range (the check before running reports it at its line); passing only the
+            # names known here would run a misspelt gain with the default in silence.
+            commands.append({"op": "set_params", "params": dict(protocol.settings)})
         return commands
 
     def logged_signals(self, condition: Condition) -> tuple[str, ...]:

@@ -178,7 +178,10 @@ def _check_setup(protocol: Protocol, analysis: Analysis, condition: Condition) -
         device = analysis.build_device(protocol, condition)
         engine = Engine(device, seed=condition.seed)
     except ValueError as exc:  # DeviceError, PatientError, ParamError
-        raise protocol_error(protocol, test, _refused(protocol, condition, str(exc))) from None
+        where: tuple[str | int, ...] = test
+        if protocol.variant is not None and re.match(r"variant\b", str(exc)):
+            where = ("protocol", "variant")
+        raise protocol_error(protocol, where, _refused(protocol, condition, str(exc))) from None
     try:
         commands = analysis.setup_commands(protocol, condition)
     except ValueError as exc:  # the hook's own check of what the test's exercise asks for

@@ -376,6 +376,14 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
 
 _PARTICIPANT_KEYS = {"id", "repetitions", "exercises"}
 """A participant's own keys; every other key is a field of their PatientProfile."""
+_PARTICIPANT_BODY = {
+    "sex": "the participant's sex, 'male' or 'female'",
+    "height_m": "the participant's stature [m]",
+    "mass_kg": "the participant's body mass [kg]",
+}
+"""Profile fields a participant must give: they size and weigh the simulated arm, so a default
+(a 1.75 m, 75 kg man) would run a different person's experiment in silence. Impairment, side and
+the body error have neutral defaults (healthy, right, none)."""
 PARTICIPANT_EXERCISES_DEVICES = ("raupex",)
 """The devices whose analysis reads a participant's own list of ``exercises`` (RAUPEX's Table
 4); elsewhere the exercise is the test's, and a participant's list would be ignored."""
@@ -401,6 +409,9 @@ def _participant(c: _Checker, raw: Any, i: int, device: str) -> Participant:
     for k, exercise in enumerate(exercises):
         if not isinstance(exercise, str):
             raise c.fail((*where, "exercises", k), "an exercise name (text)", exercise)
+    for key, expected in _PARTICIPANT_BODY.items():
+        if key not in raw:
+            raise c.fail((*where, key), f"{expected} (missing)")
     profile_fields = {k: v for k, v in raw.items() if k not in _PARTICIPANT_KEYS}
     profile_fields.setdefault("pseudonym", pid)
     try:

@@ -193,6 +193,18 @@ def test_a_missing_participant_key_is_reported_at_that_participants_header(
     assert f"{path}:16: field 'participants[0].id': expected a participant id (missing)" in message
 
 
+@pytest.mark.parametrize("key", ["sex", "height_m", "mass_kg"])
+def test_a_participant_without_their_body_is_refused(tmp_path: Path, key: str) -> None:
+    """Sex, stature and mass size the simulated arm: none of them is filled in silently."""
+    text = (DATA / "myoshirt_short.toml").read_text()
+    lines = text.splitlines(keepends=True)
+    first_key = next(i for i, line in enumerate(lines) if line.startswith(f"{key} ="))
+    path = tmp_path / "edited.toml"
+    path.write_text("".join(lines[:first_key] + lines[first_key + 1 :]))
+    message = _load_error(path)
+    assert f"{path}:16: field 'participants[0].{key}'" in message and "(missing)" in message
+
+
 def test_a_bad_exercise_table_is_refused_before_anything_runs(tmp_path: Path) -> None:
     path = edited_copy(
         tmp_path, DATA / "myoshirt_bench_short.toml", 'kind = "ramp"', 'kind = "rampp"'
@@ -215,6 +227,20 @@ def test_a_test_of_another_device_is_refused_at_its_line(tmp_path: Path) -> None
     assert f"{path}:13: field 'tests[1].test': {expected}" in _load_error(path)
 
 
+def test_a_bad_variant_is_refused_at_its_own_line(tmp_path: Path) -> None:
+    path = edited_copy(
+        tmp_path, DATA / "myoshirt_bench_short.toml", 'variant = "testbench"', 'variant = "bench"'
+    )
+    line = 1 + (DATA / "myoshirt_bench_short.toml").read_text().splitlines().index(
+        'variant = "testbench"'
+    )
+    with pytest.raises(ProtocolError) as info:
+        run_protocol(path, tmp_path / "out")
+    message = str(info.value)
+    assert f"{path}:{line}: field 'protocol.variant'" in message
+    assert "variant must be one of ['wearable', 'testbench'], got 'bench'" in message
+
+
 def test_an_out_of_range_setting_is_refused_before_anything_runs(tmp_path: Path) -> None:
     path = edited_copy(
         tmp_path, DATA / "myoshirt_short.toml", "support_pct = 70", "support_pct = 700"
@@ -223,6 +249,23 @@ def test_an_out_of_range_setting_is_refused_before_anything_runs(tmp_path: Path)
     with pytest.raises(ProtocolError, match=r":9: field 'settings.support_pct': .*within"):
         run_protocol(path, out)
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("setting", "expected"),
+    [
+        ("if_kp = 99999", r"'settings.if_kp': .*if_kp must be within"),
+        ("supprt_pct = 50", r"'settings.supprt_pct': .*unknown parameter 'supprt_pct'"),
+    ],
+)
+def test_every_myoshirt_setting_reaches_the_device(
+    tmp_path: Path, setting: str, expected: str
+) -> None:
+    """A misspelt or out-of-range gain is refused, not run with the default in silence."""
+    path = edited_copy(tmp_path, DATA / "myoshirt_short.toml", "support_pct = 70", setting)
+    with pytest.raises(ProtocolError, match=rf":9: field {expected}"):
+        run_protocol(path, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
 
 
 def test_only_matching_no_condition_is_an_error_listing_the_conditions(tmp_path: Path) -> None:
