@@ -12,8 +12,10 @@ its own short transaction on one connection guarded by a lock, so calls never in
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
 import sqlite3
 import threading
 import time
@@ -213,6 +215,32 @@ class ProfileStore:
             if cursor.rowcount != 1:
                 raise ProfileStoreError(f"session_id {session_id} does not exist")
         return self.session(session_id)
+
+    def close_abandoned_sessions(self, station: str, end_reason: str) -> list[int]:
+        """Close the sessions of ``station`` a server left open (it was killed or crashed) and
+        return their ids.
+
+        Their end is taken as the recording's last write (its file's modification time; the
+        recorder flushes at least every second), or the start where there is no recording.
+        The running duration and metrics are unknown and stay empty; the recording is readable
+        up to where it stopped. Call it at start-up, before this station opens a session.
+        """
+        with self._lock, self._db:
+            rows = self._db.execute(
+                "SELECT id, started_s, mcap_path FROM sessions"
+                " WHERE stopped_s IS NULL AND station = ?",
+                (station,),
+            ).fetchall()
+            for row in rows:
+                stopped_s = float(row["started_s"])
+                if row["mcap_path"]:
+                    with contextlib.suppress(OSError):
+                        stopped_s = max(stopped_s, os.stat(row["mcap_path"]).st_mtime)
+                self._db.execute(
+                    "UPDATE sessions SET stopped_s = ?, end_reason = ? WHERE id = ?",
+                    (stopped_s, end_reason, row["id"]),
+                )
+        return [int(row["id"]) for row in rows]
 
     def session(self, session_id: int) -> SessionRecord:
         with self._lock:

@@ -222,7 +222,7 @@ def start_services(
                 services.app.start()
             if bus:
                 services.bus = _start_bus(
-                    engine, station, zenoh_config, state_rate_hz, bus_commands
+                    engine, station, zenoh_config, state_rate_hz, bus_commands, required=not ui
                 )
         except BaseException:
             services.close()
@@ -297,8 +297,20 @@ def _raise_engine_priority(engine: Engine) -> None:
 
 
 def _start_bus(
-    engine: Engine, station: str, zenoh_config: Path | None, state_rate_hz: float, commands: bool
+    engine: Engine,
+    station: str,
+    zenoh_config: Path | None,
+    state_rate_hz: float,
+    commands: bool,
+    required: bool = False,
 ) -> Any:
+    """The bus station, started; None where it could not open and is not ``required``.
+
+    Raises:
+        ValueError: a configuration the bus refuses.
+        OSError: the bus could not open and is ``required`` (without the console it is the
+            server's only interface: a server nobody can reach must not run on in silence).
+    """
     try:
         from console.bus.station import BusStation
     except ImportError:
@@ -316,10 +328,16 @@ def _start_bus(
     except ValueError:
         raise  # a configuration the bus refuses (e.g. an unsecured command channel): fatal
     except Exception as exc:
-        # The bus could not open (e.g. its endpoint is taken): the console still works.
-        log.warning("Zenoh bus not started: %s", exc)
         with contextlib.suppress(Exception):
             bus.close()
+        if required:
+            raise OSError(
+                f"Zenoh bus not started: {exc}; with --no-ui the bus is the only interface "
+                "(another station on this computer? give each its own --zenoh-config "
+                "endpoint, or connect both to a router, docs/bus.md)"
+            ) from None
+        # The bus could not open (e.g. its endpoint is taken): the console still works.
+        log.warning("Zenoh bus not started: %s", exc)
         return None
     return bus
 

@@ -34,7 +34,12 @@ STATE_SCHEMA: dict[str, Any] = {
         "run_state": {"type": "string", "enum": ["idle", "running", "paused"]},
         "safety": {
             "type": "object",
-            "properties": {"state": {"type": "string"}, "reason": {"type": ["string", "null"]}},
+            "properties": {
+                "state": {"type": "string"},
+                "reason": {"type": ["string", "null"]},
+                "category": {"type": ["string", "null"]},
+                "clamped": {"type": "array", "items": {"type": "string"}},
+            },
         },
         "actuators": {"type": "object", "additionalProperties": {"type": "number"}},
     },
@@ -59,7 +64,12 @@ def snapshot_record(snapshot: Any) -> dict[str, Any]:
         "mode": snapshot.mode,
         "controller": snapshot.controller,
         "run_state": snapshot.run_state,
-        "safety": {"state": snapshot.safety.state, "reason": snapshot.safety.reason},
+        "safety": {
+            "state": snapshot.safety.state,
+            "reason": snapshot.safety.reason,
+            "category": snapshot.safety.category,
+            "clamped": list(snapshot.safety.clamped),
+        },
         "actuators": dict(snapshot.actuators),
     }
     record.update(snapshot.signals)

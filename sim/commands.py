@@ -88,6 +88,8 @@ def parse_command(raw: object, source: str = "api") -> Command:
             raise CommandError(f"command is not valid JSON: {exc}") from None
     if not isinstance(raw, Mapping):
         raise CommandError(f"command must be a JSON object, got {type(raw).__name__}")
+    if "op" not in raw:
+        raise CommandError(f"command has no 'op'; it must be one of {list(OPS)}")
     op = raw.get("op")
     if not isinstance(op, str) or op not in OPS:
         raise CommandError(f"'op' must be one of {list(OPS)}, got {op!r}")

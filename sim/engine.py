@@ -202,6 +202,9 @@ class Engine:
         elif op == "pause" and self.run_state != "running":
             raise CommandError(f"pause refused: not running (state {self.run_state})")
         elif op == "reset":
+            if args.get("confirm") is False:
+                # A client that says it has not confirmed must not clear a latched stop.
+                raise CommandError("reset refused: not confirmed (confirm is false)")
             if self.run_state == "running" and safety.ok:
                 raise CommandError("reset refused: running; stop first")
         elif op == "select_device":
@@ -269,8 +272,13 @@ class Engine:
         elif op == "reset":
             device.deactivate()
             self.supervisor.reset()
+            was = self.run_state
             self.run_state = "idle"
             self._emit("safety_reset")
+            if was != "idle":
+                # A reset after a trip ends the session as Stop does; a client tracking
+                # sessions by their events must see it end.
+                self._emit("session_stopped")
         elif op == "set_mode":
             if self.run_state == "running":
                 device.deactivate()

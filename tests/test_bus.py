@@ -14,6 +14,7 @@ import json
 import queue
 import time
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -25,11 +26,12 @@ import zenoh
 from console.bus import BusConfigError, BusSecurityError, BusStation
 from console.bus import config as bus_config
 from console.bus.client import get_status, send_command
-from console.bus.payloads import encode
+from console.bus.payloads import encode, state_payload
 from console.bus.schemas import load_schema
 from console.bus.station import BusStartError
 from sim.devices import make_device
 from sim.engine import Engine, Snapshot
+from sim.safety import SafetyStatus
 from tests.bus_support import EXAMPLES, free_port, secure_config, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -126,12 +128,26 @@ def test_state_samples_follow_the_schema_and_carry_each_published_tick(engine, s
         assert sample["device"] == "myoshirt" and sample["mode"] == snap.mode == "IF"
         assert sample["t"] == pytest.approx(snap.t_s)
         assert sample["wall_ns"] == snap.wall_ns
-        assert sample["safety"] == {"state": "ok", "reason": None}
+        assert sample["safety"] == {"state": "ok", "reason": None, "category": None, "clamped": []}
         assert sample["actuators"] == dict(snap.actuators)
         assert sample["force_meas_n"] == pytest.approx(snap.signals["force_meas_n"])
     seqs = [s["seq"] for s in samples]
     assert seqs == list(range(seqs[0], seqs[0] + 10))
     assert [b["tick"] - a["tick"] for a, b in itertools.pairwise(samples)] == [5] * 9
+
+
+def test_a_tripped_or_clamped_state_says_so_in_its_safety(engine):
+    """A client sees a trip's reaction (hold or drives off) and every clamped drive per sample,
+    as the event stream reports them, and the sample still follows the schema."""
+    check = validator("state")
+    snap = engine.tick()
+    clamped = state_payload(replace(snap, safety=SafetyStatus(clamped=("motor",))), 1)
+    check.validate(clamped)
+    assert clamped["safety"]["clamped"] == ["motor"] and clamped["safety"]["state"] == "ok"
+    held = SafetyStatus("tripped", "shoulder flexion 132.6 deg", "hold")
+    tripped = state_payload(replace(snap, safety=held), 2)
+    check.validate(tripped)
+    assert tripped["safety"]["category"] == "hold"
 
 
 def test_seq_has_no_gaps_at_the_default_rate_in_real_time(engine, station):
@@ -198,9 +214,13 @@ def test_commands_are_validated_like_the_console_and_answered(engine, secure_sta
             "unknown mode": send_command(session, "bench1", {"op": "set_mode", "mode": "turbo"}),
             "not an object": send_command(session, "bench1", b"[1, 2]"),
             "empty": send_command(session, "bench1", b""),
+            # A shell argument with a byte that is not UTF-8, as argv hands it over.
+            "not UTF-8": send_command(
+                session, "bench1", b'{"op": "\xff"}'.decode(errors="surrogateescape")
+            ),
         }
         engine.tick()
-        received = events.take(10)
+        received = events.take(11)
     assert accepted == {"ok": True, "id": 7}
     check.validate(accepted)
     for name, reply in rejected.items():
@@ -212,16 +232,17 @@ def test_commands_are_validated_like_the_console_and_answered(engine, secure_sta
     assert "must be str" in rejected["wrong type"]["error"]
     assert "support_pct must be within 0.0..100.0" in rejected["out of range"]["error"]
     assert "turbo" in rejected["unknown mode"]["error"]
+    assert "not UTF-8" in rejected["not UTF-8"]["error"]
     assert engine.device.mode == "DF"
     check_event = validator("event")
     for event in received:
         check_event.validate(event)
     kinds = [e["kind"] for e in received]
-    assert kinds.count("command_rejected") == 8
+    assert kinds.count("command_rejected") == 9
     assert kinds[-2:] == ["mode_changed", "command_accepted"]  # applied, then reported
     assert received[-2]["data"] == {"mode": "DF"}
     assert received[-1]["data"] == {"op": "set_mode", "source": "bus", "args": {"mode": "DF"}}
-    assert [e["seq"] for e in received] == list(range(1, 11))
+    assert [e["seq"] for e in received] == list(range(1, 12))
     assert {e["data"]["source"] for e in received if e["kind"] == "command_rejected"} == {"bus"}
 
 

@@ -38,6 +38,7 @@ def _running_engine(
         ("not json", "not valid JSON"),
         ("[1, 2]", "JSON object"),
         ({"op": "fly"}, "'op' must be one of"),
+        ({}, "command has no 'op'; it must be one of"),
         ({"op": "set_mode"}, "missing field 'mode'"),
         ({"op": "set_mode", "mode": 3}, "must be str"),
         ({"op": "start", "speed": 2}, "unexpected field 'speed'"),
@@ -180,6 +181,29 @@ def test_reset_clears_the_latch_but_never_restarts_motion() -> None:
     assert engine.run_state == "idle"
     assert all(s.actuators["motor"] == 0.0 for s in snaps)
     assert engine.submit({"op": "start"}).ok
+
+
+def test_a_reset_that_ends_a_tripped_session_reports_it_ended() -> None:
+    """A bus client following sessions by their events sees the session end at the reset; a
+    reset with confirm false clears nothing."""
+    engine, _ = _running_engine(seconds=0.1)
+    events: list[Event] = []
+    engine.add_listener(events.append)
+    engine.submit({"op": "estop"})
+    engine.tick()
+    refused = engine.submit({"op": "reset", "confirm": False})
+    assert not refused.ok and "not confirmed" in (refused.error or "")
+    assert engine.submit({"op": "reset", "confirm": True}).ok
+    engine.tick()
+    kinds = [e.kind for e in events if e.kind != "command_accepted"]
+    assert kinds == ["safety_trip", "command_rejected", "safety_reset", "session_stopped"]
+    # Pressed while idle, nothing was running: its reset ends no session.
+    events.clear()
+    engine.submit({"op": "estop"})
+    engine.tick()
+    engine.submit({"op": "reset"})
+    engine.tick()
+    assert "session_stopped" not in [e.kind for e in events]
 
 
 # -- other trips ------------------------------------------------------------------------------------------

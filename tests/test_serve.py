@@ -77,6 +77,7 @@ from sim.safety import (
     SafetyStatus,
     SafetySupervisor,
 )
+from tests.bus_support import secure_config
 
 ROOT = Path(__file__).resolve().parents[1]
 VISER_SUBPROTOCOL = Subprotocol(f"viser-v{viser.__version__}")
@@ -581,6 +582,37 @@ def test_history_table_lists_metrics():
 # -- sessions (fake device, engine ticked by hand) -------------------------------------------
 
 
+def test_a_session_a_killed_server_left_open_is_closed_at_the_next_start(tmp_path):
+    """After kill -9 the session's row stays open; the station's next start closes it, ended
+    when its recording was last written, and leaves another station's open session alone."""
+    store = ProfileStore(tmp_path)
+    recording = tmp_path / "killed.mcap"
+    recording.write_bytes(b"\x89MCAP0\r\n")
+    os.utime(recording, (1_000_050.0, 1_000_050.0))
+    common: dict[str, Any] = {
+        "patient_id": None,
+        "device": "fake",
+        "mode": "passive",
+        "exercise": {},
+    }
+    killed = store.open_session(
+        **common, station="bench", mcap_path=str(recording), started_s=1_000_000.0
+    )
+    elsewhere = store.open_session(**common, station="lab", mcap_path=None)
+    sessions = SessionManager(Engine(FakeDevice()), store, tmp_path, "bench")
+    sessions.start()
+    try:
+        record = store.session(killed)
+        assert record.stopped_s == pytest.approx(1_000_050.0)
+        assert record.end_reason is not None and "killed or crashed" in record.end_reason
+        assert record.duration_s is None, "how long it ran is not known"
+        assert store.session(elsewhere).stopped_s is None
+        assert "killed or crashed" in history_table(store.sessions())
+    finally:
+        sessions.close()
+        store.close()
+
+
 def test_session_is_stored_with_metrics_and_a_readable_recording(tmp_path):
     engine = Engine(FakeDevice())
     store = ProfileStore(tmp_path)
@@ -743,6 +775,26 @@ def test_no_ui_runs_engine_and_passes_flags_to_the_bus(tmp_path, monkeypatch):
     finally:
         services.close()
     assert made[0].closed
+
+
+def test_a_bus_that_cannot_open_is_fatal_only_without_the_console(tmp_path, monkeypatch, caplog):
+    """Its endpoint taken (another station on the port): with the console the server runs on
+    and warns; with --no-ui the bus is its only interface, and start-up fails saying why."""
+    monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        config = secure_config(tmp_path, taken.getsockname()[1])
+        with pytest.raises(OSError, match=r"Zenoh bus not started: .*only interface"):
+            start_services(data_dir=tmp_path, ui=False, zenoh_config=config, realtime=False)
+        services: Services = start_services(
+            data_dir=tmp_path, port=_free_port(), zenoh_config=config, realtime=False
+        )
+        try:
+            assert services.bus is None and services.url is not None
+            assert "Zenoh bus not started" in caplog.text
+        finally:
+            services.close()
 
 
 def test_a_step_of_shutdown_that_fails_does_not_skip_the_rest(tmp_path, monkeypatch, caplog):

@@ -80,7 +80,9 @@ def send_command(
     if isinstance(command, Mapping):
         payload = json.dumps(dict(command)).encode()
     elif isinstance(command, str):
-        payload = command.encode()
+        # A command line's bytes that are not UTF-8 reach Python as lone surrogates; they go
+        # out as they came, and the station refuses them with its reason.
+        payload = command.encode("utf-8", "surrogateescape")
     else:
         payload = bytes(command)
     for reply in session.get(key, payload=payload, encoding=_JSON, timeout=timeout_s):

@@ -47,6 +47,9 @@ except ImportError:  # recording not part of this build: sessions are stored wit
 
 log = logging.getLogger(__name__)
 
+ABANDONED_REASON = "server ended without closing it (killed or crashed)"
+"""How a session reads that a server left open: its end was never recorded."""
+
 RECORD_PERIOD_S = 1.0 / SAMPLE_RATE_HZ
 """Snapshot period of recordings and metrics [s]: 200 Hz, the Myoshirt paper's logging rate (II-G)."""
 
@@ -134,6 +137,15 @@ class SessionManager:
 
     # -- lifecycle -----------------------------------------------------------------------------
     def start(self) -> None:
+        """Close what a killed server of this station left open, then follow the engine."""
+        abandoned = self.store.close_abandoned_sessions(self.station, ABANDONED_REASON)
+        if abandoned:
+            log.warning(
+                "closed session(s) %s, left open by a server of station %s that did not shut "
+                "down (killed or crashed); their recordings are kept up to where they stopped",
+                ", ".join(f"#{i}" for i in abandoned),
+                self.station,
+            )
         self.engine.add_observer(self._on_snapshot)
         self.engine.add_listener(self._on_event)
         self._thread = threading.Thread(target=self._work, name="sessions", daemon=True)
