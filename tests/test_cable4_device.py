@@ -16,6 +16,7 @@ from sim.control.cable4_cables import (
     cuff_jacobian,
 )
 from sim.control.cable4_kinematics import (
+    TABLE_II,
     ArmLoadModel,
     arm_loads,
     chain_frames,
@@ -24,14 +25,22 @@ from sim.control.cable4_kinematics import (
 from sim.devices import make_device
 from sim.devices.base import DeviceError
 from sim.devices.cable4 import (
+    ENCODER_COUNTS_PER_M,
     TENSION_CMD_SIGNALS,
     Cable4,
     WinchDrives,
+    _encoder_length,
+    _quantise,
     _rotation_exp,
     imu_joint_angles,
     table_ii_distance,
 )
-from sim.devices.cable4_exercise import EXPERIMENT_JOINT_SIGNS, PRETENSION_S, plan_exercise
+from sim.devices.cable4_exercise import (
+    EXPERIMENT_JOINT_SIGNS,
+    PRETENSION_S,
+    PathSampler,
+    plan_exercise,
+)
 from sim.devices.cable4_model import fit
 from sim.engine import Engine, Event, Snapshot
 from sim.patient import PatientProfile
@@ -143,6 +152,107 @@ def test_table_ii_distance_is_about_the_pose_not_the_split() -> None:
         worst = max(worst, table_ii_distance(rest, q, FIT.dh))
         assert noisy.shape == (3, 3)
     assert math.degrees(worst) < 1.0
+
+
+def _rotation_log_reference(r: np.ndarray) -> np.ndarray:
+    w = 0.5 * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    s = math.sqrt(float(w @ w))
+    c = max(-1.0, min(1.0, (r[0, 0] + r[1, 1] + r[2, 2] - 1.0) / 2.0))
+    return w if s < 1e-12 else w * (math.atan2(s, c) / s)
+
+
+def _imu_joint_angles_reference(
+    upper: np.ndarray, fore: np.ndarray, prior: np.ndarray, weight: float
+) -> np.ndarray:
+    """The numpy form of ``imu_joint_angles`` (its scalar code must give the same numbers)."""
+    q = prior.copy()
+    w2 = weight * weight
+    for _ in range(4):
+        frames = chain_frames(q, FIT.dh)
+        residual = _rotation_log_reference(upper @ frames.rotations[2].T)
+        e = frames.axes[:3].T
+        gradient = e.T @ residual - w2 * (q[:3] - prior[:3])
+        q[:3] += np.linalg.solve(e.T @ e + w2 * np.eye(3), gradient)
+    elbow = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]) @ upper.T @ fore
+    q[3] = math.atan2(elbow[1, 0], elbow[0, 0])
+    return q
+
+
+def _table_ii_distance_reference(upper: np.ndarray, q_rad: np.ndarray) -> float:
+    """The numpy form of ``table_ii_distance``."""
+    lo, hi = np.asarray(TABLE_II.lower_rad[:3]), np.asarray(TABLE_II.upper_rad[:3])
+    q = np.array(q_rad, dtype=float)
+    q3 = min(max(q[2], lo[2]), hi[2])
+    q[0] += (q[2] - q3) * math.cos(q[1])
+    q[2] = q3
+    q[:3] = np.clip(q[:3], lo, hi)
+    best = math.inf
+    for k in range(7):
+        frames = chain_frames(q, FIT.dh)
+        residual = _rotation_log_reference(upper @ frames.rotations[2].T)
+        best = min(best, math.sqrt(float(residual @ residual)))
+        if k == 6:
+            break
+        e = frames.axes[:3].T
+        free = np.ones(3, dtype=bool)
+        step = np.zeros(3)
+        for _ in range(3):
+            ef = e[:, free]
+            step[:] = 0.0
+            step[free] = np.linalg.solve(
+                ef.T @ ef + 4e-4 * np.eye(int(free.sum())), ef.T @ residual
+            )
+            blocked = ((q[:3] <= lo) & (step < 0.0)) | ((q[:3] >= hi) & (step > 0.0))
+            if not (blocked & free).any():
+                break
+            free &= ~blocked
+            if not free.any():
+                step[:] = 0.0
+                break
+        q[:3] = np.clip(q[:3] + step, lo, hi)
+    return best
+
+
+def test_imu_estimators_equal_their_numpy_reference_forms() -> None:
+    lo, hi = np.asarray(TABLE_II.lower_rad), np.asarray(TABLE_II.upper_rad)
+    for k in range(200):
+        q = RNG.uniform(lo - 0.3, hi + 0.3)
+        if k % 4 == 0:
+            q[1] = 0.0  # the gimbal, where the prior decides the split
+        frames = chain_frames(q, FIT.dh)
+        upper = frames.rotations[2] @ _rotation_exp(0.01 * RNG.standard_normal(3))
+        fore = frames.rotations[3] @ _rotation_exp(0.01 * RNG.standard_normal(3))
+        prior = q + 0.05 * RNG.standard_normal(4)
+        fast = imu_joint_angles(upper, fore, prior, FIT.dh, 0.04)
+        np.testing.assert_allclose(
+            fast, _imu_joint_angles_reference(upper, fore, prior, 0.04), atol=1e-9
+        )
+        assert table_ii_distance(upper, fast, FIT.dh) == pytest.approx(
+            _table_ii_distance_reference(upper, fast), abs=1e-9
+        )
+
+
+def test_sensor_quantisation_equals_the_array_form() -> None:
+    lsb = 200.0 / 2**12
+    raw = np.concatenate([RNG.uniform(-150.0, 150.0, 500), [np.nan, np.inf, -np.inf, 2.5 * lsb]])
+    expected = np.clip(np.round(raw / lsb) * lsb, -100.0, 100.0)
+    np.testing.assert_array_equal([_quantise(x, lsb, 100.0) for x in raw.tolist()], expected)
+    origin = 0.3
+    paid = np.concatenate([origin + RNG.uniform(-0.01, 0.01, 500), [np.nan, np.inf]])
+    counts = np.floor((paid - origin) * ENCODER_COUNTS_PER_M)
+    np.testing.assert_array_equal(
+        [_encoder_length(x, origin) for x in paid.tolist()], origin + counts / ENCODER_COUNTS_PER_M
+    )
+
+
+def test_path_sampler_equals_the_path_methods() -> None:
+    plan = plan_exercise({"segment": "q2", "repetitions": 2})
+    sampler = PathSampler(plan.path)
+    for t in np.concatenate([np.linspace(-1.0, plan.duration_s + 1.0, 997), plan.path.starts_s]):
+        q, qd, qdd = sampler.at(float(t))
+        np.testing.assert_allclose(q, plan.path.position(float(t)), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(qd, plan.path.velocity(float(t)), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(qdd, plan.path.acceleration(float(t)), rtol=0, atol=1e-12)
 
 
 def test_plan_windows_by_hand() -> None:

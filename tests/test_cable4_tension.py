@@ -18,10 +18,12 @@ from sim.control.cable4_cables import (
     ForceClosureWorkspace,
     cable_jacobian,
     cable_lengths,
+    cuff_jacobian,
     default_routing,
     elbow_structure_matrix,
     moment_structure_matrix,
     positive_spanning,
+    shoulder_closure,
 )
 from sim.control.cable4_controller import (
     Cable4ControlError,
@@ -123,6 +125,52 @@ def test_warm_start_reuses_active_set() -> None:
     assert warm.iterations <= 1
 
 
+def _line_problems() -> list[tuple[np.ndarray, np.ndarray]]:
+    """m = n + 1 problems: random, the controller's cuff and elbow statics, near-singular."""
+    problems = []
+    for q in table_ii_grid((4, 4, 3, 3)):
+        cuff = cuff_jacobian(q, ROUTING)
+        moment = RNG.normal(scale=3.0, size=3)
+        problems.append((cuff, moment))
+        problems.append(
+            (cable_jacobian(q, ROUTING)[ELBOW_CABLES, ELBOW_JOINTS], RNG.normal(size=1))
+        )
+    for k in range(300):
+        jac = RNG.normal(scale=0.05, size=(4, 3))
+        if k % 10 == 0:
+            jac[:, 2] = jac[:, 0] + 1e-7 * RNG.normal(size=4)  # nearly rank 2
+        problems.append((jac, -jac.T @ RNG.uniform(-10.0, 70.0, size=4)))
+        elbow = RNG.normal(scale=0.05, size=(2, 1))
+        problems.append((elbow, -elbow.T @ RNG.uniform(-10.0, 70.0, size=2)))
+    return problems
+
+
+def test_closed_form_line_equals_the_svd_route() -> None:
+    fast_solvers = {4: TensionSolver(4, 3), 2: TensionSolver(2, 1)}
+    reference = {4: TensionSolver(4, 3), 2: TensionSolver(2, 1)}
+    closed_form = 0
+    for jac, tau in _line_problems():
+        m = jac.shape[0]
+        fast = fast_solvers[m].solve(jac, tau)
+        slow = reference[m]._solve_general(jac, tau)
+        assert fast.feasible == slow.feasible and fast.iterations == slow.iterations
+        np.testing.assert_allclose(fast.tensions_n, slow.tensions_n, rtol=0.0, atol=1e-9)
+        closed_form += fast.feasible and fast.iterations == 0
+    assert closed_form > 300  # the closed form did run
+
+
+def test_shoulder_closure_equals_positive_spanning() -> None:
+    for q in table_ii_grid((5, 5, 4, 2)):
+        cuff = cuff_jacobian(q, ROUTING)
+        for rows in (cuff, cuff * np.array([1.0, 1.0, 1e-7])):  # and a near rank-2 one
+            fast, slow = shoulder_closure(rows.tolist()), positive_spanning(-rows.T)
+            assert (fast.closed, fast.rank) == (slow.closed, slow.rank)
+            if slow.null_vector is not None:
+                assert fast.null_vector is not None
+                np.testing.assert_allclose(fast.null_vector, slow.null_vector, atol=1e-12)
+                assert fast.balance == pytest.approx(slow.balance, abs=1e-12)
+
+
 def test_bad_inputs_never_raise_for_numbers_but_do_for_shapes() -> None:
     solver = TensionSolver(2, 1)
     result = solver.solve(np.array([[np.nan], [0.05]]), np.array([1.0]))
@@ -214,6 +262,29 @@ def test_controller_pd_sign_pulls_a_long_cable_harder_and_clamps() -> None:
     assert cmd.tensions_n[1] == F_MAX_N and cmd.tensions_n[2] == F_MIN_N
     assert list(cmd.clamped) == [False, True, True, False, False, False]
     assert list(cmd.saturated) == [False, True, False, False, False, False]
+
+
+def test_controller_command_equals_the_array_form_of_eq_9() -> None:
+    gains = Cable4Gains((900.0, 1000.0, 1100.0, 1200.0, 1300.0, 1400.0), (50.0,) * 6)
+    ctrl = Cable4Controller(ROUTING, ARM, Cable4ControllerConfig(gains=gains))
+    kp, kd = np.asarray(gains.kp_n_m), np.asarray(gains.kd_ns_m)
+    for _ in range(50):
+        q = RNG.uniform(TABLE_II.lower_rad, TABLE_II.upper_rad)
+        ref = JointReference(q, RNG.normal(scale=0.3, size=4), RNG.normal(size=4))
+        meas = CableMeasurement(
+            cable_lengths(q, ROUTING) + RNG.normal(scale=0.02, size=6),
+            RNG.normal(scale=0.05, size=6),
+        )
+        cmd = ctrl.compute(ref, meas)
+        ff = cmd.feedforward
+        u = (
+            ff.tensions_n
+            + kp * (meas.length_m - ff.length_m)
+            + kd * (meas.velocity_m_s - ff.velocity_m_s)
+        )
+        np.testing.assert_array_equal(cmd.unclamped_n, u)
+        np.testing.assert_array_equal(cmd.tensions_n, np.clip(u, F_MIN_N, F_MAX_N))
+        np.testing.assert_array_equal(cmd.clamped, (u < F_MIN_N) | (u > F_MAX_N))
 
 
 def test_closed_loop_stiffness_is_positive_definite() -> None:

@@ -42,7 +42,13 @@ from sim.control.cable4_kinematics import (
     forward_kinematics,
     joint_axes,
 )
-from sim.control.cable4_tension import F_MAX_N, F_MIN_N, TensionSolver
+from sim.control.cable4_tension import (
+    F_MAX_N,
+    F_MIN_N,
+    TensionSolver,
+    cofactor_null_vector,
+    gram_of_rows,
+)
 
 BodyName = Literal["base", "upper_arm", "forearm"]
 BODIES: tuple[BodyName, ...] = ("base", "upper_arm", "forearm")
@@ -344,22 +350,34 @@ class CableGeometry:
     cuff_jacobian: np.ndarray
 
 
-def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise a x b for (k, 3) arrays; np.cross costs several times more at this size."""
-    out = np.empty_like(a)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
+def _rotate(r: Sequence[Sequence[float]], p: Sequence[float]) -> tuple[float, float, float]:
+    """R p for a 3 x 3 rotation given as rows."""
+    return (
+        r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2],
+        r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2],
+        r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2],
+    )
+
+
+def _span_terms(
+    lever: tuple[float, float, float], span: tuple[float, float, float]
+) -> tuple[float, tuple[float, float, float]]:
+    """(length [m], lever x u [m]) of a span with unit vector u = span / length."""
+    sx, sy, sz = span
+    length = math.sqrt(sx * sx + sy * sy + sz * sz)
+    ux, uy, uz = sx / length, sy / length, sz / length
+    lx, ly, lz = lever
+    return length, (ly * uz - lz * uy, lz * ux - lx * uz, lx * uy - ly * ux)
 
 
 class RoutingKinematics:
     """``cable_lengths_and_jacobian`` and ``cuff_jacobian`` in one pass (same numbers, tested).
 
-    The routing's constant arrays (exit and anchor points per body) are built once; the pose
+    The routing's constant points (exit and anchor per body) are converted once; the pose
     enters as ``ChainFrames``, which the control loop shares with the arm dynamics. Relies on
     the structure that ``CableRouting`` enforces: shoulder cables base -> upper arm (frame 3),
-    elbow cables upper arm -> forearm (frame 4).
+    elbow cables upper arm -> forearm (frame 4). On Python floats: for six 3-vectors a numpy
+    call per operation costs more than the arithmetic.
 
     Args:
         routing: cable routing of the fitted exoskeleton.
@@ -367,33 +385,44 @@ class RoutingKinematics:
 
     def __init__(self, routing: CableRouting) -> None:
         self.routing = routing
-        exits, anchors = routing.exits_m(), routing.anchors_m()
-        self._shoulder_exits = exits[SHOULDER_CABLES].copy()  # frame 0
-        self._shoulder_anchors_t = anchors[SHOULDER_CABLES].T.copy()  # frame 3, (3, 4)
-        self._elbow_exits_t = exits[ELBOW_CABLES].T.copy()  # frame 3, (3, 2)
-        self._elbow_anchors_t = anchors[ELBOW_CABLES].T.copy()  # frame 4, (3, 2)
-        self._jacobian = np.zeros((N_CABLES, N_JOINTS))
+        exits, anchors = routing.exits_m().tolist(), routing.anchors_m().tolist()
+        self._shoulder_exits = exits[SHOULDER_CABLES]  # frame 0
+        self._shoulder_anchors = anchors[SHOULDER_CABLES]  # frame 3
+        self._elbow_exits = exits[ELBOW_CABLES]  # frame 3
+        self._elbow_anchors = anchors[ELBOW_CABLES]  # frame 4
 
     def evaluate(self, frames: ChainFrames) -> CableGeometry:
         """Lengths, J and the cuff Jacobian at the pose of ``frames``."""
-        r3 = frames.rotations[2]
-        r4 = frames.rotations[3]
-        o4 = frames.elbow_m
-        anchors_s = (r3 @ self._shoulder_anchors_t).T
-        span_s = anchors_s - self._shoulder_exits
-        exits_e = (r3 @ self._elbow_exits_t).T
-        lever_e = (r4 @ self._elbow_anchors_t).T  # anchor relative to the elbow centre
-        span_e = o4 + lever_e - exits_e
-        spans = np.concatenate((span_s, span_e))
-        lengths = np.sqrt(np.einsum("ij,ij->i", spans, spans))
-        u = spans / lengths[:, None]
-        # Shoulder joints all pivot at the shoulder centre (frame 0's origin): dl_i/dq_j =
-        # z_j . (a_i x u_i), and a_i x u_i is also the cuff Jacobian's row.
-        cuff = _cross_rows(anchors_s, u[SHOULDER_CABLES])
-        jac = self._jacobian.copy()
-        jac[SHOULDER_CABLES, SHOULDER_JOINTS] = cuff @ frames.axes[:3].T
-        jac[ELBOW_CABLES, 3] = _cross_rows(lever_e, u[ELBOW_CABLES]) @ frames.axes[3]
-        return CableGeometry(lengths, jac, cuff)
+        _, _, r3, r4 = frames.rotation_rows
+        z1, z2, z3, z4 = frames.axis_rows
+        ox, oy, oz = frames.elbow
+        lengths = []
+        jac = []
+        cuff = []
+        for exit_m, anchor_m in zip(self._shoulder_exits, self._shoulder_anchors, strict=True):
+            a = _rotate(r3, anchor_m)
+            span = (a[0] - exit_m[0], a[1] - exit_m[1], a[2] - exit_m[2])
+            # Shoulder joints all pivot at the shoulder centre (frame 0's origin): dl_i/dq_j =
+            # z_j . (a_i x u_i), and a_i x u_i is also the cuff Jacobian's row.
+            length, (cx, cy, cz) = _span_terms(a, span)
+            lengths.append(length)
+            cuff.append((cx, cy, cz))
+            jac.append(
+                (
+                    cx * z1[0] + cy * z1[1] + cz * z1[2],
+                    cx * z2[0] + cy * z2[1] + cz * z2[2],
+                    cx * z3[0] + cy * z3[1] + cz * z3[2],
+                    0.0,
+                )
+            )
+        for exit_m, anchor_m in zip(self._elbow_exits, self._elbow_anchors, strict=True):
+            e = _rotate(r3, exit_m)
+            lever = _rotate(r4, anchor_m)  # anchor relative to the elbow centre
+            span = (ox + lever[0] - e[0], oy + lever[1] - e[1], oz + lever[2] - e[2])
+            length, (cx, cy, cz) = _span_terms(lever, span)
+            lengths.append(length)
+            jac.append((0.0, 0.0, 0.0, cx * z4[0] + cy * z4[1] + cz * z4[2]))
+        return CableGeometry(np.array(lengths), np.array(jac), np.array(cuff))
 
 
 # -- force closure ------------------------------------------------------------------------------
@@ -436,6 +465,43 @@ def positive_spanning(a: np.ndarray, rtol: float = 1e-9) -> ClosureResult:
         v = -v
     balance = float(v.min() / v.max())
     return ClosureResult(bool(v.min() > 0.0), rank, v, balance)
+
+
+_CLOSURE_GRAM_FLOOR = 1e-4
+"""``shoulder_closure`` trusts the cofactor null vector only if lambda_min(G) >= this * trace(G)
+(G = A A^T): rank 3 beyond doubt (``positive_spanning`` asks sigma_min > 1e-9 sigma_max) and
+the vector accurate to about 1e-12. Inside Table II the bound is typically 0.05."""
+
+
+def shoulder_closure(cuff_rows: Sequence[Sequence[float]]) -> ClosureResult:
+    """``positive_spanning(-cuff^T)`` for the four shoulder cables, from the cofactors.
+
+    The null vector of a well-conditioned 3 x 4 matrix in closed form, on Python floats, where
+    the SVD costs several numpy calls; anything near rank-deficient goes to
+    ``positive_spanning`` itself (the reference form, tested against it).
+
+    Args:
+        cuff_rows: the cuff Jacobian [m/rad] as four rows of three floats.
+    """
+    gxx, _, _, gyy, _, gzz = gram = gram_of_rows(cuff_rows)
+    trace = gxx + gyy + gzz
+    det = _det_sym3(gram)
+    # AM-GM on the two larger eigenvalues: lambda_min >= 4 det / trace^2.
+    if not (0.0 < trace < math.inf and 4.0 * det / (trace * trace) >= _CLOSURE_GRAM_FLOOR * trace):
+        return positive_spanning(-np.asarray(cuff_rows, dtype=float).T)
+    v = cofactor_null_vector(cuff_rows)
+    scale = math.sqrt(sum(x * x for x in v))
+    if sum(v) < 0.0:
+        scale = -scale
+    v = [x / scale for x in v]
+    lo, hi = min(v), max(v)
+    return ClosureResult(lo > 0.0, 3, np.array(v), lo / hi)
+
+
+def _det_sym3(g: tuple[float, float, float, float, float, float]) -> float:
+    """det of the symmetric 3 x 3 matrix with upper triangle (xx, xy, xz, yy, yz, zz)."""
+    xx, xy, xz, yy, yz, zz = g
+    return xx * (yy * zz - yz * yz) - xy * (xy * zz - yz * xz) + xz * (xy * yz - yy * xz)
 
 
 def cuff_jacobian(q: Sequence[float] | np.ndarray, routing: CableRouting) -> np.ndarray:
@@ -495,7 +561,7 @@ class ForceClosureWorkspace:
         """None if ``q`` [rad] (4,) is in the workspace, else which condition fails."""
         frames = chain_frames(q, self.routing.dh)
         geometry = self._cables.evaluate(frames)
-        closure = positive_spanning(-geometry.cuff_jacobian.T)
+        closure = shoulder_closure(geometry.cuff_jacobian.tolist())
         if not closure.closed:
             return (
                 "shoulder cables lose force closure (moment rank "

@@ -131,7 +131,8 @@ class Cable4ControllerConfig:
 
 def _vec(name: str, v: Sequence[float] | np.ndarray, n: int) -> np.ndarray:
     a = np.array(v, dtype=float)
-    if a.shape != (n,) or not np.all(np.isfinite(a)):
+    # math.isfinite over the floats: np.all(np.isfinite(a)) costs several times more at n <= 6.
+    if a.shape != (n,) or not all(map(math.isfinite, a.tolist())):
         raise Cable4ControlError(f"{name} must be {n} finite values, got shape {a.shape}")
     a.setflags(write=False)
     return a
@@ -254,8 +255,8 @@ class Cable4Controller:
         self.arm = arm
         self.config = config or Cable4ControllerConfig()
         c = self.config
-        self._kp = np.asarray(c.gains.kp_n_m)
-        self._kd = np.asarray(c.gains.kd_ns_m)
+        self._kp_list = list(c.gains.kp_n_m)
+        self._kd_list = list(c.gains.kd_ns_m)
         self._shoulder = TensionSolver(4, 3, c.f_min_n, c.f_max_n)
         self._elbow = TensionSolver(2, 1, c.f_min_n, c.f_max_n)
         # Routing and arm constants evaluated once; one forward-kinematics pass per tick.
@@ -275,8 +276,8 @@ class Cable4Controller:
             f_min_n=self.config.f_min_n,
             f_max_n=self.config.f_max_n,
         )
-        self._kp = np.asarray(gains.kp_n_m)
-        self._kd = np.asarray(gains.kd_ns_m)
+        self._kp_list = list(gains.kp_n_m)
+        self._kd_list = list(gains.kd_ns_m)
 
     def reset(self) -> None:
         """Drop the QP warm starts (call when the controller is (re)activated)."""
@@ -319,13 +320,25 @@ class Cable4Controller:
     def compute(self, reference: JointReference, measurement: CableMeasurement) -> Cable4Command:
         """Commanded tensions for this tick (eq. 9, clamped to [f_min, f_max])."""
         ff = self.feedforward(reference)
-        u = (
-            ff.tensions_n
-            + self._kp * (measurement.length_m - ff.length_m)
-            + self._kd * (measurement.velocity_m_s - ff.velocity_m_s)
-        )
         lo, hi = self.config.f_min_n, self.config.f_max_n
-        clamped = (u < lo) | (u > hi)
+        # Per cable on Python floats (the same operations as the array expression
+        # f_d + K_p (l - l_d) + K_d (ldot - ldot_d)): six entries cost less than numpy calls.
+        u = [
+            f + kp * (length - length_d) + kd * (speed - speed_d)
+            for f, kp, length, length_d, kd, speed, speed_d in zip(
+                ff.tensions_n.tolist(),
+                self._kp_list,
+                measurement.length_m.tolist(),
+                ff.length_m.tolist(),
+                self._kd_list,
+                measurement.velocity_m_s.tolist(),
+                ff.velocity_m_s.tolist(),
+                strict=True,
+            )
+        ]
         return Cable4Command(
-            tensions_n=np.clip(u, lo, hi), clamped=clamped, unclamped_n=u, feedforward=ff
+            tensions_n=np.array([min(max(x, lo), hi) for x in u]),
+            clamped=np.array([x < lo or x > hi for x in u]),
+            unclamped_n=np.array(u),
+            feedforward=ff,
         )

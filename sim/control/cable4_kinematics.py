@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -521,24 +522,84 @@ def potential_energy(q: Sequence[float] | np.ndarray, arm: ArmDynamics) -> float
 # -- one-pass evaluation for the control loop -----------------------------------------------------
 
 
-def _cross(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+_Vec3 = tuple[float, float, float]
+_Mat3 = tuple[_Vec3, _Vec3, _Vec3]
 
 
-def _matvec(m: Sequence[Sequence[float]], v: Sequence[float]) -> tuple[float, float, float]:
-    return (
-        m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2],
-        m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
-        m[2][0] * v[0] + m[2][1] * v[1] + m[2][2] * v[2],
+def _body_wrench(
+    rot: Sequence[Sequence[float]],
+    mass: float,
+    com: Sequence[float],
+    inertia: Sequence[Sequence[float]],
+    w: Sequence[float],
+    a: Sequence[float],
+    base: Sequence[float],
+    origin: Sequence[float],
+) -> tuple[_Vec3, _Vec3, _Vec3]:
+    """One lumped body's Newton-Euler terms in frame 0: (c x F, moment, r_c x F).
+
+    F = m (acc_origin + alpha x r_c + omega x (omega x r_c)) [N], moment = I alpha +
+    omega x I omega [N m] with I = R I_body R^T, r_c = R com [m], c = origin + r_c [m].
+    Straight-line code rather than a helper call per cross or matrix product: it runs twice
+    per control tick, where the calls would cost more than the arithmetic.
+
+    Args:
+        rot: R of the body's frame, rows. mass [kg]. com: centre in the body frame [m].
+        inertia: about the centre, body frame [kg m^2], rows. w: omega [rad/s].
+        a: alpha [rad/s^2]. base: acceleration of the frame origin [m/s^2]. origin: [m].
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rot
+    (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = inertia
+    wx, wy, wz = w
+    ax, ay, az = a
+    c0, c1, c2 = com
+    # r_c = R com
+    px = r00 * c0 + r01 * c1 + r02 * c2
+    py = r10 * c0 + r11 * c1 + r12 * c2
+    pz = r20 * c0 + r21 * c1 + r22 * c2
+    # omega x r_c, alpha x r_c, omega x (omega x r_c)
+    ux, uy, uz = wy * pz - wz * py, wz * px - wx * pz, wx * py - wy * px
+    arx, ary, arz = ay * pz - az * py, az * px - ax * pz, ax * py - ay * px
+    vx, vy, vz = wy * uz - wz * uy, wz * ux - wx * uz, wx * uy - wy * ux
+    fx = mass * (base[0] + arx + vx)
+    fy = mass * (base[1] + ary + vy)
+    fz = mass * (base[2] + arz + vz)
+    # R I R^T v for v = alpha and v = omega
+    la = (
+        r00 * ax + r10 * ay + r20 * az,
+        r01 * ax + r11 * ay + r21 * az,
+        r02 * ax + r12 * ay + r22 * az,
     )
-
-
-def _matvec_t(m: Sequence[Sequence[float]], v: Sequence[float]) -> tuple[float, float, float]:
-    return (
-        m[0][0] * v[0] + m[1][0] * v[1] + m[2][0] * v[2],
-        m[0][1] * v[0] + m[1][1] * v[1] + m[2][1] * v[2],
-        m[0][2] * v[0] + m[1][2] * v[1] + m[2][2] * v[2],
+    lw = (
+        r00 * wx + r10 * wy + r20 * wz,
+        r01 * wx + r11 * wy + r21 * wz,
+        r02 * wx + r12 * wy + r22 * wz,
     )
+    ja = (
+        i00 * la[0] + i01 * la[1] + i02 * la[2],
+        i10 * la[0] + i11 * la[1] + i12 * la[2],
+        i20 * la[0] + i21 * la[1] + i22 * la[2],
+    )
+    jw = (
+        i00 * lw[0] + i01 * lw[1] + i02 * lw[2],
+        i10 * lw[0] + i11 * lw[1] + i12 * lw[2],
+        i20 * lw[0] + i21 * lw[1] + i22 * lw[2],
+    )
+    iax = r00 * ja[0] + r01 * ja[1] + r02 * ja[2]
+    iay = r10 * ja[0] + r11 * ja[1] + r12 * ja[2]
+    iaz = r20 * ja[0] + r21 * ja[1] + r22 * ja[2]
+    iwx = r00 * jw[0] + r01 * jw[1] + r02 * jw[2]
+    iwy = r10 * jw[0] + r11 * jw[1] + r12 * jw[2]
+    iwz = r20 * jw[0] + r21 * jw[1] + r22 * jw[2]
+    moment = (
+        iax + (wy * iwz - wz * iwy),
+        iay + (wz * iwx - wx * iwz),
+        iaz + (wx * iwy - wy * iwx),
+    )
+    cx, cy, cz = origin[0] + px, origin[1] + py, origin[2] + pz
+    cf = (cy * fz - cz * fy, cz * fx - cx * fz, cx * fy - cy * fx)
+    rf = (py * fz - pz * fy, pz * fx - px * fz, px * fy - py * fx)
+    return cf, moment, rf
 
 
 @dataclass(frozen=True, eq=False)
@@ -546,22 +607,50 @@ class ChainFrames:
     """Table I's frames at one pose, evaluated once per control tick (eq. 1-3).
 
     The same numbers as ``forward_kinematics`` (tested), written out for Table I's fixed twists
-    and offsets so that the loop does not multiply five generic 4 x 4 transforms.
+    and offsets so that the loop does not multiply five generic 4 x 4 transforms. Held as Python
+    floats, which the control loop's scalar code reads directly; the numpy forms are built on
+    first use.
 
     Attributes:
-        rotations: R_1..R_4 in frame 0, (4, 3, 3).
-        elbow_m: origin of frame 4, the elbow centre, in frame 0 [m] (3,).
-        grip_m: origin of frame 5, the grip point, in frame 0 [m] (3,).
+        rotation_rows: R_1..R_4 in frame 0, each as three rows.
+        elbow: origin of frame 4, the elbow centre, in frame 0 [m].
+        grip: origin of frame 5, the grip point, in frame 0 [m].
     """
 
-    rotations: np.ndarray
-    elbow_m: np.ndarray
-    grip_m: np.ndarray
+    rotation_rows: tuple[_Mat3, _Mat3, _Mat3, _Mat3]
+    elbow: _Vec3
+    grip: _Vec3
+
+    @cached_property
+    def rotations(self) -> np.ndarray:
+        """R_1..R_4 in frame 0, (4, 3, 3)."""
+        return np.array(self.rotation_rows)
+
+    @cached_property
+    def elbow_m(self) -> np.ndarray:
+        """Origin of frame 4, the elbow centre, in frame 0 [m] (3,)."""
+        return np.array(self.elbow)
+
+    @cached_property
+    def grip_m(self) -> np.ndarray:
+        """Origin of frame 5, the grip point, in frame 0 [m] (3,)."""
+        return np.array(self.grip)
 
     @property
     def axes(self) -> np.ndarray:
         """Joint axes z_1..z_4 in frame 0, (4, 3)."""
         return self.rotations[:, :, 2]
+
+    @property
+    def axis_rows(self) -> tuple[_Vec3, _Vec3, _Vec3, _Vec3]:
+        """Joint axes z_1..z_4 in frame 0 as Python floats (the third columns of R_j)."""
+        r1, r2, r3, r4 = self.rotation_rows
+        return (
+            (r1[0][2], r1[1][2], r1[2][2]),
+            (r2[0][2], r2[1][2], r2[2][2]),
+            (r3[0][2], r3[1][2], r3[2][2]),
+            (r4[0][2], r4[1][2], r4[2][2]),
+        )
 
 
 def chain_frames(q: Sequence[float] | np.ndarray, dh: DHParameters) -> ChainFrames:
@@ -570,30 +659,40 @@ def chain_frames(q: Sequence[float] | np.ndarray, dh: DHParameters) -> ChainFram
     Each row's rotation is Rx(alpha_{i-1}) Rz(theta_i) (eq. 2) with alpha = 0, -pi/2, +pi/2,
     -pi/2, multiplied out on Python floats (cheaper than numpy at 3 x 3).
     """
-    c1, s1 = math.cos(q[0]), math.sin(q[0])
-    c2, s2 = math.cos(q[1]), math.sin(q[1])
-    c3, s3 = math.cos(q[2]), math.sin(q[2])
-    c4, s4 = math.cos(q[3]), math.sin(q[3])
-    r1 = ((c1, -s1, 0.0), (s1, c1, 0.0), (0.0, 0.0, 1.0))
+    q1, q2, q3, q4 = q.tolist() if isinstance(q, np.ndarray) else q
+    c1, s1 = math.cos(q1), math.sin(q1)
+    c2, s2 = math.cos(q2), math.sin(q2)
+    c3, s3 = math.cos(q3), math.sin(q3)
+    c4, s4 = math.cos(q4), math.sin(q4)
+    r1: _Mat3 = ((c1, -s1, 0.0), (s1, c1, 0.0), (0.0, 0.0, 1.0))
     r2 = _mul(r1, ((c2, -s2, 0.0), (0.0, 0.0, 1.0), (-s2, -c2, 0.0)))  # Rx(-pi/2) Rz(q2)
     r3 = _mul(r2, ((c3, -s3, 0.0), (0.0, 0.0, -1.0), (s3, c3, 0.0)))  # Rx(+pi/2) Rz(q3)
     r4 = _mul(r3, ((c4, -s4, 0.0), (0.0, 0.0, 1.0), (-s4, -c4, 0.0)))  # Rx(-pi/2) Rz(q4)
     l1, l2 = dh.l1_m, dh.l2_m
     elbow = (l1 * r3[0][0], l1 * r3[1][0], l1 * r3[2][0])
     grip = (elbow[0] + l2 * r4[0][0], elbow[1] + l2 * r4[1][0], elbow[2] + l2 * r4[2][0])
-    return ChainFrames(np.array((r1, r2, r3, r4)), np.array(elbow), np.array(grip))
+    return ChainFrames((r1, r2, r3, r4), elbow, grip)
 
 
-def _mul(
-    a: Sequence[Sequence[float]], b: Sequence[Sequence[float]]
-) -> tuple[tuple[float, float, float], ...]:
-    return tuple(
+def _mul(a: _Mat3, b: _Mat3) -> _Mat3:
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = b
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+    return (
         (
-            row[0] * b[0][0] + row[1] * b[1][0] + row[2] * b[2][0],
-            row[0] * b[0][1] + row[1] * b[1][1] + row[2] * b[2][1],
-            row[0] * b[0][2] + row[1] * b[1][2] + row[2] * b[2][2],
-        )
-        for row in a
+            a00 * b00 + a01 * b10 + a02 * b20,
+            a00 * b01 + a01 * b11 + a02 * b21,
+            a00 * b02 + a01 * b12 + a02 * b22,
+        ),
+        (
+            a10 * b00 + a11 * b10 + a12 * b20,
+            a10 * b01 + a11 * b11 + a12 * b21,
+            a10 * b02 + a11 * b12 + a12 * b22,
+        ),
+        (
+            a20 * b00 + a21 * b10 + a22 * b20,
+            a20 * b01 + a21 * b11 + a22 * b21,
+            a20 * b02 + a21 * b12 + a22 * b22,
+        ),
     )
 
 
@@ -633,8 +732,8 @@ class ArmLoadModel:
 
     def loads(
         self,
-        qd: np.ndarray,
-        qdd: np.ndarray,
+        qd: Sequence[float] | np.ndarray,
+        qdd: Sequence[float] | np.ndarray,
         frames: ChainFrames,
     ) -> ArmLoads:
         """Joint torques and shoulder moment for (q, qd, qdd) [rad, rad/s, rad/s^2].
@@ -646,9 +745,9 @@ class ArmLoadModel:
             qd: joint rates (4,). qdd: joint accelerations (4,).
             frames: ``chain_frames`` of the pose q.
         """
-        z = frames.axes.tolist()
-        rd = [float(x) for x in qd]
-        rdd = [float(x) for x in qdd]
+        z = frames.axis_rows
+        rd = _floats(qd)
+        rdd = _floats(qdd)
         gx, gy, gz = self._gravity_tuple
         # Shoulder joints share the origin (fixed), so their links' origin acceleration is -g.
         wx = wy = wz = ax = ay = az = 0.0
@@ -659,7 +758,7 @@ class ArmLoadModel:
             ay += zy * rdd[j] + wz * jx - wx * jz
             az += zz * rdd[j] + wx * jy - wy * jx
             wx, wy, wz = wx + jx, wy + jy, wz + jz
-        ox, oy, oz = frames.elbow_m.tolist()
+        ox, oy, oz = frames.elbow
         # omega x (omega x o4) and alpha x o4
         vx, vy, vz = wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox
         acc4 = (
@@ -678,42 +777,34 @@ class ArmLoadModel:
         shoulder = [0.0, 0.0, 0.0]
         elbow = [0.0, 0.0, 0.0]
         for frame, mass, com, inertia in self._lumped_lists:
-            rot = frames.rotations[frame - 1].tolist()
+            rot = frames.rotation_rows[frame - 1]
             if frame == 3:
                 w, a, base, origin = (wx, wy, wz), (ax, ay, az), (-gx, -gy, -gz), (0.0, 0.0, 0.0)
             else:
                 w, a, base, origin = w4, a4, acc4, (ox, oy, oz)
-            rc = _matvec(rot, com)
-            wrc = _cross(w, rc)
-            arc = _cross(a, rc)
-            wwrc = _cross(w, wrc)
-            force = tuple(mass * (base[k] + arc[k] + wwrc[k]) for k in range(3))
-            # Inertia in frame 0 applied to a vector: R I R^T v.
-            ia = _matvec(rot, _matvec(inertia, _matvec_t(rot, a)))
-            iw = _matvec(rot, _matvec(inertia, _matvec_t(rot, w)))
-            gyro = _cross(w, iw)
-            c = (origin[0] + rc[0], origin[1] + rc[1], origin[2] + rc[2])
-            cf = _cross(c, force)
+            cf, moment, rf = _body_wrench(rot, mass, com, inertia, w, a, base, origin)
             for k in range(3):
-                moment = ia[k] + gyro[k]
-                shoulder[k] += cf[k] + moment
+                shoulder[k] += cf[k] + moment[k]
                 if frame == 4:
-                    elbow[k] += moment
+                    elbow[k] += moment[k]
             if frame == 4:
-                rf = _cross(rc, force)
                 for k in range(3):
                     elbow[k] += rf[k]
+        sx, sy, sz = shoulder
         tau = np.array(
-            [
-                sum(z[j][k] * shoulder[k] for k in range(3))
-                if j < 3
-                else sum(z[3][k] * elbow[k] for k in range(3))
-                for j in range(N_JOINTS)
-            ]
+            [zj[0] * sx + zj[1] * sy + zj[2] * sz for zj in z[:3]]
+            + [z[3][0] * elbow[0] + z[3][1] * elbow[1] + z[3][2] * elbow[2]]
         )
         return ArmLoads(joint_torque_nm=tau, shoulder_moment_nm=np.array(shoulder))
 
     def gravity(self, frames: ChainFrames) -> ArmLoads:
         """G(q) of eq. 4 and its shoulder moment, at rest in the pose of ``frames``."""
-        zeros = np.zeros(N_JOINTS)
-        return self.loads(zeros, zeros, frames)
+        return self.loads(_ZEROS, _ZEROS, frames)
+
+
+_ZEROS = (0.0,) * N_JOINTS
+
+
+def _floats(v: Sequence[float] | np.ndarray) -> list[float]:
+    """A vector as Python floats (``tolist`` for arrays: one call instead of one per entry)."""
+    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]

@@ -23,6 +23,15 @@ interval the bounds allow, with no QP call (``TensionResult.iterations`` = 0). A
 is the infeasible case and goes to the fallback below. DAQP solves everything else (rank-reduced
 equalities, more redundant cables).
 
+The fast path is evaluated on Python floats for the two module shapes (n = 1 and n = 3,
+``_closed_form_line``): f0 = A^T G^-1 b with the Gram matrix G = A A^T by its adjugate, v from
+the cofactors of A. At this size one numpy call costs more than the arithmetic, and an SVD of a
+3 x 4 matrix costs several. It is taken only when a cheap lower bound on G's smallest eigenvalue
+proves that the SVD route below would keep every singular value and that the normal equations
+lose at most a few digits (``_GRAM_RATIO_FLOOR``); anything else (near-singular, non-finite,
+infeasible, other shapes) goes through the SVD route as before, which stays the reference form
+(tested against it).
+
 Equalities are rank-reduced and rescaled first (SVD of J^T = U S V^T, rows v_k . f =
 u_k . (-tau) / s_k): the shoulder's Table I parametrisation is singular at q2 = 0, where J_s^T
 has rank 2 and any physically generated torque has tau1 = tau3, and nearly singular around it.
@@ -43,6 +52,7 @@ as feasible.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import daqp
@@ -57,6 +67,12 @@ _SENSE_FREE = 0
 _SENSE_ACTIVE_UPPER = 1
 _SENSE_ACTIVE_LOWER = 3
 _SENSE_EQUALITY = 5
+
+_GRAM_RATIO_FLOOR = 1e-4
+"""The closed-form line is used only if lambda_min(G) >= this * trace(G): the normal equations
+then lose at most cond(A)^2 <= 1e4 times the rounding error (about 1e-12 relative), far below
+the 1e-9 N the SVD route is compared to. For the shoulder's cuff Jacobians the bound used is
+typically 0.05 (2e-4 at worst 0.3 rad outside Table II, where the SVD route takes over)."""
 
 
 class TensionError(ValueError):
@@ -134,6 +150,8 @@ class TensionSolver:
         self._upper = np.full(n_cables, self.f_max_n)
         self._hessian = np.eye(n_cables)
         self._linear = np.zeros(n_cables)
+        self._closed_form = n_cables == n_joints + 1 and n_joints in (1, 3)
+        self._reach = self.f_max_n * math.sqrt(n_cables)
         self.reset()
 
     def reset(self) -> None:
@@ -157,6 +175,14 @@ class TensionSolver:
                 f"jacobian must be ({self.n_cables}, {self.n_joints}) and tau ({self.n_joints},), "
                 f"got {np.shape(jacobian)} and {np.shape(tau)}"
             )
+        if self._closed_form:
+            fast = self._closed_form_line(jac.tolist(), t.tolist())
+            if fast is not None:
+                return fast
+        return self._solve_general(jac, t)
+
+    def _solve_general(self, jac: np.ndarray, t: np.ndarray) -> TensionResult:
+        """``solve`` by the SVD route, for checked shapes: the reference form of the fast path."""
         # One reduction each: a NaN or inf anywhere makes the sum non-finite.
         if not math.isfinite(float(jac.sum()) + float(t.sum())):
             self.reset()
@@ -211,28 +237,43 @@ class TensionSolver:
         """
         n = self.n_joints
         f0 = vt[:n].T @ ((u.T @ b) / s)
-        v = vt[n]
-        lo_gap = (self._lower - f0).tolist()
-        hi_gap = (self._upper - f0).tolist()
-        lam_lo, lam_hi = -math.inf, math.inf
-        for i, vi in enumerate(v.tolist()):
-            if vi > 1e-12:
-                lam_lo = max(lam_lo, lo_gap[i] / vi)
-                lam_hi = min(lam_hi, hi_gap[i] / vi)
-            elif vi < -1e-12:
-                lam_lo = max(lam_lo, hi_gap[i] / vi)
-                lam_hi = min(lam_hi, lo_gap[i] / vi)
-            elif lo_gap[i] > 1e-9 or hi_gap[i] < -1e-9:
-                return None
-        if lam_lo > lam_hi:
+        line = _line_optimum(f0.tolist(), vt[n].tolist(), self.f_min_n, self.f_max_n)
+        if line is None:
             return None
-        lam = min(max(0.0, lam_lo), lam_hi)
-        f = np.clip(f0 + lam * v, self.f_min_n, self.f_max_n)
+        f = np.array(line)
         r = a @ f - b
         residual = math.sqrt(float(r @ r))
         if residual > tol:
             return None
         return TensionResult(f, True, None, residual, 0)
+
+    def _closed_form_line(self, jac: list[list[float]], tau: list[float]) -> TensionResult | None:
+        """``_solve_on_line`` on Python floats for n = 1 or 3, m = n + 1; None: take the SVD route.
+
+        Args:
+            jac: J [m/rad] as m rows of n floats. tau: [N m], n floats.
+        """
+        line = _line_of_three(jac, tau) if self.n_joints == 3 else _line_of_one(jac, tau)
+        if line is None:
+            return None
+        f0, null, trace, lam_min = line
+        norm_b = math.hypot(*tau)
+        # Written so that NaN fails every test (the SVD route then reports it).
+        if not (lam_min >= _GRAM_RATIO_FLOOR * trace and norm_b < math.inf):
+            return None
+        tol = self.residual_tol_nm + 1e-9 * norm_b
+        # sigma_min >= sqrt(lam_min) and sigma_max <= sqrt(trace): the SVD route keeps them all.
+        floor = max(self.rank_rtol * math.sqrt(trace), tol / self._reach, 1e-300)
+        if not math.sqrt(lam_min) > floor:
+            return None
+        scale = math.hypot(*null)
+        f = _line_optimum(f0, [x / scale for x in null], self.f_min_n, self.f_max_n)
+        if f is None:
+            return None
+        residual = _statics_residual(jac, f, tau)
+        if not residual <= tol:
+            return None
+        return TensionResult(np.array(f), True, None, residual, 0)
 
     def _solve_equality(self, a_eq: np.ndarray, b_eq: np.ndarray) -> tuple[np.ndarray, bool, int]:
         k = a_eq.shape[0]
@@ -286,3 +327,128 @@ class TensionSolver:
             residual,
             int(info["iterations"]),
         )
+
+
+_Line = tuple[list[float], list[float], float, float]
+"""(f0 [N], null vector of A (not normalised), trace(G) [m^2], lower bound on lambda_min(G))."""
+
+
+def _line_of_one(jac: list[list[float]], tau: list[float]) -> _Line | None:
+    """The solution line of one joint, two cables: A = [p q], G = p^2 + q^2 = lambda_min."""
+    (p,), (q,) = jac
+    gram = p * p + q * q
+    if not 0.0 < gram < math.inf:
+        return None
+    y = -tau[0] / gram
+    return [p * y, q * y], [q, -p], gram, gram
+
+
+def _line_of_three(jac: list[list[float]], tau: list[float]) -> _Line | None:
+    """The solution line of three joints, four cables (A = J^T, 3 x 4), None if G is singular.
+
+    lambda_min(G) >= 4 det(G) / trace(G)^2 (AM-GM on the two larger eigenvalues).
+    """
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz), (dx, dy, dz) = jac
+    gram = gram_of_rows(jac)
+    gxx, gxy, gxz, gyy, gyz, gzz = gram
+    trace = gxx + gyy + gzz
+    # Adjugate of the symmetric G.
+    kxx, kxy, kxz = gyy * gzz - gyz * gyz, gxz * gyz - gxy * gzz, gxy * gyz - gxz * gyy
+    kyy, kyz, kzz = gxx * gzz - gxz * gxz, gxy * gxz - gxx * gyz, gxx * gyy - gxy * gxy
+    det = gxx * kxx + gxy * kxy + gxz * kxz
+    if not (0.0 < trace < math.inf and det > 0.0):
+        return None
+    # y = G^-1 b with b = -tau; f0 = A^T y.
+    bx_, by_, bz_ = -tau[0] / det, -tau[1] / det, -tau[2] / det
+    yx = kxx * bx_ + kxy * by_ + kxz * bz_
+    yy = kxy * bx_ + kyy * by_ + kyz * bz_
+    yz = kxz * bx_ + kyz * by_ + kzz * bz_
+    f0 = [
+        ax * yx + ay * yy + az * yz,
+        bx * yx + by * yy + bz * yz,
+        cx * yx + cy * yy + cz * yz,
+        dx * yx + dy * yy + dz * yz,
+    ]
+    return f0, cofactor_null_vector(jac), trace, 4.0 * det / (trace * trace)
+
+
+def gram_of_rows(
+    rows: Sequence[Sequence[float]],
+) -> tuple[float, float, float, float, float, float]:
+    """Upper triangle (xx, xy, xz, yy, yz, zz) of G = A A^T for A = J^T, J as rows of 3."""
+    gxx = gxy = gxz = gyy = gyz = gzz = 0.0
+    for x, y, z in rows:
+        gxx += x * x
+        gxy += x * y
+        gxz += x * z
+        gyy += y * y
+        gyz += y * z
+        gzz += z * z
+    return gxx, gxy, gxz, gyy, gyz, gzz
+
+
+def cofactor_null_vector(rows: Sequence[Sequence[float]]) -> list[float]:
+    """A null vector (not normalised) of A = J^T (3 x 4), J given as four rows of three.
+
+    Component i is (-1)^i det(A without column i), so that A v is the cofactor expansion of a
+    matrix with a repeated row, zero. Exact up to rounding when A has rank 3; the zero vector
+    when it has less.
+    """
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz), (dx, dy, dz) = rows
+    # Cross products of the rows c x d, b x d, b x c for the 3 x 3 minors.
+    cdx, cdy, cdz = cy * dz - cz * dy, cz * dx - cx * dz, cx * dy - cy * dx
+    bdx, bdy, bdz = by * dz - bz * dy, bz * dx - bx * dz, bx * dy - by * dx
+    bcx, bcy, bcz = by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx
+    return [
+        bx * cdx + by * cdy + bz * cdz,
+        -(ax * cdx + ay * cdy + az * cdz),
+        ax * bdx + ay * bdy + az * bdz,
+        -(ax * bcx + ay * bcy + az * bcz),
+    ]
+
+
+def _line_optimum(
+    f0: list[float], v: list[float], f_min_n: float, f_max_n: float
+) -> list[float] | None:
+    """Minimum-norm point of f0 + lam v (f0 . v = 0, |v| = 1) within [f_min, f_max] [N].
+
+    ||f||^2 = ||f0||^2 + lam^2, so the optimum is lam = 0 clipped into the interval the bounds
+    allow. None if that interval is empty.
+    """
+    lam_lo, lam_hi = -math.inf, math.inf
+    # Comparisons instead of max()/min(): a builtin call per bound costs more than this.
+    for f0i, vi in zip(f0, v, strict=True):
+        if vi > 1e-12:
+            lo, hi = (f_min_n - f0i) / vi, (f_max_n - f0i) / vi
+        elif vi < -1e-12:
+            lo, hi = (f_max_n - f0i) / vi, (f_min_n - f0i) / vi
+        elif f_min_n - f0i > 1e-9 or f_max_n - f0i < -1e-9:
+            return None
+        else:
+            continue
+        if lo > lam_lo:
+            lam_lo = lo
+        if hi < lam_hi:
+            lam_hi = hi
+    if lam_lo > lam_hi:
+        return None
+    lam = 0.0 if lam_lo <= 0.0 <= lam_hi else (lam_lo if lam_lo > 0.0 else lam_hi)
+    out = []
+    for f0i, vi in zip(f0, v, strict=True):
+        x = f0i + lam * vi
+        out.append(f_min_n if x < f_min_n else (f_max_n if x > f_max_n else x))
+    return out
+
+
+def _statics_residual(jac: list[list[float]], f: list[float], tau: list[float]) -> float:
+    """||J^T f + tau|| [N m] for the closed-form shapes (n = 1 or 3), J as rows."""
+    if len(tau) == 1:
+        (p,), (q,) = jac
+        return abs(tau[0] + (p * f[0] + q * f[1]))
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz), (dx, dy, dz) = jac
+    f0, f1, f2, f3 = f
+    return math.hypot(
+        tau[0] + (ax * f0 + bx * f1 + cx * f2 + dx * f3),
+        tau[1] + (ay * f0 + by * f1 + cy * f2 + dy * f3),
+        tau[2] + (az * f0 + bz * f1 + cz * f2 + dz * f3),
+    )

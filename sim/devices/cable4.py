@@ -68,7 +68,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict
 from typing import Any, ClassVar
 
@@ -188,6 +188,13 @@ JOINT_REF_SIGNALS = tuple(f"q{j + 1}_ref_rad" for j in range(N_JOINTS))
 JOINT_TRUE_SIGNALS = tuple(f"q{j + 1}_true_rad" for j in range(N_JOINTS))
 
 _EFFORT: tuple[CommandKind, ...] = tuple("effort" for _ in range(N_CABLES))
+_TENSION_READING_NAMES = tuple(
+    f"tension of cable {name} (load cell, {TENSION_MONITOR_HZ:g} Hz low-pass)"
+    for name in CABLE_NAMES
+)
+_LENGTH_READING_NAMES = tuple(
+    f"length error of cable {name} (encoder vs plan)" for name in CABLE_NAMES
+)
 _IDLE_COMMAND = ActuatorCommand((0.0,) * N_CABLES, _EFFORT, enabled=False)
 
 
@@ -255,7 +262,8 @@ class WinchDrives:
         """The supervised command [N] (6,); disabled drives are commanded zero."""
         self.enabled = enabled
         if enabled:
-            np.clip(tensions_n, 0.0, DRIVE_LIMIT_N, out=self.command_n)
+            # maximum/minimum: the same as np.clip (NaN passes through), without its wrapper.
+            np.minimum(np.maximum(tensions_n, 0.0), DRIVE_LIMIT_N, out=self.command_n)
         else:
             self.command_n[:] = 0.0
 
@@ -270,16 +278,73 @@ class WinchDrives:
         self.slack_m = np.maximum(0.0, self.slack_m - (span_rate_m_s + reel) * self.dt_s)
 
 
+def _quantise(raw_n: float, lsb_n: float, full_scale_n: float) -> float:
+    """A load-cell reading [N]: whole ADC steps (half to even, as np.round), clipped to the
+    range; non-finite values pass through as np.rint and np.clip would pass them."""
+    steps = float(round(raw_n / lsb_n)) if math.isfinite(raw_n) else raw_n / lsb_n
+    return min(max(steps * lsb_n, -full_scale_n), full_scale_n)
+
+
+def _encoder_length(paid_out_m: float, origin_m: float) -> float:
+    """The length an encoder reports [m]: whole counts of the cable paid out since ``origin_m``
+    (np.floor semantics; a non-finite length passes through)."""
+    x = (paid_out_m - origin_m) * ENCODER_COUNTS_PER_M
+    counts = float(math.floor(x)) if math.isfinite(x) else x
+    return origin_m + counts / ENCODER_COUNTS_PER_M
+
+
+def _low_pass(state: list[float], value: list[float], alpha: float) -> list[float]:
+    """One step of the first-order low-pass y += alpha (x - y), per entry."""
+    return [y + alpha * (x - y) for y, x in zip(state, value, strict=True)]
+
+
+def _restart_broken(state: list[float], reading: list[float]) -> None:
+    """Restart the non-finite filter entries whose reading is finite again, in place."""
+    for i, (y, x) in enumerate(zip(state, reading, strict=True)):
+        if not math.isfinite(y) and math.isfinite(x):
+            state[i] = x
+
+
+def _as_index(ids: tuple[int, ...]) -> slice | np.ndarray:
+    """MuJoCo ids as an index: a slice where they are consecutive (a view, several times cheaper
+    per tick than fancy indexing), else an integer array."""
+    if list(ids) == list(range(ids[0], ids[0] + len(ids))):
+        return slice(ids[0], ids[0] + len(ids))
+    return np.array(ids)
+
+
 # -- the IMU joint angles -------------------------------------------------------------------------------
 
 
-def _rotation_log(r: np.ndarray) -> np.ndarray:
-    """Rotation vector of a rotation matrix [rad] (3,) (angles below pi)."""
-    w = 0.5 * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    s = math.sqrt(float(w @ w))
-    c = max(-1.0, min(1.0, (r[0, 0] + r[1, 1] + r[2, 2] - 1.0) / 2.0))
-    angle = math.atan2(s, c)
-    return w if s < 1e-12 else w * (angle / s)
+def _residual_rotation(
+    measured: Sequence[Sequence[float]], model: Sequence[Sequence[float]]
+) -> tuple[float, float, float]:
+    """Rotation vector of measured model^T [rad] (angles below pi), both given as rows.
+
+    On Python floats: the estimators below call it a few times per IMU sample, where a numpy
+    call per 3 x 3 product costs more than the arithmetic.
+    """
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = measured
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = model
+    # Entries of P = M R^T that the logarithm reads: its skew part and its trace.
+    p01 = m00 * r10 + m01 * r11 + m02 * r12
+    p02 = m00 * r20 + m01 * r21 + m02 * r22
+    p10 = m10 * r00 + m11 * r01 + m12 * r02
+    p12 = m10 * r20 + m11 * r21 + m12 * r22
+    p20 = m20 * r00 + m21 * r01 + m22 * r02
+    p21 = m20 * r10 + m21 * r11 + m22 * r12
+    trace = (
+        (m00 * r00 + m01 * r01 + m02 * r02)
+        + (m10 * r10 + m11 * r11 + m12 * r12)
+        + (m20 * r20 + m21 * r21 + m22 * r22)
+    )
+    wx, wy, wz = 0.5 * (p21 - p12), 0.5 * (p02 - p20), 0.5 * (p10 - p01)
+    s = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if s < 1e-12:
+        return wx, wy, wz
+    c = max(-1.0, min(1.0, (trace - 1.0) / 2.0))
+    k = math.atan2(s, c) / s
+    return wx * k, wy * k, wz * k
 
 
 def _rotation_exp(w: np.ndarray) -> np.ndarray:
@@ -292,7 +357,34 @@ def _rotation_exp(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + math.sin(angle) * kx + (1.0 - math.cos(angle)) * (kx @ kx)
 
 
-_RX_PLUS = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+def _solve_small(a: list[list[float]], b: list[float]) -> list[float]:
+    """x with a x = b for a non-singular 1 x 1 .. 3 x 3 matrix (Cramer's rule)."""
+    if len(b) == 1:
+        return [b[0] / a[0][0]]
+    if len(b) == 2:
+        (a00, a01), (a10, a11) = a
+        det = a00 * a11 - a01 * a10
+        return [(b[0] * a11 - a01 * b[1]) / det, (a00 * b[1] - b[0] * a10) / det]
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+    b0, b1, b2 = b
+    # Cofactors of the first column, reused for det and x0.
+    c00, c10, c20 = a11 * a22 - a12 * a21, a02 * a21 - a01 * a22, a01 * a12 - a02 * a11
+    det = a00 * c00 + a10 * c10 + a20 * c20
+    x0 = (b0 * c00 + b1 * c10 + b2 * c20) / det
+    x1 = a00 * (b1 * a22 - a12 * b2) - b0 * (a10 * a22 - a12 * a20) + a02 * (a10 * b2 - b1 * a20)
+    x2 = a00 * (a11 * b2 - b1 * a21) - a01 * (a10 * b2 - b1 * a20) + b0 * (a10 * a21 - a11 * a20)
+    return [x0, x1 / det, x2 / det]
+
+
+def _normal_matrix(
+    axes: Sequence[Sequence[float]], residual: Sequence[float], damping: float
+) -> tuple[list[list[float]], list[float]]:
+    """(E^T E + damping I, E^T residual) for E with the given columns (the joint axes)."""
+    dots = [[zi[0] * zj[0] + zi[1] * zj[1] + zi[2] * zj[2] for zj in axes] for zi in axes]
+    for i in range(len(axes)):
+        dots[i][i] += damping
+    rx, ry, rz = residual
+    return dots, [z[0] * rx + z[1] * ry + z[2] * rz for z in axes]
 
 
 def imu_joint_angles(
@@ -321,19 +413,24 @@ def imu_joint_angles(
         weight: noise-to-prior ratio, > 0 [-].
         iterations: Gauss-Newton steps, >= 1.
     """
-    prior = np.asarray(prior_rad, dtype=float)
-    q = prior.copy()
+    measured = np.asarray(upper_arm_rot, dtype=float).tolist()
+    prior = np.asarray(prior_rad, dtype=float).tolist()
+    q = list(prior)
     w2 = weight * weight
-    eye = np.eye(3)
     for _ in range(iterations):
         frames = chain_frames(q, dh)
-        residual = _rotation_log(upper_arm_rot @ frames.rotations[2].T)
-        e = frames.axes[:3].T  # columns z_1, z_2, z_3
-        gradient = e.T @ residual - w2 * (q[:3] - prior[:3])
-        q[:3] += np.linalg.solve(e.T @ e + w2 * eye, gradient)
-    elbow = _RX_PLUS @ upper_arm_rot.T @ forearm_rot
-    q[3] = math.atan2(elbow[1, 0], elbow[0, 0])
-    return q
+        residual = _residual_rotation(measured, frames.rotation_rows[2])
+        gram, gradient = _normal_matrix(frames.axis_rows[:3], residual, w2)
+        for j in range(3):
+            gradient[j] -= w2 * (q[j] - prior[j])
+        step = _solve_small(gram, gradient)
+        for j in range(3):
+            q[j] += step[j]
+    # R_3^T R_4's first column, rotated by Rx(+pi/2): (cos q4, sin q4, 0).
+    fore = np.asarray(forearm_rot, dtype=float).tolist()
+    col = [sum(measured[i][k] * fore[i][0] for i in range(3)) for k in range(3)]
+    q[3] = math.atan2(-col[2], col[0])
+    return np.array(q)
 
 
 def table_ii_distance(
@@ -350,38 +447,51 @@ def table_ii_distance(
     Every iterate lies in the box, so the smallest residual angle is an upper bound on the
     distance (within the IMU noise of it inside Table II, tested).
     """
-    lo = np.asarray(TABLE_II.lower_rad[:3])
-    hi = np.asarray(TABLE_II.upper_rad[:3])
-    q = np.array(q_rad, dtype=float)
+    lo = TABLE_II.lower_rad[:3]
+    hi = TABLE_II.upper_rad[:3]
+    measured = np.asarray(upper_arm_rot, dtype=float).tolist()
+    q = np.asarray(q_rad, dtype=float).tolist()
     q3 = min(max(q[2], lo[2]), hi[2])
     q[0] += (q[2] - q3) * math.cos(q[1])
     q[2] = q3
-    q[:3] = np.clip(q[:3], lo, hi)
+    q[:3] = [min(max(q[j], lo[j]), hi[j]) for j in range(3)]
     best = math.inf
     for k in range(iterations + 1):
         frames = chain_frames(q, dh)
-        residual = _rotation_log(upper_arm_rot @ frames.rotations[2].T)
-        best = min(best, math.sqrt(float(residual @ residual)))
+        residual = _residual_rotation(measured, frames.rotation_rows[2])
+        best = min(best, math.sqrt(sum(x * x for x in residual)))
         if k == iterations:
             break
-        e = frames.axes[:3].T
-        free = np.ones(3, dtype=bool)
-        step = np.zeros(3)
-        for _ in range(3):
-            ef = e[:, free]
-            step[:] = 0.0
-            step[free] = np.linalg.solve(
-                ef.T @ ef + 4e-4 * np.eye(int(free.sum())), ef.T @ residual
-            )
-            blocked = ((q[:3] <= lo) & (step < 0.0)) | ((q[:3] >= hi) & (step > 0.0))
-            if not (blocked & free).any():
-                break
-            free &= ~blocked
-            if not free.any():
-                step[:] = 0.0
-                break
-        q[:3] = np.clip(q[:3] + step, lo, hi)
+        step = _bounded_step(frames.axis_rows[:3], residual, q, lo, hi)
+        q[:3] = [min(max(q[j] + step[j], lo[j]), hi[j]) for j in range(3)]
     return best
+
+
+def _bounded_step(
+    axes: Sequence[Sequence[float]],
+    residual: Sequence[float],
+    q: Sequence[float],
+    lo: Sequence[float],
+    hi: Sequence[float],
+) -> list[float]:
+    """Damped Gauss-Newton step of q1..q3 [rad] on the joints not pressed against a bound."""
+    free = [True, True, True]
+    step = [0.0, 0.0, 0.0]
+    for _ in range(3):
+        idx = [j for j in range(3) if free[j]]
+        gram, rhs = _normal_matrix([axes[j] for j in idx], residual, 4e-4)
+        step = [0.0, 0.0, 0.0]
+        for j, x in zip(idx, _solve_small(gram, rhs), strict=True):
+            step[j] = x
+        blocked = [
+            (q[j] <= lo[j] and step[j] < 0.0) or (q[j] >= hi[j] and step[j] > 0.0) for j in range(3)
+        ]
+        if not any(b and f for b, f in zip(blocked, free, strict=True)):
+            break
+        free = [f and not b for b, f in zip(blocked, free, strict=True)]
+        if not any(free):
+            return [0.0, 0.0, 0.0]
+    return step
 
 
 # -- the device ----------------------------------------------------------------------------------------
@@ -473,8 +583,8 @@ class Cable4(Device):
         self._substeps = max(1, round(self.control_dt_s / self.model.opt.timestep))
         self._qpos = np.array(self.ids.qpos)
         self._dof = np.array(self.ids.dof)
-        self._act = np.array(self.ids.actuator)
-        self._tendon = np.array(self.ids.tendon)
+        self._act = _as_index(self.ids.actuator)
+        self._tendon = _as_index(self.ids.tendon)
         self.workspace = ForceClosureWorkspace(self.fitted.routing, self.estimated_dynamics)
         self.drives = WinchDrives(
             self.tension_time_constant_s, self.reel_speed_m_s, float(self.model.opt.timestep)
@@ -694,34 +804,52 @@ class Cable4(Device):
 
     # -- the tick -----------------------------------------------------------------------------------
     def sense(self, t_s: float) -> None:
+        # Per cable on Python floats, the same operations as on arrays: six values, where each
+        # numpy call costs more than its arithmetic. The filter states stay arrays, in place.
         d = self.data
         # Load cells: the delivered tension, noise, the card's quantisation.
-        raw = self._tension_true + self.load_cell_noise_n * self._load_rng.standard_normal(N_CABLES)
-        lsb = self._adc_lsb
-        meas = np.clip(np.round(raw / lsb) * lsb, -LOAD_CELL_FULL_SCALE_N, LOAD_CELL_FULL_SCALE_N)
+        sigma = self.load_cell_noise_n
+        noise = self._load_rng.standard_normal(N_CABLES).tolist()
+        meas = [
+            _quantise(t + sigma * n, self._adc_lsb, LOAD_CELL_FULL_SCALE_N)
+            for t, n in zip(self._tension_true.tolist(), noise, strict=True)
+        ]
         # Encoders: cable paid out from the spool (span + slack), whole counts.
-        paid_out = d.ten_length[self._tendon] + self.drives.slack_m
-        counts = np.floor((paid_out - self._lengths0) * ENCODER_COUNTS_PER_M)
-        length = self._lengths0 + counts / ENCODER_COUNTS_PER_M
+        length = [
+            _encoder_length(span + slack, origin)
+            for span, slack, origin in zip(
+                d.ten_length[self._tendon].tolist(),
+                self.drives.slack_m.tolist(),
+                self._lengths0.tolist(),
+                strict=True,
+            )
+        ]
         for i, kind in self._faults.items():
             if kind == "load_cell_nan":
                 meas[i] = math.nan
             else:
                 length[i] = math.nan
-        rate = (length - self._length_meas) / self.control_dt_s
-        self._speed_meas += self._speed_alpha * (rate - self._speed_meas)
-        self._length_meas = length
-        self._tension_meas = meas
-        filtered = self._tension_filtered
-        filtered += self._monitor_alpha * (meas - filtered)
+        dt, a_speed, a_monitor = self.control_dt_s, self._speed_alpha, self._monitor_alpha
+        speed = [
+            v + a_speed * ((x - x_old) / dt - v)
+            for v, x, x_old in zip(
+                self._speed_meas.tolist(), length, self._length_meas.tolist(), strict=True
+            )
+        ]
+        filtered = _low_pass(self._tension_filtered.tolist(), meas, a_monitor)
         # What the drives are producing, through the same filter: slack is a load cell far
         # below it, not the start-up lag of a tension that is still rising.
-        expected = self._expected_filtered
-        expected += self._monitor_alpha * (self.drives.loop_n - expected)
+        expected = _low_pass(
+            self._expected_filtered.tolist(), self.drives.loop_n.tolist(), a_monitor
+        )
         # A sensor back from a fault restarts its filters from the present reading.
-        for x, y in ((filtered, meas), (self._speed_meas, np.zeros(N_CABLES))):
-            broken = ~np.isfinite(x) & np.isfinite(y)
-            x[broken] = y[broken]
+        _restart_broken(filtered, meas)
+        _restart_broken(speed, [0.0] * N_CABLES)
+        self._length_meas = np.array(length)
+        self._tension_meas = np.array(meas)
+        self._speed_meas[:] = speed
+        self._tension_filtered[:] = filtered
+        self._expected_filtered[:] = expected
         if t_s + 1e-9 >= self._imu_next_s:
             self._imu_next_s += IMU_PERIOD_S
             self._sample_imus()
@@ -816,18 +944,14 @@ class Cable4(Device):
         return ActuatorCommand(tuple(command.tensions_n.tolist()), _EFFORT, True)
 
     def safety_readings(self) -> tuple[SafetyReading, ...]:
-        filtered = self._tension_filtered
-        i = (
-            int(np.argmax(filtered))
-            if np.all(np.isfinite(filtered))
-            else int(np.argmax(~np.isfinite(filtered)))
-        )
+        # On Python floats: six values, where each numpy call costs more than the comparison.
+        filtered = self._tension_filtered.tolist()
+        bad = [not math.isfinite(x) for x in filtered]
+        # The first maximum (np.argmax), or the first non-finite value.
+        i = bad.index(True) if any(bad) else filtered.index(max(filtered))
         readings = [
             SafetyReading(
-                f"tension of cable {CABLE_NAMES[i]} (load cell, {TENSION_MONITOR_HZ:g} Hz low-pass)",
-                float(filtered[i]),
-                self.params["tension_trip_n"],
-                "N",
+                _TENSION_READING_NAMES[i], filtered[i], self.params["tension_trip_n"], "N"
             )
         ]
         j = self._rom_joint
@@ -853,15 +977,15 @@ class Cable4(Device):
         planned = (
             self._command.feedforward.length_m if self._command is not None else self._lengths0
         )
-        error_mm = np.abs(self._length_meas - planned) * 1e3
-        k = int(np.argmax(np.where(np.isfinite(error_mm), error_mm, np.inf)))
+        error_mm = [
+            abs(x - y) * 1e3
+            for x, y in zip(self._length_meas.tolist(), planned.tolist(), strict=True)
+        ]
+        # A NaN counts as the largest error (np.argmax over NaN -> inf).
+        ranked = [x if math.isfinite(x) else math.inf for x in error_mm]
+        k = ranked.index(max(ranked))
         readings.append(
-            SafetyReading(
-                f"length error of cable {CABLE_NAMES[k]} (encoder vs plan)",
-                float(error_mm[k]),
-                LENGTH_ERROR_TRIP_MM,
-                "mm",
-            )
+            SafetyReading(_LENGTH_READING_NAMES[k], error_mm[k], LENGTH_ERROR_TRIP_MM, "mm")
         )
         return tuple(readings)
 
@@ -878,7 +1002,7 @@ class Cable4(Device):
             else np.zeros(N_CABLES, dtype=bool)
         )
         if self._running:
-            if bool(np.any((commanded < F_MIN_N) | (commanded > F_MAX_N))):
+            if bool(((commanded < F_MIN_N) | (commanded > F_MAX_N)).any()):
                 self.tension_violation_ticks += 1
             if bool(self._slack.any()):
                 self.slack_ticks += 1

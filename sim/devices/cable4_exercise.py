@@ -32,6 +32,7 @@ the control period against Table II (``check_trajectory``) and every distinct st
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -143,20 +144,31 @@ class PathSampler:
         self.durations = [s.t_f for s in path.segments]
         self.coefficients = [s.coefficients() for s in path.segments]
         self.n = len(self.durations)
+        # Python floats for ``at``: per tick, numpy calls on 4-vectors cost more than the sums.
+        self._start_list = [float(x) for x in self.starts]
+        self._coefficient_lists = [np.asarray(a, dtype=float).tolist() for a in self.coefficients]
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q [rad], qd [rad/s], qdd [rad/s^2] (4,) each at path time ``t`` [s]; held at the
         ends (zero rates before the start and after the end)."""
-        i = int(np.searchsorted(self.starts, t, side="right")) - 1
+        i = bisect.bisect_right(self._start_list, t) - 1
         i = min(max(i, 0), self.n - 1)
-        a = self.coefficients[i]
+        a0, _, a2, a3 = self._coefficient_lists[i]
         t_f = self.durations[i]
-        s = t - float(self.starts[i])
+        s = t - self._start_list[i]
         sc = min(max(s, 0.0), t_f)
-        q = a[0] + a[2] * sc * sc + a[3] * sc**3
-        qd = 2.0 * a[2] * s + 3.0 * a[3] * s * s if 0.0 < s < t_f else np.zeros_like(q)
-        qdd = 2.0 * a[2] + 6.0 * a[3] * s if 0.0 <= s < t_f else np.zeros_like(q)
-        return q, qd, qdd
+        sc3 = sc**3
+        # Same operation order as the array form a[0] + a[2] * sc * sc + a[3] * sc**3.
+        q = [x0 + x2 * sc * sc + x3 * sc3 for x0, x2, x3 in zip(a0, a2, a3, strict=True)]
+        if 0.0 < s < t_f:
+            qd = [2.0 * x2 * s + 3.0 * x3 * s * s for x2, x3 in zip(a2, a3, strict=True)]
+        else:
+            qd = [0.0] * len(q)
+        if 0.0 <= s < t_f:
+            qdd = [2.0 * x2 + 6.0 * x3 * s for x2, x3 in zip(a2, a3, strict=True)]
+        else:
+            qdd = [0.0] * len(q)
+        return np.array(q), np.array(qd), np.array(qdd)
 
     def positions(self, times: np.ndarray) -> np.ndarray:
         """Positions at many times [rad] (N, 4), vectorised."""
