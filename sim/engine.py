@@ -129,6 +129,24 @@ class Engine:
         self._install(device)
 
     # -- set-up --------------------------------------------------------------------------------
+    def _carry_patient_over(self) -> None:
+        """Put the patient on a newly selected device, or say that it runs its default person.
+
+        Without it the new device simulated its default wearer while the console and the
+        sessions still named the patient. A profile the device refuses (e.g. a left arm on a
+        right-arm exoskeleton) leaves the default wearer, and ``patient_changed`` says why.
+        """
+        if not self.patient:
+            return
+        try:
+            self.device.set_patient(self.patient)
+        except ValueError as exc:  # DeviceError, PatientError
+            self.patient = {}
+            self._emit("patient_changed", patient={}, reason=f"{exc}; default profile in use")
+            return
+        self.device.reset(self.seed)
+        self._emit("patient_changed", patient=self.patient)
+
     def _install(self, device: Device) -> None:
         self.device = device
         self.device.reset(self.seed)
@@ -302,6 +320,7 @@ class Engine:
             assert self._factory is not None
             self._install(self._factory(args["device"]))
             self._emit("device_changed", device=self.device.name)
+            self._carry_patient_over()
 
     # -- the loop --------------------------------------------------------------------------------
     def tick(self, late_s: float = 0.0, timed: bool = False) -> Snapshot:
@@ -508,6 +527,12 @@ class _RealTimeMeter:
 
     def update(self, wall_s: float, sim_s: float) -> float:
         """Add a sample every tenth of the window; the factor over the window so far."""
+        if sim_s < self._marks[-1][1]:
+            # The simulated clock restarted (a new device): its time before is no measure of
+            # the pace now, and differencing across the restart gave a negative factor.
+            self._marks.clear()
+            self._marks.append((wall_s, sim_s))
+            return self._factor
         if wall_s - self._marks[-1][0] >= 0.1 * REAL_TIME_WINDOW_S:
             self._marks.append((wall_s, sim_s))
             while len(self._marks) > 2 and wall_s - self._marks[1][0] >= REAL_TIME_WINDOW_S:

@@ -9,8 +9,9 @@ import time
 import pytest
 
 from sim.commands import CommandError, parse_command
+from sim.devices import make_device
 from sim.devices.myoshirt import Myoshirt
-from sim.engine import Engine, Event, Snapshot
+from sim.engine import Engine, Event, Snapshot, _RealTimeMeter
 from sim.safety import (
     ActuatorCommand,
     SafetyLimits,
@@ -93,6 +94,52 @@ def test_state_dependent_refusals_name_the_reason() -> None:
         engine.submit({"op": "select_device", "device": "myoshirt"}).error or ""
     )
     assert "already running" in (engine.submit({"op": "start"}).error or "")
+
+
+def test_the_patient_goes_with_a_device_switch_or_its_refusal_is_said() -> None:
+    """The new device simulates the patient the console names; one it cannot wear is dropped
+    with the reason, not kept as a name over the default person."""
+    engine = Engine(make_device("myoshirt"), seed=0, device_factory=make_device)
+    events: list[Event] = []
+    engine.add_listener(events.append)
+    long_arm = {
+        "pseudonym": "D",
+        "sex": "male",
+        "height_m": 1.72,
+        "mass_kg": 74.0,
+        "upper_arm_m": 0.308,
+        "forearm_m": 0.255,
+    }
+    assert engine.submit({"op": "set_patient", "patient": long_arm}).ok
+    assert engine.submit({"op": "select_device", "device": "raupex"}).ok
+    engine.tick()
+    worn = engine.status()["patient_profile"]
+    assert worn["pseudonym"] == "D" and worn["upper_arm_m"] == pytest.approx(0.308)
+    assert [e.data["patient"]["pseudonym"] for e in events if e.kind == "patient_changed"][
+        -1
+    ] == "D"
+    left = {**long_arm, "pseudonym": "L", "side": "left"}
+    assert engine.submit({"op": "set_patient", "patient": left}).ok
+    assert engine.submit({"op": "select_device", "device": "cable4"}).ok
+    engine.tick()
+    dropped = [e for e in events if e.kind == "patient_changed"][-1]
+    assert dropped.data["patient"] == {} and "right" in dropped.data["reason"]
+    assert engine.patient == {}
+    assert engine.status()["patient_profile"] is None
+
+
+def test_the_real_time_factor_restarts_with_the_simulated_clock() -> None:
+    """A device switch restarts simulated time at 0; the factor was differenced across it and
+    read "-311x real time"."""
+    meter = _RealTimeMeter(0.0, 0.0)
+    for k in range(1, 40):
+        factor = meter.update(0.1 * k, 0.1 * k)
+    assert factor == pytest.approx(1.0)
+    factor = meter.update(4.0, 0.0)  # new device: t = 0
+    for k in range(1, 40):
+        factor = meter.update(4.0 + 0.1 * k, 0.05 * k)
+        assert factor >= 0.0
+    assert factor == pytest.approx(0.5)
 
 
 def test_a_misspelled_exercise_field_is_refused_not_ignored() -> None:

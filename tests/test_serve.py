@@ -1600,25 +1600,21 @@ def test_a_typed_parameter_out_of_range_or_garbage_is_refused_by_name(tmp_path, 
 
 def test_reset_while_running_is_refused_before_asking(tmp_path, monkeypatch):
     with _console_page(tmp_path, monkeypatch) as (services, panel, notes):
-        modals: list[str] = []
-        real_modal = panel.gui.add_modal
-
-        def add_modal(title: str, *_a: Any, **_k: Any) -> Any:
-            modals.append(title)
-            return real_modal(title)
-
-        monkeypatch.setattr(panel.gui, "add_modal", add_modal)
         assert services.engine.submit({"op": "start"}).ok
         _wait_for(lambda: services.engine.run_state == "running")
         _send_as_page(services, panel, panel.reset_button, True)
         refused = _wait_for(lambda: [body for _, body in notes if "reset refused" in body])
         assert refused[0].startswith("reset refused: running; stop first")
-        assert modals == []
+        assert not panel.reset_confirm.visible
         assert services.engine.submit({"op": "stop"}).ok
         _wait_for(lambda: services.engine.run_state == "idle")
         _send_as_page(services, panel, panel.reset_button, True)  # idle: asked as before
-        _wait_for(lambda: modals)
-        assert modals == ["Reset the device?"]
+        _wait_for(lambda: panel.reset_confirm.visible)
+        assert panel.reset_question.visible and panel.reset_cancel.visible
+        # Asked in place, below the run buttons: nothing covers the emergency stop meanwhile.
+        assert panel.estop_button.order < panel.reset_question.order
+        _send_as_page(services, panel, panel.reset_cancel, True)
+        _wait_for(lambda: not panel.reset_confirm.visible)
 
 
 def test_patient_field_garbage_names_the_fields_range(tmp_path, monkeypatch):

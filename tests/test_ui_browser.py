@@ -387,6 +387,9 @@ def test_emergency_stop_zeroes_effort_from_the_next_tick(operator, services):
 def test_reset_asks_for_confirmation_and_returns_to_idle(operator, services):
     page, _ = operator
     page.get_by_role("button", name="Reset", exact=True).click()
+    expect(page.get_by_role("button", name="Confirm reset")).to_be_visible()
+    # While the question is open the emergency stop stays reachable (a dialog covered it).
+    page.get_by_role("button", name="EMERGENCY STOP").click(trial=True, timeout=3000)
     page.get_by_role("button", name="Cancel").click()
     time.sleep(0.3)
     assert services.engine.supervisor.status.state == "estop"

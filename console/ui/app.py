@@ -138,6 +138,7 @@ class ConsoleApp:
         """(engine.seq just before, just after) the last console emergency stop was submitted."""
         self.banner = self.server.gui.add_html(banner_html(None), order=0.0)
         self._banner_text = ""
+        self._panels_due = False  # refresh banner and status at the loop's next turn
         self._plot_panel = self.server.gui.add_panel()
         self._plot_tab = self._plot_panel.add_tab("Live plots", viser.Icon.CHART_LINE)
         self._plot_panel.dock_left()
@@ -242,6 +243,9 @@ class ConsoleApp:
             source=f"ui:{panel.id}",
         )
         self.last_estop = (before, self.engine.seq)
+        # The banner and status say so at the console loop's next turn (the stop is latched
+        # already), not at the panels' next 5 Hz refresh.
+        self._panels_due = True
         if not result.ok:
             panel.notify("Emergency stop refused", result.error or "", "red")
 
@@ -290,7 +294,12 @@ class ConsoleApp:
             )
         if watched and board is not None and _advance(due, "plot", now, PLOT_HZ):
             board.redraw()
-        if _advance(due, "panel", now, PANEL_HZ):
+        if self._panels_due or _advance(due, "panel", now, PANEL_HZ):
+            # Due again next turn while the supervisor has latched a stop that the last
+            # snapshot (made before the tick that applies it) does not show yet.
+            self._panels_due = (
+                self._panels_due and snapshot.safety.ok and not self.engine.supervisor.status.ok
+            )
             text = banner_html(snapshot)
             if text != self._banner_text:
                 self._banner_text = text
@@ -379,8 +388,18 @@ class ConsoleApp:
             for panel in panels:
                 with contextlib.suppress(Exception):
                     panel.refresh_patient()
-            self._notify_all("Patient applied", f"the device now wears {who}", "green", 3.0)
+            reason = event.data.get("reason")
+            if reason:
+                self._notify_all(
+                    "Patient not carried over",
+                    f"The new device refused it: {reason}.",
+                    "yellow",
+                    10.0,
+                )
+            else:
+                self._notify_all("Patient applied", f"the device now wears {who}", "green", 3.0)
         elif event.kind == "safety_trip":
+            self._panels_due = True
             title = "EMERGENCY STOP" if event.data.get("state") == "estop" else "Safety trip"
             reaction = (
                 "Drives hold the posture"

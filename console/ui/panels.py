@@ -206,10 +206,24 @@ class ClientPanel:
             "Stop", color="gray", icon=viser.Icon.PLAYER_STOP, order=-0.7
         )
         self.reset_button = gui.add_button("Reset", icon=viser.Icon.REFRESH, order=-0.6)
+        # Reset is confirmed in place, below the buttons: a modal dialog covered the emergency
+        # stop while it was open.
+        self.reset_question = gui.add_markdown(
+            "**Reset the device?** Clears a latched emergency stop or trip and returns to "
+            "**idle**. Motion does not restart: press Start afterwards.",
+            order=-0.59,
+            visible=False,
+        )
+        self.reset_confirm = gui.add_button(
+            "Confirm reset", color="red", order=-0.58, visible=False
+        )
+        self.reset_cancel = gui.add_button("Cancel", order=-0.57, visible=False)
         self.wire(self.start_button, lambda: self.command({"op": "start"}))
         self.wire(self.pause_button, lambda: self.command({"op": "pause"}))
         self.wire(self.stop_button, lambda: self.command({"op": "stop"}))
         self.wire(self.reset_button, self._ask_reset)
+        self.wire(self.reset_confirm, self._confirm_reset, self._close_reset_question)
+        self.reset_cancel.on_click(lambda _: self._close_reset_question())
         self.controls += [self.start_button, self.pause_button, self.stop_button, self.reset_button]
         self.status_md = gui.add_markdown("", order=4.0)
 
@@ -345,21 +359,18 @@ class ClientPanel:
         refused = self.app.engine.refusal({"op": "reset"})
         if refused is not None:
             raise InputError(f"{refused} (Reset clears a trip or returns a stopped device to idle)")
-        modal = self.gui.add_modal("Reset the device?")
-        with modal:
-            self.gui.add_markdown(
-                "Clears a latched emergency stop or trip and returns to **idle**. "
-                "Motion does not restart: press Start afterwards."
-            )
-            confirm = self.gui.add_button("Confirm reset", color="red")
-            cancel = self.gui.add_button("Cancel")
+        self._show_reset_question(True)
 
-        def do_reset() -> None:
-            modal.close()
-            self.command({"op": "reset", "confirm": True})
+    def _confirm_reset(self) -> None:
+        self._close_reset_question()
+        self.command({"op": "reset", "confirm": True})
 
-        self.wire(confirm, do_reset, modal.close)
-        cancel.on_click(lambda _: modal.close())
+    def _close_reset_question(self) -> None:
+        self._show_reset_question(False)
+
+    def _show_reset_question(self, visible: bool) -> None:
+        for handle in (self.reset_question, self.reset_confirm, self.reset_cancel):
+            handle.visible = visible
 
     def _select_device(self) -> None:
         name = self.device_dd.value
