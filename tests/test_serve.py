@@ -44,7 +44,7 @@ from console.serve import (
 from console.ui import panels
 from console.ui.app import SCENE_HZ, ConsoleApp, _advance, banner_html
 from console.ui.control import ControlArbiter
-from console.ui.exercises import GridEditor, SegmentEditor
+from console.ui.exercises import GridEditor, SegmentEditor, SineEditor
 from console.ui.inputs import InputError, format_number, parse_number
 from console.ui.labels import metric_label, param_label
 from console.ui.metrics import (
@@ -1615,6 +1615,28 @@ def test_reset_while_running_is_refused_before_asking(tmp_path, monkeypatch):
         assert panel.estop_button.order < panel.reset_question.order
         _send_as_page(services, panel, panel.reset_cancel, True)
         _wait_for(lambda: not panel.reset_confirm.visible)
+
+
+def test_the_myoshirt_form_keeps_what_is_in_force(tmp_path, monkeypatch):
+    """After an exercise is applied, a refused one puts the form back to it (not to the values
+    the form started with), and a refusal names the field's label and range."""
+    with _console_page(tmp_path, monkeypatch, device="myoshirt") as (services, panel, notes):
+        editor = panel.editor
+        assert isinstance(editor, SineEditor)
+        texts = editor.texts
+        for key, typed in (("frequency_hz", "0.3"), ("amplitude_deg", "30"), ("offset_deg", "60")):
+            _send_as_page(services, panel, texts[key], typed)
+        _send_as_page(services, panel, editor.apply, True)
+        _wait_for(lambda: services.engine.status()["exercise"].get("amplitude_deg") == 30.0)
+        _send_as_page(services, panel, texts["amplitude_deg"], "95")
+        _send_as_page(services, panel, editor.apply, True)
+        _wait_for(lambda: notes)
+        assert notes[-1] == ("Refused", "Amplitude [deg] must be within 0..80 deg, got 95")
+        assert [texts[k].value for k in ("frequency_hz", "amplitude_deg", "offset_deg")] == [
+            "0.3",
+            "30",
+            "60",
+        ]
 
 
 def test_patient_field_garbage_names_the_fields_range(tmp_path, monkeypatch):

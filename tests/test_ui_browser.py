@@ -322,7 +322,7 @@ def test_parameter_change_ramps_the_value_in_force(operator, services):
     assert slider.value == 30.0
 
     box.fill("250")  # beyond the parameter's range: refused on the server, value kept
-    expect_notification(page, "Support [%] must be within 0..100 %, got 250")
+    expect_notification(page, "Support [% of τg] must be within 0..100 %, got 250")
     expect(box).to_have_value("30")
     assert services.engine.device.params.targets()["support_pct"] == 30.0
 
@@ -339,7 +339,7 @@ def test_typed_parameters_are_read_when_the_typing_settles(operator, services):
     box.click()
     box.press("Control+a")
     box.press_sequentially("abc", delay=150)
-    expect_notification(page, "Support [%] must be a number within 0..100 %, got 'abc'")
+    expect_notification(page, "Support [% of τg] must be a number within 0..100 %, got 'abc'")
     expect(box).to_have_value("35")
     assert services.engine.device.params.targets()["support_pct"] == 35.0
 

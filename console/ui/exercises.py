@@ -17,6 +17,7 @@ import viser
 
 from console.ui.inputs import InputError, format_number, parse_number
 from sim.devices.cable4_exercise import EXPERIMENT_JOINT_SIGNS, SEGMENT_LABELS
+from sim.devices.myoshirt import SINE_RANGES
 
 # mypy takes viser's handle ``value`` as read-only (viser declares its setter after another
 # method, which mypy does not recognise; assigning works), and cannot type a lambda whose
@@ -29,8 +30,6 @@ Validate = Callable[[dict[str, Any]], str | None]
 Wire = Callable[[Any, Callable[[], None], Callable[[], None] | None], None]
 """wire(handle, action, revert): run ``action`` on the operator's use of ``handle``; on an
 InputError or an observer's use, notify and call ``revert``."""
-
-_ANY = 1e9  # a typed number's own range is the device's to check; this only refuses garbage
 
 
 NOTE_SEPARATOR = "\n\n"
@@ -114,12 +113,17 @@ class SineEditor(ExerciseEditor):
         # empty or "-", which is not garbage yet.
         out: dict[str, Any] = {"kind": "sine"}
         for key, label, _ in self.FIELDS:
+            low, high = SINE_RANGES[key]
+            unit = label[label.index("[") + 1 : -1]
             try:
-                out[key] = parse_number(self.texts[key].value, label, -_ANY, _ANY)
+                out[key] = parse_number(self.texts[key].value, label, low, high, unit)
             except InputError:
                 self.texts[key].value = format_number(self.accepted[key])  # type: ignore[misc]
                 raise
         self.submit(out)
+        # What is in force now: a later refusal or revert goes back to this, not to the
+        # exercise the form was built with.
+        self.accepted.update({key: float(out[key]) for key, _, _ in self.FIELDS})
 
     def revert(self) -> None:
         """Back to the exercise in force."""

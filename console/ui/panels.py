@@ -315,14 +315,14 @@ class ClientPanel:
         typed = self.gui.add_text(
             "set to",
             format_number(targets[spec.name], 4),
-            hint=f"type {spec.name} within {spec.minimum:g}..{spec.maximum:g} {spec.unit}; "
+            hint=f"type a value within {spec.minimum:g}..{spec.maximum:g} {spec.unit}; "
             f"read {TYPED_SETTLE_S:g} s after the last keystroke",
         )
         shown = self.gui.add_text(
             "in force",
             f"{format_number(in_force[spec.name], 4)} {spec.unit}",
             disabled=True,
-            hint=f"value of {spec.name} in force (ramps to the requested value)",
+            hint="the value in force (it ramps to the requested value)",
         )
         self.sliders[spec.name] = (slider, shown)
         self.typed[spec.name] = typed
@@ -441,8 +441,8 @@ class ClientPanel:
             try:
                 if not self.app.arbiter.is_operator(self.id):
                     raise InputError("this browser observes; press 'Take control' first")
-                # Named as the console labels it; the slider's hint gives the command's name.
-                label = param_label(name, spec.unit)
+                # Named as its slider is labelled (the slider's hint gives more).
+                label = str(self.sliders[name][0].label)
                 value = parse_number(box.value, label, spec.minimum, spec.maximum, spec.unit)
                 self._request_param(name, value)
             except InputError as exc:

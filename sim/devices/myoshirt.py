@@ -84,6 +84,15 @@ TENDON_FORCE_LIMIT_N = 300.0
 _IDLE_REQUEST = DriveRequest("effort", 0.0)
 _IDLE_COMMAND = ActuatorCommand((0.0,), ("effort",), enabled=False)
 
+SINE_RANGES: dict[str, tuple[float, float]] = {
+    "frequency_hz": (0.01, 2.0),
+    "amplitude_deg": (0.0, 80.0),
+    "offset_deg": (0.0, 120.0),
+}
+"""Accepted range of each field of a sine exercise (frequency [Hz], amplitude and offset [deg];
+offset +- amplitude must also stay within -5..160 deg), for the device's check and the
+console's form alike."""
+
 _GAIN_NAMES = ("df_kp", "df_ki", "dff_kp", "dff_ki", "if_kp", "if_ki", "if_ks")
 _gains_of = operator.itemgetter(*_GAIN_NAMES)
 
@@ -302,9 +311,9 @@ class Myoshirt(Device):
             return force_sine_sweep(frequencies(), periods)
         if kind == "sweep":
             return elevation_sweep(frequencies(), periods)
-        freq = number("frequency_hz", 0.25, 0.01, 2.0)
-        amp = number("amplitude_deg", 40.0, 0.0, 80.0)
-        offset = number("offset_deg", 50.0, 0.0, 120.0)
+        freq = number("frequency_hz", 0.25, *SINE_RANGES["frequency_hz"])
+        amp = number("amplitude_deg", 40.0, *SINE_RANGES["amplitude_deg"])
+        offset = number("offset_deg", 50.0, *SINE_RANGES["offset_deg"])
         lead_in = number("lead_in_s", 0.0, 0.0, 30.0)
         if offset + amp > 160.0 or offset - amp < -5.0:
             raise DeviceError("exercise: offset_deg +- amplitude_deg must stay within -5..160 deg")
