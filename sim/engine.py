@@ -218,7 +218,11 @@ class Engine:
             if self.run_state == "running":
                 raise CommandError("start refused: already running")
         elif op == "pause" and self.run_state != "running":
-            raise CommandError(f"pause refused: not running (state {self.run_state})")
+            # A latched stop paused the session: say so, not just "paused".
+            why = f"state {self.run_state}"
+            if not safety.ok:
+                why = "emergency stop latched" if safety.state == "estop" else "stopped by safety"
+            raise CommandError(f"pause refused: not running ({why})")
         elif op == "reset":
             if args.get("confirm") is False:
                 # A client that says it has not confirmed must not clear a latched stop.

@@ -214,6 +214,8 @@ def test_estop_zeroes_effort_from_the_next_tick_and_latches() -> None:
     assert engine.last_snapshot is not None and engine.last_snapshot.actuators["motor"] == 0.0
     refused = engine.submit({"op": "start"})
     assert not refused.ok and "reset first" in (refused.error or "")
+    paused = engine.submit({"op": "pause"})
+    assert paused.error == "pause refused: not running (emergency stop latched)"
 
 
 def test_reset_clears_the_latch_but_never_restarts_motion() -> None:
