@@ -254,7 +254,7 @@ def test_typed_garbage_is_refused_and_the_previous_value_kept(operator, services
     expect(amplitude).to_have_value("40")
     amplitude.fill("95")  # beyond the device's range
     button(page, panel.editor.apply).click()
-    expect_notification(page, "exercise.amplitude_deg must be a number within")
+    expect_notification(page, "Amplitude [deg] must be within 0..80 deg, got 95")
     expect(amplitude).to_have_value("40")
     assert services.engine.status()["exercise"]["amplitude_deg"] == 40.0
 
