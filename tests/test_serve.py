@@ -1639,6 +1639,17 @@ def test_the_myoshirt_form_keeps_what_is_in_force(tmp_path, monkeypatch):
         ]
 
 
+def test_history_follows_the_patient_on_the_device(tmp_path, monkeypatch):
+    """History opened on the first stored profile, not on the patient being treated."""
+    with _console_page(tmp_path, monkeypatch) as (services, panel, _notes):
+        for name in ("A-001", "P-007"):
+            services.store.save_patient({"pseudonym": name})
+        services.app.profiles_changed()
+        assert panel.history_patient_dd.value == "A-001"
+        assert services.engine.submit({"op": "set_patient", "patient": {"pseudonym": "P-007"}}).ok
+        _wait_for(lambda: panel.history_patient_dd.value == "P-007")
+
+
 def test_patient_field_garbage_names_the_fields_range(tmp_path, monkeypatch):
     with _console_page(tmp_path, monkeypatch) as (services, panel, notes):
         height = panel.form_handles["height_m"]

@@ -388,6 +388,7 @@ class ConsoleApp:
             for panel in panels:
                 with contextlib.suppress(Exception):
                     panel.refresh_patient()
+                    panel.show_history_of_patient()
             reason = event.data.get("reason")
             if reason:
                 self._notify_all(

@@ -600,6 +600,14 @@ class ClientPanel:
             else "Patient on the device: (default profile)"
         )
 
+    def show_history_of_patient(self) -> None:
+        """History on the patient the device now wears, where that is a stored profile."""
+        patient = self.app.engine.patient
+        who = patient.get("pseudonym") if patient else None
+        if who and who in self.history_patient_dd.options and who != self.history_patient_dd.value:
+            self.history_patient_dd.value = who  # type: ignore[misc]
+            self.refresh_history()
+
     def refresh_profiles(self) -> None:
         options = self._profile_options()
         self.profile_dd.options = options
@@ -610,7 +618,10 @@ class ClientPanel:
     def _build_history(self) -> None:
         gui = self.gui
         names = self._profile_options()[1:] or ("(no profiles)",)
-        self.history_patient_dd = gui.add_dropdown("Patient", names)
+        who = self.app.engine.patient.get("pseudonym") if self.app.engine.patient else None
+        self.history_patient_dd = gui.add_dropdown(
+            "Patient", names, initial_value=who if who in names else names[0]
+        )
         self.history_metric_dd = gui.add_dropdown("Metric", ("(no sessions)",))
         self.history_md = gui.add_markdown("")
         self.history_plot = gui.add_uplot(
