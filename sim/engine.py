@@ -231,12 +231,14 @@ class Engine:
                 raise CommandError("reset refused: running; stop first")
         elif op == "select_device":
             if self.run_state != "idle":
-                raise CommandError(f"select_device refused: device is {self.run_state}; stop first")
+                raise CommandError(f"device change refused: device is {self.run_state}; stop first")
             if self._factory is None:
-                raise CommandError("select_device refused: this engine runs a fixed device")
+                raise CommandError("device change refused: this engine runs a fixed device")
         elif op == "set_patient":
             if self.run_state != "idle":
-                raise CommandError(f"set_patient refused: device is {self.run_state}; stop first")
+                raise CommandError(
+                    f"patient change refused: device is {self.run_state}; stop first"
+                )
             device.validate_patient(args["patient"])
         elif op == "set_mode":
             if args["mode"] not in device.modes:
@@ -247,7 +249,7 @@ class Engine:
             device.params.validate(args["params"])
         elif op == "select_exercise":
             if self.run_state == "running":
-                raise CommandError("select_exercise refused: running; pause or stop first")
+                raise CommandError("exercise change refused: running; pause or stop first")
             device.validate_exercise(args["exercise"])
 
     def _apply_pending(self) -> None:

@@ -489,7 +489,7 @@ def test_other_device_runs_and_is_shown(operator, services, device):
     page.get_by_role("button", name="Start").click()
     wait_until(lambda: services.engine.run_state == "running", what="running")
     choose(page, panel.device_dd, device)  # refused while running
-    expect_notification(page, "select_device refused")
+    expect_notification(page, "device change refused")
     assert services.engine.device.name != device
     page.get_by_role("button", name="Stop", exact=True).click()
     wait_until(lambda: services.engine.run_state == "idle", what="stopped")
