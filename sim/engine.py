@@ -139,12 +139,16 @@ class Engine:
         if not self.patient:
             return
         try:
-            self.device.set_patient(self.patient)
+            self._put_on(self.patient)
         except ValueError as exc:  # DeviceError, PatientError
             self.patient = {}
             self._emit("patient_changed", patient={}, reason=f"{exc}; default profile in use")
-            return
+
+    def _put_on(self, patient: Mapping[str, Any]) -> None:
+        """The device wears ``patient`` from its start posture; raises what the device refuses."""
+        self.device.set_patient(patient)
         self.device.reset(self.seed)
+        self.patient = dict(patient)
         self._emit("patient_changed", patient=self.patient)
 
     def _install(self, device: Device) -> None:
@@ -318,10 +322,7 @@ class Engine:
         elif op == "select_exercise":
             device.select_exercise(args["exercise"])
         elif op == "set_patient":
-            device.set_patient(args["patient"])
-            device.reset(self.seed)
-            self.patient = dict(args["patient"])
-            self._emit("patient_changed", patient=self.patient)
+            self._put_on(args["patient"])
         elif op == "select_device":
             assert self._factory is not None
             self._install(self._factory(args["device"]))
