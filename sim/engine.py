@@ -24,6 +24,7 @@ from typing import Any, Literal
 import numpy as np
 
 from sim.commands import Command, CommandError, parse_command
+from sim.device_settings import DeviceSettings, restore_settings, settings_of
 from sim.devices.base import Device, DeviceError
 from sim.params import ParamError
 from sim.safety import SafetyStatus, SafetySupervisor
@@ -116,6 +117,8 @@ class Engine:
         self.seq = 0
         self.run_state: RunState = "idle"
         self.patient: dict[str, Any] = {}
+        self._left_settings: dict[str, DeviceSettings] = {}
+        """Each device's settings when it was last switched away from, by device name."""
         self.last_snapshot: Snapshot | None = None
         self.real_time_factor: float | None = None
         """Simulated over wall-clock time in the last ``REAL_TIME_WINDOW_S`` of a real-time
@@ -150,6 +153,19 @@ class Engine:
         self.device.reset(self.seed)
         self.patient = dict(patient)
         self._emit("patient_changed", patient=self.patient)
+
+    def _restore_settings(self) -> dict[str, Any]:
+        """Give a device selected again the settings it was left with; the event's data.
+
+        A therapist who switches away and back finds mode, parameters and exercise as they
+        were (in this server run), and the event says so, rather than the device's defaults
+        in silence. Nothing to restore gives ``{}``.
+        """
+        left = self._left_settings.get(self.device.name)
+        if left is None:
+            return {}
+        restored = restore_settings(self.device, left)
+        return {"restored": restored} if restored else {}
 
     def _install(self, device: Device) -> None:
         self.device = device
@@ -325,8 +341,10 @@ class Engine:
             self._put_on(args["patient"])
         elif op == "select_device":
             assert self._factory is not None
+            self._left_settings[device.name] = settings_of(device)
             self._install(self._factory(args["device"]))
-            self._emit("device_changed", device=self.device.name)
+            restored = self._restore_settings()
+            self._emit("device_changed", device=self.device.name, **restored)
             self._carry_patient_over()
 
     # -- the loop --------------------------------------------------------------------------------

@@ -128,6 +128,39 @@ def test_the_patient_goes_with_a_device_switch_or_its_refusal_is_said() -> None:
     assert engine.status()["patient_profile"] is None
 
 
+def test_a_device_selected_again_takes_back_its_settings() -> None:
+    """Switching away and back returned the Myoshirt to IF / 70 % support in silence; now it
+    comes back with the mode, support and exercise it was left with, and the event says so."""
+    engine = Engine(make_device("myoshirt"), seed=0, device_factory=make_device)
+    events: list[Event] = []
+    engine.add_listener(events.append)
+    sine = {"kind": "sine", "frequency_hz": 0.5, "amplitude_deg": 30.0, "offset_deg": 45.0}
+    for command in (
+        {"op": "set_mode", "mode": "DF"},
+        {"op": "set_params", "params": {"support_pct": 10.0}},
+        {"op": "select_exercise", "exercise": sine},
+        {"op": "select_device", "device": "raupex"},
+    ):
+        assert engine.submit(command).ok
+    engine.tick()
+    assert engine.device.name == "raupex" and engine.device.mode == "automatic"
+    first = [e for e in events if e.kind == "device_changed"][-1]
+    assert "restored" not in first.data  # first selection: the device's defaults
+    assert engine.submit({"op": "select_device", "device": "myoshirt"}).ok
+    engine.tick()
+    status = engine.status()
+    assert status["mode"] == "DF"
+    assert status["param_targets"]["support_pct"] == 10.0
+    assert status["params"]["support_pct"] == 10.0  # in force at once: the device is idle
+    assert status["exercise"] == sine
+    back = [e for e in events if e.kind == "device_changed"][-1]
+    assert back.data["restored"] == {
+        "mode": "DF",
+        "params": {"support_pct": 10.0},
+        "exercise": sine,
+    }
+
+
 def test_the_real_time_factor_restarts_with_the_simulated_clock() -> None:
     """A device switch restarts simulated time at 0; the factor was differenced across it and
     read "-311x real time"."""

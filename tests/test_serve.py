@@ -46,7 +46,13 @@ from console.ui.app import SCENE_HZ, ConsoleApp, _advance, banner_html
 from console.ui.control import ControlArbiter
 from console.ui.exercises import GridEditor, SegmentEditor, SineEditor
 from console.ui.inputs import InputError, format_number, parse_number
-from console.ui.labels import metric_label, param_label
+from console.ui.labels import (
+    metric_label,
+    param_label,
+    restored_settings_text,
+    shown_unit,
+    with_unit,
+)
 from console.ui.metrics import (
     RepetitionCounter,
     metric_specs,
@@ -308,7 +314,8 @@ def test_parse_number_accepts_numbers_and_refuses_garbage():
         ("tracking_error_limit_deg", "deg", "Tracking error limit [deg]"),
         ("joint_speed_limit_deg_s", "deg/s", "Joint speed limit [deg/s]"),
         ("df_kp", "N/N", "DF Kp [N/N]"),
-        ("if_ks", "-", "IF Ks [-]"),
+        ("if_ks", "-", "IF Ks"),  # dimensionless: no "[-]" or "[1]" after it
+        ("force_kp", "1", "Force Kp"),
         ("kd_ns_m", "N s/m", "Kd [N s/m]"),
         ("force_kd_s", "s", "Force Kd [s]"),
         ("support_pct", "%", "Support [%]"),
@@ -325,7 +332,16 @@ def test_every_shipped_parameter_gets_a_label_without_its_unit_suffix():
     for device_name in available_devices():
         for spec in make_device(device_name).params.specs.values():
             label = param_label(spec.name, spec.unit)
-            assert label.endswith(f" [{spec.unit}]") and "_" not in label, (spec.name, label)
+            assert "_" not in label, (spec.name, label)
+            if shown_unit(spec.unit):
+                assert label.endswith(f" [{spec.unit}]"), (spec.name, label)
+            else:
+                assert "[" not in label, (spec.name, label)
+
+
+def test_a_dimensionless_value_is_shown_without_a_unit():
+    assert with_unit("0.5", "1") == "0.5" and with_unit("4.3", "-") == "4.3"
+    assert with_unit("30", "N m/rad") == "30 N m/rad"
 
 
 @pytest.mark.parametrize(
@@ -354,6 +370,19 @@ def test_every_metric_a_session_can_get_has_a_label_without_underscores():
     assert len(names) > 10
     for name in names:
         assert "_" not in metric_label(name), name
+
+
+def test_the_settings_a_device_takes_back_are_listed_in_words():
+    restored = {
+        "mode": "passive",
+        "params": {"k_shoulder_nm_rad": 35.0, "d_elbow_nm_s_rad": 0.5},
+        "exercise": {"kind": "Ex", "name": "Ex_53", "complexity": 5, "speed": 3},
+    }
+    units = {"k_shoulder_nm_rad": "N m/rad", "d_elbow_nm_s_rad": "N m s/rad"}
+    assert restored_settings_text(restored, units) == (
+        "mode passive; exercise Ex_53; K shoulder [N m/rad] 35; D elbow [N m s/rad] 0.5"
+    )
+    assert restored_settings_text({"exercise": {"segment": "q2"}}, {}) == "exercise q2"
 
 
 def test_history_and_the_session_notice_show_metric_labels_not_keys():
@@ -1457,7 +1486,7 @@ def test_grid_editor_says_when_the_exercise_waits_for_a_patient_who_falls_short(
         )
         note = editor.hint(status)
         assert note is not None
-        assert "waits for the patient** at upper_arm_up" in note and "within 3 deg" in note
+        assert "waits for the patient** at “upper arm up”" in note and "within 3 deg" in note
         assert "In passive mode: the patient leads" in note and "**active**" in note
         # Stopped, nothing waits any more.
         assert engine.submit({"op": "stop"}).ok

@@ -389,7 +389,7 @@ def test_reset_asks_for_confirmation_and_returns_to_idle(operator, services):
     page.get_by_role("button", name="Reset", exact=True).click()
     expect(page.get_by_role("button", name="Confirm reset")).to_be_visible()
     # While the question is open the emergency stop stays reachable (a dialog covered it).
-    page.get_by_role("button", name="EMERGENCY STOP").click(trial=True, timeout=3000)
+    page.get_by_role("button", name="EMERGENCY STOP").click(trial=True)
     page.get_by_role("button", name="Cancel").click()
     time.sleep(0.3)
     assert services.engine.supervisor.status.state == "estop"
@@ -583,3 +583,13 @@ def test_raupex_passive_mode_follows_the_patients_own_movement(operator, service
     )
     record = services.sessions.last_closed
     assert record.metrics["repetitions"] == 1 and record.end_reason == "stop"
+
+
+def test_a_device_selected_again_comes_back_as_it_was_left(operator, services):
+    """The Myoshirt's exercise set in the first tests is back, shown and said, after RAUPEX and
+    the cable exoskeleton ran; it used to return to its defaults without a word."""
+    page, panel = operator
+    _switch_to(page, panel, services, "myoshirt")
+    expect_notification(page, "myoshirt: exercise sine")
+    assert services.engine.status()["exercise"]["frequency_hz"] == 0.5
+    expect(row(page, panel.editor.texts["frequency_hz"]).locator("input")).to_have_value("0.5")

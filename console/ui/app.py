@@ -27,6 +27,7 @@ import viser
 
 from console.profiles import ProfileStore, SessionRecord
 from console.ui.control import ControlArbiter
+from console.ui.labels import restored_settings_text
 from console.ui.panels import ClientPanel, NoticeColor, session_summary, status_line
 from console.ui.plots import SAMPLE_PERIOD_S, PlotBoard, charts_for
 from console.ui.scene import SceneView
@@ -380,6 +381,15 @@ class ConsoleApp:
     def _engine_event(self, event: Event, from_engine_thread: bool) -> None:
         if event.kind == "device_changed":
             self._device_stale = True
+            restored = event.data.get("restored")
+            if isinstance(restored, dict):
+                units = {n: spec.unit for n, spec in self.engine.device.params.specs.items()}
+                self._notify_all(
+                    "Settings as you left them",
+                    f"{event.data.get('device')}: {restored_settings_text(restored, units)}.",
+                    "blue",
+                    8.0,
+                )
         elif event.kind == "patient_changed":
             self._scene_stale = True
             who = (event.data.get("patient") or {}).get("pseudonym") or "the default profile"

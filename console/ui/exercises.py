@@ -306,7 +306,10 @@ class GridEditor(ExerciseEditor):
         waited = float(status.get("setpoint_waiting_s") or 0.0)
         if status.get("run_state") != "running" or waited < self.WAITING_NOTE_S:
             return None
-        where = status.get("fsm_state") or "a limit point"
+        state = status.get("fsm_state")
+        # The library names states for files and the bus ("upper_arm_up"); a therapist reads
+        # words.
+        where = f"“{str(state).replace('_', ' ')}”" if state else "a limit point"
         tolerance = format_number(float(status.get("tolerance_deg") or 0.0))
         text = (
             f"**The exercise waits for the patient** at {where}: its set point has stood there "

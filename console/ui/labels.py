@@ -11,6 +11,7 @@ way. The declared name stays in the hints, where it is what a bus command or scr
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 
 GAIN_TOKENS = {"kp": "Kp", "ki": "Ki", "kd": "Kd", "ks": "Ks"}
 """Controller gains, written as in control texts."""
@@ -24,12 +25,33 @@ def _unit_letters(unit: str) -> str:
     return "pct" if unit == "%" else re.sub(r"[^a-z0-9]", "", unit.lower())
 
 
+DIMENSIONLESS_UNITS = frozenset({"", "1", "-"})
+"""How declared parameters spell "no unit"; the console shows none rather than "[1]"."""
+
+
+def shown_unit(unit: str) -> str:
+    """``unit`` as the console shows it: empty for a dimensionless parameter."""
+    return "" if unit.strip() in DIMENSIONLESS_UNITS else unit
+
+
+def with_unit(text: str, unit: str) -> str:
+    """``text`` followed by ``unit`` if it has one, e.g. ``"0.5"`` for a gain, ``"30 N m/rad"``."""
+    shown = shown_unit(unit)
+    return f"{text} {shown}" if shown else text
+
+
+def param_hint(description: str, unit: str) -> str:
+    """A parameter's description with its unit in brackets, if it has one."""
+    shown = shown_unit(unit)
+    return f"{description} [{shown}]" if shown else description
+
+
 def param_label(name: str, unit: str) -> str:
     """``name`` [unit] as the console shows it, e.g. ``("d_elbow_nm_s_rad", "N m s/rad")`` ->
     ``"D elbow [N m s/rad]"``.
 
     The name's trailing tokens that spell part of the unit are its unit suffix and are left
-    out; the unit follows in brackets.
+    out; the unit follows in brackets (none for a dimensionless one: ``Force Kp``).
     """
     tokens = name.split("_")
     letters = _unit_letters(unit)
@@ -39,7 +61,8 @@ def param_label(name: str, unit: str) -> str:
     first = tokens[0]
     if first not in GAIN_TOKENS:
         words[0] = first.upper() if len(first) <= SHORT_TOKEN_CHARS else first.capitalize()
-    return f"{' '.join(words)} [{unit}]"
+    shown = shown_unit(unit)
+    return f"{' '.join(words)} [{shown}]" if shown else " ".join(words)
 
 
 METRIC_UNITS = (
@@ -75,3 +98,26 @@ def metric_label(name: str) -> str:
         words[0] = words[0].capitalize()
     label = " ".join(words)
     return f"{label} [{unit}]" if unit else label
+
+
+def restored_settings_text(restored: Mapping[str, object], units: Mapping[str, str]) -> str:
+    """What a device selected again took back, in words, e.g. ``mode DF; Support [%] 10``.
+
+    Args:
+        restored: the ``restored`` of a ``device_changed`` event (mode, params, exercise).
+        units: each parameter's unit, for its label.
+    """
+    parts: list[str] = []
+    if "mode" in restored:
+        parts.append(f"mode {restored['mode']}")
+    exercise = restored.get("exercise")
+    if isinstance(exercise, Mapping):
+        name = exercise.get("name") or exercise.get("segment") or exercise.get("kind")
+        parts.append(f"exercise {name}")
+    params = restored.get("params")
+    if isinstance(params, Mapping):
+        parts += [
+            f"{param_label(name, units.get(name, ''))} {float(value):g}"
+            for name, value in params.items()
+        ]
+    return "; ".join(parts)

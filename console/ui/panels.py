@@ -28,7 +28,7 @@ from viser import uplot
 from console.profiles import SessionRecord
 from console.ui.exercises import NOTE_SEPARATOR, ExerciseEditor, editor_for
 from console.ui.inputs import InputError, format_number, parse_number
-from console.ui.labels import metric_label, param_label
+from console.ui.labels import metric_label, param_hint, param_label, shown_unit, with_unit
 from console.ui.presets import PRESETS, preset
 from console.ui.session import exercise_finished
 from sim.anthropometry import SEXES
@@ -310,17 +310,17 @@ class ClientPanel:
             max=float(spec.maximum),
             step=slider_step(spec),
             initial_value=float(targets[spec.name]),
-            hint=f"{spec.description} [{spec.unit}]",
+            hint=param_hint(spec.description, spec.unit),
         )
         typed = self.gui.add_text(
             "set to",
             format_number(targets[spec.name], 4),
-            hint=f"type a value within {spec.minimum:g}..{spec.maximum:g} {spec.unit}; "
-            f"read {TYPED_SETTLE_S:g} s after the last keystroke",
+            hint=with_unit(f"type a value within {spec.minimum:g}..{spec.maximum:g}", spec.unit)
+            + f"; read {TYPED_SETTLE_S:g} s after the last keystroke",
         )
         shown = self.gui.add_text(
             "in force",
-            f"{format_number(in_force[spec.name], 4)} {spec.unit}",
+            with_unit(format_number(in_force[spec.name], 4), spec.unit),
             disabled=True,
             hint="the value in force (it ramps to the requested value)",
         )
@@ -443,7 +443,9 @@ class ClientPanel:
                     raise InputError("this browser observes; press 'Take control' first")
                 # Named as its slider is labelled (the slider's hint gives more).
                 label = str(self.sliders[name][0].label)
-                value = parse_number(box.value, label, spec.minimum, spec.maximum, spec.unit)
+                value = parse_number(
+                    box.value, label, spec.minimum, spec.maximum, shown_unit(spec.unit)
+                )
                 self._request_param(name, value)
             except InputError as exc:
                 self.notify("Refused", str(exc))
@@ -687,7 +689,7 @@ class ClientPanel:
             value = snapshot.params.get(name)
             if value is not None and name in specs:
                 shown.value = (  # type: ignore[misc]
-                    f"{format_number(value, 4)} {specs[name].unit}"  # viser skips equal values
+                    with_unit(format_number(value, 4), specs[name].unit)  # viser skips equal values
                 )
         if not self._is_operator:
             self.sync_controls()

@@ -623,7 +623,8 @@ class Cable4(Device):
     def _check_profile(profile: PatientProfile) -> None:
         if profile.side != "right":
             raise DeviceError(
-                "patient.side must be 'right': the cable4 model is a right-arm exoskeleton"
+                f"patient.side must be 'right', got {profile.side!r}: the cable exoskeleton "
+                "is built for the right arm"
             )
 
     def _profile_of(self, patient: Mapping[str, Any]) -> PatientProfile | None:

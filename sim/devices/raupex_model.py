@@ -559,6 +559,17 @@ def _cuffed_wearer(world: ET.Element, spec: RaupexModelSpec, arm: Arm) -> None:
         size="0.13",
         rgba="0.85 0.7 0.6 0.5",
     )
+    # Neck and head on the trunk's midline: visual only (the trunk is fixed), so that the
+    # figure in the console reads as a person, not a capsule.
+    _el(
+        trunk,
+        "geom",
+        type="capsule",
+        fromto="0 0.18 0.04 0 0.18 0.17",
+        size="0.045",
+        rgba="0.85 0.7 0.6 1",
+    )
+    _el(trunk, "geom", type="sphere", pos="0 0.18 0.27", size="0.1", rgba="0.85 0.7 0.6 1")
     upper = _el(trunk, "body", name=WEARER_UPPER_ARM_BODY)
     if spec.passive_joints:
         _hinge(
