@@ -148,6 +148,16 @@ def expect_notification(page: Page, text: str) -> None:
     expect(page.locator(".mantine-Notification-root").filter(has_text=text).first).to_be_visible()
 
 
+def screenshot_for_docs(page: Page, name: str) -> None:
+    """The page as docs/screenshots shows it, without viser's notice that this headless
+    browser renders WebGL in software (a test machine's trait, not the console's)."""
+    notices = page.locator(".mantine-Notification-root").filter(has_text="Software WebGL")
+    for k in range(notices.count()):
+        with contextlib.suppress(Exception):
+            notices.nth(k).locator("button").first.click(timeout=2000)
+    page.screenshot(path=str(SCREENSHOTS / name))
+
+
 def send_as_page(services: Services, panel: ClientPanel, handle, value) -> None:
     """Deliver a widget update exactly as viser receives one from that browser's page."""
     from viser._messages import GuiUpdateMessage
@@ -291,7 +301,7 @@ def test_start_updates_plots_and_scene(operator, services):
     assert services.app.scene_view.frames > frames
     assert services.sessions.open_session_id is not None
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(SCREENSHOTS / "myoshirt.png"))
+    screenshot_for_docs(page, "myoshirt.png")
 
 
 def test_parameter_change_ramps_the_value_in_force(operator, services):
@@ -417,7 +427,7 @@ def test_the_session_is_stored_and_listed_in_history(operator, services):
     expect(page.get_by_text("trip, reset", exact=False).first).to_be_visible()
     # The metrics read in words with their unit, not as the keys they are stored under.
     expect(page.get_by_text("Force RMSE [N]", exact=False).first).to_be_visible()
-    page.screenshot(path=str(SCREENSHOTS / "history.png"))
+    screenshot_for_docs(page, "history.png")
     page.get_by_role("tab", name="Session").click()
 
 
@@ -443,7 +453,7 @@ def test_second_browser_observes_and_can_only_press_the_estop(browser, operator,
         assert services.engine.device.params.targets()["support_pct"] == target
         assert slider.value == target
         expect(other.get_by_role("button", name="EMERGENCY STOP")).to_be_enabled()
-        other.screenshot(path=str(SCREENSHOTS / "observer.png"))
+        screenshot_for_docs(other, "observer.png")
         other.get_by_role("button", name="EMERGENCY STOP").click()
         wait_until(
             lambda: services.engine.supervisor.status.state == "estop", what="observer e-stop"
@@ -515,7 +525,7 @@ def test_other_device_runs_and_is_shown(operator, services, device):
     wait_until(lambda: services.engine.run_state == "running", what=f"{device} running")
     mark = services.recorder.seq
     wait_until(lambda: services.recorder.seq > mark + 2500, what="2.5 s of motion")
-    page.screenshot(path=str(SCREENSHOTS / f"{device}.png"))
+    screenshot_for_docs(page, f"{device}.png")
     page.get_by_role("button", name="Stop", exact=True).click()
     wait_until(lambda: services.engine.run_state == "idle", what="stopped")
 
