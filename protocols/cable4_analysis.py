@@ -39,7 +39,7 @@ import numpy as np
 
 from protocols import metrics as mx
 from protocols.report_util import figure, markdown_table, save
-from protocols.schema import Condition
+from protocols.schema import Condition, protocol_error
 from protocols.schema import Protocol as ProtocolFile
 from sim.control.cable4_cables import CABLE_NAMES
 from sim.control.cable4_tension import F_MAX_N, F_MIN_N
@@ -119,6 +119,44 @@ class Cable4Analysis:
     def __init__(self) -> None:
         # condition id -> (segments to play, {segment: refusal}); filled by build_device.
         self._plans: dict[str, tuple[list[str], dict[str, str]]] = {}
+
+    def validate(self, protocol: ProtocolFile) -> None:
+        """Refuse, before anything runs, a segment name the paper lacks or one named twice.
+
+        The segments are screened one by one against Table II and the workspace when a
+        condition's device is built, and a segment the device refuses there is reported as
+        not played; a misspelt name ("q5", "Q1") must not pass as such a refusal. A segment
+        named twice would give two rows of one id, of which only one could be kept.
+
+        Raises:
+            ProtocolError: naming the file, line and field, e.g. ``tests[0].exercise.segments``.
+        """
+        for condition in protocol.conditions:
+            exercise = dict(condition.exercise)
+            key = "segment" if "segment" in exercise else "segments"
+            if key not in exercise:
+                continue
+            where = ("tests", condition.test_index, "exercise", key)
+            names = exercise[key] if key == "segments" else [exercise[key]]
+            if not isinstance(names, list) or not names:
+                raise protocol_error(
+                    protocol, where, f"expected a non-empty list from {list(SEGMENT_LABELS)}"
+                )
+            for name in names:
+                if name not in SEGMENT_LABELS:
+                    raise protocol_error(
+                        protocol,
+                        where,
+                        f"expected segments from {list(SEGMENT_LABELS)}, got {name!r}",
+                    )
+            repeated = sorted({n for n in names if names.count(n) > 1})
+            if repeated:
+                raise protocol_error(
+                    protocol,
+                    where,
+                    f"expected each segment once, got {', '.join(map(repr, repeated))} more "
+                    "than once (use repetitions to play a segment again)",
+                )
 
     def build_device(self, protocol: ProtocolFile, condition: Condition) -> Cable4:
         patient = condition.participant.profile if condition.participant else None

@@ -64,7 +64,11 @@ from sim.control.raupex_dynamics import (
     cuff_joint_stiffness,
     static_cuff_deviation,
 )
-from sim.control.raupex_exercises import DEFAULT_EXERCISE_FILE, load_exercises
+from sim.control.raupex_exercises import (
+    DEFAULT_EXERCISE_FILE,
+    ExerciseFileError,
+    load_exercises,
+)
 from sim.devices.raupex import Raupex
 from sim.devices.raupex_wearer import ArmDynamics
 from sim.patient import PatientProfile
@@ -211,33 +215,56 @@ class RaupexAnalysis:
         Raises:
             ProtocolError: naming the file, line and field, e.g. ``participants[0].exercises[2]``.
         """
-        library = load_exercises(DEFAULT_EXERCISE_FILE)
+        path = library_file(protocol)
+        try:
+            library = load_exercises(path)
+        except ExerciseFileError as exc:
+            raise protocol_error(protocol, ("protocol", "exercise_library"), str(exc)) from None
         for j, participant in enumerate(protocol.participants):
+            if participant.exercises and not any(
+                _reads_participant_exercises(c) and c.participant is participant
+                for c in protocol.conditions
+            ):
+                # Every active test names its own exercise, so the list would be dropped.
+                raise protocol_error(
+                    protocol,
+                    ("participants", j, "exercises"),
+                    "expected no exercises list here: no test reads it (an active test plays "
+                    "the participant's list only when its own exercise names none; remove "
+                    "exercise.name from the test, or this list)",
+                )
             for k, name in enumerate(participant.exercises):
                 if name not in library.names:
                     expected = (
                         f"expected an exercise of the device's library "
-                        f"({DEFAULT_EXERCISE_FILE.name}), one of {list(library.names)}, "
+                        f"({path.name}), one of {list(library.names)}, "
                         f"got {name!r}"
                     )
                     raise protocol_error(protocol, ("participants", j, "exercises", k), expected)
 
     def build_device(self, protocol: ProtocolFile, condition: Condition) -> Raupex:
         patient = condition.participant.profile if condition.participant else PatientProfile()
-        return Raupex(patient, mode=_CONTROLLER_MODE[condition.controller])
+        return Raupex(
+            patient,
+            mode=_CONTROLLER_MODE[condition.controller],
+            exercise_file=library_file(protocol),
+        )
 
     def setup_commands(self, protocol: ProtocolFile, condition: Condition) -> list[dict[str, Any]]:
         exercise = dict(condition.exercise)
         participant = condition.participant
         if condition.test == "passive":
             exercise.setdefault("kind", "random")
-        elif not {"name", "sequence", "complexity"} & set(exercise):
-            if participant is None or not participant.exercises:
+        elif _reads_participant_exercises(condition):
+            if participant is not None and participant.exercises:
+                exercise["sequence"] = list(participant.exercises)
+            elif not set(exercise) - _EX_OPTIONS:
                 raise ValueError(
-                    f"{condition.id}: an active test needs exercise.name or the participant's "
-                    "exercises list"
+                    f"{condition.id}: an active test needs an exercise: exercise.name (e.g. "
+                    '"Ex_31"), exercise.complexity with exercise.speed, exercise.sequence, or '
+                    "the participant's exercises list"
                 )
-            exercise["sequence"] = list(participant.exercises)
+            # Otherwise a key the device does not know (a misspelt "name"): its check names it.
         exercise.setdefault("repetitions", condition.repetitions)
         commands: list[dict[str, Any]] = [{"op": "select_exercise", "exercise": exercise}]
         params = {k: v for k, v in protocol.settings.items() if k != "note"}
@@ -363,6 +390,12 @@ class RaupexAnalysis:
         self, protocol: ProtocolFile, results: list[Any], document: dict[str, Any], out: Path
     ) -> None:
         lines = [f"# {protocol.name}", "", protocol.description, ""]
+        if protocol.exercise_library is not None:
+            lines += [
+                f"Exercise library: `{protocol.exercise_library}` (the protocol's own, in place "
+                f"of the shipped {DEFAULT_EXERCISE_FILE.name}).",
+                "",
+            ]
         checks: list[tuple[str, bool | None, str]] = []
         lines += safety_trips_section(
             results,
@@ -375,7 +408,7 @@ class RaupexAnalysis:
         if passive:
             lines += _table_5_section(passive, active, out, checks)
         lines += _torque_share_section(active + passive)
-        lines += _differences_section(active, passive)
+        lines += _differences_section(active, passive, library_file(protocol))
         lines += ["## What must hold", ""]
         lines += markdown_table(
             ["check", "result", "evidence"],
@@ -390,6 +423,21 @@ class RaupexAnalysis:
             "recording.mcap (one topic pair per condition).",
         ]
         (out / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def library_file(protocol: ProtocolFile) -> Path:
+    """The exercise library a protocol plays: its ``exercise_library`` or the shipped one."""
+    return protocol.exercise_library or DEFAULT_EXERCISE_FILE
+
+
+_EX_OPTIONS = {"repetitions", "relaxed", "kind"}
+"""Keys of an active exercise that do not choose it."""
+
+
+def _reads_participant_exercises(condition: Condition) -> bool:
+    """An active condition whose test names no exercise plays its participant's list."""
+    named = {"name", "sequence", "complexity"} & set(condition.exercise)
+    return condition.test == "active" and not named
 
 
 # -- metric helpers ------------------------------------------------------------------------------
@@ -963,9 +1011,9 @@ def _torque_share_section(results: list[Any]) -> list[str]:
     ]
 
 
-def _speed_levels_text() -> str:
-    """What the set-point ramp lets each speed level reach on the shipped exercise library."""
-    library = load_exercises(DEFAULT_EXERCISE_FILE)
+def _speed_levels_text(library_path: Path) -> str:
+    """What the set-point ramp lets each speed level reach on the exercise library played."""
+    library = load_exercises(library_path)
     levels = sorted({e.speed_level for e in library.exercises})
     one_level = [e for e in library.exercises if e.speed_level == levels[0]]
     n_moves = sum(len(e.move_distances_rad()) for e in one_level)
@@ -995,9 +1043,13 @@ def _speed_levels_text() -> str:
     )
 
 
-def _differences_section(active: list[Any], passive: list[Any]) -> list[str]:
+def _differences_section(active: list[Any], passive: list[Any], library_path: Path) -> list[str]:
     return [
         "## Where and why the simulation differs from the paper",
+        "",
+        "The figures quoted in this section were measured on the shipped protocols "
+        "(raupex_active.toml, raupex_passive.toml, operators A-D); this run's own are in the "
+        "tables above.",
         "",
         "- **AE is an operator-robot error (eq. 7)**: in the simulation it comes from the arm's "
         "sag in the compliant cuffs (its weight on a 2000 N/m strap; `AE_k_static` in results.json "
@@ -1025,7 +1077,7 @@ def _differences_section(active: list[Any], passive: list[Any]) -> list[str]:
         "arm's load; its residuals (the arm's lag in the cuffs, the 10 Hz acceleration estimate "
         "the model uses, misalignment) are what the paper calls the 'representative change', and "
         "the paper's belts measured only part of the force (sec. 3.1).",
-        _speed_levels_text(),
+        _speed_levels_text(library_path),
         "- **Transition windows**: a transition is a joint leaving or reaching a limit point "
         "(its set point accelerating or braking). Taken as the state machine's state changes "
         "instead, the upper-cuff check failed for operators A, B and D (ratios 1.02, 1.07, 0.88): "

@@ -10,6 +10,11 @@ on later: the device's own ``validate(protocol)`` hook (where its analysis has o
 field and line) and every condition's set-up, each device built and its set-up commands
 validated by an engine without running it. A condition that fails while it runs raises
 ``ConditionError`` naming it; what the run recorded so far stays in ``parts/``.
+
+Each part ends with a marker saying how its condition ended (finished, interrupted by SIGINT
+or SIGTERM, failed; ``protocols.recording.part_end``). An earlier run's ``parts/`` in the output
+folder is moved aside (``parts.previous-N``) before a run starts, never mixed with the new
+parts nor deleted.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ import multiprocessing
 import os
 import re
 import shutil
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -30,12 +36,14 @@ import numpy as np
 
 from protocols import worker_processes
 from protocols.analysis import Analysis, analysis_for
-from protocols.recording import McapRecorder, merge_recordings
+from protocols.recording import McapRecorder, PartEnd, merge_recordings
 from protocols.schema import Condition, Protocol, ProtocolError, load_protocol, protocol_error
 from sim.engine import Engine, Snapshot
 
 LOG_RATE_HZ = 200.0
 """The paper's logging rate; analysis signals are kept at this rate."""
+SET_ASIDE = "parts.previous-{n}"
+"""Where an earlier run's ``parts/`` goes when a run starts in its folder (first free n >= 1)."""
 
 
 class ConditionError(RuntimeError):
@@ -95,7 +103,8 @@ def run_condition(protocol: Protocol, condition: Condition, parts_dir: Path) -> 
     recording = parts_dir / f"{_safe_name(condition.id)}.mcap"
     recorder = McapRecorder(recording)
     # From here on the recording is closed whatever ends the run, an interrupt during the
-    # set-up included, so that what it holds is complete.
+    # set-up included, so that what it holds is complete, and it says what ended it.
+    ended: BaseException | None = None
     try:
         engine.add_listener(recorder.write_event)
         for command in analysis.setup_commands(protocol, condition):
@@ -115,8 +124,11 @@ def run_condition(protocol: Protocol, condition: Condition, parts_dir: Path) -> 
         finally:
             engine.submit({"op": "stop"}, source="protocol")
             engine.tick()
+    except BaseException as exc:
+        ended = exc
+        raise
     finally:
-        recorder.close()
+        recorder.close(_part_end(ended))
     signals = collector.arrays()
     if collector.trip_index is None:
         metrics = analysis.metrics(condition, signals, device)
@@ -126,6 +138,19 @@ def run_condition(protocol: Protocol, condition: Condition, parts_dir: Path) -> 
         metrics = analysis.partial_metrics(condition, collector.arrays_before_trip(), device)
         metrics["safety_trip"] = engine.supervisor.status.reason
     return ConditionResult(condition, metrics, signals, engine.t_s, recording)
+
+
+def _part_end(ended: BaseException | None) -> PartEnd:
+    """How a condition's recording ended, from what ended it (None: the exercise ran out).
+
+    The stop events of an interrupted condition are those of a finished one; the marker tells
+    them apart, with the signal that interrupted it.
+    """
+    if ended is None:
+        return PartEnd("finished")
+    if isinstance(ended, KeyboardInterrupt):
+        return PartEnd("interrupted", worker_processes.interrupt_signal().name)
+    return PartEnd("failed", f"{type(ended).__name__}: {ended}")
 
 
 def _run_indexed(args: tuple[Protocol, int, Path]) -> ConditionResult:
@@ -181,6 +206,12 @@ def _check_setup(protocol: Protocol, analysis: Analysis, condition: Condition) -
         where: tuple[str | int, ...] = test
         if protocol.variant is not None and re.match(r"variant\b", str(exc)):
             where = ("protocol", "variant")
+        profile_field = re.match(r"patient\.(\w+)", str(exc))
+        if profile_field and condition.participant is not None:
+            # The device refuses the participant's body (e.g. a left arm on a right-arm
+            # device): point at the participant's key, not the test.
+            j = [p.id for p in protocol.participants].index(condition.participant.id)
+            where = ("participants", j, profile_field.group(1))
         raise protocol_error(protocol, where, _refused(protocol, condition, str(exc))) from None
     try:
         commands = analysis.setup_commands(protocol, condition)
@@ -226,6 +257,7 @@ def run_protocol(
     jobs: int = 1,
     progress: Callable[[int, int, str], None] | None = None,
     only: Sequence[str] | None = None,
+    notice: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Run a protocol file; write results.json, report.md (+ PNGs) and recording.mcap into ``out_dir``.
 
@@ -236,9 +268,12 @@ def run_protocol(
     Args:
         path: protocol TOML file.
         out_dir: output folder (created).
-        jobs: parallel processes for independent conditions (1 = in this process).
+        jobs: parallel processes for independent conditions (1 = in this process, beside a
+            guardian process that finishes a recording a SIGKILL of this process cut).
         progress: called (done, total, condition id) after each condition.
         only: run just the conditions whose id starts with one of these prefixes.
+        notice: called with a one-line notice (an earlier run's ``parts/`` moved aside);
+            printed to standard error by default.
 
     Returns:
         The results document that was written to results.json.
@@ -246,12 +281,30 @@ def run_protocol(
     Raises:
         ProtocolError: a bad file, or ``only`` matching no condition (nothing written).
         ConditionError: a condition failed while it ran (what was recorded stays in parts/).
+        KeyboardInterrupt: SIGINT (however the process was started: SIGINT ignored by its
+            parent included), or SIGTERM where the caller makes it one (``rehab run`` does).
     """
+    with worker_processes.run_signals():
+        return _run_protocol(path, Path(out_dir), jobs, progress, only, notice or _print_notice)
+
+
+def _print_notice(line: str) -> None:
+    print(line, file=sys.stderr)
+
+
+def _run_protocol(
+    path: str | Path,
+    out: Path,
+    jobs: int,
+    progress: Callable[[int, int, str], None] | None,
+    only: Sequence[str] | None,
+    notice: Callable[[str], None],
+) -> dict[str, Any]:
+    """``run_protocol`` once its signals are set up."""
     protocol = load_protocol(path)
     check_protocol(protocol)
     indices = select_conditions(protocol, only)
-    out = Path(out_dir)
-    with _parts_dir(out) as parts_dir:
+    with _parts_dir(out, notice) as parts_dir:
         results = _run_conditions(protocol, indices, parts_dir, jobs, progress)
         order = {c.id: n for n, c in enumerate(protocol.conditions)}
         results.sort(key=lambda r: order[r.condition.id])
@@ -264,10 +317,12 @@ def run_protocol(
 
 
 @contextmanager
-def _parts_dir(out: Path) -> Iterator[Path]:
+def _parts_dir(out: Path, notice: Callable[[str], None]) -> Iterator[Path]:
     """``out/parts`` for the conditions' recordings, merged into ``recording.mcap`` and removed
     after a complete run.
 
+    An earlier run's ``parts`` (an interrupted or failed run's only recordings) is moved aside
+    first (``_set_aside``), so that this run neither mixes its parts with those nor deletes them.
     A failed or interrupted run keeps what it recorded (the finished conditions' recordings and
     the readable part of the one that failed: MCAP chunks reach the disk as they fill); only an
     empty ``parts`` is removed, and ``out`` too if the run created it and it stays empty.
@@ -275,7 +330,10 @@ def _parts_dir(out: Path) -> Iterator[Path]:
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     parts_dir = out / "parts"
-    parts_dir.mkdir(exist_ok=True)
+    aside = _set_aside(parts_dir)
+    if aside is not None:
+        notice(f"{parts_dir} held an earlier run's recordings: moved them to {aside}")
+    parts_dir.mkdir(exist_ok=True)  # an empty one left by an earlier run is used as it is
     try:
         yield parts_dir
     except BaseException:
@@ -287,6 +345,20 @@ def _parts_dir(out: Path) -> Iterator[Path]:
     shutil.rmtree(parts_dir, ignore_errors=True)
 
 
+def _set_aside(parts_dir: Path) -> Path | None:
+    """Move an earlier run's ``parts_dir`` whole to the first ``parts.previous-N`` that does not
+    exist; return where it went (None when there was none, or an empty folder, kept for use)."""
+    if not os.path.lexists(parts_dir):
+        return None
+    if parts_dir.is_dir() and not parts_dir.is_symlink() and not any(parts_dir.iterdir()):
+        return None
+    n = 1
+    while os.path.lexists(aside := parts_dir.with_name(SET_ASIDE.format(n=n))):
+        n += 1
+    parts_dir.rename(aside)
+    return aside
+
+
 def _run_conditions(
     protocol: Protocol,
     indices: list[int],
@@ -295,18 +367,43 @@ def _run_conditions(
     progress: Callable[[int, int, str], None] | None,
 ) -> list[ConditionResult]:
     """Run the selected conditions, in this process or in ``jobs`` processes."""
+    if jobs <= 1 or len(indices) <= 1:
+        # A worker closes its recording when the run's process dies (the kernel's SIGTERM);
+        # here a guardian process finishes the recording a SIGKILL of this process cut.
+        with worker_processes.guarded_parts(parts_dir):
+            return _run_here(protocol, indices, parts_dir, progress)
+    return _run_in_pool(protocol, indices, parts_dir, jobs, progress)
+
+
+def _run_here(
+    protocol: Protocol,
+    indices: list[int],
+    parts_dir: Path,
+    progress: Callable[[int, int, str], None] | None,
+) -> list[ConditionResult]:
+    """Run the selected conditions one after the other in this process."""
+    results: list[ConditionResult] = []
+    for i in indices:
+        condition = protocol.conditions[i]
+        try:
+            results.append(run_condition(protocol, condition, parts_dir))
+        except Exception as exc:
+            raise _condition_error(condition, exc, parts_dir) from exc
+        if progress:
+            progress(len(results), len(indices), condition.id)
+    return results
+
+
+def _run_in_pool(
+    protocol: Protocol,
+    indices: list[int],
+    parts_dir: Path,
+    jobs: int,
+    progress: Callable[[int, int, str], None] | None,
+) -> list[ConditionResult]:
+    """Run the selected conditions in ``jobs`` worker processes, one handed to each at a time."""
     results: list[ConditionResult] = []
     total = len(indices)
-    if jobs <= 1 or total <= 1:
-        for i in indices:
-            condition = protocol.conditions[i]
-            try:
-                results.append(run_condition(protocol, condition, parts_dir))
-            except Exception as exc:
-                raise _condition_error(condition, exc, parts_dir) from exc
-            if progress:
-                progress(len(results), total, condition.id)
-        return results
     context = multiprocessing.get_context("spawn")
     waiting = iter(indices)
     before = multiprocessing.active_children()
@@ -346,7 +443,8 @@ def _run_conditions(
             # failure the running ones end first; an interruption (Ctrl-C reaches them too,
             # a signal to this process only does not) stops them, and their recordings close.
             if isinstance(exc, KeyboardInterrupt):
-                worker_processes.interrupt(running, worker_processes.workers_since(before))
+                workers = worker_processes.workers_since(before)
+                worker_processes.interrupt(running, workers, worker_processes.interrupt_signal())
             pool.shutdown(wait=True, cancel_futures=True)
             raise
     return results

@@ -15,6 +15,7 @@ Layout (docs/protocols.md)::
     device = "myoshirt"
     variant = "testbench"            # device-specific, optional
     seed = 1
+    exercise_library = "ex.toml"     # RAUPEX only, optional: a library of the lab's own
     description = "..."
 
     [settings]                       # optional analysis and device settings
@@ -56,6 +57,19 @@ DEVICE_CONTROLLERS = {
     "raupex": ("fsm", "impedance"),
     "cable4": ("pd_ff",),
 }
+
+TEST_CONTROLLERS = {
+    ("raupex", "active"): ("fsm",),
+    ("raupex", "passive"): ("impedance",),
+}
+"""Tests that only one of the device's controllers can run: RAUPEX's active test is the state
+machine's (Table 4), the passive test the impedance mode's (Table 5). Elsewhere every
+controller of the device may run every test."""
+EXERCISE_LIBRARY_DEVICES = ("raupex",)
+"""Devices whose exercises are a library file a protocol may replace (``exercise_library``)."""
+WORN_TESTS = {("myoshirt", "tracking")}
+"""Tests of a device worn by a person, which need ``[[participants]]``: the movement-tracking
+analysis is per participant (paper 000, II-F)."""
 
 
 class ProtocolError(ValueError):
@@ -115,6 +129,9 @@ class Protocol:
     conditions: tuple[Condition, ...] = field(default_factory=tuple)
     participants: tuple[Participant, ...] = field(default_factory=tuple)
     source: str = field(default="", repr=False, compare=False)
+    exercise_library: Path | None = None
+    """An exercise library file of the lab's own (RAUPEX), relative paths resolved against the
+    protocol file's folder; None plays the device's shipped library."""
 
 
 _HEADER = re.compile(
@@ -285,7 +302,11 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
     c = _Checker(path, text)
     c.allowed(data, (), {"protocol", "settings", "tests", "participants"})
     head = c.get(data, (), "protocol", dict, "a [protocol] table")
-    c.allowed(head, ("protocol",), {"name", "device", "variant", "seed", "description"})
+    c.allowed(
+        head,
+        ("protocol",),
+        {"name", "device", "variant", "seed", "description", "exercise_library"},
+    )
     name = c.get(head, ("protocol",), "name", str, "a name")
     device = c.get(head, ("protocol",), "device", str, f"one of {sorted(DEVICE_CONTROLLERS)}")
     if device not in DEVICE_CONTROLLERS:
@@ -293,6 +314,14 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
     variant = c.get(head, ("protocol",), "variant", str, "a device variant name", None)
     seed = c.get(head, ("protocol",), "seed", int, "an integer seed", 0)
     description = c.get(head, ("protocol",), "description", str, "text", "")
+    library = c.get(head, ("protocol",), "exercise_library", str, "a file path", None)
+    if library is not None and device not in EXERCISE_LIBRARY_DEVICES:
+        raise c.fail(
+            ("protocol", "exercise_library"),
+            f"no exercise library on {device} (exercise libraries are files of "
+            f"{', '.join(EXERCISE_LIBRARY_DEVICES)})",
+        )
+    library_path = None if library is None else (path.parent / library)
     settings = c.get(data, (), "settings", dict, "a [settings] table", {})
 
     raw_participants = c.get(
@@ -331,6 +360,13 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
                     f"controllers from {list(controllers_valid)}",
                     controller_name,
                 )
+            runs_it = TEST_CONTROLLERS.get((device, test), controllers_valid)
+            if controller_name not in runs_it:
+                raise c.fail(
+                    (*where, "controllers"),
+                    f"the controller of the {test} test, {list(runs_it)}",
+                    controller_name,
+                )
         exercise = c.get(
             raw, where, "exercise", dict, 'an exercise table, e.g. { kind = "ramp" }', {}
         )
@@ -341,6 +377,8 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
             raise c.fail(
                 (*where, "participants"), "[[participants]] tables when a test uses participants"
             )
+        if (device, test) in WORN_TESTS and not use_participants:
+            raise c.fail(where, f"[[participants]] tables: the {test} test is worn by a person")
         for controller in controllers:
             for participant in participants if use_participants else [None]:
                 cid = f"{test}/{controller}" + (f"/{participant.id}" if participant else "")
@@ -371,6 +409,7 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
         tuple(conditions),
         tuple(participants),
         text,
+        library_path,
     )
 
 
@@ -385,8 +424,9 @@ _PARTICIPANT_BODY = {
 (a 1.75 m, 75 kg man) would run a different person's experiment in silence. Impairment, side and
 the body error have neutral defaults (healthy, right, none)."""
 PARTICIPANT_EXERCISES_DEVICES = ("raupex",)
-"""The devices whose analysis reads a participant's own list of ``exercises`` (RAUPEX's Table
-4); elsewhere the exercise is the test's, and a participant's list would be ignored."""
+"""The devices whose analysis reads a participant's own list of ``exercises`` and count of
+``repetitions`` (RAUPEX's Table 4 and 5); elsewhere both are the test's, and a participant's
+would be ignored."""
 
 
 def _participant(c: _Checker, raw: Any, i: int, device: str) -> Participant:
@@ -399,6 +439,12 @@ def _participant(c: _Checker, raw: Any, i: int, device: str) -> Participant:
             (*where, "exercises"),
             f"no participant exercises on {device} (its tests set the exercise in [[tests]]; "
             f"a participant's own list is read on {', '.join(PARTICIPANT_EXERCISES_DEVICES)})",
+        )
+    if "repetitions" in raw and device not in PARTICIPANT_EXERCISES_DEVICES:
+        raise c.fail(
+            (*where, "repetitions"),
+            f"no participant repetitions on {device} (its tests set them in their exercise; "
+            f"a participant's own count is read on {', '.join(PARTICIPANT_EXERCISES_DEVICES)})",
         )
     c.allowed(raw, where, _PARTICIPANT_KEYS | {f.name for f in fields(PatientProfile)})
     pid = c.get(raw, where, "id", str, "a participant id")

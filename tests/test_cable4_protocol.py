@@ -12,8 +12,9 @@ import pytest
 
 from protocols.recording import read_messages
 from protocols.runner import run_protocol
-from protocols.schema import load_protocol
+from protocols.schema import ProtocolError, load_protocol
 from sim.control.cable4_trajectory import PAPER_SEGMENTS
+from tests.protocol_support import edited_copy
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).parent / "data"
@@ -112,3 +113,42 @@ def test_a_tripped_run_reports_partial_metrics(tmp_path: Path) -> None:
     assert re.search(r"beyond limit 12\.0+ N", m["safety_trip"])
     assert m["error"] == "not completed before the safety trip"
     assert m["rmse_q1_deg"] is None or math.isfinite(m["rmse_q1_deg"])
+
+
+@pytest.mark.parametrize(
+    ("segments", "fragment"),
+    [
+        ('["q1", "q5"]', "expected segments from ['q1', 'q2', 'q3', 'q4'], got 'q5'"),
+        ('["Q1"]', "got 'Q1'"),
+        ('["q1", "q1"]', "expected each segment once, got 'q1' more than once"),
+    ],
+    ids=["unknown", "capitalised", "repeated"],
+)
+def test_a_misnamed_or_repeated_segment_is_refused_at_its_field_before_anything_runs(
+    tmp_path: Path, segments: str, fragment: str
+) -> None:
+    """A misspelt segment passed as a refused one and crashed the run after it had started; a
+    repeated one gave one row for two plays."""
+    path = edited_copy(tmp_path, DATA / "cable4_short.toml", '["q1", "q3", "q4"]', segments)
+    out = tmp_path / "out"
+    with pytest.raises(ProtocolError) as info:
+        run_protocol(path, out)
+    line = next(
+        n for n, t in enumerate(path.read_text().splitlines(), 1) if t.startswith("exercise")
+    )
+    message = str(info.value)
+    assert f"{path}:{line}: field 'tests[0].exercise.segments': expected" in message
+    assert fragment in message
+    assert not out.exists()
+
+
+def test_a_left_arm_is_refused_at_the_participants_side(tmp_path: Path) -> None:
+    participant = '\n[[participants]]\nid = "L"\nsex = "male"\nheight_m = 1.7\nmass_kg = 70.0\n'
+    path = tmp_path / "left.toml"
+    path.write_text((DATA / "cable4_short.toml").read_text() + participant + 'side = "left"\n')
+    with pytest.raises(ProtocolError) as info:
+        run_protocol(path, tmp_path / "out")
+    lines = path.read_text().splitlines()
+    line = next(n for n, text in enumerate(lines, 1) if text.startswith("side"))
+    assert f"{path}:{line}: field 'participants[0].side'" in str(info.value)
+    assert "built for the right arm" in str(info.value)

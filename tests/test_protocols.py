@@ -107,6 +107,15 @@ BAD_FILES = {
         ":5: field 'tests[0].test'",
     ),
     "syntax": ("[protocol\nname='x'\n", "not valid TOML"),
+    "tracking_without_participants": (  # ran, crashed in its report, left invalid results
+        "[protocol]\nname='x'\ndevice='myoshirt'\n[[tests]]\ntest='tracking'\ncontrollers=['IF']\n",
+        ":4: field 'tests[0]': expected [[participants]] tables: the tracking test is worn",
+    ),
+    "participant_repetitions_unread": (
+        "[protocol]\nname='x'\ndevice='myoshirt'\n[[tests]]\ntest='tracking'\ncontrollers=['IF']\n"
+        "[[participants]]\nid='P1'\nsex='male'\nheight_m=1.8\nmass_kg=80.0\nrepetitions=3\n",
+        ":12: field 'participants[0].repetitions': expected no participant repetitions on myoshirt",
+    ),
     "duplicate_condition": (
         "[protocol]\nname='x'\ndevice='myoshirt'\nvariant='testbench'\n[[tests]]\ntest='ramp'\ncontrollers=['IF']\n"
         "[[tests]]\ntest='ramp'\ncontrollers=['IF']\n",

@@ -16,6 +16,7 @@ from sim.control.raupex_exercises import (
     COMPLEXITY_LEVELS,
     DEFAULT_EXERCISE_FILE,
     SPEED_LEVELS,
+    TARGET_MARGIN_DEG,
     Exercise,
     ExerciseError,
     ExerciseFileError,
@@ -369,10 +370,28 @@ def test_parser_names_file_exercise_field_and_expectation(tmp_path):
         "state 3",
         "forearm_up",
         "elbow_deg",
-        "0..135",
+        "0..130",
         "150",
     ):
         assert part in msg
+
+
+def test_limit_points_stay_clear_of_the_soft_limits(tmp_path):
+    """A limit point within Table 2 but inside the supervisor's soft-limit zone was accepted,
+    and playing it tripped the device (shoulder 134 deg against the 132.5 deg soft limit)."""
+    from sim.devices.raupex import SOFT_LIMIT_MARGIN_DEG
+
+    # Sec. 4.2's 5 % overshoot on a 50 deg move must fit between a target and a soft limit.
+    assert TARGET_MARGIN_DEG >= SOFT_LIMIT_MARGIN_DEG + 0.05 * 50.0
+    text = DEFAULT_EXERCISE_FILE.read_text(encoding="utf-8")
+    old = 'name = "forearm_up"\nshoulder_deg = 75.0'
+    assert old in text
+    for shoulder in ("134.0", "-28.0"):
+        bad = text.replace(old, f'name = "forearm_up"\nshoulder_deg = {shoulder}', 1)
+        with pytest.raises(ExerciseFileError, match=r"shoulder_deg.*-25\.\.130 deg"):
+            load_exercises(_write(tmp_path, bad))
+    edge = text.replace(old, 'name = "forearm_up"\nshoulder_deg = 130.0', 1)
+    assert load_exercises(_write(tmp_path, edge)).get(2, 1) is not None
 
 
 @pytest.mark.parametrize(

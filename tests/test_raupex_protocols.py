@@ -9,8 +9,10 @@ import jsonschema
 import numpy as np
 import pytest
 
+from protocols.analysis import analysis_for
 from protocols.runner import run_protocol
 from protocols.schema import ProtocolError, load_protocol
+from sim.control.raupex_exercises import DEFAULT_EXERCISE_FILE
 from tests.protocol_support import edited_copy
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -160,7 +162,25 @@ def test_a_number_in_a_participants_exercises_is_refused_as_a_wrong_type(tmp_pat
         (
             'exercise = { name = "Ex_31", repetitions = 3, relaxed = true }',
             "exercise = { repetitions = 3, relaxed = true }",
-            ":25: field 'tests[1].exercise': active/fsm/A: an active test needs exercise.name",
+            ":25: field 'tests[1].exercise': active/fsm/A: an active test needs an exercise: "
+            'exercise.name (e.g. "Ex_31")',
+        ),
+        (  # a misspelt "name" is named, not reported as no exercise
+            'exercise = { name = "Ex_31", repetitions = 3, relaxed = true }',
+            'exercise = { nmae = "Ex_31", repetitions = 3, relaxed = true }',
+            ":25: field 'tests[1].exercise.nmae': refused by the raupex device",
+        ),
+        (  # the impedance mode ran the active test and scored it against Table 4
+            'controllers = ["fsm"]',
+            'controllers = ["impedance"]',
+            ":24: field 'tests[1].controllers': expected the controller of the active test, "
+            "['fsm'], got 'impedance'",
+        ),
+        (  # a list the named exercise would have replaced in silence
+            'repetitions = 6\n\n[[participants]]\nid = "B"',
+            'repetitions = 6\nexercises = ["Ex_11"]\n\n[[participants]]\nid = "B"',
+            ":36: field 'participants[0].exercises': expected no exercises list here: no test "
+            "reads it",
         ),
     ],
     ids=[
@@ -170,6 +190,9 @@ def test_a_number_in_a_participants_exercises_is_refused_as_a_wrong_type(tmp_pat
         "setting",
         "test",
         "no_exercise",
+        "misspelt_name",
+        "controller_of_another_test",
+        "participant_exercises_unread",
     ],
 )
 def test_a_bad_exercise_or_setting_is_refused_at_its_field_before_anything_runs(
@@ -361,3 +384,64 @@ def test_the_outside_peak_text_says_when_a_trip_cut_the_run_short() -> None:
     assert "ended 4.36 s in with a safety trip (elbow error)" in text
     assert "the return to zero among them" in text
     assert "safety trip" not in _outside_peak_text([result({**below, "completed": True})], "upper")
+
+
+# -- a lab's own exercise library ---------------------------------------------------------------
+def _library_protocol(tmp_path: Path, library: str) -> Path:
+    path = tmp_path / "lab.toml"
+    path.write_text(
+        f'[protocol]\nname = "lab"\ndevice = "raupex"\nexercise_library = "{library}"\n\n'
+        '[[tests]]\ntest = "active"\ncontrollers = ["fsm"]\n'
+        'exercise = { name = "Ex_21", repetitions = 1 }\n\n'
+        '[[participants]]\nid = "S01"\nsex = "male"\nheight_m = 1.7\nmass_kg = 70.0\n'
+    )
+    return path
+
+
+def test_a_protocol_plays_the_labs_own_exercise_library(tmp_path: Path) -> None:
+    """The library is data a lab may replace; a protocol names its file beside it."""
+    shipped = DEFAULT_EXERCISE_FILE.read_text(encoding="utf-8")
+    old = 'name = "forearm_up"\nshoulder_deg = 75.0\nelbow_deg = 90.0'
+    assert old in shipped
+    (tmp_path / "ours.toml").write_text(
+        shipped.replace(old, 'name = "forearm_up"\nshoulder_deg = 75.0\nelbow_deg = 110.0', 1)
+    )
+    protocol = load_protocol(_library_protocol(tmp_path, "ours.toml"))
+    assert protocol.exercise_library == tmp_path / "ours.toml"
+    device = analysis_for("raupex").build_device(protocol, protocol.conditions[0])
+    targets = [s.target_deg for s in device.library.get(2, 1).states]
+    assert (75.0, 110.0) in [tuple(round(v, 6) for v in t) for t in targets]
+
+
+@pytest.mark.parametrize(
+    ("library", "fragment"),
+    [
+        ("missing.toml", "cannot read exercise file"),
+        ("near_the_stop.toml", "field 'shoulder_deg': expected a number within -25..130 deg"),
+    ],
+)
+def test_a_bad_exercise_library_is_refused_at_its_line_before_anything_runs(
+    tmp_path: Path, library: str, fragment: str
+) -> None:
+    shipped = DEFAULT_EXERCISE_FILE.read_text(encoding="utf-8")
+    (tmp_path / "near_the_stop.toml").write_text(
+        shipped.replace(
+            'name = "forearm_up"\nshoulder_deg = 75.0',
+            'name = "forearm_up"\nshoulder_deg = 134.0',
+            1,
+        )
+    )
+    path = _library_protocol(tmp_path, library)
+    message = _refusal(path, tmp_path / "out")
+    assert f"{path}:4: field 'protocol.exercise_library': {tmp_path / library}" in message
+    assert fragment in message
+
+
+def test_an_exercise_library_on_another_device_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "x.toml"
+    path.write_text(
+        '[protocol]\nname = "x"\ndevice = "cable4"\nexercise_library = "ex.toml"\n'
+        '[[tests]]\ntest = "cubic"\ncontrollers = ["pd_ff"]\n'
+    )
+    with pytest.raises(ProtocolError, match=r":4: field 'protocol.exercise_library'"):
+        load_protocol(path)

@@ -66,6 +66,21 @@ MAX_TOLERANCE_DEG = 10.0
 MAX_JOINT_SPEED_DEG_S = 360.0
 MAX_JOINT_ACCELERATION_DEG_S2 = 1.0e5
 SCHEMA_VERSION = 1
+TARGET_MARGIN_DEG = 5.0
+"""How far inside Table 2's stops a limit point must stand [deg], except at elbow extension.
+
+The safety supervisor's soft limits stand 2.5 deg inside the stops (``sim.devices.raupex``),
+and sec. 4.2 reports 2-5 % overshoot, up to 2.5 deg on the library's moves of about 50 deg: a
+target closer than 5 deg would trip the soft limit by its own overshoot. Elbow extension has no
+soft limit (0 deg, the arm hanging, is the elbow's home on its stop)."""
+
+
+def target_range_deg(
+    joint_range_deg: tuple[float, float], home_at_lower: bool
+) -> tuple[float, float]:
+    """The limit points' range within a joint's Table 2 range [deg] (``TARGET_MARGIN_DEG``)."""
+    lo, hi = joint_range_deg
+    return (lo if home_at_lower else lo + TARGET_MARGIN_DEG, hi - TARGET_MARGIN_DEG)
 
 
 class ExerciseError(ValueError):
@@ -82,7 +97,8 @@ class ExerciseState:
 
     Attributes:
         name: label shown to the therapist, e.g. "upper_arm_up".
-        target_rad: (shoulder, elbow) set point [rad], within Table 2's ranges.
+        target_rad: (shoulder, elbow) set point [rad], within Table 2's ranges (a library
+            file's limit points also 5 deg clear of the stops, ``TARGET_MARGIN_DEG``).
         hold_s: time the joints must stay at the target before the transition [s], >= 0.
     """
 
@@ -321,13 +337,17 @@ def _parse_state(ctx: _Ctx, where: str, table: Mapping[str, Any]) -> ExerciseSta
         raise ctx.fail(where, "name", "a non-empty string", name)
     target: list[float] = []
     for field, (lo, hi) in (
-        ("shoulder_deg", SHOULDER_FLEXION_RANGE_DEG),
-        ("elbow_deg", ELBOW_FLEXION_RANGE_DEG),
+        ("shoulder_deg", target_range_deg(SHOULDER_FLEXION_RANGE_DEG, home_at_lower=False)),
+        ("elbow_deg", target_range_deg(ELBOW_FLEXION_RANGE_DEG, home_at_lower=True)),
     ):
         v = table[field]
         if not (_is_number(v) and lo <= v <= hi):
             raise ctx.fail(
-                f"{where} ({name!r})", field, f"a number within {lo:g}..{hi:g} deg (Table 2)", v
+                f"{where} ({name!r})",
+                field,
+                f"a number within {lo:g}..{hi:g} deg (Table 2's range, {TARGET_MARGIN_DEG:g} deg "
+                "clear of the stops: the soft limits and overshoot lie between)",
+                v,
             )
         target.append(math.radians(v))
     hold = table.get("hold_s", 0.0)
