@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from protocols import metrics as mx
-from protocols.report_util import figure, markdown_table, save
+from protocols.report_util import figure, markdown_table, report_header, save
 from protocols.schema import Condition, protocol_error
 from protocols.schema import Protocol as ProtocolFile
 from sim.control.cable4_cables import CABLE_NAMES
@@ -288,7 +288,7 @@ class Cable4Analysis:
     def write_report(
         self, protocol: ProtocolFile, results: list[Any], document: dict[str, Any], out: Path
     ) -> None:
-        lines = [f"# {protocol.name}", "", protocol.description, ""]
+        lines = report_header(protocol, results)
         checks: list[tuple[str, bool | None]] = []
         for r in results:
             lines += self._condition_section(r, out, checks)

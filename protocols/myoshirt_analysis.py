@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from protocols import metrics as mx
-from protocols.report_util import figure, markdown_table, safety_trips_section, save
+from protocols.report_util import figure, markdown_table, report_header, safety_trips_section, save
 from protocols.schema import Condition
 from protocols.schema import Protocol as ProtocolFile
 from sim.control.myoshirt import DEADBAND_N
@@ -282,7 +282,7 @@ class MyoshirtAnalysis:
     def write_report(
         self, protocol: ProtocolFile, results: list[Any], document: dict[str, Any], out: Path
     ) -> None:
-        lines = [f"# {protocol.name}", "", protocol.description, ""]
+        lines = report_header(protocol, results)
         tests = {r.condition.test for r in results}
         checks: list[tuple[str, bool | None]] = []
         by = {
@@ -480,23 +480,15 @@ class MyoshirtAnalysis:
                     not _meets_bool(*cut["DF"]),
                 )
             )
-        if (
-            "DF" in medians
-            and "IF" in medians
-            and medians["DF"]["force_rmse_N"]
-            and medians["IF"]["force_rmse_N"]
-        ):
-            checks.append(
-                (
-                    "IF force RMSE well below DF (< 0.7 x)",
-                    medians["IF"]["force_rmse_N"] < 0.7 * medians["DF"]["force_rmse_N"],
-                )
-            )
+        # The checks compare two controllers over the participants both ran (a run with
+        # --only may have left some out), so that neither median is over other people.
+        if_force, df_force = paired_medians(results, "IF", "DF", "force_rmse_N")
+        if if_force is not None and df_force:
+            checks.append(("IF force RMSE well below DF (< 0.7 x)", if_force < 0.7 * df_force))
         if "unpowered" in medians:
-            base = medians["unpowered"]["pos_rmse_deg"]
             for c in ("DF", "IF"):
-                value = medians[c]["pos_rmse_deg"] if c in medians else None
-                # None when the controller's first run was cut short by a safety trip.
+                value, base = paired_medians(results, c, "unpowered", "pos_rmse_deg")
+                # None when the controller's runs were cut short by a safety trip.
                 if base and value is not None:
                     checks.append(
                         (
@@ -633,6 +625,31 @@ def _displacement_lines(medians: dict[str, dict[str, float | None]]) -> list[str
 
 TRACKING_MEDIAN_KEYS = ("pos_rmse_deg", "pos_sparc", "force_rmse_N", "force_sparc")
 """The Fig. 5 metrics whose medians over participants the report compares with the paper's."""
+
+
+def paired_medians(
+    results: list[Any], first: str, second: str, key: str
+) -> tuple[float | None, float | None]:
+    """Medians of ``key`` for two controllers' tracking runs over the participants both have.
+
+    None for a controller without the metric on any common participant.
+    """
+
+    def by_participant(controller: str) -> dict[str, float]:
+        return {
+            r.condition.participant.id: float(r.metrics[key])
+            for r in results
+            if r.condition.test == "tracking"
+            and r.condition.controller == controller
+            and r.condition.participant is not None
+            and r.metrics.get(key) is not None
+        }
+
+    a, b = by_participant(first), by_participant(second)
+    common = sorted(a.keys() & b.keys())
+    if not common:
+        return None, None
+    return float(np.median([a[p] for p in common])), float(np.median([b[p] for p in common]))
 
 
 def participant_medians(

@@ -55,7 +55,7 @@ from typing import Any
 import numpy as np
 
 from protocols import metrics as mx
-from protocols.report_util import figure, markdown_table, safety_trips_section, save
+from protocols.report_util import figure, markdown_table, report_header, safety_trips_section, save
 from protocols.schema import Condition, protocol_error
 from protocols.schema import Protocol as ProtocolFile
 from sim.control.raupex_dynamics import (
@@ -389,7 +389,7 @@ class RaupexAnalysis:
     def write_report(
         self, protocol: ProtocolFile, results: list[Any], document: dict[str, Any], out: Path
     ) -> None:
-        lines = [f"# {protocol.name}", "", protocol.description, ""]
+        lines = report_header(protocol, results)
         if protocol.exercise_library is not None:
             lines += [
                 f"Exercise library: `{protocol.exercise_library}` (the protocol's own, in place "

@@ -50,3 +50,32 @@ def safety_trips_section(results: Sequence[Any], how_scored: str) -> list[str]:
         how_scored,
         "",
     ]
+
+
+def report_header(protocol: Any, results: Sequence[Any]) -> list[str]:
+    """A report's opening lines: name, description, the settings it ran with, what it covers.
+
+    A reader comparing a report with the paper must see what the protocol changed from the
+    device's defaults, and whether a run with ``--only`` left conditions out (its checks then
+    compare only what ran).
+
+    Args:
+        protocol: the parsed protocol (``name``, ``description``, ``settings``,
+            ``conditions``).
+        results: the condition results of this run (``condition.id``).
+    """
+    lines = [f"# {protocol.name}", "", protocol.description, ""]
+    settings = {k: v for k, v in protocol.settings.items() if k != "note"}
+    if settings:
+        listed = ", ".join(f"`{k} = {v!r}`" for k, v in settings.items())
+        lines += [f"Settings: {listed}; every other parameter at the device's default.", ""]
+    ran = {r.condition.id for r in results}
+    left_out = [c.id for c in protocol.conditions if c.id not in ran]
+    if left_out:
+        lines += [
+            f"**A part of the protocol**: {len(ran)} of its {len(protocol.conditions)} "
+            f"conditions ran (`--only`); left out: {', '.join(left_out)}. Medians and checks "
+            "below are over what ran.",
+            "",
+        ]
+    return lines

@@ -474,6 +474,11 @@ def _document(
         "protocol": protocol.name,
         "device": protocol.device,
         "seed": protocol.seed,
+        "variant": protocol.variant,
+        "settings": dict(protocol.settings),
+        "exercise_library": (
+            None if protocol.exercise_library is None else str(protocol.exercise_library)
+        ),
         "conditions": rows + analysis.aggregate(protocol, results),
     }
 

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import jsonschema
 import psutil
@@ -17,8 +18,13 @@ import pytest
 from mcap.reader import make_reader
 
 from protocols.analysis import analysis_for
-from protocols.myoshirt_analysis import excess_deg_per_newton, participant_medians
+from protocols.myoshirt_analysis import (
+    excess_deg_per_newton,
+    paired_medians,
+    participant_medians,
+)
 from protocols.recording import read_messages
+from protocols.report_util import report_header
 from protocols.runner import run_condition, run_protocol
 from protocols.schema import ProtocolError, load_protocol
 from tests.protocol_support import edited_copy
@@ -483,6 +489,38 @@ def test_an_interrupt_during_a_conditions_set_up_still_closes_its_recording(
     [recording] = tmp_path.glob("*.mcap")
     with recording.open("rb") as stream:
         assert make_reader(stream).get_summary() is not None
+
+
+def _tracking_result(controller: str, participant: str, pos_rmse_deg: float) -> SimpleNamespace:
+    condition = SimpleNamespace(
+        test="tracking", controller=controller, participant=SimpleNamespace(id=participant)
+    )
+    return SimpleNamespace(condition=condition, metrics={"pos_rmse_deg": pos_rmse_deg})
+
+
+def test_a_check_compares_two_controllers_over_the_same_participants() -> None:
+    """With --only, DF over L02 alone was checked against unpowered over L01 and L02, and the
+    check failed where the full run held."""
+    results = [
+        _tracking_result("DF", "L02", 7.3),
+        _tracking_result("unpowered", "L01", 2.0),
+        _tracking_result("unpowered", "L02", 7.0),
+    ]
+    assert paired_medians(results, "DF", "unpowered", "pos_rmse_deg") == (7.3, 7.0)
+    assert paired_medians(results, "IF", "unpowered", "pos_rmse_deg") == (None, None)
+
+
+def test_a_report_names_its_settings_and_a_partial_run(tmp_path: Path) -> None:
+    protocol = load_protocol(ROOT / "protocols" / "myoshirt_tracking.toml")
+    ran = [SimpleNamespace(condition=c) for c in protocol.conditions[:2]]
+    text = "\n".join(report_header(protocol, ran))
+    assert "Settings: `support_pct = 70`" in text
+    assert f"2 of its {len(protocol.conditions)} conditions ran (`--only`)" in text
+    assert protocol.conditions[2].id in text
+    full = "\n".join(
+        report_header(protocol, [SimpleNamespace(condition=c) for c in protocol.conditions])
+    )
+    assert "A part of the protocol" not in full
 
 
 def test_tracking_medians_leave_out_a_participant_without_the_metric() -> None:

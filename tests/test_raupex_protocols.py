@@ -13,6 +13,7 @@ from protocols.analysis import analysis_for
 from protocols.runner import run_protocol
 from protocols.schema import ProtocolError, load_protocol
 from sim.control.raupex_exercises import DEFAULT_EXERCISE_FILE
+from sim.devices.raupex import Raupex
 from tests.protocol_support import edited_copy
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -409,6 +410,7 @@ def test_a_protocol_plays_the_labs_own_exercise_library(tmp_path: Path) -> None:
     protocol = load_protocol(_library_protocol(tmp_path, "ours.toml"))
     assert protocol.exercise_library == tmp_path / "ours.toml"
     device = analysis_for("raupex").build_device(protocol, protocol.conditions[0])
+    assert isinstance(device, Raupex)
     targets = [s.target_deg for s in device.library.get(2, 1).states]
     assert (75.0, 110.0) in [tuple(round(v, 6) for v in t) for t in targets]
 
