@@ -281,7 +281,8 @@ def test_plan_windows_by_hand() -> None:
         ({"segment": "q1", "joint_signs": [1, 1, 1]}, "joint_signs"),
         ({"waypoints_deg": [[0, 0, 0, 0]], "durations_s": []}, "waypoints_deg"),
         ({"waypoints_deg": [[0, 0, 0, 0], [1, 1, 1, 1]], "durations_s": [0.1]}, "0.5..600"),
-        ({"segment": "q1", "speed": 3}, "unknown exercise field"),
+        ({"segment": "q1", "speed": 3}, "exercise.speed is not an exercise field"),
+        ({"waypoint_deg": [[0, 0, 0, 0]]}, "did you mean .waypoints_deg.?"),
         ({"kind": "sine"}, "exercise.kind"),
     ],
 )

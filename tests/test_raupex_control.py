@@ -397,7 +397,11 @@ def test_limit_points_stay_clear_of_the_soft_limits(tmp_path):
 @pytest.mark.parametrize(
     ("old", "new", "expected"),
     [
-        ("elbow_deg = 60.0", "elbow_dge = 60.0", "elbow_dge"),
+        (
+            "elbow_deg = 60.0",
+            "elbow_dge = 60.0",
+            r"'elbow_dge': unknown field \(did you mean 'elbow_deg'\?\)",
+        ),
         ("level = 4\n", "level = 2\n", "each complexity level once"),
         ("joint_speed_deg_s = 270.0", "joint_speed_deg_s = -1.0", "joint_speed_deg_s"),
         ("tolerance_deg = 3.0", "tolerance_deg = 12.0", "tolerance_deg"),

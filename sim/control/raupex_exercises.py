@@ -39,6 +39,7 @@ waits there without any trip.
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from collections.abc import Mapping
@@ -273,8 +274,11 @@ def _check_keys(
 ) -> None:
     for key in table:
         if key not in allowed:
-            raise ctx.fail(
-                where, key, f"one of the known fields {sorted(allowed)}", "unknown field"
+            close = difflib.get_close_matches(key, sorted(allowed), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            prefix = f"{ctx.path}: {where}: " if where else f"{ctx.path}: "
+            raise ExerciseFileError(
+                f"{prefix}field {key!r}: unknown field{hint}; known fields: {sorted(allowed)}"
             )
     for key in sorted(required):
         if key not in table:

@@ -33,6 +33,7 @@ the control period against Table II (``check_trajectory``) and every distinct st
 from __future__ import annotations
 
 import bisect
+import difflib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -268,7 +269,12 @@ def plan_exercise(ex: Mapping[str, Any]) -> ExercisePlan:
         raise DeviceError("exercise must be an object")
     unknown = sorted(set(ex) - set(_EXERCISE_KEYS))
     if unknown:
-        raise DeviceError(f"unknown exercise field(s) {unknown}; valid: {list(_EXERCISE_KEYS)}")
+        # "exercise.<key>" as the other devices name it, so a protocol reports the key's line.
+        close = difflib.get_close_matches(unknown[0], _EXERCISE_KEYS, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise DeviceError(
+            f"exercise.{unknown[0]} is not an exercise field{hint}; valid: {list(_EXERCISE_KEYS)}"
+        )
     kind = ex.get("kind", "cubic")
     if kind not in ("cubic", "rest"):
         raise DeviceError(f"exercise.kind must be 'cubic' or 'rest' for cable4, got {kind!r}")
