@@ -27,7 +27,8 @@ from console.pipe import discard_stdout
 from console.profiles import ProfileStore
 from console.stopping import StopRequest
 from console.ui.session import SessionManager
-from sim.devices import DEVICE_NAMES, make_device
+from sim.control.raupex_exercises import load_exercises
+from sim.devices import DEVICE_NAMES, Device, make_device
 from sim.engine import Engine
 
 log = logging.getLogger(__name__)
@@ -122,12 +123,33 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--bus-commands", action="store_true", help="accept commands from the bus (off by default)"
     )
     parser.add_argument(
+        "--exercise-library",
+        type=Path,
+        default=None,
+        help="RAUPEX exercise library of your own, in the format of assets/raupex/exercises.toml "
+        "(default: that file)",
+    )
+    parser.add_argument(
         "--state-rate",
         type=_rate,
         default=200.0,
         help="bus state publication rate [Hz] (default 200)",
     )
     parser.set_defaults(handler=_serve)
+
+
+def device_factory(exercise_library: Path | None) -> Callable[[str], Device]:
+    """Builds devices by name, RAUPEX with ``exercise_library`` if one is given (checked now)."""
+    if exercise_library is None:
+        return make_device
+    load_exercises(exercise_library)  # ExerciseFileError (a ValueError) names what is wrong
+
+    def build(name: str) -> Device:
+        if name == "raupex":
+            return make_device(name, exercise_file=exercise_library)
+        return make_device(name)
+
+    return build
 
 
 @dataclass
@@ -187,11 +209,17 @@ def start_services(
     state_rate_hz: float = 200.0,
     realtime: bool = True,
     bus: bool = True,
+    exercise_library: Path | None = None,
 ) -> Services:
-    """Start what ``rehab serve`` runs and return it (the caller calls ``close``)."""
+    """Start what ``rehab serve`` runs and return it (the caller calls ``close``).
+
+    ``exercise_library`` replaces RAUPEX's shipped exercise library; a file that does not load
+    raises ValueError with its own error (file, exercise, field) before anything starts.
+    """
     data_dir = data_dir or default_data_dir()
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-    engine = Engine(make_device(device), seed=0, device_factory=make_device)
+    factory = device_factory(exercise_library)
+    engine = Engine(factory(device), seed=0, device_factory=factory)
     store = ProfileStore(data_dir)
     sessions = SessionManager(engine, store, data_dir, station)
     services = Services(engine, store, sessions)
@@ -361,6 +389,7 @@ def _serve(args: argparse.Namespace) -> int:
                 zenoh_config=args.zenoh_config,
                 bus_commands=args.bus_commands,
                 state_rate_hz=args.state_rate,
+                exercise_library=args.exercise_library,
             )
         except (OSError, ValueError) as exc:
             print(f"error: {exc}", file=sys.stderr)

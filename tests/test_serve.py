@@ -39,6 +39,7 @@ from console.serve import (
     SERVICE_RT_PRIORITY,
     Services,
     _is_loopback,
+    device_factory,
     start_services,
 )
 from console.ui import panels
@@ -1519,7 +1520,7 @@ def test_each_exercise_note_is_notified_once_when_it_appears():
         assert len(sent) == 3, sent
         assert "patient leads" in sent[0] and "waits for the patient" not in sent[0]
         for body in sent[1:]:
-            assert body.startswith("The exercise waits for the patient at both_up")
+            assert body.startswith("The exercise waits for the patient at “both up”")
         assert "waits for the patient" in panel.exercise_hint.content
     finally:
         server.stop()
@@ -1603,10 +1604,10 @@ def test_a_typed_parameter_out_of_range_or_garbage_is_refused_by_name(tmp_path, 
         box = panel.typed["gain"]
         assert box.value == "1"
         for text, refusal in (
-            ("5", "Gain [-] must be within 0..2 -, got 5"),
-            ("-1", "Gain [-] must be within 0..2 -, got -1"),
-            ("1e9", "Gain [-] must be within 0..2 -, got 1e+09"),
-            ("abc", "Gain [-] must be a number within 0..2 -, got 'abc'"),
+            ("5", "Gain must be within 0..2, got 5"),
+            ("-1", "Gain must be within 0..2, got -1"),
+            ("1e9", "Gain must be within 0..2, got 1e+09"),
+            ("abc", "Gain must be a number within 0..2, got 'abc'"),
         ):
             notes.clear()
             _send_as_page(services, panel, box, text)
@@ -1742,3 +1743,33 @@ def test_the_target_ghost_shows_only_a_target_the_robot_has():
         )
     finally:
         server.stop()
+
+
+def test_the_console_plays_a_labs_own_exercise_library(tmp_path):
+    """``rehab serve --exercise-library FILE``: RAUPEX plays it when selected; a file that does
+    not load stops the start-up with its own error, before anything runs."""
+    from sim.control.raupex_exercises import DEFAULT_EXERCISE_FILE, ExerciseFileError
+    from sim.devices.raupex import Raupex
+
+    shipped = DEFAULT_EXERCISE_FILE.read_text(encoding="utf-8")
+    old = 'name = "forearm_up"\nshoulder_deg = 75.0\nelbow_deg = 90.0'
+    ours = tmp_path / "ours.toml"
+    ours.write_text(shipped.replace(old, old.replace("90.0", "110.0"), 1))
+    build = device_factory(ours)
+    device = build("raupex")
+    assert isinstance(device, Raupex)
+    targets = [tuple(round(v, 6) for v in s.target_deg) for s in device.library.get(2, 1).states]
+    assert (75.0, 110.0) in targets
+    assert build("myoshirt").name == "myoshirt"
+    bad = tmp_path / "bad.toml"
+    bad.write_text(shipped.replace(old, old.replace("90.0", "134.0"), 1))
+    with pytest.raises(ExerciseFileError, match=r"bad.toml.*elbow_deg.*0\.\.130 deg"):
+        start_services(data_dir=tmp_path, port=_free_port(), bus=False, exercise_library=bad)
+    result = subprocess.run(
+        [sys.executable, "-m", "console.cli", "serve", "--no-ui", "--exercise-library", str(bad)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
+    assert result.returncode == 2 and "elbow_deg" in result.stderr
