@@ -259,7 +259,7 @@ def run_protocol(
     only: Sequence[str] | None = None,
     notice: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Run a protocol file; write results.json, report.md (+ PNGs) and recording.mcap into ``out_dir``.
+    """Run a protocol file; write results.json, report.md (+ PNGs), recording.mcap in ``out_dir``.
 
     The file is parsed and checked (``check_protocol``) and the conditions selected before
     anything is written, so a bad file or an ``only`` matching nothing leaves ``out_dir`` as it
