@@ -41,7 +41,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    try:
+        parser = build_parser()
+    except KeyboardInterrupt:
+        # Ctrl-C while the subcommands' libraries load (about a second): nothing has started
+        # yet, so there is nothing to close and no traceback to show.
+        print("interrupted", file=sys.stderr)
+        return 128 + signal.SIGINT
     args = parser.parse_args(argv)
     handler = getattr(args, "handler", None)
     if handler is None:

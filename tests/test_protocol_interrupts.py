@@ -302,3 +302,16 @@ def test_finishing_a_part_killed_while_closing_keeps_its_own_end(tmp_path: Path)
     assert part_end(part) == PartEnd("interrupted", "SIGTERM")
     ends = [m for topic, m in _messages(part) if m.get("kind") == "condition_end"]
     assert [e["data"] for e in ends] == [{"outcome": "interrupted", "reason": "SIGTERM"}]
+
+
+def test_ctrl_c_while_the_command_loads_ends_it_without_a_traceback(monkeypatch, capsys) -> None:
+    """Ctrl-C in the first second of ``rehab run`` (its libraries loading) printed a
+    KeyboardInterrupt traceback from inside scipy's import."""
+    from console import cli
+
+    def interrupted(name: str) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli.importlib, "import_module", interrupted)
+    assert cli.main(["run", "x.toml", "--out", "x"]) == 128 + signal.SIGINT
+    assert capsys.readouterr().err == "interrupted\n"
