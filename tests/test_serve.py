@@ -1422,8 +1422,12 @@ def test_grid_editor_explains_what_the_mode_does_with_the_exercise():
         # Passive mode in force for a patient without voluntary torque.
         relaxed = {"exercise": own, "patient_profile": {"impairment": 1.0}}
         fixed = editor.hint({**relaxed, "mode": "passive", "selected_mode": "passive"})
-        assert fixed is not None and "does not hold their arm up" in fixed
+        assert fixed is not None and "neither holds their arm up nor brakes it" in fixed
+        assert "coast on upwards" in fixed  # momentum after a switch mid-movement
         assert "Mode **active** carries such patients" in fixed
+        # Before Start (no selection yet) the fixed passive mode already gets the note.
+        idle = editor.hint({**relaxed, "mode": "passive", "selected_mode": None})
+        assert idle is not None and "neither holds their arm up" in idle
         switched = editor.hint({**relaxed, "mode": "automatic", "selected_mode": "passive"})
         assert switched is not None and "raise the **Mode threshold**" in switched
         assert editor.hint({**relaxed, "mode": "automatic", "selected_mode": "active"}) is None
@@ -1456,7 +1460,7 @@ def test_grid_editor_says_when_automatic_selection_takes_a_relaxed_arm_into_pass
     with _relaxed_raupex_running("automatic", "Ex_53", seed=1) as (engine, editor):
         engine.run(2.0)
         assert engine.status()["selected_mode"] == "active"
-        assert "does not hold their arm up" not in (editor.hint(engine.status()) or "")
+        assert "neither holds their arm up" not in (editor.hint(engine.status()) or "")
         for _ in range(80):
             engine.run(0.1)
             if engine.status()["selected_mode"] == "passive":
@@ -1773,3 +1777,13 @@ def test_the_console_plays_a_labs_own_exercise_library(tmp_path):
         cwd=ROOT,
     )
     assert result.returncode == 2 and "elbow_deg" in result.stderr
+
+
+def test_a_reset_question_left_open_goes_when_control_passes_on(tmp_path, monkeypatch):
+    """An operator who had opened Reset kept 'Confirm reset' on screen after another browser
+    took control, as if it could still be confirmed there."""
+    with _console_page(tmp_path, monkeypatch) as (_services, panel, _notes):
+        panel._show_reset_question(True)
+        assert panel.reset_confirm.visible
+        panel.set_role(False)
+        assert not panel.reset_confirm.visible and not panel.reset_question.visible

@@ -256,13 +256,17 @@ class GridEditor(ExerciseEditor):
     def _relaxed_note(status: Mapping[str, Any]) -> str | None:
         """Passive mode in force for a patient without voluntary torque (impairment 1)."""
         profile = status.get("patient_profile") or {}
-        if profile.get("impairment") != 1.0 or status.get("selected_mode") != "passive":
+        # Before Start there is no selection yet: the mode fixed by the therapist is the one.
+        selected = status.get("selected_mode") or status.get("mode")
+        if profile.get("impairment") != 1.0 or selected != "passive":
             return None
         text = (
-            "**This patient has no voluntary torque, and passive mode does not hold their arm "
-            "up.** The robot follows the arm, and the arm's weight sags it in the cuffs, which "
-            "the impedance law reads as a movement: from a raised posture the arm is lowered to "
-            "its hanging posture, and swings past it. "
+            "**This patient has no voluntary torque, and passive mode neither holds their arm "
+            "up nor brakes it.** The robot follows the arm, and the arm's weight sags it in the "
+            "cuffs, which the impedance law reads as a movement: from a raised posture the arm "
+            "is lowered and swings past its hanging posture. Robot and arm keep their momentum, "
+            "so after a switch mid-movement they can also coast on upwards (measured: to 130 "
+            "deg at the elbow), braked only near the stops. "
         )
         if status.get("mode") == "automatic":
             return text + (

@@ -345,6 +345,10 @@ class ClientPanel:
             with contextlib.suppress(Exception):
                 handle.disabled = not is_operator
         self.take_button.visible = not is_operator
+        if not is_operator:
+            # A Reset question left open when control passed on must not stay as if it could
+            # still be confirmed here.
+            self._show_reset_question(False)
         self.role_md.content = (
             "**Operator** — this browser controls the device."
             if is_operator

@@ -56,7 +56,10 @@ eq. 1; cuff torque tau_O,phys = k_c Delta theta):
   about a tenth of the forearm's free fall), with nothing to brake them but the stops. Measured, a
   relaxed patient switched into passive mode at Ex_13's 45 / 60 deg reached the hanging posture
   within 0.8 s at up to 145 deg/s, and the shoulder swung on into 14 deg of extension (21 deg from
-  Ex_11's 34 / 49 deg; the console says so, console/ui/exercises.py).
+  Ex_11's 34 / 49 deg; the console says so, console/ui/exercises.py). Switched while Ex_13 raised
+  it, the arm can coast on upwards instead, swing back through the hanging posture and rise again
+  (measured, impairment 1, seed 0: to 60 deg shoulder, 62 deg elbow within 6 s, no trip; in the
+  console, to 103 / 130 deg): the same lack of damping to ground as the next point.
 * Eq. 6 acts on the operator-robot deviation only. With gravity and the viscous terms of eq. 5
   compensated there is no damping to ground, so robot and arm keep their common momentum when
   the patient relaxes mid-movement (in simulation a 1.3 rad/s movement coasted into the -30 deg

@@ -38,7 +38,8 @@ fewer samples is not the selection signal. The threshold is the therapist's ("pr
 fastest full-range exercises load the cuffs more with a relaxed arm's own inertia (the signal's peak
 over one repetition in simulation: 1.7-2.9 N for Ex_11..Ex_43, 3.1, 4.0 and 4.5 N for Ex_51..Ex_53),
 so for them the mode is best fixed or the threshold raised: switched into passive mode, a relaxed
-arm is lowered to its hanging posture (raupex_impedance.py; the console says so). The therapist can
+arm is lowered past its hanging posture, or, switched while rising, can coast on upwards (nothing
+brakes robot and arm but the stops; raupex_impedance.py; the console says so). The therapist can
 fix the mode ("active" | "passive") or leave it "automatic".
 
 Bumpless switching: the torque is blended, tau = (1 - s(w)) tau_active + s(w) tau_passive, with w
