@@ -1787,3 +1787,35 @@ def test_a_reset_question_left_open_goes_when_control_passes_on(tmp_path, monkey
         assert panel.reset_confirm.visible
         panel.set_role(False)
         assert not panel.reset_confirm.visible and not panel.reset_question.visible
+
+
+def test_the_history_chart_gets_numbers_only(tmp_path, monkeypatch):
+    """The chart was padded with NaN either side, which left uPlot without a range: it drew no
+    axis and no line. A session without the metric gives no point."""
+    with _console_page(tmp_path, monkeypatch) as (services, panel, _notes):
+        patient = services.store.save_patient({"pseudonym": "H-1"})
+        for n, metrics in enumerate(({"force_rmse_n": 14.5}, {}, {"force_rmse_n": 12.0})):
+            sid = services.store.open_session(
+                patient_id=patient.id,
+                device="myoshirt",
+                mode="IF",
+                station="s",
+                exercise={},
+                mcap_path=None,
+                started_s=1000.0 + n,
+            )
+            services.store.close_session(
+                sid, duration_s=10.0, metrics=metrics, end_reason="stop", stopped_s=1010.0 + n
+            )
+        services.app.profiles_changed()
+        panel.history_patient_dd.value = "H-1"
+        panel.refresh_history()
+        x, y = panel.history_plot.data
+        assert panel.history_plot.visible
+        assert list(x) == [1.0, 3.0] and list(y) == [14.5, 12.0]
+        assert np.isfinite(np.asarray(y, dtype=float)).all()
+        services.store.save_patient({"pseudonym": "H-2"})
+        services.app.profiles_changed()
+        panel.history_patient_dd.value = "H-2"
+        panel.refresh_history()
+        assert not panel.history_plot.visible

@@ -631,10 +631,15 @@ class ClientPanel:
         self.history_metric_dd = gui.add_dropdown("Metric", ("(no sessions)",))
         self.history_md = gui.add_markdown("")
         self.history_plot = gui.add_uplot(
-            (np.array([1.0, 2.0]), np.array([np.nan, np.nan])),
+            (np.array([0.0]), np.array([0.0])),
             (
                 uplot.Series(label="session"),
-                uplot.Series(label="metric", stroke="#1f77b4", width=2),
+                uplot.Series(
+                    label="metric",
+                    stroke="#1f77b4",
+                    width=2,
+                    points=uplot.Series_Points(show=True, size=7),
+                ),
             ),
             title="Metric across sessions",
             scales={"x": uplot.Scale(time=False)},
@@ -671,11 +676,21 @@ class ClientPanel:
         self.history_metric_dd.value = shown  # type: ignore[misc]
         self.history_md.content = history_table(closed)
         chosen = names.get(shown, "")
-        points = [(i + 1, s.metrics[chosen]) for i, s in enumerate(closed) if chosen in s.metrics]
-        # One empty slot either side so a single session still shows as a point mid-chart.
-        x = np.array([0.0, *(p[0] for p in points), len(closed) + 1.0])
-        y = np.array([np.nan, *(p[1] for p in points), np.nan])
-        self.history_plot.data = (x, y)
+        # A session may store a metric as None (not computable, e.g. cut short): no point, and
+        # no None in the chart's data, which must be numbers.
+        points = [
+            (i + 1, float(s.metrics[chosen]))
+            for i, s in enumerate(closed)
+            if s.metrics.get(chosen) is not None
+        ]
+        # Numbers only: a NaN among the values (the empty slots this chart was once padded
+        # with) leaves uPlot without a range, and it drew no axis and no line at all. The
+        # points are drawn, so a single session shows too.
+        self.history_plot.visible = bool(points)  # nothing to chart: no empty chart
+        if points:
+            x = np.array([float(p[0]) for p in points])
+            y = np.array([p[1] for p in points])
+            self.history_plot.data = (x, y)
 
     # -- periodic refresh (console thread) -----------------------------------------------------
     def refresh(self, snapshot: Snapshot | None, status_text: str) -> None:
