@@ -1808,7 +1808,7 @@ def test_the_history_chart_gets_numbers_only(tmp_path, monkeypatch):
                 sid, duration_s=10.0, metrics=metrics, end_reason="stop", stopped_s=1010.0 + n
             )
         services.app.profiles_changed()
-        panel.history_patient_dd.value = "H-1"
+        panel.history_patient_dd.value = "H-1"  # type: ignore[misc]
         panel.refresh_history()
         x, y = panel.history_plot.data
         assert panel.history_plot.visible
@@ -1816,6 +1816,6 @@ def test_the_history_chart_gets_numbers_only(tmp_path, monkeypatch):
         assert np.isfinite(np.asarray(y, dtype=float)).all()
         services.store.save_patient({"pseudonym": "H-2"})
         services.app.profiles_changed()
-        panel.history_patient_dd.value = "H-2"
+        panel.history_patient_dd.value = "H-2"  # type: ignore[misc]
         panel.refresh_history()
         assert not panel.history_plot.visible
