@@ -545,3 +545,24 @@ def test_an_infeasible_qp_is_a_reported_fault_not_an_exception() -> None:
     for s in faults:
         assert min(_commanded(s)) >= 2.0 and max(_commanded(s)) <= 60.0
     assert engine.device.status_extra()["qp_fault"] is not None
+
+
+def test_the_device_says_when_its_exercise_is_over() -> None:
+    """A segment played once left the console 'running' for good, its idle time counted in
+    the session; RAUPEX reported its end, the cable exoskeleton did not."""
+    engine = Engine(make_device("cable4"), seed=0)
+    assert engine.submit(
+        {"op": "select_exercise", "exercise": {"segment": "q1", "stroke_s": 1.0}}
+    ).ok
+    assert engine.submit({"op": "start"}).ok
+    snaps = [engine.tick() for _ in range(3000)]
+    duration = engine.device.plan.duration_s  # of the selected segment, applied at tick 1
+    ended = [s.signals["exercise_finished"] for s in snaps]
+    first = ended.index(1.0)
+    assert snaps[first].signals["exercise_time_s"] >= duration
+    assert snaps[first - 1].signals["exercise_time_s"] < duration
+    assert all(v == 0.0 for v in ended[:first]) and all(v == 1.0 for v in ended[first:])
+    resting = Engine(make_device("cable4"), seed=0)
+    assert resting.submit({"op": "select_exercise", "exercise": {"kind": "rest"}}).ok
+    assert resting.submit({"op": "start"}).ok
+    assert all(resting.tick().signals["exercise_finished"] == 0.0 for _ in range(1500))

@@ -1039,6 +1039,12 @@ class Cable4(Device):
         out["qp_fault_count"] = float(self.qp_fault_ticks)
         out["closure_outside"] = float(self._closure_reason is not None)
         out["repetitions"] = float(completed_repetitions(self._plan, self._exercise_time))
+        # Over once the path has returned to rest, as RAUPEX reports its own; a rest exercise
+        # (holding the preload) has no end. The console then says so and leaves the idle time
+        # out of the session's metrics.
+        resting = self._plan.exercise.get("kind") == "rest"
+        finished = not resting and self._exercise_time >= self._plan.duration_s
+        out["exercise_finished"] = float(finished)
         return out
 
     def qpos(self) -> np.ndarray:
