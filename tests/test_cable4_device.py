@@ -556,7 +556,9 @@ def test_the_device_says_when_its_exercise_is_over() -> None:
     ).ok
     assert engine.submit({"op": "start"}).ok
     snaps = [engine.tick() for _ in range(3000)]
-    duration = engine.device.plan.duration_s  # of the selected segment, applied at tick 1
+    device = engine.device
+    assert isinstance(device, Cable4)
+    duration = device.plan.duration_s  # of the selected segment, applied at tick 1
     ended = [s.signals["exercise_finished"] for s in snaps]
     first = ended.index(1.0)
     assert snaps[first].signals["exercise_time_s"] >= duration
