@@ -293,8 +293,10 @@ class Engine:
     def _apply(self, command: Command) -> None:
         op, args, device = command.op, command.args, self.device
         if op == "start":
-            device.activate()
             previous = self.run_state
+            if previous == "idle":
+                device.begin_session()
+            device.activate()
             self.run_state = "running"
             self._emit("session_started" if previous == "idle" else "resumed")
         elif op == "pause":

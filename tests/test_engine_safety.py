@@ -495,3 +495,23 @@ def test_a_hold_escalates_to_torque_off_when_a_torque_off_limit_is_crossed() -> 
     out, status = supervisor.filter(ActuatorCommand((5.0,), ("effort",)), (switch,), 0.0, hold)
     assert not out.enabled and status.category == "torque_off"
     assert "soft limit margin" in (status.reason or "") and "limit switch" in (status.reason or "")
+
+
+@pytest.mark.parametrize("device_name", ["myoshirt", "raupex"])
+def test_a_new_session_plays_its_exercise_from_the_beginning(device_name: str) -> None:
+    """After Stop, Start began the Myoshirt's sine mid-cycle where the last session stopped; a
+    resume after Pause still goes on where it was."""
+    engine = Engine(make_device(device_name), seed=0)
+    assert engine.submit({"op": "start"}).ok
+    engine.run(1.5)
+    assert engine.submit({"op": "pause"}).ok
+    engine.tick()
+    paused_at = engine.device.signals()["exercise_time_s"]
+    assert paused_at > 1.0
+    assert engine.submit({"op": "start"}).ok  # resume
+    resumed = engine.tick().signals["exercise_time_s"]
+    assert paused_at <= resumed <= paused_at + 2 * engine.dt_s
+    assert engine.submit({"op": "stop"}).ok
+    engine.tick()
+    assert engine.submit({"op": "start"}).ok  # a new session
+    assert engine.tick().signals["exercise_time_s"] <= 2 * engine.dt_s

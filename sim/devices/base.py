@@ -76,6 +76,10 @@ class Device(ABC):
     def reset(self, seed: int) -> None:
         """Back to the initial posture with every random stream reseeded."""
 
+    def begin_session(self) -> None:
+        """Called on a start from idle, before ``activate``: a new session plays its exercise
+        from the beginning (a resume after a pause goes on where it was)."""
+
     def activate(self) -> None:
         """Called on start: controllers begin from the present measurement."""
 

@@ -396,6 +396,11 @@ class Myoshirt(Device):
         }
         self._gains_in_use = _gains_of(p.in_force())
 
+    def begin_session(self) -> None:
+        # The reference from its start: a new session went on mid-cycle, where the last one
+        # stopped (and counted its repetitions from there).
+        self._exercise_time = 0.0
+
     def activate(self) -> None:
         self._running = True
         for controller in self._controllers.values():
