@@ -384,6 +384,11 @@ def test_the_settings_a_device_takes_back_are_listed_in_words():
         "mode passive; exercise Ex_53; K shoulder [N m/rad] 35; D elbow [N m s/rad] 0.5"
     )
     assert restored_settings_text({"exercise": {"segment": "q2"}}, {}) == "exercise q2"
+    # A slider with a label of its own is named as it is on screen.
+    support = {"params": {"support_pct": 55.5}}
+    assert restored_settings_text(
+        support, {"support_pct": "%"}, {"support_pct": "Support [% of τg]"}
+    ) == ("Support [% of τg] 55.5")
 
 
 def test_history_and_the_session_notice_show_metric_labels_not_keys():

@@ -28,7 +28,14 @@ import viser
 from console.profiles import ProfileStore, SessionRecord
 from console.ui.control import ControlArbiter
 from console.ui.labels import restored_settings_text
-from console.ui.panels import ClientPanel, NoticeColor, session_summary, status_line
+from console.ui.panels import (
+    SUPPORT_LABEL,
+    SUPPORT_PARAM,
+    ClientPanel,
+    NoticeColor,
+    session_summary,
+    status_line,
+)
 from console.ui.plots import SAMPLE_PERIOD_S, PlotBoard, charts_for
 from console.ui.scene import SceneView
 from console.ui.server import ConsoleServer
@@ -386,7 +393,8 @@ class ConsoleApp:
                 units = {n: spec.unit for n, spec in self.engine.device.params.specs.items()}
                 self._notify_all(
                     "Settings as you left them",
-                    f"{event.data.get('device')}: {restored_settings_text(restored, units)}.",
+                    f"{event.data.get('device')}: "
+                    f"{restored_settings_text(restored, units, {SUPPORT_PARAM: SUPPORT_LABEL})}.",
                     "blue",
                     8.0,
                 )

@@ -100,13 +100,19 @@ def metric_label(name: str) -> str:
     return f"{label} [{unit}]" if unit else label
 
 
-def restored_settings_text(restored: Mapping[str, object], units: Mapping[str, str]) -> str:
+def restored_settings_text(
+    restored: Mapping[str, object],
+    units: Mapping[str, str],
+    labels: Mapping[str, str] | None = None,
+) -> str:
     """What a device selected again took back, in words, e.g. ``mode DF; Support [%] 10``.
 
     Args:
         restored: the ``restored`` of a ``device_changed`` event (mode, params, exercise).
         units: each parameter's unit, for its label.
+        labels: a parameter's own label where its slider has one (else ``param_label``).
     """
+    labels = labels or {}
     parts: list[str] = []
     if "mode" in restored:
         parts.append(f"mode {restored['mode']}")
@@ -117,7 +123,7 @@ def restored_settings_text(restored: Mapping[str, object], units: Mapping[str, s
     params = restored.get("params")
     if isinstance(params, Mapping):
         parts += [
-            f"{param_label(name, units.get(name, ''))} {float(value):g}"
+            f"{labels.get(name) or param_label(name, units.get(name, ''))} {float(value):g}"
             for name, value in params.items()
         ]
     return "; ".join(parts)

@@ -46,6 +46,8 @@ if TYPE_CHECKING:
 # argument is bound by a default: hence the ``type: ignore[misc]`` comments in this module.
 
 SUPPORT_PARAM = "support_pct"
+SUPPORT_LABEL = "Support [% of τg]"
+"""The support slider's label: a share of the arm's gravity torque, as the paper defines it."""
 NoticeColor = Literal["red", "yellow", "green", "blue"]
 """The notification colours the console uses (a subset of viser's)."""
 NEW_PROFILE = "(new profile)"
@@ -272,7 +274,7 @@ class ClientPanel:
                 self.wire(self.mode_dd, self._set_mode, self._sync_mode)
                 self._device_controls.append(self.mode_dd)
                 if SUPPORT_PARAM in device.params.specs:
-                    self._add_param_slider(device.params.specs[SUPPORT_PARAM], "Support [% of τg]")
+                    self._add_param_slider(device.params.specs[SUPPORT_PARAM], SUPPORT_LABEL)
             exercise_folder = gui.add_folder("Exercise", order=2.0)
             self._device_containers.append(exercise_folder)
             with exercise_folder:
