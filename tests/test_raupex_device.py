@@ -800,12 +800,11 @@ def test_reset_after_an_estop_keeps_the_exercise_stopped_and_the_drives_off() ->
     shoulder = np.degrees([s.signals["theta_robot_shoulder_true_rad"] for s in after])
     assert np.abs(shoulder).max() < 10.0, "the arm stays hanging, far below its set point"
     _assert_reset_started_nothing(events[since:])
-    # Only a new start moves it again: a new session (the reset ended the last one), which
-    # plays the exercise from its beginning.
+    # Only a new start moves it again.
     assert engine.submit({"op": "start"}).ok
     engine.run(0.5)
     assert snaps[-1].run_state == "running" and snaps[-1].safety.ok
-    assert 0.0 < snaps[-1].signals["exercise_time_s"] < stopped.signals["exercise_time_s"]
+    assert snaps[-1].signals["exercise_time_s"] > stopped.signals["exercise_time_s"]
     assert max(abs(v) for v in snaps[-1].actuators.values()) > 1.0
 
 
@@ -863,15 +862,12 @@ def test_reset_after_a_hold_trip_keeps_holding_and_leaves_the_exercise_stopped()
         angle = np.degrees([s.signals[f"theta_robot_{joint}_true_rad"] for s in after])
         assert np.abs(angle - held).max() < 0.5, joint
     _assert_reset_started_nothing(events[since:])
-    # A new start is a new session (the reset ended the last one): the exercise plays from its
-    # beginning, the set point ramping from the held posture, and the drives move the arm.
-    n = len(snaps)
+    # A new start resumes the exercise, and the elbow goes on to its set point.
     assert engine.submit({"op": "start"}).ok
     engine.run(1.0)
     assert snaps[-1].run_state == "running" and snaps[-1].safety.ok
-    assert 0.0 < snaps[-1].signals["exercise_time_s"] < stopped.signals["exercise_time_s"]
-    elbow = np.degrees([s.signals["theta_robot_elbow_true_rad"] for s in snaps[n:]])
-    assert np.ptp(elbow) > 5.0
+    assert snaps[-1].signals["exercise_time_s"] > stopped.signals["exercise_time_s"]
+    assert math.degrees(snaps[-1].signals["theta_robot_elbow_true_rad"]) > held_elbow + 5.0
 
 
 def test_default_speed_limit_lets_the_fastest_exercise_run() -> None:

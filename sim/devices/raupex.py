@@ -604,11 +604,6 @@ class Raupex(Device):
             ModeSelectorParams(), enter_passive_force_n=enter, exit_passive_force_n=enter / 3.0
         )
 
-    def begin_session(self) -> None:
-        # A new session plays the exercise from its first state, not from where the last
-        # session was stopped.
-        self._start_exercise()
-
     def activate(self) -> None:
         self._idle_hold = None
         if self._running is False and self._deactivated_tick == self._ticks:
