@@ -77,8 +77,9 @@ class Device(ABC):
         """Back to the initial posture with every random stream reseeded."""
 
     def begin_session(self) -> None:
-        """Called on a start from idle, before ``activate``: a new session plays its exercise
-        from the beginning (a resume after a pause goes on where it was)."""
+        """Called on a start from idle (a new session), before ``activate``; a resume after a
+        pause does not call it. A device whose exercise starts again with each session resets
+        it here (the Myoshirt's sine); the default keeps the exercise where it was."""
 
     def activate(self) -> None:
         """Called on start: controllers begin from the present measurement."""
