@@ -3,7 +3,8 @@
 A protocol names a device, its tests and (for worn devices) its participants; every
 (test, controller, participant) is one condition, run on its own engine with its own seed.
 A bad file raises ProtocolError naming the file, the line, the field and what was expected: an
-unknown key at its own line (with the closest known key), a missing key at its table's header.
+unknown key at its own line (with the closest known key), a missing key at its table's header
+(:func:`sim.toml_location.line_of`, which finds the lines of exercise libraries too).
 The checks here are the device-agnostic ones; what a device would refuse (exercise names, values)
 is checked before any condition runs by ``protocols.runner.check_protocol``, which reports it
 through :func:`protocol_error` at the field's line.
@@ -36,7 +37,6 @@ Layout (docs/protocols.md)::
 from __future__ import annotations
 
 import difflib
-import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -44,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from sim.patient import PatientError, PatientProfile
+from sim.toml_location import line_of
 
 DEVICE_TESTS = {
     "myoshirt": ("step", "ramp", "sine", "tracking"),
@@ -134,90 +135,6 @@ class Protocol:
     protocol file's folder; None plays the device's shipped library."""
 
 
-_HEADER = re.compile(
-    r"^\s*(\[\[?)\s*([A-Za-z0-9_-]+(?:\s*\.\s*[A-Za-z0-9_-]+)*)\s*\]\]?\s*(?:#.*)?$"
-)
-
-
-@dataclass(frozen=True)
-class _Table:
-    """Where one table's text is: its header line (None at the root) and its lines."""
-
-    name: str | None  # dotted name; None inside an inline table (no headers below it)
-    header: int | None  # 0-based line of its header
-    own: range  # lines holding its own keys
-    region: range  # its lines with those of its sub-tables
-
-
-def _headers(lines: list[str]) -> list[tuple[int, str]]:
-    """(0-based line, dotted name) of every ``[table]`` and ``[[table]]`` header."""
-    out = []
-    for n, line in enumerate(lines):
-        match = _HEADER.match(line)
-        if match:
-            out.append((n, re.sub(r"\s+", "", match.group(2))))
-    return out
-
-
-def _key_line(lines: list[str], rows: range, key: str, inline: bool) -> int | None:
-    """First line in ``rows`` assigning ``key`` (in an inline table when ``inline``)."""
-    pattern = (
-        re.compile(rf"[{{,]\s*{re.escape(key)}\s*=")
-        if inline
-        else re.compile(rf"^\s*{re.escape(key)}\s*=")
-    )
-    return next((n for n in rows if pattern.search(lines[n])), None)
-
-
-def _sub_table(
-    headers: list[tuple[int, str]], parent: _Table, part: str, index: int | None, end: int
-) -> _Table | None:
-    """The table ``part`` (the ``index``-th of an array of tables) inside ``parent``."""
-    full = f"{parent.name}.{part}" if parent.name else part
-    hits = [n for n, name in headers if name == full and n in parent.region]
-    n = index or 0
-    if len(hits) <= n:
-        return None
-    start = hits[n]
-    later = [m for m, name in headers if m > start]
-    own_end = later[0] if later else end
-    outside = [m for m, name in headers if m > start and not name.startswith(full + ".")]
-    region_end = min(outside[0] if outside else end, parent.region.stop)
-    return _Table(full, start, range(start + 1, own_end), range(start, region_end))
-
-
-def _line_of(text: str, path: tuple[str | int, ...]) -> int | None:
-    """Line (1-based) of a field in the TOML text, or of the nearest table that holds it.
-
-    A key is looked up only among its own table's lines, so a key missing from one
-    ``[[participants]]`` entry is reported at that entry's header, never at another entry's key.
-    """
-    lines = text.splitlines()
-    headers = _headers(lines)
-    first = headers[0][0] if headers else len(lines)
-    table = _Table("", None, range(first), range(len(lines)))
-    found: int | None = None
-    for i, part in enumerate(path):
-        if isinstance(part, int):
-            continue
-        nxt = path[i + 1] if i + 1 < len(path) else None
-        inline = table.name is None
-        line = _key_line(lines, table.own, part, inline)
-        if line is not None:
-            found = line
-            table = _Table(None, line, range(line, line + 1), range(line, line + 1))
-            continue
-        sub = None if inline else _sub_table(headers, table, part, _index(nxt), len(lines))
-        if sub is None:
-            break
-        found, table = sub.header, sub
-    return None if found is None else found + 1
-
-
-def _index(part: str | int | None) -> int | None:
-    return part if isinstance(part, int) else None
-
-
 def _dotted(where: tuple[str | int, ...]) -> str:
     """``("participants", 0, "id")`` as ``participants[0].id``."""
     return "".join(
@@ -227,7 +144,7 @@ def _dotted(where: tuple[str | int, ...]) -> str:
 
 def field_error(path: Path, text: str, where: tuple[str | int, ...], message: str) -> ProtocolError:
     """``FILE:LINE: field 'WHERE': MESSAGE`` (the line of the field, or of its table)."""
-    line = _line_of(text, where)
+    line = line_of(text, where)
     at = f"{path}:{line}" if line else str(path)
     return ProtocolError(f"{at}: field '{_dotted(where)}': {message}")
 

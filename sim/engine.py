@@ -300,7 +300,7 @@ class Engine:
             self.run_state = "running"
             self._emit("session_started" if previous == "idle" else "resumed")
         elif op == "pause":
-            device.deactivate()
+            device.pause()
             self.run_state = "paused"
             self._emit("paused")
         elif op == "stop":

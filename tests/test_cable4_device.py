@@ -318,7 +318,7 @@ def test_device_loads_tracks_and_reports_its_signals() -> None:
     assert all(device.data.warning[i].number == 0 for i in range(len(device.data.warning)))
 
 
-def test_drives_are_off_until_start_and_after_pause() -> None:
+def test_drives_are_off_until_start_and_after_stop_and_a_pause_keeps_them_on() -> None:
     engine, snaps, _ = _engine()
     engine.run(0.2)
     assert all(max(_commanded(s)) == 0.0 for s in snaps)
@@ -327,7 +327,10 @@ def test_drives_are_off_until_start_and_after_pause() -> None:
     assert min(_commanded(snaps[-1])) >= 2.0
     engine.submit({"op": "pause"})
     snap = engine.tick()
-    assert max(_commanded(snap)) == 0.0 and snap.run_state == "paused"
+    assert min(_commanded(snap)) >= 2.0 and snap.run_state == "paused", "holding the arm"
+    engine.submit({"op": "stop"})
+    snap = engine.tick()
+    assert max(_commanded(snap)) == 0.0 and snap.run_state == "idle"
 
 
 def test_person_wearer_runs_with_voluntary_torque() -> None:

@@ -497,10 +497,10 @@ def test_a_hold_escalates_to_torque_off_when_a_torque_off_limit_is_crossed() -> 
     assert "soft limit margin" in (status.reason or "") and "limit switch" in (status.reason or "")
 
 
-@pytest.mark.parametrize("device_name", ["myoshirt"])
+@pytest.mark.parametrize("device_name", ["myoshirt", "cable4"])
 def test_a_new_session_plays_its_exercise_from_the_beginning(device_name: str) -> None:
     """After Stop, Start began the Myoshirt's sine mid-cycle where the last session stopped; a
-    resume after Pause still goes on where it was."""
+    resume after Pause still goes on where it was (the cable exoskeleton's path began again)."""
     engine = Engine(make_device(device_name), seed=0)
     assert engine.submit({"op": "start"}).ok
     engine.run(1.5)

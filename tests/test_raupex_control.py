@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,7 @@ from sim.control.raupex_exercises import (
     ExerciseState,
     ExerciseStateMachine,
     load_exercises,
+    parse_exercises,
     peak_ramp_speed_rad_s,
     ramp_step,
 )
@@ -350,7 +352,8 @@ def test_parser_reports_syntax_error_with_line(tmp_path):
     p = _write(tmp_path, "schema_version = 1\nrepetitions = \n")
     with pytest.raises(ExerciseFileError) as err:
         load_exercises(p)
-    assert str(p) in str(err.value) and "line 2" in str(err.value)
+    assert str(err.value).startswith(f"{p}:2: TOML syntax error: ")
+    assert "line 2" in str(err.value)
 
 
 def test_parser_names_file_exercise_field_and_expectation(tmp_path):
@@ -434,8 +437,8 @@ def _edited_file_error(tmp_path: Path, old: str, new: str) -> tuple[Path, str]:
     return path, str(err.value)
 
 
-# Only TOML syntax errors carry a line (tomllib's); value errors name file, place and field, as
-# test_parser_names_file_exercise_field_and_expectation asserts.
+# Value errors name file, place and field, as test_parser_names_file_exercise_field_and_expectation
+# asserts; the line they name is test_a_library_error_names_the_line_a_user_looks_at's.
 @pytest.mark.parametrize(
     ("old", "new", "parts"),
     [
@@ -484,6 +487,108 @@ def test_loader_names_the_field_of_a_missing_or_wrongly_typed_value(
     path, msg = _edited_file_error(tmp_path, old, new)
     for part in (str(path), *parts):
         assert part in msg
+
+
+def _line_at(text: str, fragment: str) -> int:
+    """The 1-based line where ``fragment`` (found once in ``text``) begins, counted here."""
+    assert text.count(fragment) == 1, fragment
+    return text[: text.index(fragment)].count("\n") + 1
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "at", "message"),
+    [
+        pytest.param(
+            'name = "hand_to_shoulder"\n',
+            'name = "hand_to_shoulder"\nhold_sec = 0.5\n',
+            "hold_sec = 0.5",
+            "exercise Ex_5j (complexity 5), state 9: field 'hold_sec': unknown field "
+            "(did you mean 'hold_s'?); known fields: "
+            "['elbow_deg', 'hold_s', 'name', 'shoulder_deg']",
+            id="unknown-key-in-a-state-deep-in-the-file",
+        ),
+        pytest.param(
+            # "elbow_deg = 130.0" is in four states; the one at fault is Ex_5j's fourth.
+            "shoulder_deg = 130.0\nelbow_deg = 130.0\n",
+            "shoulder_deg = 130.0\nelbow_deg = 134.0\n",
+            "elbow_deg = 134.0",
+            "exercise Ex_5j (complexity 5), state 4 ('forearm_up'): field 'elbow_deg': "
+            "expected a number within 0..130 deg",
+            id="target-beyond-the-margin",
+        ),
+        pytest.param(
+            "joint_speed_deg_s = 112.5",
+            'joint_speed_deg_s = "112.5"',
+            'joint_speed_deg_s = "112.5"',
+            "speed level 2: field 'joint_speed_deg_s': expected a number in (0, 360.0] deg/s, "
+            "got '112.5'",
+            id="string-in-a-speed-table",
+        ),
+        pytest.param(
+            "[[speed]]\nlevel = 3\n",
+            '[[speed]]\nlevel = "3"\n',
+            'level = "3"',
+            "speed entry 3: field 'level': expected an integer in (1, 2, 3), got '3'",
+            id="string-for-a-speed-level",
+        ),
+        pytest.param(
+            # A missing key is at the header of the table lacking it, not at the next state's
+            # elbow_deg two lines further down.
+            'name = "both_down"\nshoulder_deg = 60.0\nelbow_deg = 90.0\n',
+            'name = "both_down"\nshoulder_deg = 60.0\n',
+            '[[complexity.state]]\nname = "both_down"\nshoulder_deg = 60.0\n\n',
+            "exercise Ex_5j (complexity 5), state 6: field 'elbow_deg': expected a value, "
+            "got 'missing'",
+            id="missing-key-in-a-state",
+        ),
+        pytest.param(
+            "level = 3\njoint_speed_deg_s = 270.0    # 3pi/2 rad/s\n",
+            "level = 3\n",
+            "[[speed]]\nlevel = 3\n",
+            "speed entry 3: field 'joint_speed_deg_s': expected a value, got 'missing'",
+            id="missing-key-in-a-speed-table",
+        ),
+        pytest.param(
+            "level = 4\n",
+            "level = 2\n",
+            'level = 2\ndescription = "coordinated',
+            "complexity entry 4: field 'level': expected each complexity level once, got 2",
+            id="duplicate-complexity-level",
+        ),
+        pytest.param(
+            "tolerance_deg = 3.0",
+            "tolerance_deg = 12.0",
+            "tolerance_deg = 12.0",
+            "field 'tolerance_deg': expected a number in (0, 10) deg",
+            id="top-level-value",
+        ),
+        pytest.param(
+            # The root table, which has no header, begins at the top of the file.
+            "schema_version = 1\n",
+            "",
+            "# RAUPEX active-mode exercise library",
+            "field 'schema_version': expected a value, got 'missing'",
+            id="missing-top-level-key",
+        ),
+    ],
+)
+def test_a_library_error_names_the_line_a_user_looks_at(
+    tmp_path: Path, old: str, new: str, at: str, message: str
+) -> None:
+    """Every value error is ``FILE:LINE: ...``, as a protocol file's: the line of the field, or
+    for a missing key that of the table lacking it (its header)."""
+    path, msg = _edited_file_error(tmp_path, old, new)
+    line = _line_at(path.read_text(encoding="utf-8"), at)
+    assert msg.startswith(f"{path}:{line}: {message}"), msg
+
+
+def test_a_library_parsed_without_its_text_names_no_line() -> None:
+    """``parse_exercises`` on decoded data alone has no lines to give; the message is the same."""
+    data = tomllib.loads(DEFAULT_EXERCISE_FILE.read_text(encoding="utf-8"))
+    data["speed"][1]["joint_speed_deg_s"] = "112.5"
+    with pytest.raises(ExerciseFileError) as err:
+        parse_exercises(data, source="ours.toml")
+    assert str(err.value).startswith("ours.toml: speed level 2: field 'joint_speed_deg_s'")
 
 
 @pytest.mark.parametrize(

@@ -439,6 +439,24 @@ def test_a_bad_exercise_library_is_refused_at_its_line_before_anything_runs(
     assert fragment in message
 
 
+def test_a_bad_exercise_library_names_its_own_line_in_the_run_refusal(tmp_path: Path) -> None:
+    """The protocol's line says which setting holds the library; the library's own error, after
+    it, says where in that file to look: a state's unknown key deep in the file here."""
+    shipped = DEFAULT_EXERCISE_FILE.read_text(encoding="utf-8")
+    old = 'name = "hand_to_shoulder"\n'
+    assert shipped.count(old) == 1
+    ours = shipped.replace(old, old + "hold_sec = 0.5\n")
+    (tmp_path / "ours.toml").write_text(ours)
+    line = ours[: ours.index("hold_sec = 0.5")].count("\n") + 1
+    path = _library_protocol(tmp_path, "ours.toml")
+    message = _refusal(path, tmp_path / "out")
+    assert message.startswith(
+        f"{path}:4: field 'protocol.exercise_library': {tmp_path / 'ours.toml'}:{line}: "
+        "exercise Ex_5j (complexity 5), state 9: field 'hold_sec': unknown field "
+        "(did you mean 'hold_s'?)"
+    ), message
+
+
 def test_an_exercise_library_on_another_device_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "x.toml"
     path.write_text(

@@ -717,16 +717,20 @@ def test_session_summary_counts_the_repetitions_done(tmp_path):
 
 
 def test_repetitions_add_up_when_a_start_replays_the_exercise(tmp_path):
-    """The cable exoskeleton replays its exercise from the start after a pause."""
+    """The cable exoskeleton replays a finished path when Start follows a pause."""
     engine = Engine(make_device("cable4"))
     with _sessions_of(engine, tmp_path) as sessions:
-        exercise = {"kind": "cubic", "segment": "q1", "repetitions": 20, "stroke_s": 1.5}
+        exercise = {"kind": "cubic", "segment": "q1", "repetitions": 2, "stroke_s": 1.5}
         assert engine.submit({"op": "select_exercise", "exercise": exercise}).ok
         engine.tick()
         counts: list[float] = []
         for _ in range(2):
             assert engine.submit({"op": "start"}).ok
-            engine.run(9.0)
+            engine.run(0.1)
+            snapshot = engine.tick()
+            while not snapshot.signals["exercise_finished"]:
+                snapshot = engine.tick()
+            engine.run(0.2)
             assert engine.last_snapshot is not None
             counts.append(engine.last_snapshot.signals["repetitions"])
             assert engine.submit({"op": "pause"}).ok
@@ -734,7 +738,7 @@ def test_repetitions_add_up_when_a_start_replays_the_exercise(tmp_path):
         assert engine.submit({"op": "stop"}).ok
         engine.tick()
         assert sessions.flush()
-        assert counts[0] >= 2 and counts[1] >= 2
+        assert counts == [2.0, 2.0]
         assert sessions.last_closed is not None
         assert sessions.last_closed.metrics["repetitions"] == counts[0] + counts[1]
 
@@ -1781,7 +1785,14 @@ def test_the_console_plays_a_labs_own_exercise_library(tmp_path):
         timeout=120,
         cwd=ROOT,
     )
-    assert result.returncode == 2 and "elbow_deg" in result.stderr
+    # One line naming the library's file and the line of the bad limit point.
+    line = bad.read_text()[: bad.read_text().index("elbow_deg = 134.0")].count("\n") + 1
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.strip().splitlines() == [
+        f"error: {bad}:{line}: exercise Ex_2j (complexity 2), state 3 ('forearm_up'): "
+        "field 'elbow_deg': expected a number within 0..130 deg (Table 2's range, 5 deg clear "
+        "of the stops: the soft limits and overshoot lie between), got 134.0"
+    ]
 
 
 def test_a_reset_question_left_open_goes_when_control_passes_on(tmp_path, monkeypatch):

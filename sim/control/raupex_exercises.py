@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -54,6 +55,7 @@ from sim.control.raupex_dynamics import (
     ELBOW_FLEXION_RANGE_DEG,
     SHOULDER_FLEXION_RANGE_DEG,
 )
+from sim.toml_location import line_of
 
 FloatArray = NDArray[np.float64]
 
@@ -89,7 +91,9 @@ class ExerciseError(ValueError):
 
 
 class ExerciseFileError(ExerciseError):
-    """The exercise file is malformed; the message names file, exercise, field and expectation."""
+    """The exercise file is malformed; the message names file, line, exercise, field and
+    expectation (``FILE:LINE: ...``; no line for an unreadable file or data parsed without its
+    text)."""
 
 
 @dataclass(frozen=True)
@@ -254,15 +258,59 @@ class ExerciseLibrary:
 # File parsing
 
 
+@dataclass(frozen=True)
+class _Place:
+    """A place in the file: its label in messages and its key path for the line finder.
+
+    The label says what a therapist knows the place by ("exercise Ex_2j (complexity 2), state
+    3"); the key path (``("complexity", 1, "state", 2)``) is how :func:`line_of` finds it.
+    """
+
+    label: str = ""
+    keys: tuple[str | int, ...] = ()
+
+    def called(self, label: str) -> _Place:
+        """The same place under another label (once its level or name is known)."""
+        return _Place(label, self.keys)
+
+
+_ROOT = _Place()
+
+
 class _Ctx:
-    """Location prefix for error messages."""
+    """Location prefix for error messages: ``FILE:LINE: PLACE: field 'KEY': ...``."""
 
-    def __init__(self, path: str) -> None:
+    def __init__(self, path: str, text: str = "") -> None:
         self.path = path
+        self.text = text
 
-    def fail(self, where: str, field: str, expected: str, got: Any) -> ExerciseFileError:
-        prefix = f"{self.path}: {where}: " if where else f"{self.path}: "
-        return ExerciseFileError(f"{prefix}field {field!r}: expected {expected}, got {got!r}")
+    def line(self, keys: tuple[str | int, ...]) -> int | None:
+        """The line of ``keys`` in the file (or of the table holding it); None without text."""
+        if not self.text:
+            return None
+        # The finder has no line for a key missing from the root table, which has no header;
+        # that table's keys start at the top of the file.
+        return line_of(self.text, keys) or 1
+
+    def error(self, place: _Place, keys: tuple[str | int, ...], message: str) -> ExerciseFileError:
+        """An error at ``keys`` (its line), labelled with ``place``."""
+        line = self.line(keys)
+        at = f"{self.path}:{line}" if line else self.path
+        prefix = f"{at}: {place.label}: " if place.label else f"{at}: "
+        return ExerciseFileError(prefix + message)
+
+    def fail(
+        self,
+        place: _Place,
+        field: str,
+        expected: str,
+        got: Any,
+        at: tuple[str | int, ...] | None = None,
+    ) -> ExerciseFileError:
+        """``field`` of ``place`` holds ``got`` where ``expected`` was; located at ``at`` (a key
+        path) if given, else at the field (at its table when it is missing)."""
+        keys = (*place.keys, field) if at is None else at
+        return self.error(place, keys, f"field {field!r}: expected {expected}, got {got!r}")
 
 
 def _is_number(v: Any) -> bool:
@@ -270,75 +318,80 @@ def _is_number(v: Any) -> bool:
 
 
 def _check_keys(
-    ctx: _Ctx, where: str, table: Mapping[str, Any], allowed: set[str], required: set[str]
+    ctx: _Ctx, place: _Place, table: Mapping[str, Any], allowed: set[str], required: set[str]
 ) -> None:
     for key in table:
         if key not in allowed:
             close = difflib.get_close_matches(key, sorted(allowed), n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            prefix = f"{ctx.path}: {where}: " if where else f"{ctx.path}: "
-            raise ExerciseFileError(
-                f"{prefix}field {key!r}: unknown field{hint}; known fields: {sorted(allowed)}"
+            raise ctx.error(
+                place,
+                (*place.keys, key),
+                f"field {key!r}: unknown field{hint}; known fields: {sorted(allowed)}",
             )
     for key in sorted(required):
         if key not in table:
-            raise ctx.fail(where, key, "a value", "missing")
+            raise ctx.fail(place, key, "a value", "missing")
 
 
 def _table_list(ctx: _Ctx, data: Mapping[str, Any], key: str, what: str) -> list[Mapping[str, Any]]:
     raw = data.get(key)
     if not isinstance(raw, list) or not raw or not all(isinstance(t, dict) for t in raw):
-        raise ctx.fail("", key, f"a non-empty array of tables ([[{key}]]) describing {what}", raw)
+        raise ctx.fail(
+            _ROOT, key, f"a non-empty array of tables ([[{key}]]) describing {what}", raw
+        )
     return raw
 
 
-def _level(ctx: _Ctx, where: str, table: Mapping[str, Any], allowed: tuple[int, ...]) -> int:
+def _level(ctx: _Ctx, place: _Place, table: Mapping[str, Any], allowed: tuple[int, ...]) -> int:
     v = table.get("level")
     if isinstance(v, bool) or not isinstance(v, int) or v not in allowed:
-        raise ctx.fail(where, "level", f"an integer in {allowed}", v)
+        raise ctx.fail(place, "level", f"an integer in {allowed}", v)
     return v
 
 
 def _parse_speeds(ctx: _Ctx, data: Mapping[str, Any]) -> dict[int, float]:
     speeds: dict[int, float] = {}
     for n, table in enumerate(_table_list(ctx, data, "speed", "the speed levels"), start=1):
-        where = f"speed entry {n}"
+        place = _Place(f"speed entry {n}", ("speed", n - 1))
         _check_keys(
             ctx,
-            where,
+            place,
             table,
             {"level", "joint_speed_deg_s", "description"},
             {"level", "joint_speed_deg_s"},
         )
-        level = _level(ctx, where, table, SPEED_LEVELS)
-        where = f"speed level {level}"
+        level = _level(ctx, place, table, SPEED_LEVELS)
+        place = place.called(f"speed level {level}")
         if level in speeds:
-            raise ctx.fail(where, "level", "each speed level once", level)
+            raise ctx.fail(place, "level", "each speed level once", level)
         v = table["joint_speed_deg_s"]
         if not (_is_number(v) and 0.0 < v <= MAX_JOINT_SPEED_DEG_S):
             raise ctx.fail(
-                where, "joint_speed_deg_s", f"a number in (0, {MAX_JOINT_SPEED_DEG_S}] deg/s", v
+                place, "joint_speed_deg_s", f"a number in (0, {MAX_JOINT_SPEED_DEG_S}] deg/s", v
             )
         speeds[level] = math.radians(v)
     missing = [lv for lv in SPEED_LEVELS if lv not in speeds]
     if missing:
+        # At the first [[speed]] table: the entries stand together there.
         raise ctx.fail(
-            "", "speed", f"an entry for every speed level {SPEED_LEVELS}", f"missing {missing}"
+            _ROOT, "speed", f"an entry for every speed level {SPEED_LEVELS}", f"missing {missing}"
         )
     return speeds
 
 
-def _parse_state(ctx: _Ctx, where: str, table: Mapping[str, Any]) -> ExerciseState:
+def _parse_state(ctx: _Ctx, place: _Place, table: Mapping[str, Any]) -> ExerciseState:
     _check_keys(
         ctx,
-        where,
+        place,
         table,
         {"name", "shoulder_deg", "elbow_deg", "hold_s"},
         {"name", "shoulder_deg", "elbow_deg"},
     )
     name = table["name"]
     if not isinstance(name, str) or not name.strip():
-        raise ctx.fail(where, "name", "a non-empty string", name)
+        raise ctx.fail(place, "name", "a non-empty string", name)
+    named = place.called(f"{place.label} ({name!r})")
     target: list[float] = []
     for field, (lo, hi) in (
         ("shoulder_deg", target_range_deg(SHOULDER_FLEXION_RANGE_DEG, home_at_lower=False)),
@@ -347,7 +400,7 @@ def _parse_state(ctx: _Ctx, where: str, table: Mapping[str, Any]) -> ExerciseSta
         v = table[field]
         if not (_is_number(v) and lo <= v <= hi):
             raise ctx.fail(
-                f"{where} ({name!r})",
+                named,
                 field,
                 f"a number within {lo:g}..{hi:g} deg (Table 2's range, {TARGET_MARGIN_DEG:g} deg "
                 "clear of the stops: the soft limits and overshoot lie between)",
@@ -356,20 +409,20 @@ def _parse_state(ctx: _Ctx, where: str, table: Mapping[str, Any]) -> ExerciseSta
         target.append(math.radians(v))
     hold = table.get("hold_s", 0.0)
     if not (_is_number(hold) and hold >= 0.0):
-        raise ctx.fail(f"{where} ({name!r})", "hold_s", "a number >= 0 s", hold)
+        raise ctx.fail(named, "hold_s", "a number >= 0 s", hold)
     return ExerciseState(name=name, target_rad=(target[0], target[1]), hold_s=float(hold))
 
 
 def _parse_complexity(
     ctx: _Ctx, n: int, table: Mapping[str, Any]
 ) -> tuple[int, str, tuple[ExerciseState, ...]]:
-    where = f"complexity entry {n}"
-    _check_keys(ctx, where, table, {"level", "description", "state"}, {"level", "state"})
-    level = _level(ctx, where, table, COMPLEXITY_LEVELS)
-    where = f"exercise Ex_{level}j (complexity {level})"
+    place = _Place(f"complexity entry {n}", ("complexity", n - 1))
+    _check_keys(ctx, place, table, {"level", "description", "state"}, {"level", "state"})
+    level = _level(ctx, place, table, COMPLEXITY_LEVELS)
+    place = place.called(f"exercise Ex_{level}j (complexity {level})")
     desc = table.get("description", "")
     if not isinstance(desc, str):
-        raise ctx.fail(where, "description", "a string", desc)
+        raise ctx.fail(place, "description", "a string", desc)
     raw_states = table["state"]
     if (
         not isinstance(raw_states, list)
@@ -377,40 +430,50 @@ def _parse_complexity(
         or not all(isinstance(s, dict) for s in raw_states)
     ):
         raise ctx.fail(
-            where, "state", "an array of at least 2 tables ([[complexity.state]])", raw_states
+            place, "state", "an array of at least 2 tables ([[complexity.state]])", raw_states
         )
     states: list[ExerciseState] = []
     previous = (0.0, 0.0)
     for k, raw in enumerate(raw_states, start=1):
-        s_where = f"{where}, state {k}"
-        state = _parse_state(ctx, s_where, raw)
+        s_place = _Place(f"{place.label}, state {k}", (*place.keys, "state", k - 1))
+        state = _parse_state(ctx, s_place, raw)
         if any(s.name == state.name for s in states):
-            raise ctx.fail(s_where, "name", "a name unique within the exercise", state.name)
+            raise ctx.fail(s_place, "name", "a name unique within the exercise", state.name)
         if all(abs(a - b) < 1e-12 for a, b in zip(state.target_rad, previous, strict=True)):
+            # Two fields at fault: the state's table holds both.
             raise ctx.fail(
-                f"{s_where} ({state.name!r})",
+                s_place.called(f"{s_place.label} ({state.name!r})"),
                 "shoulder_deg/elbow_deg",
                 "a target that differs from the previous state's (at least one joint must move)",
                 state.target_deg,
+                at=s_place.keys,
             )
         states.append(state)
         previous = state.target_rad
     if any(abs(v) > 1e-12 for v in states[-1].target_rad):
+        last = (*place.keys, "state", len(states) - 1)
         raise ctx.fail(
-            f"{where}, state {len(states)} ({states[-1].name!r})",
+            place.called(f"{place.label}, state {len(states)} ({states[-1].name!r})"),
             "shoulder_deg/elbow_deg",
             "(0, 0): the last state returns to RAUPEX's zero position so repetitions chain",
             states[-1].target_deg,
+            at=last,
         )
     return level, desc, tuple(states)
 
 
-def parse_exercises(data: Mapping[str, Any], source: str = "<memory>") -> ExerciseLibrary:
-    """Build the library from already-decoded TOML data; ``source`` names it in errors."""
-    ctx = _Ctx(source)
+def parse_exercises(
+    data: Mapping[str, Any], source: str = "<memory>", text: str = ""
+) -> ExerciseLibrary:
+    """Build the library from already-decoded TOML data; ``source`` names it in errors.
+
+    ``text`` is the file's text the data was decoded from: with it, every error names the line
+    of its field (``source:LINE: ...``), without it none.
+    """
+    ctx = _Ctx(source, text)
     _check_keys(
         ctx,
-        "",
+        _ROOT,
         data,
         {
             "schema_version",
@@ -430,14 +493,14 @@ def parse_exercises(data: Mapping[str, Any], source: str = "<memory>") -> Exerci
         },
     )
     if data["schema_version"] != SCHEMA_VERSION or isinstance(data["schema_version"], bool):
-        raise ctx.fail("", "schema_version", f"{SCHEMA_VERSION}", data["schema_version"])
+        raise ctx.fail(_ROOT, "schema_version", f"{SCHEMA_VERSION}", data["schema_version"])
     reps = data["repetitions"]
     if isinstance(reps, bool) or not isinstance(reps, int) or reps < 1:
-        raise ctx.fail("", "repetitions", "an integer >= 1", reps)
+        raise ctx.fail(_ROOT, "repetitions", "an integer >= 1", reps)
     tol = data["tolerance_deg"]
     if not (_is_number(tol) and 0.0 < tol < MAX_TOLERANCE_DEG):
         raise ctx.fail(
-            "",
+            _ROOT,
             "tolerance_deg",
             f"a number in (0, {MAX_TOLERANCE_DEG:g}) deg (below the safety interrupt)",
             tol,
@@ -445,7 +508,7 @@ def parse_exercises(data: Mapping[str, Any], source: str = "<memory>") -> Exerci
     acc = data["acceleration_deg_s2"]
     if not (_is_number(acc) and 0.0 < acc <= MAX_JOINT_ACCELERATION_DEG_S2):
         raise ctx.fail(
-            "",
+            _ROOT,
             "acceleration_deg_s2",
             f"a number in (0, {MAX_JOINT_ACCELERATION_DEG_S2:g}] deg/s^2",
             acc,
@@ -455,12 +518,17 @@ def parse_exercises(data: Mapping[str, Any], source: str = "<memory>") -> Exerci
     for n, table in enumerate(_table_list(ctx, data, "complexity", "the state sequences"), start=1):
         level, desc, states = _parse_complexity(ctx, n, table)
         if level in sequences:
-            raise ctx.fail(f"complexity entry {n}", "level", "each complexity level once", level)
+            raise ctx.fail(
+                _Place(f"complexity entry {n}", ("complexity", n - 1)),
+                "level",
+                "each complexity level once",
+                level,
+            )
         sequences[level] = (desc, states)
     missing = [lv for lv in COMPLEXITY_LEVELS if lv not in sequences]
     if missing:
         raise ctx.fail(
-            "",
+            _ROOT,
             "complexity",
             f"an entry for every complexity level {COMPLEXITY_LEVELS}",
             f"missing {missing}",
@@ -482,13 +550,29 @@ def parse_exercises(data: Mapping[str, Any], source: str = "<memory>") -> Exerci
     return ExerciseLibrary(exercises=exercises, source=source)
 
 
+_TOML_POSITION = re.compile(r"\(at line (\d+), column \d+\)$")
+"""Where tomllib (Python 3.11) puts a syntax error's position: at the end of its message only."""
+
+
+def _syntax_error_line(err: tomllib.TOMLDecodeError, text: str) -> int | None:
+    """The line of a TOML syntax error (1-based); "at end of document" is the last line."""
+    match = _TOML_POSITION.search(str(err))
+    if match:
+        return int(match.group(1))
+    if str(err).endswith("(at end of document)"):
+        return max(1, len(text.splitlines()))
+    return None
+
+
 def load_exercises(path: str | Path) -> ExerciseLibrary:
     """Read and validate an exercise file (see assets/raupex/exercises.toml).
 
     Raises:
         ExerciseFileError: unreadable file, TOML syntax error (message carries tomllib's line and
-            column), or a value that does not fit; the message names the file, the exercise, the
-            field and what was expected.
+            column), or a value that does not fit; the message names the file, the line (that of
+            the field, or for a missing key that of the table lacking it), the exercise, the
+            field and what was expected, e.g. ``ours.toml:94: exercise Ex_2j (complexity 2),
+            state 3 ('forearm_up'): field 'hold_s': expected a number >= 0 s, got -1.0``.
     """
     p = Path(path)
     try:
@@ -500,8 +584,10 @@ def load_exercises(path: str | Path) -> ExerciseLibrary:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise ExerciseFileError(f"{p}: TOML syntax error: {err}") from err
-    return parse_exercises(data, source=str(p))
+        line = _syntax_error_line(err, text)
+        at = f"{p}:{line}" if line else str(p)
+        raise ExerciseFileError(f"{at}: TOML syntax error: {err}") from err
+    return parse_exercises(data, source=str(p), text=text)
 
 
 DEFAULT_EXERCISE_FILE = Path(__file__).resolve().parents[2] / "assets" / "raupex" / "exercises.toml"

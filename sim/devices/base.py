@@ -85,7 +85,16 @@ class Device(ABC):
         """Called on start: controllers begin from the present measurement."""
 
     def deactivate(self) -> None:
-        """Called on stop/pause/trip: controllers drop their references and integrators."""
+        """Called on stop/trip/reset: controllers drop their references and integrators."""
+
+    def pause(self) -> None:
+        """Called on pause: the exercise stands still until the next start (a resume).
+
+        The default is ``deactivate``. A device whose drives would let the arm fall keeps
+        holding it instead (the Myoshirt's support, the cable exoskeleton's posture; RAUPEX
+        holds through its own deactivate), so that a pause never drops the patient's arm.
+        """
+        self.deactivate()
 
     # -- the tick -----------------------------------------------------------------------------
     @abstractmethod

@@ -645,6 +645,12 @@ class Cable4(Device):
         self._build()
 
     def validate_exercise(self, exercise: Mapping[str, Any]) -> None:
+        if self._holding is not None:
+            # Every path starts at rest: from the held posture the reference would jump there.
+            raise DeviceError(
+                "exercise change refused: paused with the arm held on the path; "
+                "stop first (a new path starts with the arm at rest)"
+            )
         self._plan_of(exercise)
 
     def select_exercise(self, exercise: Mapping[str, Any]) -> None:
@@ -748,6 +754,7 @@ class Cable4(Device):
         self._closure_reason: str | None = None
         self._closure_outside_s = 0.0
         self._running = False
+        self._holding: np.ndarray | None = None
         self._exercise_time = 0.0
         self._q_ref, self._qd_ref, self._qdd_ref = REST_Q.copy(), np.zeros(4), np.zeros(4)
         self._controller = Cable4Controller(self.fitted.routing, self.estimated_dynamics)
@@ -793,14 +800,35 @@ class Cable4(Device):
         self.slack_ticks = 0
         self.qp_fault_ticks = 0
 
+    def begin_session(self) -> None:
+        # A new session plays the path from its start, and counts its own ticks.
+        self._exercise_time = 0.0
+        self._reset_counters()
+
     def activate(self) -> None:
         self._running = True
-        self._exercise_time = 0.0
+        if self._holding is not None:
+            # A resume from the held posture, which is where the path stood: the controller
+            # never stopped.
+            self._holding = None
+            if self._path_finished():
+                # A finished path (back at rest) plays again, as RAUPEX's exercise does.
+                self._exercise_time = 0.0
+            return
         self._controller.reset()
-        self._reset_counters()
+
+    def pause(self) -> None:
+        """The path stands still where it is and the controller holds the arm there.
+
+        With the cables released the arm would fall to hanging; a resume then goes on along
+        the path from the held point.
+        """
+        self._running = False
+        self._holding = np.array(self._q_ref, dtype=float)
 
     def deactivate(self) -> None:
         self._running = False
+        self._holding = None
         self._controller.reset()
 
     # -- the tick -----------------------------------------------------------------------------------
@@ -884,18 +912,19 @@ class Cable4(Device):
             self._closure_outside_s += IMU_PERIOD_S
 
     def drive_wearer(self, t_s: float) -> None:
+        still = REST_Q if self._holding is None else self._holding
         if self._running:
             self._exercise_time += self.control_dt_s
             self._q_ref, self._qd_ref, self._qdd_ref = self._sampler.at(self._exercise_time)
         else:
-            self._q_ref, self._qd_ref, self._qdd_ref = REST_Q, np.zeros(4), np.zeros(4)
+            self._q_ref, self._qd_ref, self._qdd_ref = still, np.zeros(4), np.zeros(4)
         if self._wearer is None:
             return
         d = self.data
         if self._running:
             plan = self._sampler.at(max(0.0, self._exercise_time - self._anticipation_s))
         else:
-            plan = (REST_Q, np.zeros(4), np.zeros(4))
+            plan = (still, np.zeros(4), np.zeros(4))
         target = plan[0]
         gravity = self._true_loads.gravity(chain_frames(target, self.fitted.dh)).joint_torque_nm
         mass = self._arm_mass_matrix()
@@ -918,7 +947,7 @@ class Cable4(Device):
             self._gains_in_use = gains
 
     def control(self, t_s: float, running: bool) -> ActuatorCommand:
-        if not running:
+        if not running and self._holding is None:
             self._command = None
             self._qp_us = 0.0
             self._qp_fault = False
@@ -1042,10 +1071,13 @@ class Cable4(Device):
         # Over once the path has returned to rest, as RAUPEX reports its own; a rest exercise
         # (holding the preload) has no end. The console then says so and leaves the idle time
         # out of the session's metrics.
-        resting = self._plan.exercise.get("kind") == "rest"
-        finished = not resting and self._exercise_time >= self._plan.duration_s
-        out["exercise_finished"] = float(finished)
+        out["exercise_finished"] = float(self._path_finished())
         return out
+
+    def _path_finished(self) -> bool:
+        """The path has played to its end (a rest exercise, holding the preload, has none)."""
+        resting = self._plan.exercise.get("kind") == "rest"
+        return not resting and self._exercise_time >= self._plan.duration_s
 
     def qpos(self) -> np.ndarray:
         return self.data.qpos.copy()

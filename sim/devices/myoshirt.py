@@ -264,6 +264,9 @@ class Myoshirt(Device):
     def select_exercise(self, exercise: Mapping[str, Any]) -> None:
         self._reference = self._reference_of(exercise)
         self._exercise = dict(exercise)
+        # A new exercise starts from its beginning, also when chosen during a pause: the old
+        # one's time would put the wearer's target at an arbitrary point of the new sine.
+        self._exercise_time = 0.0
 
     def _reference_of(self, ex: Mapping[str, Any]) -> Any:
         kind = ex.get("kind")
@@ -370,6 +373,8 @@ class Myoshirt(Device):
         m.opt.disableactuator = self._disabled_all
         self._exercise_time = 0.0
         self._running = False
+        self._supporting = False
+        self._person_hold_rad: float | None = None
         self._imu_next_s = 0.0
         self._theta_meas = theta0
         self._spool_speed = LowPass(SPOOL_SPEED_FILTER_HZ, self.control_dt_s)
@@ -403,11 +408,36 @@ class Myoshirt(Device):
 
     def activate(self) -> None:
         self._running = True
+        self._person_hold_rad = None
+        if self._supporting:
+            # A resume: the force loop never stopped, and restarting its integrator would
+            # drop the force the arm rests on.
+            self._supporting = False
+            return
         for controller in self._controllers.values():
             controller.reset()
 
+    def pause(self) -> None:
+        """The exercise's clock stops, the wearer holds still where the arm is, and the suit
+        keeps supporting it.
+
+        Releasing the tendon would drop the arm onto the wearer's muscles, which were
+        carrying only their share of its weight (up to about 27 deg of fall at raised
+        postures). Unpowered, or on the testbench (no arm to drop), a pause releases the
+        tendon as a stop does.
+        """
+        supporting = self.variant == "wearable" and self.mode in self._controllers
+        if not supporting:
+            self.deactivate()
+        self._running = False
+        self._supporting = supporting
+        if self.variant == "wearable":
+            self._person_hold_rad = float(self.data.qpos[self._shoulder_qpos])
+
     def deactivate(self) -> None:
         self._running = False
+        self._supporting = False
+        self._person_hold_rad = None
         for controller in self._controllers.values():
             controller.reset()
 
@@ -476,9 +506,14 @@ class Myoshirt(Device):
             return
         d = self.data
         self._theta_ref = self._reference.value(self._exercise_time)
-        # The person's plan: the reference as anticipated, a residual lag behind it.
-        t_plan = max(0.0, self._exercise_time - self._anticipation_s)
-        target, rate, accel = self._reference.kinematics(t_plan)
+        if self._person_hold_rad is not None:
+            # Paused: the person stops where the arm is, rather than going on pushing at the
+            # rate the reference had when its clock stopped.
+            target, rate, accel = self._person_hold_rad, 0.0, 0.0
+        else:
+            # The person's plan: the reference as anticipated, a residual lag behind it.
+            t_plan = max(0.0, self._exercise_time - self._anticipation_s)
+            target, rate, accel = self._reference.kinematics(t_plan)
         gravity = gravity_torque(target, self._arm_mass_kg, self._arm_com_m)
         theta, dtheta = float(d.qpos[self._shoulder_qpos]), float(d.qvel[self._shoulder_dof])
         tau = self.wearer.step((theta,), (dtheta,), (target,), (rate,), (accel,), (gravity,))
@@ -499,9 +534,12 @@ class Myoshirt(Device):
         return estimator.reference(self._theta_meas)
 
     def control(self, t_s: float, running: bool) -> ActuatorCommand:
-        self._force_ref, moment_arm = self._reference_force()
+        acting = running or self._supporting
+        # Idle, nothing is asked of the tendon: a reference shown then would read as a force
+        # the suit fails to deliver. Running unpowered, F_ga is still what the suit would ask.
+        self._force_ref, moment_arm = self._reference_force() if acting else (0.0, 0.0)
         controller = self._controllers.get(self.mode)
-        if not running or controller is None:
+        if not acting or controller is None:
             self._request = _IDLE_REQUEST
             return _IDLE_COMMAND
         self._update_gains()
