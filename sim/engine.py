@@ -237,6 +237,9 @@ class Engine:
                 )
             if self.run_state == "running":
                 raise CommandError("start refused: already running")
+            refusal = device.start_refusal()
+            if refusal is not None:
+                raise CommandError(f"start refused: {refusal}")
         elif op == "pause" and self.run_state != "running":
             # A latched stop paused the session: say so, not just "paused".
             why = f"state {self.run_state}"

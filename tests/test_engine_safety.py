@@ -292,17 +292,47 @@ def test_a_reset_that_ends_a_tripped_session_reports_it_ended() -> None:
 def test_tendon_force_limit_trips_and_turns_torque_off() -> None:
     engine = Engine(Myoshirt("testbench", mode="DF"), seed=1)
     engine.submit({"op": "select_exercise", "exercise": {"kind": "ramp"}})
-    engine.submit({"op": "set_params", "params": {"tendon_force_limit_n": 60.0}})
     engine.submit({"op": "start"})
     snaps: list[Snapshot] = []
     engine.add_observer(snaps.append)
-    engine.run(4.0)
+    engine.run(0.5)
+    # Lowered while running (a limit applies at once, unramped).
+    assert engine.submit({"op": "set_params", "params": {"tendon_force_limit_n": 60.0}}).ok
+    engine.run(3.5)
     tripped = [i for i, s in enumerate(snaps) if s.safety.state == "tripped"]
     assert tripped, "a 150 N ramp must exceed a 60 N limit"
     first = tripped[0]
     assert "tendon force" in (snaps[first].safety.reason or "")
     assert all(s.actuators["motor"] == 0.0 for s in snaps[first:])
     assert snaps[-1].run_state == "paused"
+
+
+@pytest.mark.parametrize("variant", ["wearable", "testbench"])
+def test_a_start_certain_to_trip_the_tendon_limit_is_refused_with_its_numbers(
+    variant: str,
+) -> None:
+    """A limit below the force the exercise's reference asks for: refused before anything
+    moves (it used to be accepted and trip once the arm got there)."""
+    engine = Engine(Myoshirt(variant, mode="IF"), seed=1)
+    assert engine.submit({"op": "set_params", "params": {"tendon_force_limit_n": 80.0}}).ok
+    engine.tick()
+    refused = engine.submit({"op": "start"})
+    assert not refused.ok
+    # The default sine (10..90 deg) at 70 % support asks for 101 N at 69 deg; the testbench
+    # ramp for 150 N.
+    expected = "101 N the reference asks for at 69 deg" if variant == "wearable" else "150 N"
+    assert "tendon force limit (80 N)" in (refused.error or "")
+    assert expected in (refused.error or "")
+    snap = engine.tick()
+    assert snap.run_state == "idle" and snap.actuators["motor"] == 0.0
+    if variant == "wearable":
+        # Less support asks for less force: 30 % needs about 43 N.
+        assert engine.submit({"op": "set_params", "params": {"support_pct": 30.0}}).ok
+    else:
+        assert engine.submit({"op": "set_params", "params": {"tendon_force_limit_n": 160.0}}).ok
+    engine.tick()
+    assert engine.submit({"op": "start"}).ok
+    assert engine.tick().run_state == "running"
 
 
 def test_deadline_miss_trips() -> None:

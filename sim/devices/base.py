@@ -81,6 +81,12 @@ class Device(ABC):
         pause does not call it. A device whose exercise starts again with each session resets
         it here (the Myoshirt's sine); the default keeps the exercise where it was."""
 
+    def start_refusal(self) -> str | None:
+        """Why the selected exercise cannot start with the present settings, found before
+        anything moves (a safety limit the exercise is certain to trip); None if it can.
+        The engine refuses Start (from idle or a pause) with this reason."""
+        return None
+
     def activate(self) -> None:
         """Called on start: controllers begin from the present measurement."""
 

@@ -406,6 +406,46 @@ class Myoshirt(Device):
         # stopped (and counted its repetitions from there).
         self._exercise_time = 0.0
 
+    def start_refusal(self) -> str | None:
+        """A tendon-force limit below the force the exercise's reference asks for.
+
+        Such a session would trip for certain once the arm (or the testbench profile) got
+        there, so it is refused before anything moves. The measured force also carries the
+        controller's overshoot, so a limit just above the reference's peak can still trip.
+        """
+        if self.mode not in self._controllers:
+            return None
+        targets = self.params.targets()
+        limit = targets["tendon_force_limit_n"]
+        peak_n, where = self._reference_peak(targets["support_pct"] / 100.0)
+        if peak_n <= limit:
+            return None
+        return (
+            f"the tendon force limit ({limit:.0f} N) is below the {peak_n:.0f} N the "
+            f"reference asks for {where}; raise the limit"
+            + (" or lower the support" if self.variant == "wearable" else "")
+        )
+
+    def _reference_peak(self, support_fraction: float) -> tuple[float, str]:
+        """(largest force the selected exercise's reference asks for [N], where).
+
+        On the wearer, F_ga over the elevations the sine spans (offset +- amplitude, every
+        0.5 deg); on the testbench, the force profile sampled every 10 ms (its exercises last
+        seconds to minutes, while a wearer's sine may run for days).
+        """
+        reference = self._reference
+        if self.variant == "testbench":
+            times = np.arange(0.0, float(reference.duration_s), 0.01)
+            peak = max((reference.value(float(t)) for t in times), default=0.0)
+            return peak, "at the profile's peak"
+        low, high = reference.offset - reference.amplitude, reference.offset + reference.amplitude
+        angles = np.linspace(low, high, max(2, math.ceil(math.degrees(high - low) / 0.5) + 1))
+        arm = self.estimated_arm
+        estimator = GaEstimator(arm.mass_kg, arm.extended_com_m, self.geometry, support_fraction)
+        forces = [estimator.reference_force(float(theta)) for theta in angles]
+        i = int(np.argmax(forces))
+        return forces[i], f"at {math.degrees(angles[i]):.0f} deg of elevation"
+
     def activate(self) -> None:
         self._running = True
         self._person_hold_rad = None
