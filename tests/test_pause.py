@@ -111,3 +111,13 @@ def test_a_paused_cable_exoskeleton_holds_the_arm_on_its_path() -> None:
     assert resumed[-1].signals["exercise_time_s"] > time_at_pause, "a resume goes on"
     steps = np.diff([s.signals["q1_ref_rad"] for s in resumed])
     assert np.max(np.abs(steps)) < math.radians(0.5), "along the path, without a jump"
+
+
+def test_a_controller_chosen_in_a_pause_takes_the_support_over() -> None:
+    engine, _ = _myoshirt_paused_mid_movement()
+    held = _run(engine, 1.0)[-1].signals["force_meas_n"]
+    assert engine.submit({"op": "set_mode", "mode": "DF"}).ok
+    after = _run(engine, 1.0)
+    forces = [s.signals["force_meas_n"] for s in after]
+    assert all(s.safety.ok and s.controller == "DF" for s in after)
+    assert min(forces) > 0.8 * held and max(forces) < 1.2 * held

@@ -184,6 +184,7 @@ class Myoshirt(Device):
             self._exercise = {"kind": "ramp"}
         self._hooked = True
         self._ready = False
+        self._supporting = False
         self._build()
         self.set_mode(mode)
 
@@ -483,6 +484,12 @@ class Myoshirt(Device):
 
     def set_mode(self, mode: str) -> None:
         super().set_mode(mode)
+        if self._supporting:
+            # Changed in a pause (the engine deactivates first only while running): the new
+            # controller takes over the support from the present force, not from a state
+            # left over from an earlier use.
+            for controller in self._controllers.values():
+                controller.reset()
         # Unpowered means wearing cuffs and sensors without the tendon (paper II-F): the
         # tendon is unhooked, so a limp drive does not drag on the arm. On the testbench the
         # tendon stays tethered.
