@@ -9,7 +9,7 @@ Every rejection carries a reason a person can act on.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
@@ -69,23 +69,73 @@ class Command:
 
 
 def parse_command(raw: object, source: str = "api") -> Command:
-    """A Command from a JSON string/bytes or a mapping; CommandError says why not."""
+    """A Command from a JSON string/bytes or a mapping; CommandError says why not.
+
+    An emergency stop is never refused for its form: a JSON object whose ``op`` is
+    ``"estop"`` (or one of whose repeated ``op`` keys is) stops, whatever else is wrong with
+    it, and its reason says what was. A buggy client's e-stop must still stop the device.
+    Only what cannot be read as a JSON object at all (too large, not JSON) is refused.
+    """
+    problem: str | None = None
     if isinstance(raw, (bytes, bytearray)):
         if len(raw) > MAX_COMMAND_BYTES:
             raise CommandError(f"command is {len(raw)} bytes; the limit is {MAX_COMMAND_BYTES}")
         try:
             raw = raw.decode("utf-8")
         except UnicodeDecodeError as exc:
-            raise CommandError(f"command is not UTF-8: {exc}") from None
+            problem = f"command is not UTF-8: {exc}"
+            raw = raw.decode("utf-8", errors="replace")
     if isinstance(raw, str):
         if len(raw) > MAX_COMMAND_BYTES:
             raise CommandError(
                 f"command is {len(raw)} characters; the limit is {MAX_COMMAND_BYTES}"
             )
+        repeated: list[tuple[str, object, object]] = []
         try:
-            raw = json.loads(raw)
+            raw = json.loads(raw, object_pairs_hook=_unique_keys(repeated))
         except (json.JSONDecodeError, RecursionError) as exc:
-            raise CommandError(f"command is not valid JSON: {exc}") from None
+            raise CommandError(problem or f"command is not valid JSON: {exc}") from None
+        if repeated and problem is None:
+            key = repeated[0][0]
+            problem = f"field {key!r} appears more than once; each field must be given once"
+        if any(k == "op" and "estop" in (a, b) for k, a, b in repeated):
+            assert isinstance(raw, dict)
+            raw["op"] = "estop"
+    if isinstance(raw, Mapping) and raw.get("op") == "estop":
+        try:
+            if problem is not None:
+                raise CommandError(problem)
+            return _validated(raw, source)
+        except CommandError as exc:
+            reason = raw.get("reason")
+            said = f" ({reason})" if isinstance(reason, str) and reason else ""
+            why = f"emergency stop{said}; its request was malformed: {exc}"
+            return Command(op="estop", args={"reason": why}, source=source)
+    if problem is not None:
+        raise CommandError(problem)
+    return _validated(raw, source)
+
+
+def _unique_keys(
+    repeated: list[tuple[str, object, object]],
+) -> Callable[[list[tuple[str, Any]]], dict[str, Any]]:
+    """A ``json.loads`` object hook that keeps the last value of a repeated key, as JSON
+    parsers do, and notes (key, earlier, later) in ``repeated``: a proxy or a log that read
+    the first would otherwise see another command than the engine runs."""
+
+    def hook(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, value in pairs:
+            if key in out:
+                repeated.append((key, out[key], value))
+            out[key] = value
+        return out
+
+    return hook
+
+
+def _validated(raw: object, source: str) -> Command:
+    """The Command of a decoded ``raw`` (shape checks only)."""
     if not isinstance(raw, Mapping):
         raise CommandError(f"command must be a JSON object, got {type(raw).__name__}")
     if "op" not in raw:

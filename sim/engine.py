@@ -317,7 +317,8 @@ class Engine:
             self.supervisor.estop(str(args.get("reason", "emergency stop pressed")))
             if self.run_state == "running":
                 self.run_state = "paused"
-            self._emit("safety_trip", state="estop", reason=self.supervisor.status.reason)
+            status = self.supervisor.status
+            self._emit("safety_trip", state="estop", reason=status.reason, category=status.category)
         elif op == "reset":
             device.deactivate()
             self.supervisor.reset()

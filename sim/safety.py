@@ -141,8 +141,15 @@ class SafetySupervisor:
         return self._status
 
     def estop(self, reason: str = "emergency stop pressed") -> SafetyStatus:
-        """Latch the emergency stop; overrides any other trip."""
+        """Latch the emergency stop; it overrides a latched trip (drives off), whose reason
+        it keeps after its own. A second press keeps the first press's reason: what stopped
+        the device first is what a reset must answer."""
         with self._lock:
+            status = self._status
+            if status.state == "estop":
+                return status
+            if status.state == "tripped":
+                reason = f"{reason}; latched before it: {status.reason}"
             self._status = SafetyStatus("estop", reason, "torque_off")
             return self._status
 

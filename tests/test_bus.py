@@ -279,6 +279,22 @@ def test_estop_over_the_bus_zeroes_effort_from_the_next_tick(engine, snapshots, 
     assert status is not None and status["safety"] == {"state": "estop", "reason": "bus test"}
 
 
+def test_a_malformed_estop_over_the_bus_still_stops(engine, snapshots, secure_station):
+    _, port = secure_station
+    with client(port, "therapist") as session:
+        assert send_command(session, "bench1", {"op": "start"}) == {"ok": True}
+        for _ in range(300):
+            engine.tick()
+        stopped_after = engine.seq
+        reply = send_command(session, "bench1", b'{"op": "estop", "reason": 5, "id": 7}')
+        for _ in range(5):
+            engine.tick()
+    assert reply == {"ok": True, "id": 7}
+    after = [snapshots[seq] for seq in range(stopped_after + 1, engine.seq + 1)]
+    assert all(s.actuators["motor"] == 0.0 and s.safety.state == "estop" for s in after)
+    assert "field 'reason' must be str" in (after[-1].safety.reason or "")
+
+
 def test_liveliness_token_appears_and_disappears_with_the_station(engine, tmp_path):
     port = free_port()
     router = zenoh.open(bus_config.router_config(None, [f"tcp/127.0.0.1:{port}"]))

@@ -74,8 +74,14 @@ def valid_by_schema(payload: bytes) -> bool:
     if len(payload) > 16_384:
         return False
     try:
-        command = json.loads(payload.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError, RecursionError):
+        command = json.loads(payload.decode("utf-8", errors="replace"))
+    except (ValueError, RecursionError):
+        return False
+    if isinstance(command, dict) and command.get("op") == "estop":
+        return True  # docs/bus.md: an e-stop stops whatever else is wrong with its request
+    try:
+        payload.decode("utf-8")
+    except UnicodeDecodeError:
         return False
     if not isinstance(command, dict) or command.get("op") not in FIELDS:
         return False

@@ -251,6 +251,63 @@ def test_estop_zeroes_effort_from_the_next_tick_and_latches() -> None:
     assert paused.error == "pause refused: not running (emergency stop latched)"
 
 
+@pytest.mark.parametrize(
+    ("raw", "said"),
+    [
+        ('{"op": "estop", "reason": 5}', "field 'reason' must be str"),
+        ('{"op": "estop", "id": 1.5}', "field 'id' must be str/int"),
+        ('{"op": "estop", "reason": "x", "why": "typo"}', "emergency stop (x)"),
+        (b'{"op": "estop", "reason": "\xff"}', "not UTF-8"),
+        ('{"op": "start", "op": "estop"}', "'op' appears more than once"),
+        ('{"op": "estop", "op": "start"}', "'op' appears more than once"),
+    ],
+)
+def test_a_malformed_estop_still_stops_and_says_what_was_wrong(raw: object, said: str) -> None:
+    """A buggy client's emergency stop used to be refused for its form, the device running on."""
+    engine, _ = _running_engine(seconds=0.3)
+    assert engine.submit(raw, source="bus").ok
+    after = [engine.tick() for _ in range(5)]
+    assert all(s.safety.state == "estop" and s.actuators["motor"] == 0.0 for s in after)
+    assert said in (after[-1].safety.reason or "")
+
+
+def test_a_command_with_a_repeated_field_is_refused() -> None:
+    """JSON parsers keep the last of repeated keys; a log or proxy reading the first would see
+    another command than the engine ran."""
+    engine = Engine(Myoshirt(mode="IF"), seed=0)
+    refused = engine.submit('{"op": "start", "op": "stop"}')
+    assert not refused.ok and "'op' appears more than once" in (refused.error or "")
+    refused = engine.submit(
+        '{"op": "set_params", "params": {"support_pct": 10, "support_pct": 90}}'
+    )
+    assert not refused.ok and "'support_pct' appears more than once" in (refused.error or "")
+    assert engine.tick().run_state == "idle"
+
+
+def test_the_first_reason_for_a_stop_is_kept() -> None:
+    engine, _ = _running_engine(seconds=0.3)
+    assert engine.submit({"op": "estop", "reason": "first press"}).ok
+    engine.tick()
+    assert engine.submit({"op": "estop", "reason": "second press"}).ok
+    assert engine.tick().safety.reason == "first press"
+    # A trip followed by an e-stop: the drives stay off, and the trip is still named.
+    engine = Engine(Myoshirt("testbench", mode="DF"), seed=1)
+    engine.submit({"op": "start"})
+    engine.run(0.5)
+    engine.submit({"op": "set_params", "params": {"tendon_force_limit_n": 10.0}})
+    engine.run(0.5)
+    assert engine.supervisor.status.state == "tripped"
+    events: list[Event] = []
+    engine.add_listener(events.append)
+    assert engine.submit({"op": "estop", "reason": "pressed"}).ok
+    snap = engine.tick()
+    assert snap.safety.state == "estop" and snap.actuators["motor"] == 0.0
+    assert snap.safety.reason is not None and snap.safety.reason.startswith("pressed; latched")
+    assert "tendon force" in snap.safety.reason
+    trip = [e for e in events if e.kind == "safety_trip"]
+    assert trip and trip[-1].data["category"] == "torque_off"
+
+
 def test_reset_clears_the_latch_but_never_restarts_motion() -> None:
     engine, _ = _running_engine(seconds=0.3)
     engine.submit({"op": "estop"})

@@ -110,7 +110,7 @@ def command_for_engine(payload: bytes) -> tuple[object, str | int | None]:
     if len(payload) > MAX_COMMAND_BYTES:
         return payload, None
     try:
-        obj = json.loads(payload.decode("utf-8"))
+        obj = json.loads(payload.decode("utf-8"), object_pairs_hook=_once_each)
     except (UnicodeDecodeError, ValueError, RecursionError):
         return payload, None
     if not isinstance(obj, dict):
@@ -121,6 +121,15 @@ def command_for_engine(payload: bytes) -> tuple[object, str | int | None]:
     if isinstance(ident, bool) or not isinstance(ident, (str, int)):
         ident = None
     return obj, ident
+
+
+def _once_each(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object whose keys are unique; a repeated one raises, so that the raw bytes go
+    to the validator, which names the repeated key (or stops, for an e-stop)."""
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        raise ValueError("a key appears more than once")
+    return out
 
 
 def command_reply(
