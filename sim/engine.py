@@ -174,6 +174,7 @@ class Engine:
         self.t_s = 0.0
         self.dt_s = device.control_dt_s
         self._clamp_reported_s: dict[str, float] = {}
+        self._exercise_end_reported = False
 
     def add_observer(self, observer: Observer) -> None:
         self._observers.append(observer)
@@ -434,9 +435,18 @@ class Engine:
         # the device's signals) are the ones this tick's control and physics used.
         device.params.advance(self.dt_s)
         self.last_snapshot = snapshot
+        self._report_exercise_end(snapshot)
         for observer in self._observers:
             observer(snapshot)
         return snapshot
+
+    def _report_exercise_end(self, snapshot: Snapshot) -> None:
+        """An ``exercise_finished`` event once, when the device's ``exercise_finished`` signal
+        turns on in a running session (the device then holds its last posture until Stop)."""
+        finished = snapshot.signals.get("exercise_finished", 0.0) >= 0.5
+        if finished and not self._exercise_end_reported and self.run_state == "running":
+            self._emit("exercise_finished", exercise_time_s=snapshot.signals.get("exercise_time_s"))
+        self._exercise_end_reported = finished
 
     def _report_clamps(self, clamped: tuple[str, ...], kinds: tuple[str, ...]) -> None:
         """A ``drive_limit`` event for actuators clamped now and not reported in the last second.

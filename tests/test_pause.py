@@ -121,3 +121,28 @@ def test_a_controller_chosen_in_a_pause_takes_the_support_over() -> None:
     forces = [s.signals["force_meas_n"] for s in after]
     assert all(s.safety.ok and s.controller == "DF" for s in after)
     assert min(forces) > 0.8 * held and max(forces) < 1.2 * held
+
+
+def test_an_exercise_that_plays_to_its_end_says_so_once() -> None:
+    """Bus clients learn the end from an event, as the console's notice does."""
+    engine = Engine(make_device("cable4"), seed=0)
+    events: list = []
+    engine.add_listener(events.append)
+    exercise = {"kind": "cubic", "segment": "q1", "repetitions": 1, "stroke_s": 1.0}
+    assert engine.submit({"op": "select_exercise", "exercise": exercise}).ok
+    assert engine.submit({"op": "start"}).ok
+    snapshot = engine.tick()
+    while not snapshot.signals["exercise_finished"]:
+        snapshot = engine.tick()
+    _run(engine, 1.0)
+    ends = [e for e in events if e.kind == "exercise_finished"]
+    assert len(ends) == 1 and ends[0].data["exercise_time_s"] > 1.0
+    assert snapshot.run_state == "running", "the device holds its last posture until Stop"
+    # The Myoshirt's sweep ends too; its endless default sine never does.
+    engine = Engine(Myoshirt(mode="IF"), seed=0)
+    engine.add_listener(events.append)
+    sweep = {"kind": "sweep", "frequencies_hz": [2.0], "periods": 2}
+    assert engine.submit({"op": "select_exercise", "exercise": sweep}).ok
+    assert engine.submit({"op": "start"}).ok
+    _run(engine, 4.5)  # a 3 s lead-in, then two periods at 2 Hz
+    assert len([e for e in events if e.kind == "exercise_finished"]) == 2

@@ -692,6 +692,9 @@ class Myoshirt(Device):
             "drive_request": self._request.value,
             "exercise_time_s": self._exercise_time,
             "repetitions": float(self._reference.repetitions(self._exercise_time)),
+            # Over once the reference has played to its end (a sweep, a testbench profile);
+            # the default sine lasts 10^6 s, which no session reaches.
+            "exercise_finished": float(self._exercise_time >= self._reference.duration_s),
         }
         if self.variant == "wearable":
             theta = float(d.qpos[self._shoulder_qpos])
