@@ -549,12 +549,28 @@ class Engine:
             "t": self.t_s,
             "params": dict(device.params.in_force()),
             "param_targets": device.params.targets(),
+            "param_specs": {
+                spec.name: {
+                    "minimum": spec.minimum,
+                    "maximum": spec.maximum,
+                    "default": spec.default,
+                    "unit": spec.unit,
+                    "description": spec.description,
+                    "ramp_time_s": spec.ramp_time_s,
+                }
+                for spec in device.params.specs.values()
+            },
             "patient": self.patient,
             "safety": {
                 "state": self.supervisor.status.state,
                 "reason": self.supervisor.status.reason,
+                "category": self.supervisor.status.category,
             },
             "real_time_factor": self.real_time_factor,
+            # A client tells a stalled engine from a quiet one by these: the status is
+            # answered off the engine's thread, so it comes even when no tick does.
+            "seq": self.seq,
+            "last_tick_wall_ns": None if self.last_snapshot is None else self.last_snapshot.wall_ns,
             **device.status_extra(),
         }
 

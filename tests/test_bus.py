@@ -189,8 +189,14 @@ def test_status_answers_with_the_parameters_in_force(engine, station):
     assert status["mode"] == "IF" and status["controller"] == "IF"
     assert status["params"] == engine.device.params.in_force()
     assert status["patient_profile_id"] == "participant"
-    assert status["safety"] == {"state": "ok", "reason": None}
+    assert status["safety"] == {"state": "ok", "reason": None, "category": None}
     assert status["bus"]["state_rate_hz"] == 200.0 and status["bus"]["commands_enabled"] is False
+    # What a client needs to send a valid set_params without learning it from refusals.
+    support = status["param_specs"]["support_pct"]
+    assert (support["minimum"], support["maximum"], support["unit"]) == (0.0, 100.0, "%")
+    # A stalled engine shows as a last tick that stands still while the status answers.
+    assert status["seq"] == engine.seq
+    assert status["last_tick_wall_ns"] == engine.last_snapshot.wall_ns
 
 
 def test_commands_are_validated_like_the_console_and_answered(engine, secure_station):
@@ -276,7 +282,8 @@ def test_estop_over_the_bus_zeroes_effort_from_the_next_tick(engine, snapshots, 
     assert all(s.actuators["motor"] == 0.0 for s in after)
     assert all(s.safety.state == "estop" and s.safety.reason == "bus test" for s in after)
     assert after[-1].run_state == "paused"
-    assert status is not None and status["safety"] == {"state": "estop", "reason": "bus test"}
+    assert status is not None
+    assert status["safety"] == {"state": "estop", "reason": "bus test", "category": "torque_off"}
 
 
 def test_a_malformed_estop_over_the_bus_still_stops(engine, snapshots, secure_station):
