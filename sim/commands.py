@@ -80,11 +80,12 @@ def parse_command(raw: object, source: str = "api") -> Command:
     if isinstance(raw, (bytes, bytearray)):
         if len(raw) > MAX_COMMAND_BYTES:
             raise CommandError(f"command is {len(raw)} bytes; the limit is {MAX_COMMAND_BYTES}")
+        data = bytes(raw)
         try:
-            raw = raw.decode("utf-8")
+            raw = data.decode("utf-8")
         except UnicodeDecodeError as exc:
             problem = f"command is not UTF-8: {exc}"
-            raw = raw.decode("utf-8", errors="replace")
+            raw = data.decode("utf-8", errors="replace")
     if isinstance(raw, str):
         if len(raw) > MAX_COMMAND_BYTES:
             raise CommandError(

@@ -109,6 +109,9 @@ class Engine:
         self.seed = seed
         self._factory = device_factory
         self._lock = threading.Lock()
+        """Held while a command is checked against the engine's state."""
+        self._queue_lock = threading.Lock()
+        """Held only to queue or take commands (never while checking one)."""
         self._pending: collections.deque[Command] = collections.deque()
         self._observers: list[Observer] = []
         self._listeners: list[EventListener] = []
@@ -211,11 +214,16 @@ class Engine:
         """Validate and queue a command (JSON text, bytes, mapping or Command)."""
         try:
             command = raw if isinstance(raw, Command) else parse_command(raw, source)
-            with self._lock:
-                self._check_state(command)
-                if command.op == "estop":
-                    # Latch now: the next tick's supervisor output is zero whatever else is queued.
-                    self.supervisor.estop(str(command.args.get("reason", "emergency stop pressed")))
+            if command.op == "estop":
+                # Latch now, without waiting for the engine's lock (held while the engine
+                # checks a command, which may take long, such as planning a path): the next
+                # tick's supervisor output is zero whatever else is queued, and the sender is
+                # answered at once. An e-stop fits every state, so there is nothing to check.
+                self.supervisor.estop(str(command.args.get("reason", "emergency stop pressed")))
+            else:
+                with self._lock:
+                    self._check_state(command)
+            with self._queue_lock:
                 self._pending.append(command)
         except (CommandError, DeviceError, ParamError) as exc:
             self._emit(
@@ -277,7 +285,7 @@ class Engine:
             device.validate_exercise(args["exercise"])
 
     def _apply_pending(self) -> None:
-        with self._lock:
+        with self._queue_lock:
             commands = list(self._pending)
             self._pending.clear()
         for command in commands:

@@ -602,3 +602,16 @@ def test_a_new_session_plays_its_exercise_from_the_beginning(device_name: str) -
     engine.tick()
     assert engine.submit({"op": "start"}).ok  # a new session
     assert engine.tick().signals["exercise_time_s"] <= 2 * engine.dt_s
+
+
+def test_an_estop_is_latched_and_answered_while_the_engine_checks_another_command() -> None:
+    """The e-stop waited for the engine's lock, held while a command is checked (planning a
+    path can take long); a stalled check made the sender's e-stop time out."""
+    engine = Engine(Myoshirt(mode="IF"), seed=0)
+    engine.submit({"op": "start"})
+    engine.run(0.2)
+    with engine._lock:  # the engine thread in the middle of a long check
+        result = engine.submit({"op": "estop", "reason": "while checking"})
+        assert result.ok and engine.supervisor.status.state == "estop"
+    snap = engine.tick()
+    assert snap.safety.reason == "while checking" and snap.actuators["motor"] == 0.0
