@@ -6,28 +6,49 @@ can send one command.
 
     python examples/bus_client.py                                   # a station on this host
     python examples/bus_client.py --connect tcp/10.0.0.5:7447 --seconds 10
-    python examples/bus_client.py --config docs/zenoh/therapist.json5 --command '{"op": "estop"}'
+    python examples/bus_client.py --zenoh-config docs/zenoh/therapist.json5 \
+        --command '{"op": "estop"}'
 
-Key expressions and payloads: docs/bus.md. Without ``--config`` the client connects without
-credentials, which a station secured with docs/zenoh/station.json5 refuses.
+Key expressions and payloads: docs/bus.md. ``--zenoh-config`` takes a Zenoh client
+configuration, as every ``rehab`` tool does: its credentials, and its endpoints unless
+``--connect`` is given. Without it the client connects without credentials, which a station
+secured with docs/zenoh/station.json5 refuses.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
+from collections.abc import Sequence
 
 import zenoh
 
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
-def open_client(connect: str, config_file: str | None) -> zenoh.Session:
-    """A client-mode session to ``connect``; credentials (user/password, TLS) from the file."""
+
+def client_config(connect: str | None, config_file: str | None) -> zenoh.Config:
+    """A client-mode configuration: the file's credentials (user/password, TLS) and endpoints;
+    ``connect`` replaces the endpoints, and without either the client goes to this host.
+
+    Raises:
+        ValueError: ``connect`` is not an endpoint.
+        zenoh.ZError: the file is not a Zenoh configuration.
+    """
     config = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
     config.insert_json5("mode", '"client"')
-    config.insert_json5("connect/endpoints", json.dumps([connect]))
+    endpoints = json.loads(config.get_json("connect/endpoints"))
+    if connect is not None or not endpoints:
+        try:
+            config.insert_json5("connect/endpoints", json.dumps([connect or DEFAULT_ENDPOINT]))
+        except zenoh.ZError:
+            raise ValueError(
+                f"--connect {connect!r} is not a Zenoh endpoint: expected "
+                f"<protocol>/<host>:<port>, e.g. {DEFAULT_ENDPOINT}"
+            ) from None
     config.insert_json5("scouting/multicast/enabled", "false")
-    return zenoh.open(config)
+    return config
 
 
 def stations(session: zenoh.Session) -> list[str]:
@@ -88,16 +109,29 @@ def follow(session: zenoh.Session, seconds: float) -> None:
 
 
 def main(
-    connect: str = "tcp/127.0.0.1:7447",
-    config: str | None = None,
+    connect: str | None = None,
+    zenoh_config: str | None = None,
     seconds: float = 3.0,
     cmd: str | None = None,
 ) -> int:
+    """Find the stations, print their status, follow their state; 1 without a session."""
     try:
-        session = open_client(connect, config)
+        config = client_config(connect, zenoh_config)
+    except ValueError as exc:
+        print(exc, file=sys.stderr)
+        return 1
+    except zenoh.ZError as exc:
+        reason = str(exc).split(" at /")[0]  # Zenoh's text without its Rust source location
+        print(f"{zenoh_config} is not a Zenoh configuration: {reason}", file=sys.stderr)
+        return 1
+    endpoints = ", ".join(json.loads(config.get_json("connect/endpoints")))
+    try:
+        session = zenoh.open(config)
     except zenoh.ZError:
         print(
-            f"cannot connect to {connect}: no station or router there, or it refused the credentials"
+            f"cannot connect to {endpoints}: no station or router there, or it refused the "
+            "credentials",
+            file=sys.stderr,
         )
         return 1
     with session:
@@ -115,13 +149,27 @@ def main(
     return 0
 
 
-if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The options; ``--config`` is still taken for ``--zenoh-config``, its former name."""
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument(
-        "--connect", default="tcp/127.0.0.1:7447", help="station or router endpoint"
+        "--connect",
+        metavar="ENDPOINT",
+        help=f"station or router endpoint (default: the configuration's, else {DEFAULT_ENDPOINT})",
     )
-    parser.add_argument("--config", help="Zenoh client configuration with credentials (JSON5)")
+    parser.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        help="Zenoh client configuration (JSON5): credentials, endpoints",
+    )
+    parser.add_argument("--config", dest="zenoh_config_alias", help=argparse.SUPPRESS)
     parser.add_argument("--seconds", type=float, default=3.0, help="how long to follow the state")
     parser.add_argument("--command", help="one JSON command for the first station")
-    args = parser.parse_args()
-    raise SystemExit(main(args.connect, args.config, args.seconds, args.command))
+    args = parser.parse_args(argv)
+    args.zenoh_config = args.zenoh_config or args.zenoh_config_alias
+    return args
+
+
+if __name__ == "__main__":
+    options = parse_args()
+    raise SystemExit(main(options.connect, options.zenoh_config, options.seconds, options.command))

@@ -1,16 +1,20 @@
 """``rehab cmd | sub | record | router`` against real stations: replies and exit codes, the
-table and JSON lines, a recorder killed with SIGKILL, and two stations behind one router."""
+table, event lines and JSON lines, a recorder killed with SIGKILL, two stations behind one
+router, and the example client."""
 
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import json
 import os
 import queue
+import re
 import selectors
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -25,7 +29,7 @@ from mcap.stream_reader import StreamReader
 
 from console.bus import BusStation
 from console.bus import config as bus_config
-from console.bus.cli import render_table
+from console.bus.cli import render_event, render_table
 from console.bus.client import StreamStats
 from console.bus.recorder import BusRecorder, RecorderError
 from console.bus.schemas import load_schema
@@ -56,6 +60,17 @@ def rehab(*args: str, **kwargs: Any) -> subprocess.Popen[str]:
 @pytest.fixture
 def engine() -> Engine:
     return Engine(make_device("myoshirt"), seed=0)
+
+
+@contextlib.contextmanager
+def read_only_station(engine: Engine, name: str, tmp_path: Path) -> Iterator[str]:
+    """Station ``name`` with the secure defaults (no access control, commands off) on a free
+    port; yields the endpoint clients connect to."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    config = tmp_path / f"{name}-read-only.json5"
+    config.write_text(json.dumps({"listen": {"endpoints": [endpoint]}}))
+    with BusStation(engine, name, zenoh_config=str(config)):
+        yield endpoint
 
 
 @pytest.fixture
@@ -186,6 +201,91 @@ def test_sub_table_shows_rate_drops_and_latest_values(engine, station, capsys):
     assert rows["drops"] == ["0"]
     assert rows["device"] == ["myoshirt"] and rows["alive"] == ["yes"]
     assert "actuators.motor" in rows and "force_meas_n" in rows
+
+
+@contextlib.contextmanager
+def switching_modes(engine: Engine) -> Iterator[None]:
+    """The engine's loop running and its mode switched every 50 ms, so that events keep coming
+    (a subscriber misses those sent before the station knows of it)."""
+    stop = threading.Event()
+
+    def switch() -> None:
+        modes = ("DF", "IF")
+        while not stop.wait(0.05):
+            modes = modes[::-1]
+            engine.submit({"op": "set_mode", "mode": modes[0]})
+
+    engine.start_thread(realtime=True)
+    thread = threading.Thread(target=switch, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+        engine.stop_loop()
+
+
+EVENT_LINE = re.compile(
+    r"^\d\d:\d\d:\d\d\.\d{3}  bench1  t=\d+\.\d{3}  (mode_changed  mode=(DF|IF)|"
+    r"command_accepted  op=set_mode source=api args=\{\"mode\":\"(DF|IF)\"\})$"
+)
+
+
+def test_sub_without_json_prints_each_event_as_a_line(engine, station, capsys):
+    """The table showed ``(no samples yet)`` for an event key while events arrived."""
+    _, endpoint = station
+    with switching_modes(engine):
+        code = main(
+            [
+                *("sub", "rehab/*/event", "--count", "4", "--duration", "20"),
+                *("--connect", endpoint, "--zenoh-config", str(EXAMPLES / "viewer.json5")),
+            ]
+        )
+    assert code == 0
+    captured = capsys.readouterr()
+    lines = captured.out.splitlines()
+    assert len(lines) == 4 and all(EVENT_LINE.match(line) for line in lines), lines
+    assert "events on rehab/*/event, one line each" in captured.err
+
+
+def test_sub_of_state_and_events_prints_the_table_and_event_lines(engine, tmp_path, capsys):
+    with read_only_station(engine, "bench1", tmp_path) as endpoint, switching_modes(engine):
+        code = main(
+            [
+                "sub",
+                "rehab/bench1/*",
+                "--duration",
+                "1.6",
+                "--interval",
+                "0.5",
+                "--connect",
+                endpoint,
+            ]
+        )
+    assert code == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert sum(line.startswith("station ") for line in lines) >= 3, lines  # each refresh
+    assert sum(bool(EVENT_LINE.match(line)) for line in lines) >= 4, lines
+
+
+def test_an_event_line_quotes_values_with_spaces():
+    line = render_event(
+        "rehab/s1/event",
+        {
+            "seq": 3,
+            "station": "s1",
+            "kind": "command_rejected",
+            "t": 1.5,
+            "wall_ns": 1_760_000_000_123_456_789,
+            "data": {"op": "start", "reason": "start refused: safety tripped", "source": "bus"},
+        },
+    )
+    assert re.fullmatch(
+        r"\d\d:\d\d:\d\d\.123  s1  t=1\.500  command_rejected  op=start "
+        r'reason="start refused: safety tripped" source=bus',
+        line,
+    ), line
 
 
 def test_the_table_counts_drops_from_seq_gaps():
@@ -390,3 +490,28 @@ def test_the_recorder_keeps_only_station_samples(tmp_path):
     assert (channel.topic, message.log_time, message.publish_time) == ("/s1/state", 7, 5)
     with pytest.raises(RecorderError, match="flush_interval_s must be within"):
         BusRecorder(tmp_path / "x.mcap", flush_interval_s=0)
+
+
+# -- the example client ----------------------------------------------------------------------------
+def test_the_example_client_takes_zenoh_config_with_its_endpoints(station, tmp_path, capsys):
+    """It took ``--config`` (every rehab tool says ``--zenoh-config``) and connected to
+    tcp/127.0.0.1:7447 whatever the file said."""
+    _, endpoint = station
+    spec = importlib.util.spec_from_file_location("bus_client", ROOT / "examples" / "bus_client.py")
+    assert spec is not None and spec.loader is not None
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    config = tmp_path / "viewer.json5"
+    config.write_text(
+        (EXAMPLES / "viewer.json5").read_text().replace(bus_config.DEFAULT_ENDPOINT, endpoint)
+    )
+    for option in ("--zenoh-config", "--config"):  # the former name still works
+        args = example.parse_args([option, str(config), "--seconds", "0.2"])
+        assert (args.connect, args.zenoh_config) == (None, str(config))
+        assert example.main(args.connect, args.zenoh_config, args.seconds, args.command) == 0
+        out = capsys.readouterr().out
+        assert "stations alive: bench1" in out and "bench1: myoshirt mode" in out
+    with pytest.raises(SystemExit):
+        example.parse_args(["--help"])
+    usage = capsys.readouterr().out
+    assert "--zenoh-config FILE" in usage and "--config" not in usage.replace("--zenoh-config", "")

@@ -1,19 +1,23 @@
 """``rehab sub | record | cmd | status | router``: the bus from the command line.
 
 - ``rehab sub [KEYEXPR]``: a compact table of the latest values per station with the sample rate
-  and the samples lost (from ``seq`` gaps), or ``--json`` lines, one per sample.
+  and the samples lost (from ``seq`` gaps), events as lines (time, station, kind, data), or
+  ``--json`` lines, one per sample.
 - ``rehab record OUT.mcap``: state and events of every station into MCAP (JSON + JSON schemas).
-- ``rehab cmd '<json>'``: one command; prints the reply; exit 1 when rejected, 2 when unanswered.
+- ``rehab cmd '<json>'``: one command; prints the reply; exit 1 when the station rejected it, 2
+  when no reply came from the station (none there, channel off or hidden, timed out).
 - ``rehab status [--station NAME]``: each station's status (a query), one JSON line each.
 - ``rehab router``: a Zenoh router that stations and clients of several hosts meet at.
 
 Every client takes ``--connect ENDPOINT`` (default tcp/127.0.0.1:7447) and ``--zenoh-config
-FILE`` (e.g. docs/zenoh/viewer.json5 with the viewer's credentials).
+FILE`` (e.g. docs/zenoh/viewer.json5 with the viewer's credentials). A bad option, a bad
+endpoint or no session ends the tool with one line on standard error and status 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
 import json
 import math
@@ -21,6 +25,7 @@ import queue
 import sys
 import time
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, TextIO
 
 import zenoh
@@ -30,10 +35,10 @@ from console.bus.client import (
     BusConnectError,
     StreamStats,
     alive_stations,
+    ask_status,
     decode,
-    get_status,
+    exchange_command,
     open_session,
-    send_command,
 )
 from console.bus.keys import (
     ALL_ALIVE,
@@ -43,7 +48,7 @@ from console.bus.keys import (
     StationKeys,
     station_of,
 )
-from console.bus.recorder import BusRecorder, RecorderError
+from console.bus.recorder import BusRecorder, RecorderError, check_settings
 from console.stopping import StopRequest
 
 
@@ -55,7 +60,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
             "--connect",
             action="append",
             metavar="ENDPOINT",
-            help=f"endpoint of a station or router (repeatable; default {bus_config.DEFAULT_ENDPOINT})",
+            help=(
+                "endpoint of a station or router (repeatable; default "
+                f"{bus_config.DEFAULT_ENDPOINT} or the --zenoh-config file's)"
+            ),
         )
         parser.add_argument(
             "--zenoh-config",
@@ -70,7 +78,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     client_options(sub)
     sub.add_argument("--json", action="store_true", help="print each sample as a JSON line instead")
     sub.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
-    sub.add_argument("--count", type=int, metavar="N", help="stop after N samples")
+    sub.add_argument("--count", type=int, metavar="N", help="stop after N samples (and events)")
     sub.add_argument(
         "--interval",
         type=float,
@@ -138,6 +146,22 @@ def _positive(name: str, value: float | None) -> None:
         raise BusConfigError(f"--{name} must be a positive number, got {value}")
 
 
+def _positive_count(name: str, value: int | None) -> None:
+    if value is not None and value < 1:
+        raise BusConfigError(f"--{name} must be a positive whole number, got {value}")
+
+
+def _open(args: argparse.Namespace) -> zenoh.Session:
+    """The client session of ``--connect`` and ``--zenoh-config``.
+
+    Raises:
+        BusConfigError: a bad ``--connect`` value or configuration file.
+        BusConnectError: no session.
+    """
+    bus_config.check_endpoints(args.connect, "--connect")
+    return open_session(args.connect, args.zenoh_config)
+
+
 def _deadline(duration_s: float | None) -> float:
     return math.inf if duration_s is None else time.monotonic() + duration_s
 
@@ -159,6 +183,38 @@ def _text(value: Any) -> str:
     if isinstance(value, Mapping):
         return " ".join(f"{k}={_text(v)}" for k, v in value.items())
     return str(value)
+
+
+def _event_value(value: Any) -> str:
+    """A value of an event's data: plain words as they are, anything else as JSON, so that a
+    reason with spaces still reads as one value."""
+    if isinstance(value, str) and value and not any(c.isspace() or c in '="' for c in value):
+        return value
+    if isinstance(value, float) and not isinstance(value, bool):
+        return _text(value)
+    return json.dumps(value, separators=(",", ":"), ensure_ascii=False)
+
+
+def render_event(key: str, event: Mapping[str, Any]) -> str:
+    """One event as a line: wall-clock time, station, simulated time, kind, ``name=value`` data."""
+    wall_ns = event.get("wall_ns")
+    if isinstance(wall_ns, int) and not isinstance(wall_ns, bool):
+        stamp = time.strftime("%H:%M:%S", time.localtime(wall_ns / 1e9))
+        stamp += f".{wall_ns // 1_000_000 % 1000:03d}"
+    else:
+        stamp = "--:--:--.---"
+    station = event.get("station") or station_of(key) or key
+    t = event.get("t")
+    sim = f"t={t:.3f}" if isinstance(t, (int, float)) and not isinstance(t, bool) else "t=-"
+    data = event.get("data")
+    fields = (
+        " ".join(f"{name}={_event_value(value)}" for name, value in data.items())
+        if isinstance(data, Mapping)
+        else ""
+    )
+    return "  ".join(
+        part for part in (stamp, str(station), sim, str(event.get("kind", "?")), fields) if part
+    )
 
 
 def render_table(
@@ -217,21 +273,38 @@ def render_table(
     return "\n".join(lines)
 
 
+_RECENT_EVENTS = 10
+"""Events kept under the table on a terminal, when the key expression carries state too."""
+
+
 def run_sub(args: argparse.Namespace, out: TextIO | None = None) -> int:
+    """Follow ``KEYEXPR``: the state table, event lines, or JSON lines; 2 on a bad option or
+    no session."""
     out = out or sys.stdout
     try:
         _positive("duration", args.duration)
         _positive("interval", args.interval)
-        zenoh.KeyExpr(args.keyexpr)
+        _positive_count("count", args.count)
+        try:
+            keyexpr = zenoh.KeyExpr(args.keyexpr)
+        except zenoh.ZError as exc:
+            raise BusConfigError(
+                f"KEYEXPR {args.keyexpr!r} is not a key expression: {bus_config.zenoh_reason(exc)}"
+            ) from None
         if args.keyexpr.rstrip("/").endswith("/status"):
-            return _fail(
+            raise BusConfigError(
                 "a station's status is answered to a query, never published: use `rehab status`"
             )
-        session = open_session(args.connect, args.zenoh_config)
+        shows_state = keyexpr.intersects(zenoh.KeyExpr(ALL_STATE))
+        shows_events = keyexpr.intersects(zenoh.KeyExpr(ALL_EVENT))
+        if not args.json and not (shows_state or shows_events):
+            raise BusConfigError(
+                f"the table shows state samples ({ALL_STATE}) and events ({ALL_EVENT}); "
+                f"KEYEXPR {args.keyexpr!r} matches neither: add --json to print its samples"
+            )
+        session = _open(args)
     except (BusConfigError, BusConnectError) as exc:
         return _fail(str(exc))
-    except zenoh.ZError as exc:
-        return _fail(f"KEYEXPR {args.keyexpr!r} is not a key expression: {exc}")
     inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
     alive: set[str] = set()
 
@@ -246,6 +319,24 @@ def run_sub(args: argparse.Namespace, out: TextIO | None = None) -> int:
     received = 0
     deadline = _deadline(args.duration)
     tty = out.isatty()
+    # Events under a table that a terminal redraws would be wiped: keep the latest there, and
+    # elsewhere (a pipe, a file) print each as it comes, between the tables.
+    recent: collections.deque[str] | None = (
+        collections.deque(maxlen=_RECENT_EVENTS) if shows_state and tty else None
+    )
+    if not args.json and not shows_state:
+        print(
+            f"events on {args.keyexpr}, one line each: time, station, t [s], kind, data",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def draw(now: float) -> str:
+        table = render_table(stats, now, alive)
+        if recent:
+            table += "\n\nlatest events\n" + "\n".join(recent)
+        return table
+
     try:
         with StopRequest() as stop:
             subscriber = session.declare_subscriber(
@@ -272,16 +363,22 @@ def run_sub(args: argparse.Namespace, out: TextIO | None = None) -> int:
                         stats.setdefault(station_of(key) or key, StreamStats()).update(
                             value, time.monotonic()
                         )
+                    elif isinstance(value, dict) and key.endswith("/event"):
+                        line = render_event(key, value)
+                        if recent is not None:
+                            recent.append(line)
+                        else:
+                            out.write(line + "\n")
+                            out.flush()
                 now = time.monotonic()
-                if not args.json and now >= next_draw:
+                if not args.json and shows_state and now >= next_draw:
                     next_draw = now + args.interval
-                    table = render_table(stats, now, alive)
                     out.write(
-                        ("\x1b[H\x1b[2J" if tty else "") + table + "\n" + ("" if tty else "\n")
+                        ("\x1b[H\x1b[2J" if tty else "") + draw(now) + "\n" + ("" if tty else "\n")
                     )
                     out.flush()
-            if not args.json:
-                out.write(render_table(stats, time.monotonic(), alive) + "\n")
+            if not args.json and shows_state:
+                out.write(draw(time.monotonic()) + "\n")
             subscriber.undeclare()
             liveliness.undeclare()
     finally:
@@ -291,20 +388,26 @@ def run_sub(args: argparse.Namespace, out: TextIO | None = None) -> int:
 
 # -- record ---------------------------------------------------------------------------------------
 def run_record(args: argparse.Namespace) -> int:
+    """Record until ``--duration``, SIGINT or SIGTERM; 2 on a bad option or no session, which
+    leave no file behind (the session opens before the file is made)."""
     try:
         _positive("duration", args.duration)
+        _positive("flush-interval", args.flush_interval)
         keys = (
             (StationKeys(args.station).state, StationKeys(args.station).event)
             if args.station
             else (ALL_STATE, ALL_EVENT)
         )
-        recorder = BusRecorder(args.out, flush_interval_s=args.flush_interval)
-    except (BusConfigError, RecorderError, OSError) as exc:
+        check_settings(args.out, args.flush_interval)
+        session = _open(args)
+    except (BusConfigError, RecorderError, BusConnectError) as exc:
         return _fail(str(exc))
+    out = Path(args.out)
+    existed = out.exists()
     try:
-        session = open_session(args.connect, args.zenoh_config)
-    except (BusConfigError, BusConnectError) as exc:
-        recorder.close()
+        recorder = BusRecorder(out, flush_interval_s=args.flush_interval)
+    except (RecorderError, OSError) as exc:
+        session.close()
         return _fail(str(exc))
     inbox: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()
 
@@ -317,6 +420,7 @@ def run_record(args: argparse.Namespace) -> int:
 
     seen: set[str] = set()
     deadline = _deadline(args.duration)
+    finished = False
     try:
         with StopRequest() as stop:
             subscribers = [session.declare_subscriber(k, on_sample) for k in keys]
@@ -335,10 +439,14 @@ def run_record(args: argparse.Namespace) -> int:
                 recorder.write(key, payload, stamp)
             for subscriber in subscribers:
                 subscriber.undeclare()
+        finished = True
     finally:
         session.close()
         recorder.close()
-    print(f"recorded {recorder.messages} messages to {args.out}", file=sys.stderr)
+        if not finished and recorder.messages == 0 and not existed:
+            out.unlink(missing_ok=True)  # a recording that failed before its first message
+    note = "" if recorder.messages else f" (nothing was published on {', '.join(keys)})"
+    print(f"recorded {recorder.messages} messages to {args.out}{note}", file=sys.stderr)
     return 0
 
 
@@ -352,10 +460,12 @@ def _station_session(args: argparse.Namespace) -> zenoh.Session:
     if args.station is not None:
         StationKeys(args.station)
     _positive("timeout", args.timeout)
-    return open_session(args.connect, args.zenoh_config)
+    return _open(args)
 
 
 def run_cmd(args: argparse.Namespace, out: TextIO | None = None) -> int:
+    """Send one command and print the reply: 0 accepted, 1 rejected by the station, 2 no reply
+    from the station (or a bad option, no session)."""
     out = out or sys.stdout
     try:
         session = _station_session(args)
@@ -369,13 +479,13 @@ def run_cmd(args: argparse.Namespace, out: TextIO | None = None) -> int:
                 found = ", ".join(names) if names else "none"
                 return _fail(f"pick a station with --station (stations alive: {found})")
             station = names[0]
-        reply = send_command(session, station, args.command, args.timeout)
+        outcome = exchange_command(session, station, args.command, args.timeout)
     finally:
         session.close()
-    out.write(json.dumps(reply) + "\n")
-    if reply.get("ok") is True:
-        return 0
-    return 2 if str(reply.get("error", "")).startswith("no reply") else 1
+    out.write(json.dumps(outcome.reply) + "\n")
+    if not outcome.answered:
+        return 2
+    return 0 if outcome.reply.get("ok") is True else 1
 
 
 def run_status(args: argparse.Namespace, out: TextIO | None = None) -> int:
@@ -391,28 +501,30 @@ def run_status(args: argparse.Namespace, out: TextIO | None = None) -> int:
             return _fail("no station alive on the bus")
         missing = []
         for name in names:
-            status = get_status(session, name, args.timeout)
+            status, why = ask_status(session, name, args.timeout)
             if status is None:
-                missing.append(name)
+                missing.append(f"no status from {name}: {why}")
             else:
                 out.write(json.dumps(status) + "\n")
     finally:
         session.close()
     if missing:
-        return _fail(f"no status from {', '.join(missing)} within {args.timeout:g} s")
+        return _fail("; ".join(missing))
     return 0
 
 
 # -- router ---------------------------------------------------------------------------------------
 def run_router(args: argparse.Namespace) -> int:
+    """Run a router until ``--duration``, SIGINT or SIGTERM; 2 when it cannot start."""
     try:
         _positive("duration", args.duration)
+        bus_config.check_endpoints(args.listen, "--listen")
         config = bus_config.router_config(args.zenoh_config, args.listen)
         session = zenoh.open(config)
     except BusConfigError as exc:
         return _fail(str(exc))
     except zenoh.ZError as exc:
-        return _fail(f"cannot start the router: {str(exc).split(' at ')[0]}")
+        return _fail(f"cannot start the router: {bus_config.zenoh_reason(exc)}")
     endpoints = bus_config.describe(bus_config.listen_endpoints(config))
     print(f"router {session.zid()} listening on {endpoints}", flush=True)
     deadline = _deadline(args.duration)

@@ -14,6 +14,7 @@ import zenoh
 
 from console.bus import config as bus_config
 from console.bus.keys import ALL_ALIVE, StationKeys, station_of
+from sim.commands import MAX_COMMAND_BYTES
 
 _JSON = zenoh.Encoding.APPLICATION_JSON
 
@@ -25,7 +26,12 @@ class BusConnectError(ConnectionError):
 def open_session(
     connect: Sequence[str] | None = None, zenoh_config: str | Path | None = None
 ) -> zenoh.Session:
-    """A client session to ``connect`` (default tcp/127.0.0.1:7447) with the file's credentials."""
+    """A client session to ``connect`` (default tcp/127.0.0.1:7447) with the file's credentials.
+
+    Raises:
+        BusConfigError: a bad configuration file or endpoint.
+        BusConnectError: no session (nothing listens there, or it refused the credentials).
+    """
     config = bus_config.client_config(zenoh_config, connect)
     endpoints = bus_config.get(config, "connect/endpoints") or []
     try:
@@ -33,7 +39,7 @@ def open_session(
     except zenoh.ZError as exc:
         raise BusConnectError(
             f"cannot open a session to {bus_config.describe(endpoints)}: nothing listens there, "
-            f"or it refused these credentials ({str(exc).split(' at ')[0]})"
+            f"or it refused these credentials ({bus_config.zenoh_reason(exc)})"
         ) from None
 
 
@@ -55,16 +61,165 @@ def alive_stations(session: zenoh.Session, timeout_s: float = 1.0) -> list[str]:
     return sorted(n for n in names if n)
 
 
+@dataclass(frozen=True)
+class _Answer:
+    """What one query got: the first answer's JSON value, or why there was none."""
+
+    answered: bool
+    value: Any = None
+    error: str | None = None
+    """Text of an error reply (Zenoh's own ``Timeout`` when a known queryable did not answer)."""
+    timed_out: bool = False
+
+
+def _ask(
+    session: zenoh.Session, key: str, timeout_s: float, payload: bytes | None = None
+) -> _Answer:
+    """Query ``key`` and wait for its first answer, or for the query to end without one."""
+    error = None
+    replies = (
+        session.get(key, timeout=timeout_s)
+        if payload is None
+        else session.get(key, payload=payload, encoding=_JSON, timeout=timeout_s)
+    )
+    for reply in replies:
+        if reply.ok is not None:
+            return _Answer(True, decode(reply.ok.payload))
+        if reply.err is not None and error is None:
+            error = bus_config.zenoh_reason(reply.err.payload.to_string())
+    # A query no queryable matches ends at once without a reply; one that a queryable known to
+    # this session leaves unanswered ends at the timeout with Zenoh's own "Timeout" error reply.
+    if error == "Timeout":
+        return _Answer(False, timed_out=True)
+    return _Answer(False, error=error)
+
+
+def _absent(session: zenoh.Session, station: str) -> str | None:
+    """Why ``station`` is not on the bus as this session sees it, or None if it is alive."""
+    alive = alive_stations(session)
+    if station in alive:
+        return None
+    return (
+        f"no station {station!r} is alive on the bus (stations alive: "
+        f"{', '.join(alive) if alive else 'none'})"
+    )
+
+
 def get_status(
     session: zenoh.Session, station: str, timeout_s: float = 2.0
 ) -> dict[str, Any] | None:
     """The station's status answer, or None if none came within ``timeout_s``."""
-    for reply in session.get(StationKeys(station).status, timeout=timeout_s):
-        if reply.ok is not None:
-            value = decode(reply.ok.payload)
-            if isinstance(value, dict):
-                return value
-    return None
+    return ask_status(session, station, timeout_s)[0]
+
+
+def ask_status(
+    session: zenoh.Session, station: str, timeout_s: float = 2.0
+) -> tuple[dict[str, Any] | None, str]:
+    """The station's status and ``""``, or None and why no status came (for a message)."""
+    key = StationKeys(station).status
+    answer = _ask(session, key, timeout_s)
+    if answer.answered and isinstance(answer.value, dict):
+        return answer.value, ""
+    if answer.answered:
+        return None, f"the answer on {key} is not a status: {answer.value!r}"
+    if answer.timed_out:
+        return None, f"no answer on {key} within {timeout_s:g} s (the query timed out)"
+    if answer.error is not None:
+        return None, f"the query on {key} ended with an error: {answer.error}"
+    absent = _absent(session, station)
+    return None, (
+        f"no queryable answered on {key}; "
+        + (absent or "the station is alive, but these credentials may not query its status")
+    )
+
+
+@dataclass(frozen=True)
+class CommandOutcome:
+    """One command's exchange.
+
+    Attributes:
+        reply: the station's reply (``{"ok": true}`` or ``{"ok": false, "error": ...}``), or a
+            local one, ``{"ok": false, "error": "no reply ..."}``, saying why none came.
+        answered: whether the station's command channel replied (accepted or rejected).
+    """
+
+    reply: dict[str, Any]
+    answered: bool
+
+
+def _command_payload(command: str | bytes | Mapping[str, Any]) -> bytes:
+    if isinstance(command, Mapping):
+        return json.dumps(dict(command)).encode()
+    if isinstance(command, str):
+        # A command line's bytes that are not UTF-8 reach Python as lone surrogates; they go
+        # out as they came, and the station refuses them with its reason.
+        return command.encode("utf-8", "surrogateescape")
+    return bytes(command)
+
+
+def _nobody_serves(session: zenoh.Session, station: str) -> str:
+    """Why no command queryable at ``rehab/<station>/cmd`` is known to this session."""
+    absent = _absent(session, station)
+    if absent is not None:
+        return absent
+    status = get_status(session, station, timeout_s=1.0)
+    bus = status.get("bus") if status else None
+    enabled = bus.get("commands_enabled") if isinstance(bus, dict) else None
+    if enabled is False:
+        return (
+            f"station {station!r} runs with its command channel off (rehab serve without "
+            "--bus-commands)"
+        )
+    if enabled is True:
+        return (
+            f"station {station!r} serves commands to its {bus_config.COMMAND_ROLE} role only, "
+            "and these credentials are not that role's"
+        )
+    return (
+        f"station {station!r} is alive, but its command channel is off or hidden from these "
+        "credentials"
+    )
+
+
+def exchange_command(
+    session: zenoh.Session,
+    station: str,
+    command: str | bytes | Mapping[str, Any],
+    timeout_s: float = 2.0,
+) -> CommandOutcome:
+    """Send one command to ``rehab/<station>/cmd``; the station's reply, or why none came.
+
+    No reply comes, and ``error`` starts with ``no reply``: at once when nobody serves commands
+    at that key for this session (no such station, its command channel off, or credentials the
+    access-control policy hides the channel from); after ``timeout_s`` when the query or its
+    answer was lost on the way (a command over the 1 MiB a session receives, a stalled station).
+    """
+    key = StationKeys(station).cmd
+    payload = _command_payload(command)
+    answer = _ask(session, key, timeout_s, payload)
+    if answer.answered:
+        value = answer.value
+        if isinstance(value, dict) and isinstance(value.get("ok"), bool):
+            return CommandOutcome(value, True)
+        error = f"no valid reply from {key}: the answer is not a command reply: {value!r}"
+    elif answer.timed_out:
+        error = f"no reply from {key} within {timeout_s:g} s: the query timed out"
+        if len(payload) > bus_config.MAX_MESSAGE_BYTES:
+            error += (
+                f"; the command is {len(payload)} bytes, over the {bus_config.MAX_MESSAGE_BYTES} "
+                f"a station's session receives, so it was dropped on the way (a command may "
+                f"have up to {MAX_COMMAND_BYTES} bytes)"
+            )
+        else:
+            error += " (the station is stalled or unreachable, or the query was dropped on the way)"
+    elif answer.error is not None:
+        error = f"no reply from {key}: the query ended with an error: {answer.error}"
+    else:
+        error = (
+            f"no reply from {key}: nobody serves commands at that key, so no queryable "
+            f"answered; {_nobody_serves(session, station)}"
+        )
+    return CommandOutcome({"ok": False, "error": error}, False)
 
 
 def send_command(
@@ -74,35 +229,8 @@ def send_command(
     timeout_s: float = 2.0,
 ) -> dict[str, Any]:
     """Send one command to ``rehab/<station>/cmd``; the station's reply, or a local failure
-    reply ``{"ok": false, "error": ...}`` when none came (station absent, channel off, or
-    these credentials may not command: the access-control policy drops the query silently)."""
-    key = StationKeys(station).cmd
-    if isinstance(command, Mapping):
-        payload = json.dumps(dict(command)).encode()
-    elif isinstance(command, str):
-        # A command line's bytes that are not UTF-8 reach Python as lone surrogates; they go
-        # out as they came, and the station refuses them with its reason.
-        payload = command.encode("utf-8", "surrogateescape")
-    else:
-        payload = bytes(command)
-    for reply in session.get(key, payload=payload, encoding=_JSON, timeout=timeout_s):
-        if reply.ok is not None:
-            value = decode(reply.ok.payload)
-            if isinstance(value, dict) and isinstance(value.get("ok"), bool):
-                return value
-            return {"ok": False, "error": f"malformed reply from {key}: {value!r}"}
-        if reply.err is not None:
-            return {
-                "ok": False,
-                "error": f"error reply from {key}: {reply.err.payload.to_string()}",
-            }
-    return {
-        "ok": False,
-        "error": (
-            f"no reply from {key} within {timeout_s:g} s: the station is not running, its command "
-            "channel is off, or these credentials may not command"
-        ),
-    }
+    reply ``{"ok": false, "error": "no reply ..."}`` when none came (``exchange_command``)."""
+    return exchange_command(session, station, command, timeout_s).reply
 
 
 @dataclass

@@ -5,7 +5,9 @@ Defaults (applied wherever the user's file leaves a setting at Zenoh's own defau
 - a station is a ``peer`` listening on ``tcp/127.0.0.1:7447`` only (nothing off this host);
 - clients connect to ``tcp/127.0.0.1:7447``; a router listens there;
 - multicast scouting is off (nothing announces itself on the LAN, nothing joins by itself);
-- the receive buffer for one message is 1 MiB, so an oversized query cannot take memory.
+- the receive buffer for one message is 1 MiB, so an oversized query cannot take memory;
+- Zenoh's shared-memory transport is off: between two processes of one host it hands payloads
+  over in shared memory around that buffer, so it let queries of up to its 16 MiB pool through.
 
 ``--zenoh-config FILE`` is a standard Zenoh JSON5 configuration (endpoints, TLS, user/password,
 access control). Relative file paths inside it (credential dictionary, certificates, keys) are
@@ -20,6 +22,7 @@ denying by default, lets only the therapist role query ``rehab/<station>/cmd`` (
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -30,6 +33,8 @@ from console.bus.keys import BusConfigError, StationKeys
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MAX_MESSAGE_BYTES = 1 << 20
+"""The largest message a session of the bus receives [bytes]; its transport drops larger ones."""
+ENDPOINT_FORM = f"<protocol>/<host>:<port>, e.g. {DEFAULT_ENDPOINT}"
 COMMAND_ROLE = "therapist"
 """Subject id (in ``access_control.subjects``) of the role that may command; ``therapist-*`` ids
 count as the same role (e.g. one subject per clinic)."""
@@ -50,6 +55,67 @@ _AUTHENTICATED_PROTOCOLS = ("tls/", "quic/")
 
 class BusSecurityError(BusConfigError):
     """The configuration does not secure what was asked of it (the command channel)."""
+
+
+_RUST_LOCATION = re.compile(r"\s+at\s+\S+\.rs:\d+(?::\d+)?\.?")
+_JSON5_MESSAGE = re.compile(
+    r'Message \{ msg: "(?P<msg>.*?)", location: (?:Some\(Location \{ line: (?P<line>\d+), '
+    r"column: (?P<column>\d+) \}\)|None) \}",
+    re.DOTALL,
+)
+_PARSER_MESSAGE = re.compile(
+    r"^\s*-->\s*(?P<line>\d+):(?P<column>\d+).*?\n\s*=\s*(?P<msg>.*)$", re.DOTALL
+)
+_IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+
+
+def zenoh_reason(error: BaseException | str) -> str:
+    """A Zenoh error's text as a user may read it: without the Rust source locations
+    (``at /root/.cargo/.../endpoint.rs:615.``) and the parser's debug wrapping."""
+    text = _RUST_LOCATION.sub("", str(error))
+
+    def message(match: re.Match[str]) -> str:
+        where = f" (line {match['line']}, column {match['column']})" if match["line"] else ""
+        return match["msg"].strip() + where
+
+    text = _JSON5_MESSAGE.sub(message, text)
+    text = _PARSER_MESSAGE.sub(message, text)  # a syntax error, drawn over several lines
+    text = re.sub(r"^Json5Err\((.*)\)$", r"\1", text.strip(), flags=re.DOTALL)
+    return " ".join(text.split())
+
+
+def check_endpoint(endpoint: object, option: str = "endpoint") -> str:
+    """``endpoint`` if Zenoh can parse it (and, for IP protocols, it ends in a port), else
+    BusConfigError naming ``option``, the value and the expected form."""
+    problem = None
+    if not isinstance(endpoint, str):
+        problem = "not text"
+    else:
+        try:
+            zenoh.Config().insert_json5("connect/endpoints", json.dumps([endpoint]))
+        except zenoh.ZError:
+            problem = ""
+        else:
+            protocol, _, address = endpoint.partition("/")
+            address = re.split(r"[?#]", address, maxsplit=1)[0]
+            host, colon, port = address.rpartition(":")
+            if protocol in _IP_PROTOCOLS:
+                if not (colon and host and port.isdigit()):
+                    problem = "no port"
+                elif int(port) > 65535:
+                    problem = f"port {port} is beyond 65535"
+    if problem is None:
+        return str(endpoint)
+    raise BusConfigError(
+        f"{option} {endpoint!r} is not a Zenoh endpoint"
+        + (f" ({problem})" if problem else "")
+        + f": expected {ENDPOINT_FORM}"
+    )
+
+
+def check_endpoints(endpoints: Iterable[object] | None, option: str = "endpoint") -> list[str]:
+    """Every endpoint checked by ``check_endpoint``; the first bad one raises."""
+    return [check_endpoint(e, option) for e in endpoints or []]
 
 
 def get(config: zenoh.Config, key: str) -> Any:
@@ -75,7 +141,7 @@ def load(path: str | Path | None) -> zenoh.Config:
         config = zenoh.Config.from_file(str(file))
     except zenoh.ZError as exc:
         raise BusConfigError(
-            f"zenoh_config: {file} is not a valid Zenoh configuration: {exc}"
+            f"zenoh_config: {file} is not a valid Zenoh configuration: {zenoh_reason(exc)}"
         ) from None
     folder = file.resolve().parent
     for key in _PATH_FIELDS:
@@ -102,6 +168,10 @@ def _secure_defaults(
         _put(config, "scouting/multicast/enabled", False)
     if _is_default(config, "transport/link/rx/max_message_size"):
         _put(config, "transport/link/rx/max_message_size", MAX_MESSAGE_BYTES)
+    if _is_default(config, "transport/shared_memory/enabled"):
+        # Payloads a shared-memory transport hands over between two processes of this host
+        # bypass the receive buffer's limit: 8 MiB commands reached the station with it on.
+        _put(config, "transport/shared_memory/enabled", False)
 
 
 def station_config(path: str | Path | None = None) -> zenoh.Config:
@@ -114,22 +184,33 @@ def station_config(path: str | Path | None = None) -> zenoh.Config:
 def client_config(
     path: str | Path | None = None, connect: Sequence[str] | None = None
 ) -> zenoh.Config:
-    """A client's configuration (``rehab sub/record/cmd``); ``connect`` replaces the file's endpoints."""
+    """A client's configuration (``rehab sub/record/cmd``); ``connect`` replaces the file's
+    endpoints.
+
+    Raises:
+        BusConfigError: a bad file, or an entry of ``connect`` that is not an endpoint.
+    """
+    connect = check_endpoints(connect, "connect endpoint")
     config = load(path)
     _secure_defaults(config, "client", "connect/endpoints", [DEFAULT_ENDPOINT])
     if connect:
-        _put(config, "connect/endpoints", list(connect))
+        _put(config, "connect/endpoints", connect)
     return config
 
 
 def router_config(
     path: str | Path | None = None, listen: Sequence[str] | None = None
 ) -> zenoh.Config:
-    """A router's configuration (``rehab router``); ``listen`` replaces the file's endpoints."""
+    """A router's configuration (``rehab router``); ``listen`` replaces the file's endpoints.
+
+    Raises:
+        BusConfigError: a bad file, or an entry of ``listen`` that is not an endpoint.
+    """
+    listen = check_endpoints(listen, "listen endpoint")
     config = load(path)
     _secure_defaults(config, "router", "listen/endpoints", [DEFAULT_ENDPOINT])
     if listen:
-        _put(config, "listen/endpoints", list(listen))
+        _put(config, "listen/endpoints", listen)
     return config
 
 
@@ -227,4 +308,5 @@ def check_commands(config: zenoh.Config, station: str) -> None:
 
 
 def describe(endpoints: Iterable[str]) -> str:
+    """Endpoints as one line of text, for messages."""
     return ", ".join(endpoints) or "(no endpoint)"

@@ -38,6 +38,20 @@ class RecorderError(ValueError):
     """A recorder setting that cannot work; the message names it and the valid range."""
 
 
+def check_settings(path: str | Path, flush_interval_s: float) -> None:
+    """Raise RecorderError if a recorder could not work with these settings (checked before
+    anything is connected or created)."""
+    if (
+        isinstance(flush_interval_s, bool)
+        or not isinstance(flush_interval_s, (int, float))
+        or not 0.0 < flush_interval_s <= 60.0
+    ):
+        raise RecorderError(f"flush_interval_s must be within (0, 60] s, got {flush_interval_s!r}")
+    folder = Path(path).parent
+    if not folder.is_dir():
+        raise RecorderError(f"path: folder {str(folder)!r} does not exist")
+
+
 class BusRecorder:
     """Writes bus samples into one MCAP file.
 
@@ -47,13 +61,8 @@ class BusRecorder:
     """
 
     def __init__(self, path: str | Path, flush_interval_s: float = 0.5) -> None:
-        if not isinstance(flush_interval_s, (int, float)) or not 0.0 < flush_interval_s <= 60.0:
-            raise RecorderError(
-                f"flush_interval_s must be within (0, 60] s, got {flush_interval_s!r}"
-            )
+        check_settings(path, flush_interval_s)
         self.path = Path(path)
-        if not self.path.parent.is_dir():
-            raise RecorderError(f"path: folder {str(self.path.parent)!r} does not exist")
         self.flush_interval_s = float(flush_interval_s)
         self._stream: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         self._writer = Writer(self._stream, compression=CompressionType.ZSTD, chunk_size=512 * 1024)
