@@ -355,7 +355,7 @@ def test_a_dimensionless_value_is_shown_without_a_unit():
         ("if_elbow_n2_rad2", "IF elbow [N²/rad²]"),
         ("shoulder_tracking_rmse_deg", "Shoulder tracking RMSE [deg]"),
         ("tension_shoulder_1_rmse_n", "Tension shoulder 1 RMSE [N]"),
-        ("q1_rmse_deg", "q1 RMSE [deg]"),
+        ("q1_rmse_deg", "Shoulder flexion/extension (q1) RMSE [deg]"),
         ("repetitions", "Repetitions"),
     ],
 )
@@ -380,15 +380,18 @@ def test_the_settings_a_device_takes_back_are_listed_in_words():
         "exercise": {"kind": "Ex", "name": "Ex_53", "complexity": 5, "speed": 3},
     }
     units = {"k_shoulder_nm_rad": "N m/rad", "d_elbow_nm_s_rad": "N m s/rad"}
-    assert restored_settings_text(restored, units) == (
-        "mode passive; exercise Ex_53; K shoulder [N m/rad] 35; D elbow [N m s/rad] 0.5"
+    assert restored_settings_text(restored, units, device="raupex") == (
+        "mode passive (the patient leads); exercise Ex_53 (complexity 5, fast, 270 deg/s); "
+        "K shoulder [N m/rad] 35; D elbow [N m s/rad] 0.5"
     )
-    assert restored_settings_text({"exercise": {"segment": "q2"}}, {}) == "exercise q2"
+    assert restored_settings_text({"exercise": {"segment": "q2"}}, {}) == (
+        "exercise shoulder adduction/abduction (q2)"
+    )
     # A slider with a label of its own is named as it is on screen.
     support = {"params": {"support_pct": 55.5}}
     assert restored_settings_text(
-        support, {"support_pct": "%"}, {"support_pct": "Support [% of τg]"}
-    ) == ("Support [% of τg] 55.5")
+        support, {"support_pct": "%"}, {"support_pct": "Support [% of arm weight]"}
+    ) == ("Support [% of arm weight] 55.5")
 
 
 def test_history_and_the_session_notice_show_metric_labels_not_keys():
@@ -406,8 +409,8 @@ def test_history_and_the_session_notice_show_metric_labels_not_keys():
         end_reason="stop",
     )
     table = history_table([record])
-    assert "Force RMSE [N] 2.04 · Repetitions 4" in table and "force_rmse_n" not in table
-    assert "| running [s] |" in table and "| 10 |" in table  # 9.5 s rounded
+    assert "- Force RMSE [N]: 2.04\n    - Repetitions: 4" in table and "force_rmse_n" not in table
+    assert "· 10 s running" in table  # 9.5 s rounded
     assert "Force RMSE [N] = 2.04, Repetitions = 4" in panels.session_summary(record)
 
 
@@ -597,15 +600,17 @@ def test_segment_editor_offers_only_what_the_exoskeleton_plays():
     try:
         editor = SegmentEditor(server.gui, {}, lambda _e: None, lambda *_a: None, refusal)
         assert editor.offered == ("q1", "q2", "q4")
-        assert editor.group.options == ("q1", "q2", "q4", "all")
-        for label in editor.group.options:
+        assert list(editor.buttons) == ["q1", "q2", "q4", "all"]
+        for label in editor.buttons:
             assert refusal(editor.exercise_of(label)) is None, label
         assert editor.exercise_of("all")["segments"] == ["q1", "q2", "q4"]
         assert editor.withheld is not None
         text = editor.withheld.content
-        assert "q3" in text and "Table II" in text
-        # Said as a therapist reads it: when, which joint and its range, no sample index.
-        assert "s in, q3 (shoulder lateral medial rotation)" in text and "sample" not in text
+        # Said as a therapist reads it: which joint, its range and when the movement would
+        # leave it; no sample index, no table of the paper.
+        assert "Shoulder lateral/medial rotation (q3)" in text and "range of motion" in text
+        assert "0..45 deg" in text and "5.0 s in" in text
+        assert "sample" not in text and "Table II" not in text
     finally:
         server.stop()
 
@@ -765,7 +770,7 @@ def test_reset_after_estop_closes_the_session_with_the_trip(tmp_path):
         assert sessions.flush()
         record = sessions.last_closed
         assert record is not None
-        assert record.end_reason == "reset after trip: pressed"
+        assert record.end_reason == "reset after emergency stop: pressed"
         assert record.mcap_path is None
         assert engine.run_state == "idle"
     finally:
@@ -1337,8 +1342,8 @@ def test_stop_after_a_trip_records_the_trip(tmp_path):
         assert sessions.flush()
         record = sessions.last_closed
         assert record is not None
-        assert record.end_reason == "stop after trip: pressed"
-        assert "trip, stop" in history_table([record])
+        assert record.end_reason == "stop after emergency stop: pressed"
+        assert "Ended: Emergency stop: pressed; then stopped" in history_table([record])
 
 
 def test_shutdown_after_a_trip_records_the_trip(tmp_path):
@@ -1352,7 +1357,7 @@ def test_shutdown_after_a_trip_records_the_trip(tmp_path):
     finally:
         sessions.close()
     assert sessions.last_closed is not None
-    assert sessions.last_closed.end_reason == "shutdown after trip: pressed"
+    assert sessions.last_closed.end_reason == "shutdown after emergency stop: pressed"
     store.close()
 
 
@@ -1712,7 +1717,7 @@ def test_raupex_passive_mode_with_an_ex_exercise_says_the_patient_leads(tmp_path
     with _console_page(tmp_path, monkeypatch, device="raupex") as (services, panel, notes):
         assert panel.exercise_hint is not None and panel.exercise_hint.content == ""
         assert panel.mode_dd is not None
-        _send_as_page(services, panel, panel.mode_dd, "passive")
+        _send_as_page(services, panel, panel.mode_dd, "passive (the patient leads)")
         _wait_for(lambda: "patient leads" in panel.exercise_hint.content)
         assert any(title == "Mode and exercise" for title, _ in notes)
         # The patient's own movement is what the passive mode follows: no more hint.

@@ -33,6 +33,7 @@ from viser.infra import ClientId
 
 from console.browser import CHROMIUM, CHROMIUM_ARGS
 from console.serve import Services, start_services
+from console.ui.labels import device_label, mode_label, mode_of_label
 from console.ui.panels import ClientPanel, element_id
 from sim.devices import available_devices
 
@@ -155,6 +156,13 @@ def screenshot_for_docs(page: Page, name: str) -> None:
     for k in range(notices.count()):
         with contextlib.suppress(Exception):
             notices.nth(k).locator("button").first.click(timeout=2000)
+    # A notice that came back meanwhile (or whose close click missed) is hidden, not removed:
+    # the page's own code still owns the element.
+    page.evaluate(
+        """() => document.querySelectorAll('.mantine-Notification-root').forEach(n => {
+            if (n.textContent.includes('Software WebGL')) n.style.visibility = 'hidden';
+        })"""
+    )
     page.screenshot(path=str(SCREENSHOTS / name))
 
 
@@ -240,7 +248,7 @@ def test_choose_patient_from_a_preset(operator, services):
     )
     assert services.engine.patient["height_m"] == 1.90
     assert services.store.find_patient("myoshirt-heavy") is not None
-    expect_notification(page, "the device now wears myoshirt-heavy")
+    expect_notification(page, "The patient profile on the device is now myoshirt-heavy")
 
 
 def test_typed_garbage_is_refused_and_the_previous_value_kept(operator, services):
@@ -271,9 +279,9 @@ def test_typed_garbage_is_refused_and_the_previous_value_kept(operator, services
 
 def test_choose_mode_and_exercise(operator, services):
     page, panel = operator
-    choose(page, panel.mode_dd, "DF")
+    choose(page, panel.mode_dd, "DF (direct force control)")
     wait_until(lambda: services.engine.device.mode == "DF", what="mode DF")
-    choose(page, panel.mode_dd, "IF")
+    choose(page, panel.mode_dd, "IF (indirect force control)")
     wait_until(lambda: services.engine.device.mode == "IF", what="mode IF")
     row(page, panel.editor.texts["frequency_hz"]).locator("input").fill("0.5")
     row(page, panel.editor.texts["amplitude_deg"]).locator("input").fill("35")
@@ -332,7 +340,7 @@ def test_parameter_change_ramps_the_value_in_force(operator, services):
     assert slider.value == 30.0
 
     box.fill("250")  # beyond the parameter's range: refused on the server, value kept
-    expect_notification(page, "Support [% of τg] must be within 0..100 %, got 250")
+    expect_notification(page, "Support [% of arm weight] must be within 0..100 %, got 250")
     expect(box).to_have_value("30")
     assert services.engine.device.params.targets()["support_pct"] == 30.0
 
@@ -349,7 +357,9 @@ def test_typed_parameters_are_read_when_the_typing_settles(operator, services):
     box.click()
     box.press("Control+a")
     box.press_sequentially("abc", delay=150)
-    expect_notification(page, "Support [% of τg] must be a number within 0..100 %, got 'abc'")
+    expect_notification(
+        page, "Support [% of arm weight] must be a number within 0..100 %, got 'abc'"
+    )
     expect(box).to_have_value("35")
     assert services.engine.device.params.targets()["support_pct"] == 35.0
 
@@ -371,6 +381,10 @@ def test_emergency_stop_zeroes_effort_from_the_next_tick(operator, services):
     )
     estop = page.get_by_role("button", name="EMERGENCY STOP")
     banner = page.locator("#safety-banner")
+    # The steps before scrolled the panel down to the widgets they used, which left the button
+    # half under the panel's title bar, and a click there scrolls it first: that move is the
+    # click's, not the banner's.
+    estop.evaluate("button => button.scrollIntoView({block: 'center'})")
     before = estop.bounding_box(), banner.bounding_box()
     estop.click()
     wait_until(lambda: services.app.last_estop is not None, what="e-stop")
@@ -419,12 +433,17 @@ def test_the_session_is_stored_and_listed_in_history(operator, services):
     page, panel = operator
     wait_until(lambda: services.sessions.last_closed is not None, what="the session to close")
     record = services.sessions.last_closed
-    assert record.end_reason.startswith("reset after trip: emergency stop")
+    assert record.end_reason == (
+        "reset after emergency stop: emergency stop pressed in the console by the operator "
+        f"({panel.screen})"
+    )
     assert record.duration_s > 0.5 and "force_rmse_n" in record.metrics
     assert Path(record.mcap_path).is_file()
     page.get_by_role("tab", name="History").click()
     choose(page, panel.history_patient_dd, "myoshirt-heavy")
-    expect(page.get_by_text("trip, reset", exact=False).first).to_be_visible()
+    expect(
+        page.get_by_text("Emergency stop pressed in the console by the operator", exact=False).first
+    ).to_be_visible()
     # The metrics read in words with their unit, not as the keys they are stored under.
     expect(page.get_by_text("Force RMSE [N]", exact=False).first).to_be_visible()
     screenshot_for_docs(page, "history.png")
@@ -459,6 +478,10 @@ def test_second_browser_observes_and_can_only_press_the_estop(browser, operator,
             lambda: services.engine.supervisor.status.state == "estop", what="observer e-stop"
         )
         expect(page.locator("#safety-banner")).to_have_attribute("data-state", "estop")
+        # The operator's banner says which page stopped it.
+        expect(page.locator("#safety-banner")).to_contain_text(
+            f"by an observer ({other_panel.screen})"
+        )
 
         # Reset by the operator, restart, then the observer takes control.
         page.get_by_role("button", name="Reset", exact=True).click()
@@ -487,7 +510,7 @@ def test_second_browser_observes_and_can_only_press_the_estop(browser, operator,
 EXERCISE_BUTTON: dict[str, tuple[str, dict[str, object]]] = {
     "raupex": ("Ex_12", {"complexity": 1, "speed": 2}),
     # q4 is played with the experiment's sign (elbow flexion); printed as is it is refused.
-    "cable4": ("q4", {"segment": "q4", "joint_signs": [1, 1, 1, -1]}),
+    "cable4": ("Elbow flexion/extension (q4)", {"segment": "q4", "joint_signs": [1, 1, 1, -1]}),
 }
 
 
@@ -498,20 +521,21 @@ def test_other_device_runs_and_is_shown(operator, services, device):
     page, panel = operator
     page.get_by_role("button", name="Start").click()
     wait_until(lambda: services.engine.run_state == "running", what="running")
-    choose(page, panel.device_dd, device)  # refused while running
+    choose(page, panel.device_dd, device_label(device))  # refused while running
     expect_notification(page, "device change refused")
     assert services.engine.device.name != device
     page.get_by_role("button", name="Stop", exact=True).click()
     wait_until(lambda: services.engine.run_state == "idle", what="stopped")
-    choose(page, panel.device_dd, device)
+    choose(page, panel.device_dd, device_label(device))
     wait_until(
         lambda: (
-            services.app._device == device and panel.mode_dd.value in services.engine.device.modes
+            services.app._device == device
+            and mode_of_label(device, panel.mode_dd.value, services.engine.device.modes) is not None
         ),
         what=f"{device} built",
     )
     expect(page.locator(f"[id='{element_id(panel.mode_dd)}']")).to_have_value(
-        services.engine.device.mode
+        mode_label(device, services.engine.device.mode)
     )
     label, expected = EXERCISE_BUTTON[device]
     expect(page.get_by_role("button", name=label, exact=True)).to_be_visible()
@@ -535,12 +559,12 @@ def _switch_to(page: Page, panel: ClientPanel, services: Services, device: str) 
         page.get_by_role("button", name="Stop", exact=True).click()
         wait_until(lambda: services.engine.run_state == "idle", what="stopped")
     if services.engine.device.name != device:
-        choose(page, panel.device_dd, device)
+        choose(page, panel.device_dd, device_label(device))
     wait_until(
         lambda: (
             services.app._device == device
             and panel.mode_dd is not None
-            and panel.mode_dd.value in services.engine.device.modes
+            and mode_of_label(device, panel.mode_dd.value, services.engine.device.modes) is not None
         ),
         what=f"{device} built",
     )
@@ -555,7 +579,7 @@ def test_raupex_passive_mode_follows_the_patients_own_movement(operator, service
     _switch_to(page, panel, services, "raupex")
     page.get_by_role("button", name="Ex_13", exact=True).click()
     wait_until(lambda: services.engine.status()["exercise"].get("name") == "Ex_13", what="Ex_13")
-    choose(page, panel.mode_dd, "passive")
+    choose(page, panel.mode_dd, "passive (the patient leads)")
     wait_until(lambda: services.engine.device.mode == "passive", what="passive")
     hint = page.locator("strong", has_text="Passive mode: the patient leads.")
     expect_notification(page, "Passive mode: the patient leads")
@@ -592,7 +616,8 @@ def test_raupex_passive_mode_follows_the_patients_own_movement(operator, service
         what="the session stored",
     )
     record = services.sessions.last_closed
-    assert record.metrics["repetitions"] == 1 and record.end_reason == "stop"
+    # The own movement played to its end before Stop: the session finished.
+    assert record.metrics["repetitions"] == 1 and record.end_reason == "finished"
 
 
 def test_a_device_selected_again_comes_back_as_it_was_left(operator, services):
@@ -600,6 +625,7 @@ def test_a_device_selected_again_comes_back_as_it_was_left(operator, services):
     the cable exoskeleton ran; it used to return to its defaults without a word."""
     page, panel = operator
     _switch_to(page, panel, services, "myoshirt")
-    expect_notification(page, "myoshirt: exercise sine")
+    expect_notification(page, "Myoshirt: shoulder exosuit is back as you left it")
+    expect_notification(page, "exercise sine 0.5 Hz, amplitude 35 deg")
     assert services.engine.status()["exercise"]["frequency_hz"] == 0.5
     expect(row(page, panel.editor.texts["frequency_hz"]).locator("input")).to_have_value("0.5")

@@ -27,7 +27,8 @@ import viser
 
 from console.profiles import ProfileStore, SessionRecord
 from console.ui.control import ControlArbiter
-from console.ui.labels import restored_settings_text
+from console.ui.exercises import grid_speeds
+from console.ui.labels import device_label, plain_text, restored_settings_text, screen_name
 from console.ui.panels import (
     SUPPORT_LABEL,
     SUPPORT_PARAM,
@@ -94,11 +95,12 @@ def banner_html(snapshot: Snapshot | None) -> str:
                 text += f" · at drive limit: {', '.join(safety.clamped)}"
         elif safety.state == "estop":
             state, color = "estop", "#c62828"
-            text = f"STOPPED: EMERGENCY STOP — {safety.reason}. Drives off; Reset to clear."
+            reason = plain_text(safety.reason or "")
+            text = f"STOPPED: EMERGENCY STOP — {reason}. Drives off; Reset to clear."
         else:
             state, color = "tripped", "#c62828"
             reaction = "Drives hold the posture" if safety.category == "hold" else "Drives off"
-            text = f"STOPPED: {safety.reason}. {reaction}; Reset to clear."
+            text = f"STOPPED: {plain_text(safety.reason or '')}. {reaction}; Reset to clear."
             if (safety.reason or "").startswith(DEADLINE_REASON):
                 text += f" {DEADLINE_HINT}"
     return (
@@ -218,15 +220,14 @@ class ConsoleApp:
             new_panel = self.panels.get(new) if new is not None else None
             if old_panel is not None:
                 old_panel.set_role(False)
-                old_panel.notify(
-                    "Control handed over", "Another browser is now the operator.", "yellow"
-                )
+                who = "Another browser" if new is None else f"The browser on {screen_name(new)}"
+                old_panel.notify("Control handed over", f"{who} is now the operator.", "yellow")
             if new_panel is not None:
                 new_panel.set_role(True)
                 if previous is not None:
                     new_panel.notify(
                         "You are the operator",
-                        "This browser now controls the device.",
+                        f"This browser ({new_panel.screen}) now controls the device.",
                         "green",
                         4.0,
                     )
@@ -241,14 +242,17 @@ class ConsoleApp:
             return CommandResult(False, "this browser observes; press 'Take control' first")
         return self.engine.submit(command, source=f"ui:{panel.id}")
 
+    def estop_reason(self, panel: ClientPanel) -> str:
+        """Who pressed the emergency stop, as the people at the screens know them: the
+        operator or an observer, and the page's screen name (shown in its role line), which
+        tells several browsers apart in the banner, the history and the session's log."""
+        who = "the operator" if self.arbiter.is_operator(panel.id) else "an observer"
+        return f"emergency stop pressed in the console by {who} ({panel.screen})"
+
     def emergency_stop(self, panel: ClientPanel) -> None:
         before = self.engine.seq
         result = self.engine.submit(
-            {
-                "op": "estop",
-                "reason": f"emergency stop pressed in the console (browser {panel.id})",
-            },
-            source=f"ui:{panel.id}",
+            {"op": "estop", "reason": self.estop_reason(panel)}, source=f"ui:{panel.id}"
         )
         self.last_estop = (before, self.engine.seq)
         # The banner and status say so at the console loop's next turn (the stop is latched
@@ -390,13 +394,17 @@ class ConsoleApp:
             self._device_stale = True
             restored = event.data.get("restored")
             if isinstance(restored, dict):
-                units = {n: spec.unit for n, spec in self.engine.device.params.specs.items()}
+                device = self.engine.device
+                units = {n: spec.unit for n, spec in device.params.specs.items()}
+                name = str(event.data.get("device"))
+                text = restored_settings_text(
+                    restored, units, {SUPPORT_PARAM: SUPPORT_LABEL}, name, grid_speeds(device)
+                )
                 self._notify_all(
                     "Settings as you left them",
-                    f"{event.data.get('device')}: "
-                    f"{restored_settings_text(restored, units, {SUPPORT_PARAM: SUPPORT_LABEL})}.",
+                    f"{device_label(name)} is back as you left it: {text}.",
                     "blue",
-                    8.0,
+                    10.0,
                 )
         elif event.kind == "patient_changed":
             self._scene_stale = True
@@ -411,12 +419,17 @@ class ConsoleApp:
             if reason:
                 self._notify_all(
                     "Patient not carried over",
-                    f"The new device refused it: {reason}.",
+                    f"This device cannot take the patient profile: {plain_text(str(reason))}.",
                     "yellow",
                     10.0,
                 )
             else:
-                self._notify_all("Patient applied", f"the device now wears {who}", "green", 3.0)
+                self._notify_all(
+                    "Patient applied",
+                    f"The patient profile on the device is now {who}.",
+                    "green",
+                    4.0,
+                )
         elif event.kind == "safety_trip":
             self._panels_due = True
             title = "EMERGENCY STOP" if event.data.get("state") == "estop" else "Safety trip"
@@ -425,9 +438,8 @@ class ConsoleApp:
                 if event.data.get("category") == "hold" and event.data.get("state") != "estop"
                 else "Drives off"
             )
-            self._notify_all(
-                title, f"{event.data.get('reason')}. {reaction}; Reset to clear.", "red", 10.0
-            )
+            reason = plain_text(str(event.data.get("reason")))
+            self._notify_all(title, f"{reason}. {reaction}; Reset to clear.", "red", 10.0)
         elif event.kind == "command_rejected" and from_engine_thread:
             # Refused when applied (the state changed since it was queued): tell its sender.
             source = str(event.data.get("source", ""))
@@ -442,7 +454,10 @@ class ConsoleApp:
             panels = list(self.panels.values())
         for panel in panels:
             with contextlib.suppress(Exception):
-                panel.refresh_history(keep_metric=True)
+                # The session may have stored its patient's profile (one set over the bus):
+                # the lists then offer it, and the history shows that patient's sessions.
+                panel.refresh_profiles(keep_metric=True)
+                panel.show_history_of_patient()
 
     def _notify_all(self, title: str, body: str, color: NoticeColor, seconds: float) -> None:
         with self._lock:

@@ -7,15 +7,27 @@ place. A device without an editor here gets the generic one: the exercise as JSO
 
 from __future__ import annotations
 
+import html
 import json
+import math
 import re
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, ClassVar, Literal
 
 import viser
 
 from console.ui.inputs import InputError, format_number, parse_number
+from console.ui.labels import (
+    CABLE4_JOINTS,
+    PAPER_SPEEDS_DEG_S,
+    SPEED_NAMES,
+    exercise_text,
+    joint_label,
+    joint_phrase,
+    joint_words,
+    plain_text,
+)
 from sim.devices.cable4_exercise import EXPERIMENT_JOINT_SIGNS, SEGMENT_LABELS
 from sim.devices.myoshirt import SINE_RANGES
 
@@ -35,6 +47,23 @@ InputError or an observer's use, notify and call ``revert``."""
 NOTE_SEPARATOR = "\n\n"
 """Between the notes of one :meth:`ExerciseEditor.hint` (a Markdown paragraph break)."""
 
+SELECTED_COLOR: Literal["green"] = "green"
+"""The colour of the button of the exercise in force (the others keep viser's default)."""
+
+
+def element_id(handle: Any) -> str:
+    """The DOM id viser gives a widget (its handle's uuid), for styling and browser tests."""
+    return str(handle._impl.uuid)
+
+
+def show_selected(buttons: Mapping[str, viser.GuiButtonHandle], selected: str | None) -> None:
+    """Colour the button of ``selected`` (a key of ``buttons``), the others back to the
+    default; only what changes is sent (this runs at the panel's refresh rate)."""
+    for key, button in buttons.items():
+        color: Literal["green"] | None = SELECTED_COLOR if key == selected else None
+        if button.color != color:
+            button.color = color
+
 
 class ExerciseEditor(ABC):
     """Widgets for one device's exercise.
@@ -46,6 +75,8 @@ class ExerciseEditor(ABC):
         wire: registers guarded callbacks (see ``Wire``).
         validate: the device's check (see ``Validate``), for editors that offer a fixed set
             of exercises and should offer only those the device plays; None offers them all.
+        device: the device, where the editor shows what it offers (RAUPEX's speeds); None
+            uses the papers' values.
     """
 
     follows_engine: bool = False
@@ -59,11 +90,14 @@ class ExerciseEditor(ABC):
         submit: Submit,
         wire: Wire,
         validate: Validate | None = None,
+        device: Any = None,
     ) -> None:
         self.gui = gui
         self.submit = submit
         self.wire = wire
         self.validate: Validate = validate or (lambda _exercise: None)
+        self.device = device
+        """The device the exercise is for (what it offers, e.g. RAUPEX's library), or None."""
         self.controls: list[Any] = []
         self.build(dict(current))
 
@@ -90,6 +124,12 @@ class SineEditor(ExerciseEditor):
         ("amplitude_deg", "Amplitude [deg]", 40.0),
         ("offset_deg", "Offset [deg]", 50.0),
     )
+    HINTS: ClassVar[dict[str, str]] = {
+        "frequency_hz": "How many times a second the arm goes up and down",
+        "amplitude_deg": "How far the arm moves above and below the offset",
+        "offset_deg": "The arm elevation the movement is centred on (0 = arm hanging); offset "
+        "and amplitude together stay within -5..160 deg",
+    }
 
     def build(self, current: dict[str, Any]) -> None:
         self.texts: dict[str, viser.GuiTextHandle] = {}
@@ -101,7 +141,9 @@ class SineEditor(ExerciseEditor):
                 else default
             )
             self.accepted[key] = value
-            text = self.gui.add_text(label, format_number(value), hint=f"exercise.{key}")
+            low, high = SINE_RANGES[key]
+            hint = f"{self.HINTS[key]} ({low:g}..{high:g} {label[label.index('[') + 1 : -1]})"
+            text = self.gui.add_text(label, format_number(value), hint=hint)
             self.texts[key] = text
             self.controls.append(text)
         self.apply = self.gui.add_button("Apply exercise", icon=viser.Icon.CHECK)
@@ -139,6 +181,20 @@ class SineEditor(ExerciseEditor):
                 text.value = format_number(float(exercise[key]))  # type: ignore[misc]
 
 
+def grid_speeds(device: Any) -> dict[int, float]:
+    """RAUPEX's speed of each level j [deg/s] as ``device``'s exercise library plays it (a
+    lab's own library may differ from the paper's); the paper's speeds where the device has
+    no library, and none for a level whose exercises differ in speed."""
+    library = getattr(device, "library", None)
+    if library is None:
+        return dict(PAPER_SPEEDS_DEG_S)
+    speeds: dict[int, set[float]] = {}
+    for exercise in getattr(library, "exercises", ()):
+        speed = round(math.degrees(exercise.joint_speed_rad_s), 3)
+        speeds.setdefault(exercise.speed_level, set()).add(speed)
+    return {level: next(iter(v)) for level, v in speeds.items() if len(v) == 1}
+
+
 class GridEditor(ExerciseEditor):
     """RAUPEX: the Ex_ij grid, i = complexity 1-5 (rows), j = speed 1-3 (columns) (sec. 3.3),
     and the patient's own movement, which the passive mode follows (sec. 4.3).
@@ -148,6 +204,12 @@ class GridEditor(ExerciseEditor):
     Of the random kind's fields only the number of movements is the therapist's; speeds and
     rests are the (simulated) patient's own (the device's defaults, sec. 4.3), and so is the
     seed (drawn from the device's).
+
+    The grid has its headers: a row per complexity, a column per speed level with its name and
+    the library's speed. viser lays buttons out one per line; a style sheet puts each row's
+    three beside its header (where a browser cannot, they stay one per line, headers and all).
+    The button of the exercise in force is coloured (``SELECTED_COLOR``), the own-movement
+    button too when that is in force.
     """
 
     ROWS = 5
@@ -157,23 +219,76 @@ class GridEditor(ExerciseEditor):
     MOVEMENTS_RANGE = (1, 100)
     DEFAULT_MOVEMENTS = 6
     """The passive test's six movements (sec. 4.3), the device's default."""
+    ROW_HEADER_EM = 6.5
+    """Width of the row headers ("Complexity 1") [em]."""
+    OWN = "own"
+    """The key of the own-movement button among ``buttons``."""
     follows_engine = True
 
     def build(self, current: dict[str, Any]) -> None:
-        self.selected = self.gui.add_markdown(self._text(current))
-        self.groups = []
+        self.speeds_deg_s = grid_speeds(self.device)
+        self.selected = self.gui.add_markdown(self._text(current, self.speeds_deg_s))
+        self.header = self.gui.add_html(self._header_html())
+        self.buttons: dict[str, viser.GuiButtonHandle] = {}
+        self.row_headers: list[viser.GuiHtmlHandle] = []
         for i in range(1, self.ROWS + 1):
-            group = self.gui.add_button_group(
-                f"complexity {i}", tuple(f"Ex_{i}{j}" for j in range(1, self.COLUMNS + 1))
+            self.row_headers.append(
+                self.gui.add_html(
+                    f'<div class="rehab-grid-row" style="padding-left:var(--mantine-spacing-xs);'
+                    f'font-size:0.85em;color:var(--mantine-color-dimmed)">Complexity {i}</div>'
+                )
             )
-            self.groups.append(group)
-            self.controls.append(group)
-            self.wire(
-                group,
-                lambda g=group: self.submit(self.exercise_of(g.value)),  # type: ignore[misc]
-                None,
-            )
+            for j in range(1, self.COLUMNS + 1):
+                label = f"Ex_{i}{j}"
+                button = self.gui.add_button(label, hint=f"complexity {i}, {SPEED_NAMES.get(j, j)}")
+                self.buttons[label] = button
+                self.controls.append(button)
+                self.wire(
+                    button,
+                    lambda name=label: self.submit(self.exercise_of(name)),  # type: ignore[misc]
+                    None,
+                )
+        self.layout = self.gui.add_html(self._layout_css())
         self._build_own_movement(current)
+        self.buttons[self.OWN] = self.own
+        self.show(current)
+
+    def _header_html(self) -> str:
+        """The column headers: each speed level's name and speed, above its column."""
+        cells = "".join(
+            f'<div style="flex:1;text-align:center">{html.escape(SPEED_NAMES.get(j, str(j)))}'
+            + (
+                f"<br>{self.speeds_deg_s[j]:g} deg/s"
+                if self.speeds_deg_s.get(j) is not None
+                else ""
+            )
+            + "</div>"
+            for j in range(1, self.COLUMNS + 1)
+        )
+        return (
+            '<div class="rehab-grid-head" style="display:flex;font-size:0.8em;line-height:1.2;'
+            f"color:var(--mantine-color-dimmed);padding:0 0.15em 0.3em {self.ROW_HEADER_EM}em"
+            f'">{cells}</div>'
+        )
+
+    def _layout_css(self) -> str:
+        """The style sheet that sets each row's buttons beside its header, a third of the
+        rest of the width each (a hair less, so that rounding never pushes one to the next
+        line)."""
+        grid = [label for label in self.buttons if label != self.OWN]
+        cells = ", ".join(f"div:has(> button[id='{element_id(self.buttons[b])}'])" for b in grid)
+        buttons = ", ".join(f"button[id='{element_id(self.buttons[b])}']" for b in grid)
+        return (
+            "<style>"
+            f"{cells} {{ display: inline-block !important; vertical-align: middle; "
+            f"width: calc((100% - {self.ROW_HEADER_EM}em) / {self.COLUMNS} - 0.5px); "
+            "margin: 0 !important; padding: 0 0.15em 0.35em !important; "
+            "box-sizing: border-box; } "
+            f"{buttons} {{ padding-inline: 0.2em !important; font-size: 0.85em; }} "
+            "div:has(> .rehab-grid-row) { display: inline-block; vertical-align: middle; "
+            f"width: {self.ROW_HEADER_EM}em; padding-bottom: 0.35em; }}"
+            "</style>"
+        )
 
     def _build_own_movement(self, current: dict[str, Any]) -> None:
         """The patient's own movement: the number of movements and the button that selects it."""
@@ -221,18 +336,34 @@ class GridEditor(ExerciseEditor):
         """``"Ex_32"`` -> ``{"kind": "Ex", "complexity": 3, "speed": 2}``."""
         return {"kind": "Ex", "complexity": int(label[3]), "speed": int(label[4])}
 
+    @classmethod
+    def selected_key(cls, exercise: Mapping[str, Any]) -> str | None:
+        """The button of ``exercise`` (``Ex_ij`` or ``OWN``), None if it has none."""
+        if exercise.get("kind") == "random":
+            return cls.OWN
+        if "complexity" in exercise and "speed" in exercise and "sequence" not in exercise:
+            return f"Ex_{exercise['complexity']}{exercise['speed']}"
+        return None
+
     @staticmethod
-    def _text(exercise: Mapping[str, Any]) -> str:
+    def _text(exercise: Mapping[str, Any], speeds_deg_s: Mapping[int, float]) -> str:
         if exercise.get("kind") == "random":
             count = exercise.get("repetitions")
             movements = f", {count} movements" if count is not None else ""
-            return f"In force: **own movement** (random{movements})"
+            return f"In force: **the patient's own movement**{movements}"
         if "complexity" in exercise and "speed" in exercise:
-            return f"In force: **Ex_{exercise['complexity']}{exercise['speed']}**"
+            name = f"Ex_{exercise['complexity']}{exercise['speed']}"
+            rest = exercise_text(exercise, speeds_deg_s).removeprefix(name).strip()
+            return f"In force: **{name}** {rest}"
+        if exercise:
+            return f"In force: {exercise_text(exercise, speeds_deg_s)}"
         return "In force: (none)"
 
     def show(self, exercise: Mapping[str, Any]) -> None:
-        self.selected.content = self._text(exercise)
+        text = self._text(exercise, self.speeds_deg_s)
+        if self.selected.content != text:
+            self.selected.content = text
+        show_selected(self.buttons, self.selected_key(exercise))
 
     def hint(self, status: Mapping[str, Any]) -> str | None:
         """Passive mode with an Ex exercise: the patient leads, the robot plays nothing; active
@@ -357,20 +488,42 @@ class GridEditor(ExerciseEditor):
 _REFUSAL_PREFIX = re.compile(
     r"^exercise refused before motion: [^:]+: sample \d+ \(t = (?P<t>[-+.\deE]+) s\): "
 )
+_OUT_OF_RANGE = re.compile(
+    r"^(?P<q>q\d) \((?P<joint>\w+)\) = (?P<value>[-+.\d]+) deg is outside the Table II range "
+    r"\[(?P<lo>[-+.\d]+), (?P<hi>[-+.\d]+)\] deg(?: \(segment (?P<seg>q\d) runs q\d "
+    r"(?P<start>[-+.\d]+) -> (?P<end>[-+.\d]+) deg\))?$"
+)
 
 
 def plain_refusal(reason: str) -> str:
     """A cable4 exercise refusal as a therapist reads it: the device's "exercise refused
-    before motion: q3: sample 5022 (t = 5.022 s): q3 (shoulder_lateral_medial_rotation) = ..."
-    becomes "5.0 s in, q3 (shoulder lateral medial rotation) = ...". The control sample's
-    index and the repeated label are for a developer; the time and the joint's angle and
-    range are what tells a therapist why."""
+    before motion: q3: sample 5022 (t = 5.022 s): q3 (shoulder_lateral_medial_rotation) =
+    -0.02 deg is outside the Table II range [0.0, 45.0] deg (segment q3 runs q3 24 -> -23 deg)"
+    becomes "the experiment's movement runs 24 -> -23 deg, outside the exoskeleton's range of
+    motion for shoulder lateral/medial rotation (q3), 0..45 deg (it would leave that range 5.0
+    s in)". The
+    control sample's index, the repeated label and the paper's table are for a developer; the
+    joint, its range and when the path leaves it are what tells a therapist why."""
     match = _REFUSAL_PREFIX.match(reason)
     if match is None:
-        return reason
+        return plain_text(reason)
+    when = f"{float(match['t']):.1f} s in"
     rest = reason[match.end() :]
-    rest = re.sub(r"\((\w+)\)", lambda m: "(" + m.group(1).replace("_", " ") + ")", rest)
-    return f"{float(match['t']):.1f} s in, {rest}"
+    out = _OUT_OF_RANGE.match(rest)
+    if out is None:
+        return f"{when}, {plain_text(rest)}"
+    joint = f"{joint_words(out['joint'])} ({out['q']})"
+    span = f"{float(out['lo']):g}..{float(out['hi']):g} deg"
+    if out["seg"]:
+        return (
+            f"the experiment's movement runs {float(out['start']):g} -> {float(out['end']):g} "
+            f"deg, outside the exoskeleton's range of motion for {joint}, {span} (it would "
+            f"leave that range {when})"
+        )
+    return (
+        f"{when}, {joint} would reach {out['value']} deg, beyond the exoskeleton's range of "
+        f"motion for it, {span}"
+    )
 
 
 class SegmentEditor(ExerciseEditor):
@@ -379,9 +532,10 @@ class SegmentEditor(ExerciseEditor):
     The exercise object is ``{"kind": "cubic", "segment": "q2", "joint_signs": [...]}`` or, for
     several, ``{"kind": "cubic", "segments": ["q1", "q2", "q4"], "joint_signs": [...]}``, with
     the signs that play the printed segments in the model's convention
-    (``EXPERIMENT_JOINT_SIGNS``). Only the segments the device plays are offered; those it
-    refuses (the printed q3 leaves Table II's range) are listed with its reason, so a therapist
-    never meets a button that can only be refused.
+    (``EXPERIMENT_JOINT_SIGNS``). Only the segments the device plays are offered, one button
+    each named by its joint's motion (``Shoulder flexion/extension (q1)``); those it refuses
+    (the printed q3 leaves Table II's range) are listed with its reason, so a therapist never
+    meets a button that can only be refused. The button of the segment in force is coloured.
     """
 
     SEGMENTS = SEGMENT_LABELS
@@ -393,7 +547,7 @@ class SegmentEditor(ExerciseEditor):
         refused = {label: self.validate(self.exercise_of(label)) for label in self.SEGMENTS}
         self.offered = tuple(label for label in self.SEGMENTS if refused[label] is None)
         withheld = [
-            f"- **{label}**: {plain_refusal(why)}"
+            f"- **{joint_label(label)}**: {plain_refusal(why)}"
             for label, why in refused.items()
             if why is not None
         ]
@@ -402,12 +556,29 @@ class SegmentEditor(ExerciseEditor):
             if withheld
             else None
         )
-        if not self.offered:
-            return
-        options = self.offered + ((self.ALL,) if len(self.offered) > 1 else ())
-        self.group = self.gui.add_button_group("Cubic segment", options)
-        self.controls.append(self.group)
-        self.wire(self.group, lambda: self.submit(self.exercise_of(self.group.value)), None)
+        self.buttons: dict[str, viser.GuiButtonHandle] = {}
+        for label in self.offered:
+            self.buttons[label] = self.gui.add_button(
+                joint_label(label), hint=f"the experiment's {joint_phrase(label)} movement"
+            )
+        if len(self.offered) > 1:
+            self.buttons[self.ALL] = self.gui.add_button(
+                self.all_label(self.offered),
+                hint="the segments above one after the other",
+            )
+        for key, button in self.buttons.items():
+            self.controls.append(button)
+            self.wire(
+                button,
+                lambda k=key: self.submit(self.exercise_of(k)),  # type: ignore[misc]
+                None,
+            )
+        self.show(current)
+
+    @staticmethod
+    def all_label(offered: tuple[str, ...]) -> str:
+        """The button of every offered segment, e.g. ``All in turn: q1, q2, q4``."""
+        return f"All in turn: {', '.join(offered)}"
 
     def exercise_of(self, label: str) -> dict[str, Any]:
         signs = list(EXPERIMENT_JOINT_SIGNS)
@@ -415,16 +586,23 @@ class SegmentEditor(ExerciseEditor):
             return {"kind": "cubic", "segments": list(self.offered), "joint_signs": signs}
         return {"kind": "cubic", "segment": label, "joint_signs": signs}
 
+    def selected_key(self, exercise: Mapping[str, Any]) -> str | None:
+        """The button of ``exercise`` (a segment or ``ALL``), None if it has none."""
+        if exercise.get("segment") in CABLE4_JOINTS:
+            return str(exercise["segment"])
+        if list(exercise.get("segments") or ()) == list(self.offered):
+            return self.ALL
+        return None
+
     @staticmethod
     def _text(exercise: Mapping[str, Any]) -> str:
-        if "segment" in exercise:
-            return f"In force: segment **{exercise['segment']}**"
-        if "segments" in exercise:
-            return f"In force: segments **{', '.join(map(str, exercise['segments']))}**"
-        return "In force: (custom path)"
+        return f"In force: {exercise_text(exercise)}" if exercise else "In force: (none)"
 
     def show(self, exercise: Mapping[str, Any]) -> None:
-        self.selected.content = self._text(exercise)
+        text = self._text(exercise)
+        if self.selected.content != text:
+            self.selected.content = text
+        show_selected(self.buttons, self.selected_key(exercise))
 
 
 class JsonEditor(ExerciseEditor):

@@ -26,11 +26,30 @@ import viser
 from viser import uplot
 
 from console.profiles import SessionRecord
-from console.ui.exercises import NOTE_SEPARATOR, ExerciseEditor, editor_for
+from console.ui.exercises import (
+    NOTE_SEPARATOR,
+    ExerciseEditor,
+    editor_for,
+    element_id,
+)
 from console.ui.inputs import InputError, format_number, parse_number
-from console.ui.labels import metric_label, param_hint, param_label, shown_unit, with_unit
+from console.ui.labels import (
+    device_label,
+    device_of_label,
+    exercise_text,
+    metric_label,
+    mode_label,
+    mode_name,
+    mode_note,
+    mode_of_label,
+    param_hint,
+    param_label,
+    screen_name,
+    shown_unit,
+    with_unit,
+)
 from console.ui.presets import PRESETS, preset
-from console.ui.session import exercise_finished
+from console.ui.session import ended_text, exercise_finished
 from sim.anthropometry import SEXES
 from sim.devices import available_devices
 from sim.devices.base import DeviceError
@@ -46,24 +65,41 @@ if TYPE_CHECKING:
 # argument is bound by a default: hence the ``type: ignore[misc]`` comments in this module.
 
 SUPPORT_PARAM = "support_pct"
-SUPPORT_LABEL = "Support [% of τg]"
-"""The support slider's label: a share of the arm's gravity torque, as the paper defines it."""
+SUPPORT_LABEL = "Support [% of arm weight]"
+"""The support slider's label: the share of the torque the arm's weight puts on the shoulder
+that the suit supplies (the paper's share of the gravity torque τg), in a therapist's words."""
 NoticeColor = Literal["red", "yellow", "green", "blue"]
 """The notification colours the console uses (a subset of viser's)."""
 NEW_PROFILE = "(new profile)"
 NO_PRESET = "(choose a preset)"
 
 # Patient form: profile field -> (label, kind); kind "number" fields are typed text.
+IMPAIRMENT_LABEL = "Impairment (0 healthy, 1 no movement)"
+"""The impairment field's label says which end is which (sim/patient.py: 0 = healthy voluntary
+torque, 1 = none); its hint says it in full."""
 _PATIENT_FIELDS: tuple[tuple[str, str, str], ...] = (
     ("pseudonym", "Pseudonym", "text"),
     ("sex", "Sex", "choice"),
     ("height_m", "Height [m]", "number"),
     ("mass_kg", "Weight [kg]", "number"),
-    ("impairment", "Impairment [0-1]", "number"),
+    ("impairment", IMPAIRMENT_LABEL, "number"),
     ("side", "Side", "choice"),
     ("upper_arm_m", "Upper arm [m]", "optional"),
     ("forearm_m", "Forearm [m]", "optional"),
 )
+PATIENT_HINTS: dict[str, str] = {
+    "pseudonym": "A name that does not identify the patient; stored profiles are listed by it",
+    "sex": "Selects the body-segment table the arm's lengths and weights are estimated from",
+    "height_m": "The patient's height",
+    "mass_kg": "The patient's body weight",
+    "impairment": "0 = healthy, full voluntary strength; 1 = no voluntary movement at all "
+    "(complete motor loss); in between, strength and voluntary control scaled down",
+    "side": "The arm the device is worn on",
+    "upper_arm_m": "Measured upper-arm length, shoulder to elbow; empty: estimated from height",
+    "forearm_m": "Measured forearm length, elbow to wrist; empty: estimated from height",
+}
+"""What each patient field means, in the words a therapist uses (the profile's key is for
+files and commands)."""
 _CHOICES = {"sex": tuple(SEXES), "side": ("right", "left")}
 TYPED_SETTLE_S = 1.0
 """A value typed for a parameter is read once its box has not changed for this long [s]: the
@@ -73,11 +109,6 @@ SLIDER_BOX_STYLE = "[id='{id}'] + .mantine-NumberInput-root {{ display: none !im
 at all for text that is not one, so a refusal could not be told from typing in progress, and
 text the box drops (``abc``) would leave it empty with no word. The console's own box
 (``set to``) replaces it."""
-
-
-def element_id(handle: Any) -> str:
-    """The DOM id viser gives a widget (its handle's uuid), for styling and browser tests."""
-    return str(handle._impl.uuid)
 
 
 ESTOP_STYLE = (
@@ -112,6 +143,8 @@ class ClientPanel:
         self.app = app
         self.client = client
         self.id = int(client.client_id)
+        self.screen = screen_name(self.id)
+        """How this browser is named to the people at the screens (role line, stop reasons)."""
         self.gui = client.gui
         self.controls: list[Any] = []
         self._device_controls: list[Any] = []
@@ -125,6 +158,10 @@ class ClientPanel:
         self.exercise_hint: viser.GuiMarkdownHandle | None = None
         self._hint: str | None = None
         self.mode_dd: viser.GuiDropdownHandle | None = None
+        self.mode_md: viser.GuiMarkdownHandle | None = None
+        self._overwrite: tuple[PatientProfile, bool] | None = None
+        """The profile a question asks to overwrite its stored namesake with, and whether it
+        goes to the device too (Apply) or is only saved."""
         self._is_operator = False
         self._status_text = ""
         self._build()
@@ -234,12 +271,11 @@ class ClientPanel:
         self.patient_tab = tabs.add_tab("Patient", viser.Icon.USER)
         self.history_tab = tabs.add_tab("History", viser.Icon.CHART_LINE)
         with self.session_tab:
-            devices = available_devices()
             current = self.app.engine.device.name
             self.device_dd = gui.add_dropdown(
                 "Device",
-                devices if current in devices else (current, *devices),
-                initial_value=current,
+                self._device_options(current),
+                initial_value=device_label(current),
                 order=0.0,
             )
             self.wire(self.device_dd, self._select_device, self._sync_device)
@@ -269,10 +305,14 @@ class ClientPanel:
             self._device_containers.append(mode_folder)
             with mode_folder:
                 self.mode_dd = gui.add_dropdown(
-                    "Mode", tuple(device.modes), initial_value=device.mode
+                    "Mode",
+                    tuple(mode_label(device.name, m) for m in device.modes),
+                    initial_value=mode_label(device.name, device.mode),
                 )
                 self.wire(self.mode_dd, self._set_mode, self._sync_mode)
                 self._device_controls.append(self.mode_dd)
+                # What the mode does, in a sentence; the choice above carries only its name.
+                self.mode_md = gui.add_markdown(mode_note(device.name, device.mode))
                 if SUPPORT_PARAM in device.params.specs:
                     self._add_param_slider(device.params.specs[SUPPORT_PARAM], SUPPORT_LABEL)
             exercise_folder = gui.add_folder("Exercise", order=2.0)
@@ -284,6 +324,7 @@ class ClientPanel:
                     self._select_exercise,
                     self.wire,
                     self._exercise_refusal,
+                    device,
                 )
                 self._device_controls += self.editor.controls
                 self._hint = self.editor.hint(status)
@@ -298,10 +339,16 @@ class ClientPanel:
                     SLIDER_BOX_STYLE.format(id=element_id(h)) for h, _ in self.sliders.values()
                 )
                 gui.add_html(f"<style>{' '.join(styles)}</style>")
-        devices = available_devices()
-        self.device_dd.options = devices if device.name in devices else (device.name, *devices)
-        self.device_dd.value = device.name  # type: ignore[misc]
+        self.device_dd.options = self._device_options(device.name)
+        self.device_dd.value = device_label(device.name)  # type: ignore[misc]
         self.set_role(self._is_operator)
+
+    @staticmethod
+    def _device_options(current: str) -> tuple[str, ...]:
+        """The device choice: each device by its label (commands keep the keys)."""
+        devices = available_devices()
+        names = devices if current in devices else (current, *devices)
+        return tuple(device_label(name) for name in names)
 
     def _add_param_slider(self, spec: ParamSpec, label: str) -> None:
         targets = self.app.engine.device.params.targets()
@@ -312,7 +359,7 @@ class ClientPanel:
             max=float(spec.maximum),
             step=slider_step(spec),
             initial_value=float(targets[spec.name]),
-            hint=param_hint(spec.description, spec.unit),
+            hint=param_hint(spec.description, spec.unit, spec.name),
         )
         typed = self.gui.add_text(
             "set to",
@@ -351,11 +398,16 @@ class ClientPanel:
             # A Reset question left open when control passed on must not stay as if it could
             # still be confirmed here.
             self._show_reset_question(False)
+        # The page's screen name is how an emergency stop pressed here is reported elsewhere.
         self.role_md.content = (
-            "**Operator** — this browser controls the device."
+            f"**Operator** ({self.screen}) — this browser controls the device."
             if is_operator
-            else "**Observer** — controls are locked. The emergency stop works from every browser."
+            else f"**Observer** ({self.screen}) — controls are locked. The emergency stop "
+            "works from every browser."
         )
+        if not is_operator and self._overwrite is not None:
+            # Nor an overwrite question: an observer cannot confirm it.
+            self._show_overwrite_question(None)
         if not is_operator:
             self.sync_controls()
 
@@ -379,27 +431,42 @@ class ClientPanel:
             handle.visible = visible
 
     def _select_device(self) -> None:
-        name = self.device_dd.value
+        # The choice shows labels; the command takes the device's key (a page that sends the
+        # key is understood too).
+        chosen = self.device_dd.value
+        devices = available_devices()
+        name = device_of_label(chosen, devices)
+        if name is None:
+            offered = ", ".join(device_label(d) for d in devices)
+            raise InputError(f"device {chosen!r} is not part of this build (offered: {offered})")
         if name == self.app.engine.device.name:
             return
-        if name not in available_devices():
-            raise InputError(f"device {name!r} is not part of this build")
         self.command({"op": "select_device", "device": name})
 
     def _sync_device(self) -> None:
-        self.device_dd.value = self.app.engine.device.name  # type: ignore[misc]
+        self.device_dd.value = device_label(self.app.engine.device.name)  # type: ignore[misc]
 
     def _set_mode(self) -> None:
         assert self.mode_dd is not None
-        mode = self.mode_dd.value
-        if mode not in self.app.engine.device.modes:
-            raise InputError(f"mode must be one of {list(self.app.engine.device.modes)}")
-        if mode != self.app.engine.device.mode:
+        device = self.app.engine.device
+        mode = mode_of_label(device.name, self.mode_dd.value, device.modes)
+        if mode is None:
+            offered = ", ".join(mode_label(device.name, m) for m in device.modes)
+            raise InputError(f"mode must be one of: {offered}")
+        if mode != device.mode:
             self.command({"op": "set_mode", "mode": mode})
+        self._show_mode_note(mode)
 
     def _sync_mode(self) -> None:
         if self.mode_dd is not None:
-            self.mode_dd.value = self.app.engine.device.mode  # type: ignore[misc]
+            device = self.app.engine.device
+            self.mode_dd.value = mode_label(device.name, device.mode)  # type: ignore[misc]
+            self._show_mode_note(device.mode)
+
+    def _show_mode_note(self, mode: str) -> None:
+        note = mode_note(self.app.engine.device.name, mode)
+        if self.mode_md is not None and self.mode_md.content != note:
+            self.mode_md.content = note
 
     def _param_spec(self, name: str) -> ParamSpec:
         spec = self.app.engine.device.params.specs.get(name)
@@ -504,17 +571,36 @@ class ClientPanel:
                     lambda k=key: self._revert_field(k),  # type: ignore[misc]
                 )
             else:
-                handle = gui.add_text(label, self._field_text(key), hint=f"patient.{key}")
+                handle = gui.add_text(label, self._field_text(key), hint=self._field_hint(key))
             self.form_handles[key] = handle
             self.controls.append(handle)
         self.save_button = gui.add_button("Save profile", icon=viser.Icon.DEVICE_FLOPPY)
         self.apply_patient_button = gui.add_button(
             "Apply to device", icon=viser.Icon.USER_CHECK, color="green"
         )
+        # A stored profile is overwritten only once the therapist says so, asked in place
+        # below the buttons (as Reset is).
+        self.overwrite_question = gui.add_markdown("", visible=False)
+        self.overwrite_confirm = gui.add_button(
+            "Overwrite stored profile", color="red", icon=viser.Icon.DEVICE_FLOPPY, visible=False
+        )
+        self.overwrite_cancel = gui.add_button("Keep the stored profile", visible=False)
         self.wire(self.save_button, self._save_profile)
         self.wire(self.apply_patient_button, self._apply_patient)
-        self.controls += [self.save_button, self.apply_patient_button]
+        self.wire(self.overwrite_confirm, self._confirm_overwrite)
+        self.overwrite_cancel.on_click(lambda _: self._cancel_overwrite())
+        self.controls += [self.save_button, self.apply_patient_button, self.overwrite_confirm]
         self.refresh_patient()
+
+    @staticmethod
+    def _field_hint(key: str) -> str:
+        """A patient field's hint: what it means and, for a number, its range."""
+        text = PATIENT_HINTS.get(key, "")
+        if key in PATIENT_RANGES:
+            low, high = PATIENT_RANGES[key]
+            unit = " m" if key.endswith("_m") else " kg" if key.endswith("_kg") else ""
+            text += f" ({low:g}..{high:g}{unit})"
+        return text
 
     def _field_text(self, key: str) -> str:
         value = self.form.get(key)
@@ -583,7 +669,13 @@ class ClientPanel:
         self._fill_form(preset(label).profile)
 
     def _save_profile(self) -> None:
-        stored = self.app.store.save_patient(self._read_form())
+        profile = self._read_form()
+        if self._asks_to_overwrite(profile, apply=False):
+            return
+        self._store(profile)
+
+    def _store(self, profile: PatientProfile) -> None:
+        stored = self.app.store.save_patient(profile)
         self.app.profiles_changed()
         self.profile_dd.value = stored.profile.pseudonym  # type: ignore[misc]
         self.notify("Saved", f"profile {stored.profile.pseudonym} (id {stored.id})", "green", 3.0)
@@ -594,10 +686,65 @@ class ClientPanel:
             self.app.engine.device.validate_patient(profile.to_dict())
         except DeviceError as exc:
             raise InputError(str(exc)) from None
+        # Apply saves the profile too: it asks first, as Save does, before overwriting.
+        if self._asks_to_overwrite(profile, apply=True):
+            return
+        self._apply(profile)
+
+    def _apply(self, profile: PatientProfile) -> None:
         self.command({"op": "set_patient", "patient": profile.to_dict()})
         self.app.store.save_patient(profile)
         self.app.profiles_changed()
         self.profile_dd.value = profile.pseudonym  # type: ignore[misc]
+
+    def _asks_to_overwrite(self, profile: PatientProfile, apply: bool) -> bool:
+        """True if a profile of that pseudonym is stored with other values: then the question
+        is shown (what would change), and nothing is saved until it is confirmed."""
+        stored = self.app.store.find_patient(profile.pseudonym)
+        if stored is None or stored.profile == profile:
+            self._show_overwrite_question(None)
+            return False
+        self._show_overwrite_question((profile, apply), profile_changes(stored.profile, profile))
+        return True
+
+    def _show_overwrite_question(
+        self, pending: tuple[PatientProfile, bool] | None, changes: str = ""
+    ) -> None:
+        """Show the question about ``pending`` (None: hide it)."""
+        self._overwrite = pending
+        if pending is not None:
+            profile, apply = pending
+            self.overwrite_question.content = (
+                f"**A profile named {profile.pseudonym} is stored already.** Overwrite it"
+                + (" and apply it to the device" if apply else "")
+                + f"? It would change: {changes}. To keep both, give this one another "
+                "pseudonym."
+            )
+            self.overwrite_confirm.label = (
+                "Overwrite and apply" if apply else "Overwrite stored profile"
+            )
+        for handle in (self.overwrite_question, self.overwrite_confirm, self.overwrite_cancel):
+            handle.visible = pending is not None
+
+    def _confirm_overwrite(self) -> None:
+        pending = self._overwrite
+        self._show_overwrite_question(None)
+        if pending is None:
+            return
+        asked, apply = pending
+        profile = self._read_form()
+        if profile != asked:
+            # The form changed after the question: what was confirmed is not what is typed.
+            self._asks_to_overwrite(profile, apply)
+            raise InputError("the form changed since the question; confirm again")
+        if apply:
+            self._apply(profile)
+        else:
+            self._store(profile)
+
+    def _cancel_overwrite(self) -> None:
+        self._show_overwrite_question(None)
+        self.notify("Not saved", "the stored profile is kept as it was", "blue", 4.0)
 
     def refresh_patient(self) -> None:
         patient = self.app.engine.patient
@@ -609,18 +756,19 @@ class ClientPanel:
         )
 
     def show_history_of_patient(self) -> None:
-        """History on the patient the device now wears, where that is a stored profile."""
+        """History on the patient whose profile the device has now, where that is stored."""
         patient = self.app.engine.patient
         who = patient.get("pseudonym") if patient else None
         if who and who in self.history_patient_dd.options and who != self.history_patient_dd.value:
             self.history_patient_dd.value = who  # type: ignore[misc]
             self.refresh_history()
 
-    def refresh_profiles(self) -> None:
+    def refresh_profiles(self, keep_metric: bool = False) -> None:
+        """The stored profiles offered again (another browser or a session stored one)."""
         options = self._profile_options()
         self.profile_dd.options = options
         self.history_patient_dd.options = options[1:] or ("(no profiles)",)
-        self.refresh_history()
+        self.refresh_history(keep_metric)
 
     # -- history tab ---------------------------------------------------------------------------
     def _build_history(self) -> None:
@@ -745,33 +893,62 @@ class ClientPanel:
                 self.editor.show(engine.status().get("exercise") or {})
 
 
+def profile_changes(stored: PatientProfile, new: PatientProfile) -> str:
+    """What saving ``new`` over ``stored`` would change, field by field as the form labels
+    them, e.g. ``Weight [kg] 80 -> 85; Side right -> left``."""
+    labels = {key: label for key, label, _ in _PATIENT_FIELDS}
+    old_values, new_values = stored.to_dict(), new.to_dict()
+
+    def shown(value: object) -> str:
+        if value is None:
+            return "(estimated)"
+        return format_number(value, 4) if isinstance(value, float) else str(value)
+
+    return "; ".join(
+        f"{labels.get(key, key.replace('_', ' ').capitalize())} "
+        f"{shown(old_values.get(key))} -> {shown(value)}"
+        for key, value in new_values.items()
+        if old_values.get(key) != value
+    )
+
+
 def history_table(sessions: list[SessionRecord]) -> str:
-    """Markdown table of closed sessions (oldest first) with their summary metrics."""
+    """The closed sessions (given oldest first) in Markdown, the latest first, one block each:
+    number, date and running time, device and mode, exercise, what ended it, the results one a
+    line. The number is the session's place in the chart (1 = the oldest).
+
+    A table of six columns did not fit the console's narrow panel: each row wrapped into a
+    column of fragments.
+    """
     if not sessions:
         return "No finished sessions for this patient yet."
-    lines = [
-        "| # | date | device, mode | running [s] | metrics | ended |",
-        "|---|---|---|---|---|---|",
-    ]
-    for i, s in enumerate(sessions, start=1):
-        date = datetime.datetime.fromtimestamp(s.started_s).strftime("%m-%d %H:%M")
-        metrics = " · ".join(f"{metric_label(k)} {v:.3g}" for k, v in sorted(s.metrics.items()))
-        metrics = metrics or "-"
-        duration = "-" if s.duration_s is None else f"{s.duration_s:.0f}"
-        reason = s.end_reason or "-"
-        how, after_trip, _ = reason.partition(" after trip: ")
-        ended = f"trip, {how}" if after_trip else reason
-        lines.append(f"| {i} | {date} | {s.device}, {s.mode} | {duration} | {metrics} | {ended} |")
-    return "\n".join(lines)
+    blocks = []
+    for i, s in reversed(list(enumerate(sessions, start=1))):
+        date = datetime.datetime.fromtimestamp(s.started_s).strftime("%d %b %Y, %H:%M")
+        duration = "-" if s.duration_s is None else f"{s.duration_s:.0f} s"
+        lines = [
+            f"**Session {i}** · {date} · {duration} running",
+            f"- {device_label(s.device)}, mode {mode_label(s.device, s.mode)}",
+        ]
+        if s.exercise:
+            lines.append(f"- Exercise: {exercise_text(s.exercise)}")
+        lines.append(f"- Ended: {ended_text(s.end_reason)}")
+        if s.metrics:
+            lines.append("- Results:")
+            lines += [f"    - {metric_label(k)}: {v:.3g}" for k, v in sorted(s.metrics.items())]
+        blocks.append("\n".join(lines))
+    return "\n\n---\n\n".join(blocks)
 
 
 def session_summary(record: SessionRecord) -> str:
     """One-line summary of a closed session for a notification."""
     metrics = ", ".join(f"{metric_label(k)} = {v:.3g}" for k, v in sorted(record.metrics.items()))
     duration = 0.0 if record.duration_s is None else record.duration_s
+    ended = ended_text(record.end_reason)
     return (
-        f"Session #{record.id} ({record.device}, {record.mode}) ended ({record.end_reason}): {duration:.1f} s running"
-        + (f"; {metrics}" if metrics else "")
+        f"Session #{record.id} ({device_label(record.device)}, mode "
+        f"{mode_name(record.device, record.mode)}): {duration:.1f} s running. "
+        f"{ended}." + (f" {metrics}" if metrics else "")
     )
 
 
@@ -798,7 +975,8 @@ def status_line(
         # would go on; the latched stop has to be reset first.
         state = "emergency stop" if snapshot.safety.state == "estop" else "stopped by safety"
     line = (
-        f"**{state}** · {snapshot.device} · mode {snapshot.mode} · "
+        f"**{state}** · {device_label(snapshot.device)} · "
+        f"mode {mode_name(snapshot.device, snapshot.mode)} · "
         f"t = {snapshot.t_s:.0f} s · {who} · {session}"
     )
     if real_time_factor is not None and real_time_factor < SLOW_FACTOR:

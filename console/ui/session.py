@@ -7,8 +7,10 @@ event are written to an MCAP recording (``protocols.recording.McapRecorder``), a
 signals the summary needs are kept while the device runs its exercise (not once the device
 reports it finished, ``exercise_finished``: nothing moves then). On close the summary (running
 duration, repetitions and the device's metrics, ``console.ui.metrics``) is stored with the
-recording's path in the profile store; how it ended names any trip it saw, whichever way it
-ended (``stop after trip: <reason>``).
+recording's path in the profile store; how it ended names any emergency stop or trip it saw,
+whichever way it ended (``reset after emergency stop: <reason>``, ``stop after trip:
+<reason>``), and a session whose exercise played to its end before Stop ended ``finished``.
+``ended_text`` says it in words for the history and the session notice.
 
 The engine thread only puts references into a queue; a worker thread does the writing, so
 a slow disk never delays a control tick.
@@ -30,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from console.profiles import ProfileStore, ProfileStoreError, SessionRecord
+from console.ui.labels import plain_text
 from console.ui.metrics import (
     SAMPLE_RATE_HZ,
     MetricSpec,
@@ -39,6 +42,7 @@ from console.ui.metrics import (
     session_metrics,
 )
 from sim.engine import Engine, Event, Snapshot
+from sim.safety import DEADLINE_REASON
 
 try:
     from protocols.recording import McapRecorder
@@ -66,12 +70,67 @@ class _Open:
     samples: dict[str, array] = field(default_factory=dict)
     running_samples: int = 0
     trip: str | None = None
+    estop: bool = False
+    """The trip it saw was an emergency stop (not a safety limit)."""
+    finished: bool = False
+    """The device reported its exercise played to its end while this session ran."""
     repetitions: RepetitionCounter | None = None
 
 
-def closing_reason(how: str, trip: str | None) -> str:
-    """How a session ended, naming the trip it saw if any: ``stop after trip: <reason>``."""
-    return how if trip is None else f"{how} after trip: {trip}"
+AFTER_TRIP = " after trip: "
+AFTER_ESTOP = " after emergency stop: "
+"""How a stored end names the stop that came first: ``reset after trip: <reason>`` (a safety
+limit), ``reset after emergency stop: <reason>``."""
+
+
+def closing_reason(how: str, trip: str | None, estop: bool = False) -> str:
+    """How a session ended, naming the trip it saw if any: ``stop after trip: <reason>``, or
+    ``reset after emergency stop: <reason>`` for an emergency stop."""
+    if trip is None:
+        return how
+    return f"{how}{AFTER_ESTOP if estop else AFTER_TRIP}{trip}"
+
+
+_HOW = {
+    "stop": "stopped by the therapist",
+    "finished": "finished: the exercise played to its end",
+    "reset": "reset by the therapist",
+    "shutdown": "the console was shut down",
+    ABANDONED_REASON: "the console ended without closing it (killed or crashed); recorded up "
+    "to there",
+}
+"""Each stored way a session ended, in words (``ended_text``)."""
+_THEN = {"stop": "then stopped", "reset": "then reset", "finished": "then stopped"}
+
+
+def ended_text(end_reason: str | None) -> str:
+    """What ended a session, as the history shows it, from its stored ``end_reason``: e.g.
+    ``Emergency stop pressed in the console by the operator (screen 1); then reset``, ``Safety
+    limit: tendon force 310.0 N beyond limit 300.0 N; then reset``, ``Stopped by the
+    therapist``, ``Finished: the exercise played to its end``.
+
+    Ends stored before emergency stops were told apart (``reset after trip: emergency stop
+    pressed ...``) read as emergency stops too.
+    """
+    if not end_reason:
+        return "not recorded"
+    estop = AFTER_ESTOP in end_reason
+    how, _, trip = end_reason.partition(AFTER_ESTOP if estop else AFTER_TRIP)
+    if not trip:
+        text = _HOW.get(end_reason, end_reason)
+        return text[0].upper() + text[1:]
+    trip = plain_text(trip)
+    if estop or trip.startswith("emergency stop"):
+        what = trip if trip.startswith("emergency stop") else f"emergency stop: {trip}"
+    elif trip.startswith(DEADLINE_REASON) or trip.startswith("non-finite"):
+        what = f"safety stop: {trip}"
+    else:
+        # A reading beyond its limit names the limit: "tendon force 310.0 N beyond limit ...".
+        what = f"safety limit: {trip}"
+    then = _THEN.get(how) or (
+        "then the console was shut down" if how == "shutdown" else f"then {how}"
+    )
+    return f"{what[0].upper()}{what[1:]}; {then}"
 
 
 def exercise_finished(signals: Mapping[str, float]) -> bool:
@@ -195,8 +254,12 @@ class SessionManager:
             return
         if event.kind == "safety_trip" and current.trip is None:
             current.trip = str(event.data.get("reason"))
+            current.estop = event.data.get("state") == "estop"
         elif event.kind == "session_stopped":
-            self._close(self.end_reason or "stop")
+            # Stop after the exercise played to its end is how it finishes (a device whose
+            # exercise never ends, the Myoshirt's sine, is always stopped).
+            how = "finished" if current.finished else "stop"
+            self._close(self.end_reason or how)
         elif event.kind == "safety_reset":
             self._close("reset")
 
@@ -217,6 +280,7 @@ class SessionManager:
         assert current.repetitions is not None
         current.repetitions.add(signals)
         if exercise_finished(signals):
+            current.finished = True
             return  # the idle tail after the exercise: neither duration nor metrics
         for name in current.keep:
             current.samples[name].append(float(signals.get(name, float("nan"))))
@@ -282,7 +346,7 @@ class SessionManager:
             current.id,
             duration_s=duration_s,
             metrics=metrics,
-            end_reason=closing_reason(how, current.trip),
+            end_reason=closing_reason(how, current.trip, current.estop),
         )
         self.last_closed = record
         for listener in list(self._listeners):
