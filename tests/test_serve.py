@@ -1840,3 +1840,25 @@ def test_the_history_chart_gets_numbers_only(tmp_path, monkeypatch):
         panel.history_patient_dd.value = "H-2"  # type: ignore[misc]
         panel.refresh_history()
         assert not panel.history_plot.visible
+
+
+def test_the_operators_controls_take_a_setting_changed_over_the_bus(tmp_path, monkeypatch):
+    """They kept their values: Mode read IF after a bus client set DF, the support box 30 with
+    90 % in force, and the operator could send the stale values again without knowing."""
+    with _console_page(tmp_path, monkeypatch, device="myoshirt") as (services, panel, notes):
+        _wait_for(lambda: services.app.arbiter.is_operator(panel.id))
+        assert services.engine.submit({"op": "set_mode", "mode": "DF"}, source="bus").ok
+        assert services.engine.submit(
+            {"op": "set_params", "params": {"support_pct": 90.0}}, source="bus"
+        ).ok
+        _wait_for(lambda: len([n for n in notes if n[0] == "Changed outside this console"]) == 2)
+        assert panel.mode_dd is not None and panel.mode_dd.value.startswith("DF")
+        slider, _ = panel.sliders["support_pct"]
+        assert slider.value == 90.0 and panel.typed["support_pct"].value == "90"
+        bodies = [body for title, body in notes if title == "Changed outside this console"]
+        assert bodies[0].startswith("Mode is now DF") and "by a client on the bus" in bodies[0]
+        assert "Support" in bodies[1]
+        # The operator's own changes are not reported back to them.
+        _send_as_page(services, panel, panel.mode_dd, panel.mode_dd.options[-1])
+        time.sleep(0.5)
+        assert len([n for n in notes if n[0] == "Changed outside this console"]) == 2

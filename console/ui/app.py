@@ -57,6 +57,8 @@ PANEL_HZ = 5.0
 LOOP_HZ = 80.0
 """The console thread's polling rate [Hz]; the update rates above are kept on average by
 advancing each schedule by its own period, so polling granularity does not lower them."""
+OUTSIDE_CHANGES_FOLLOWED = ("set_mode", "set_params", "select_exercise")
+"""Settings whose change from outside the console the operator's controls take over."""
 
 
 def _advance(due: dict[str, float], key: str, now: float, rate_hz: float) -> bool:
@@ -440,6 +442,8 @@ class ConsoleApp:
             )
             reason = plain_text(str(event.data.get("reason")))
             self._notify_all(title, f"{reason}. {reaction}; Reset to clear.", "red", 10.0)
+        elif event.kind == "command_accepted" and from_engine_thread:
+            self._follow_outside_change(event)
         elif event.kind == "command_rejected" and from_engine_thread:
             # Refused when applied (the state changed since it was queued): tell its sender.
             source = str(event.data.get("source", ""))
@@ -447,6 +451,26 @@ class ConsoleApp:
                 sender = self.panels.get(int(source[3:]))
                 if sender is not None:
                     sender.notify("Refused", str(event.data.get("reason")))
+
+    def _follow_outside_change(self, event: Event) -> None:
+        """The operator's controls take a setting changed from outside this console (a bus
+        client), and the operator is told; observers' controls follow the engine anyway.
+
+        The operator's widgets otherwise kept the values they had: a Mode still reading IF
+        after a bus client set DF, a support box reading 30 with 90 % in force, which the
+        operator could send again without knowing.
+        """
+        op = str(event.data.get("op"))
+        if op not in OUTSIDE_CHANGES_FOLLOWED:
+            return
+        operator = self.arbiter.operator
+        source = str(event.data.get("source", ""))
+        if operator is None or source == f"ui:{operator}":
+            return
+        panel = self.panels.get(operator)
+        if panel is not None:
+            args = event.data.get("args")
+            panel.follow_outside_change(op, args if isinstance(args, dict) else {}, source)
 
     def _session_closed(self, record: SessionRecord) -> None:
         self._notify_all("Session stored", session_summary(record), "green", 10.0)

@@ -881,6 +881,37 @@ class ClientPanel:
         self._hint = hint
         self.exercise_hint.content = hint or ""
 
+    def follow_outside_change(self, op: str, args: Mapping[str, Any], source: str) -> None:
+        """Put the controls of a setting changed from outside the console (``op``, with its
+        ``args``) to the engine's value, and tell the operator what changed and from where."""
+        device = self.app.engine.device
+        what = ""
+        with contextlib.suppress(Exception):
+            if op == "set_mode":
+                self._sync_mode()
+                what = f"Mode is now {mode_label(device.name, device.mode)}"
+            elif op == "set_params":
+                names = [n for n in args.get("params", {}) if n in self.sliders]
+                for name in names:
+                    self._sync_param(name)
+                specs = device.params.specs
+                labels = [
+                    SUPPORT_LABEL if n == SUPPORT_PARAM else param_label(n, specs[n].unit)
+                    for n in names
+                ]
+                what = "Changed: " + ", ".join(labels) if labels else ""
+            elif op == "select_exercise" and self.editor is not None:
+                self.editor.show(self.app.engine.status().get("exercise") or {})
+                what = "The exercise changed"
+        if what:
+            where = "by a client on the bus" if source == "bus" else f"from {source}"
+            self.notify(
+                "Changed outside this console",
+                f"{what} ({where}); the controls show it.",
+                "yellow",
+                8.0,
+            )
+
     def sync_controls(self) -> None:
         """Put every setting widget to the engine's present value."""
         engine = self.app.engine
