@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import shutil
-import socket
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -11,15 +10,11 @@ from pathlib import Path
 
 from console.bus.station import BusStation
 from sim.engine import Engine
+from tests.support import free_port
+
+__all__ = ["EXAMPLES", "free_port", "secure_config", "wait_for"]
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "zenoh"
-
-
-def free_port() -> int:
-    """A TCP port on loopback that nothing listens on right now."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def wait_for(condition: Callable[[], bool], timeout_s: float = 5.0) -> bool:

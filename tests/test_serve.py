@@ -85,6 +85,7 @@ from sim.safety import (
     SafetySupervisor,
 )
 from tests.bus_support import secure_config
+from tests.support import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 VISER_SUBPROTOCOL = Subprotocol(f"viser-v{viser.__version__}")
@@ -177,12 +178,6 @@ CAMERA_MESSAGE = {
 }
 """A viewer counts as connected once it reports its camera, as a browser does when the page
 has loaded."""
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _port_is_free(port: int) -> bool:
@@ -596,7 +591,7 @@ def test_segment_editor_offers_only_what_the_exoskeleton_plays():
             return str(exc)
         return None
 
-    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     try:
         editor = SegmentEditor(server.gui, {}, lambda _e: None, lambda *_a: None, refusal)
         assert editor.offered == ("q1", "q2", "q4")
@@ -832,7 +827,7 @@ def test_a_bus_that_cannot_open_is_fatal_only_without_the_console(tmp_path, monk
         with pytest.raises(OSError, match=r"Zenoh bus not started: .*only interface"):
             start_services(data_dir=tmp_path, ui=False, zenoh_config=config, realtime=False)
         services: Services = start_services(
-            data_dir=tmp_path, port=_free_port(), zenoh_config=config, realtime=False
+            data_dir=tmp_path, port=free_port(), zenoh_config=config, realtime=False
         )
         try:
             assert services.bus is None and services.url is not None
@@ -860,7 +855,7 @@ def test_a_step_of_shutdown_that_fails_does_not_skip_the_rest(tmp_path, monkeypa
     monkeypatch.setattr(module, "BusStation", FakeBus, raising=False)  # a new attribute
     monkeypatch.setitem(sys.modules, "console.bus.station", module)
     monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
-    port = _free_port()
+    port = free_port()
     services: Services = start_services(data_dir=tmp_path, port=port, realtime=False)
     assert services.engine.submit({"op": "start"}).ok
     deadline = time.monotonic() + 5.0
@@ -888,7 +883,7 @@ def test_a_console_beyond_loopback_is_served_with_a_warning(tmp_path, monkeypatc
     for host, warned in (("127.0.0.1", False), ("0.0.0.0", True)):
         caplog.clear()
         services: Services = start_services(
-            data_dir=tmp_path, host=host, port=_free_port(), bus=False, realtime=False
+            data_dir=tmp_path, host=host, port=free_port(), bus=False, realtime=False
         )
         try:
             assert services.url is not None and host in services.url
@@ -916,7 +911,7 @@ def test_only_loopback_addresses_count_as_loopback(host, loopback):
 
 def test_console_serves_and_frees_its_port_on_close(tmp_path, monkeypatch):
     monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
-    port = _free_port()
+    port = free_port()
     services: Services = start_services(data_dir=tmp_path, port=port, bus=False, realtime=False)
     try:
         assert services.url == f"http://127.0.0.1:{port}"
@@ -940,7 +935,7 @@ def test_the_loop_and_the_services_run_at_real_time_priority_where_allowed(tmp_p
         pytest.skip("this process may not use real-time priority")
     os.sched_setscheduler(0, *caller)
     monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
-    services: Services = start_services(data_dir=tmp_path, port=_free_port(), bus=False)
+    services: Services = start_services(data_dir=tmp_path, port=free_port(), bus=False)
     try:
         engine = services.engine.loop_thread_id
         assert engine is not None
@@ -966,7 +961,7 @@ def test_services_start_without_the_right_to_real_time_priority(tmp_path, monkey
 
     monkeypatch.setattr("console.serve.os.sched_setscheduler", refuse)
     monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
-    services: Services = start_services(data_dir=tmp_path, port=_free_port(), bus=False)
+    services: Services = start_services(data_dir=tmp_path, port=free_port(), bus=False)
     try:
         time.sleep(0.05)
         assert services.engine.seq > 0 and services.url is not None
@@ -981,7 +976,7 @@ def test_a_full_garbage_collection_leaves_what_start_up_built_alone(tmp_path):
     object it tracks: walking the 140 000 start-up built made a browser joining a running
     session 60-91 ms late, a deadline trip (benchmarks/console_load.py --join-after). Frozen,
     they are not walked; closing gives the process its collector back."""
-    services: Services = start_services(data_dir=tmp_path, port=_free_port(), bus=False)
+    services: Services = start_services(data_dir=tmp_path, port=free_port(), bus=False)
     try:
         walked = gc.get_objects()
         assert gc.get_freeze_count() > 10 * len(walked)
@@ -995,7 +990,7 @@ def test_a_full_garbage_collection_leaves_what_start_up_built_alone(tmp_path):
 def test_a_replaced_device_is_freed_although_start_up_is_frozen(tmp_path):
     """Frozen objects are never collected; a device the therapist switches away from must not
     be among what that keeps alive (reference counting frees it, with its model)."""
-    services: Services = start_services(data_dir=tmp_path, port=_free_port(), bus=False)
+    services: Services = start_services(data_dir=tmp_path, port=free_port(), bus=False)
     try:
         first = weakref.ref(services.engine.device)
         assert services.engine.submit({"op": "select_device", "device": "raupex"}).ok
@@ -1011,7 +1006,7 @@ def test_a_replaced_device_is_freed_although_start_up_is_frozen(tmp_path):
 
 def test_view_is_drawn_only_while_a_browser_watches(tmp_path):
     """No CPU on the 3D view for nobody; a browser that connects gets it updated."""
-    port = _free_port()
+    port = free_port()
     services: Services = start_services(data_dir=tmp_path, port=port, bus=False)
     try:
         assert services.engine.submit({"op": "start"}).ok
@@ -1049,7 +1044,7 @@ def test_view_is_drawn_only_while_a_browser_watches(tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_rehab_serve_stops_cleanly_on_a_signal(tmp_path, sig):
-    port = _free_port()
+    port = free_port()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(
         [
@@ -1092,7 +1087,7 @@ def test_rehab_serve_stops_cleanly_when_its_reader_has_gone(tmp_path):
     Printing "stopping..." into the closed pipe raised BrokenPipeError, which skipped the
     shutdown: the process hung with the loop running and the port taken.
     """
-    port = _free_port()
+    port = free_port()
     argv = [sys.executable, "-m", "console.cli", "serve", "--port", str(port)]
     proc = subprocess.Popen(
         [*argv, "--data-dir", str(tmp_path)],
@@ -1366,7 +1361,7 @@ def test_shutdown_after_a_trip_records_the_trip(tmp_path):
 
 def test_grid_editor_offers_the_patients_own_movement():
     device = make_device("raupex")
-    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     try:
         submitted: list[dict[str, Any]] = []
         editor = GridEditor(server.gui, {}, submitted.append, lambda *_a: None)
@@ -1385,7 +1380,7 @@ def test_grid_editor_offers_the_patients_own_movement():
 
 
 def test_grid_editor_explains_what_the_mode_does_with_the_exercise():
-    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     try:
         editor = GridEditor(server.gui, {}, lambda _e: None, lambda *_a: None)
         ex13 = {"kind": "Ex", "name": "Ex_13", "complexity": 1, "speed": 3}
@@ -1460,7 +1455,7 @@ def _relaxed_raupex_running(
     engine = Engine(make_device("raupex", patient=relaxed, mode=mode), seed=seed)
     assert engine.submit({"op": "select_exercise", "exercise": {"name": exercise}}).ok
     assert engine.submit({"op": "start"}).ok
-    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     try:
         yield engine, GridEditor(server.gui, {}, lambda _e: None, lambda *_a: None)
     finally:
@@ -1517,7 +1512,7 @@ def test_grid_editor_says_when_the_exercise_waits_for_a_patient_who_falls_short(
 
 
 def test_each_exercise_note_is_notified_once_when_it_appears():
-    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     try:
         sent: list[str] = []
         panel = types.SimpleNamespace(
@@ -1567,7 +1562,7 @@ def _console_page(
     services, the viewer's panel and the notifications it is sent (title, body)."""
     if device is None:
         monkeypatch.setattr("console.serve.make_device", lambda name: FakeDevice())
-    port = _free_port()
+    port = free_port()
     services = start_services(data_dir=tmp_path, port=port, bus=False, device=device or "myoshirt")
     closing = threading.Event()
 
@@ -1738,7 +1733,7 @@ def test_the_target_ghost_shows_only_a_target_the_robot_has():
 
     engine = Engine(make_device("raupex"), seed=1)
     snap = engine.tick()
-    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     try:
         view = SceneView(server, engine.device.model_xml, "raupex", list(snap.signals))
         assert view._ghosts
@@ -1782,7 +1777,7 @@ def test_the_console_plays_a_labs_own_exercise_library(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(shipped.replace(old, old.replace("90.0", "134.0"), 1))
     with pytest.raises(ExerciseFileError, match=r"bad.toml.*elbow_deg.*0\.\.130 deg"):
-        start_services(data_dir=tmp_path, port=_free_port(), bus=False, exercise_library=bad)
+        start_services(data_dir=tmp_path, port=free_port(), bus=False, exercise_library=bad)
     result = subprocess.run(
         [sys.executable, "-m", "console.cli", "serve", "--no-ui", "--exercise-library", str(bad)],
         capture_output=True,

@@ -19,11 +19,9 @@ import collections
 import contextlib
 import dataclasses
 import math
-import socket
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import pytest
 
@@ -36,10 +34,10 @@ from console.serve import Services, start_services
 from console.ui.labels import device_label, mode_label, mode_of_label
 from console.ui.panels import ClientPanel, element_id
 from sim.devices import available_devices
+from tests.support import free_port, wait_until
 
 pytestmark = pytest.mark.browser
 
-T = TypeVar("T")
 
 SCREENSHOTS = Path(__file__).resolve().parents[1] / "docs" / "screenshots"
 VIEWPORT: ViewportSize = {"width": 1280, "height": 820}
@@ -49,23 +47,6 @@ expect.set_options(timeout=TIMEOUT_MS)
 
 if not CHROMIUM.exists():
     pytest.skip("Debian's chromium is not installed", allow_module_level=True)
-
-
-def wait_until(condition: Callable[[], T], timeout_s: float = 20.0, what: str = "condition") -> T:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = condition()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _widen_deadline(services: Services) -> None:
@@ -93,7 +74,7 @@ class Recorder:
 @pytest.fixture(scope="module")
 def services(tmp_path_factory):
     data = tmp_path_factory.mktemp("console-data")
-    svc = start_services(port=_free_port(), data_dir=data, bus=False)
+    svc = start_services(port=free_port(), data_dir=data, bus=False)
 
     def widen_on_switch(event) -> None:
         if event.kind == "device_changed":

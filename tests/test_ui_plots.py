@@ -12,11 +12,9 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
-import socket
-import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import Any, TypeVar, cast
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -42,8 +40,7 @@ from console.ui.plots import (
 from sim.devices import available_devices, make_device
 from sim.devices.cable4 import LOAD_CELL_NOISE_N
 from sim.engine import Engine
-
-T = TypeVar("T")
+from tests.support import free_port, wait_until
 
 AXIS_FONT_PX = 12.0
 """uPlot's axis font size [CSS px] (its default, which viser keeps)."""
@@ -223,23 +220,6 @@ CHARTS_JS = """() => {
 }"""
 
 
-def _wait_until(condition: Callable[[], T | None], timeout_s: float = 30.0, what: str = "") -> T:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = condition()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.05)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture(scope="module")
 def console_page(tmp_path_factory) -> Iterator[tuple[Any, Any]]:
     """(services, page): the console on the cable exoskeleton, idle, in headless Chromium."""
@@ -251,7 +231,7 @@ def console_page(tmp_path_factory) -> Iterator[tuple[Any, Any]]:
         pytest.skip("Debian's chromium is not installed")
     data: Path = tmp_path_factory.mktemp("plots-console")
     device = "cable4" if "cable4" in available_devices() else available_devices()[0]
-    services = start_services(device=device, port=_free_port(), data_dir=data, bus=False)
+    services = start_services(device=device, port=free_port(), data_dir=data, bus=False)
 
     def widen_deadline(*_: object) -> None:
         # Chromium's software rendering shares two cores with the engine; a tick-deadline
@@ -282,7 +262,7 @@ def _charts_at_rest(services: Any, page: Any, device: str) -> dict[str, Mapping[
     """``device``'s charts as drawn, once each holds 2 s of samples of the device at rest."""
     if services.engine.device.name != device:
         services.engine.submit({"op": "select_device", "device": device})
-    _wait_until(lambda: services.app._device == device, what=f"{device} built")
+    wait_until(lambda: services.app._device == device, 30.0, what=f"{device} built")
     expected = {c.title for c in services.app.board.charts}
 
     def drawn() -> dict[str, Mapping[str, Any]] | None:
@@ -295,7 +275,7 @@ def _charts_at_rest(services: Any, page: Any, device: str) -> dict[str, Mapping[
         )
         return by_title if full else None
 
-    return _wait_until(drawn, what=f"{device}'s charts with 2 s of samples")
+    return wait_until(drawn, 30.0, what=f"{device}'s charts with 2 s of samples")
 
 
 @pytest.mark.browser

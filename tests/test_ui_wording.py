@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-import socket
 import types
 from collections.abc import Iterator
 from typing import Any, ClassVar, cast
@@ -57,6 +56,7 @@ from sim.devices.raupex import Raupex
 from sim.engine import Engine
 from sim.patient import PatientProfile
 from sim.safety import SafetyReading, SafetyStatus
+from tests.support import free_port
 from tests.test_serve import (
     FakeDevice,
     _console_page,
@@ -72,16 +72,10 @@ CODE_NAME = re.compile(r"\b[a-z]+_[a-z0-9_]+\b|\b[A-Za-z]_[A-Za-z]+\b|\bpatient\
 """Declared keys and symbols (``patient.height_m``, ``tau_g``, ``K_s``)."""
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture
 def gui() -> Iterator[viser.GuiApi]:
     """A bare viser server's GUI, for an editor on its own."""
-    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     try:
         yield server.gui
     finally:
@@ -566,7 +560,7 @@ def test_the_raupex_grid_is_drawn_as_a_grid_with_the_selection_coloured(tmp_path
 
     if not CHROMIUM.exists():
         pytest.skip("Debian's chromium is not installed")
-    services = start_services(port=_free_port(), data_dir=tmp_path, bus=False, device="raupex")
+    services = start_services(port=free_port(), data_dir=tmp_path, bus=False, device="raupex")
     supervisor = services.engine.supervisor
     # A deadline trip caused by this test's own browser is not what it is about.
     supervisor.limits = dataclasses.replace(supervisor.limits, deadline_s=math.inf)
