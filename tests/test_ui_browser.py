@@ -511,6 +511,7 @@ def test_other_device_runs_and_is_shown(operator, services, device):
     wait_until(
         lambda: (
             services.app._device == device
+            and panel.built_for == device
             and mode_of_label(device, panel.mode_dd.value, services.engine.device.modes) is not None
         ),
         what=f"{device} built",
@@ -544,6 +545,7 @@ def _switch_to(page: Page, panel: ClientPanel, services: Services, device: str) 
     wait_until(
         lambda: (
             services.app._device == device
+            and panel.built_for == device
             and panel.mode_dd is not None
             and mode_of_label(device, panel.mode_dd.value, services.engine.device.modes) is not None
         ),

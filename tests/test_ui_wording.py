@@ -529,7 +529,9 @@ def test_a_device_selected_again_says_its_exercise(tmp_path, monkeypatch):
         assert device_label("raupex") in panel.device_dd.options
         _send_as_page(services, panel, panel.device_dd, device_label("raupex"))
         _wait_for(lambda: engine.device.name == "raupex", 60.0)
-        _wait_for(lambda: services.app._device == "raupex", 60.0)
+        # Built to its end: a choice sent before the build has set the device choice to the
+        # new device is overwritten by it (the choice then reads RAUPEX again).
+        _wait_for(lambda: panel.built_for == "raupex", 60.0)
         _send_as_page(services, panel, panel.device_dd, device_label("myoshirt"))
         _wait_for(lambda: any(t == "Settings as you left them" for t, _ in notes), 60.0)
         body = next(b for t, b in notes if t == "Settings as you left them")

@@ -155,6 +155,9 @@ class ClientPanel:
         keystroke)."""
         self._typed_at: dict[str, float] = {}
         self.editor: ExerciseEditor | None = None
+        self.built_for: str | None = None
+        """The device this page's widgets were last built for (set once the build is done:
+        until then the page may still show, and a choice may still read, the last device's)."""
         self.exercise_hint: viser.GuiMarkdownHandle | None = None
         self._hint: str | None = None
         self.mode_dd: viser.GuiDropdownHandle | None = None
@@ -342,6 +345,7 @@ class ClientPanel:
         self.device_dd.options = self._device_options(device.name)
         self.device_dd.value = device_label(device.name)  # type: ignore[misc]
         self.set_role(self._is_operator)
+        self.built_for = device.name
 
     @staticmethod
     def _device_options(current: str) -> tuple[str, ...]:
