@@ -46,6 +46,26 @@ _OPTIONAL: dict[str, dict[str, tuple[type, ...]]] = {
 _COMMON_OPTIONAL: dict[str, tuple[type, ...]] = {"source": (str,), "id": (str, int)}
 
 
+_JSON_NAMES: dict[type, str] = {
+    str: "text",
+    int: "an integer",
+    float: "a number",
+    bool: "true or false",
+    dict: "an object",
+    list: "an array",
+    type(None): "null",
+}
+"""The JSON name of what a Python type decodes from, for messages to clients of any language."""
+
+
+def json_type(value: object) -> str:
+    """What ``value`` is in JSON's words (``"null"``, ``"an object"``, ...), for a message."""
+    for kind in (bool, int, float, str, dict, list, type(None)):  # bool before int
+        if isinstance(value, kind):
+            return _JSON_NAMES[kind]
+    return type(value).__name__
+
+
 class CommandError(ValueError):
     """A command that was refused; ``str(error)`` is the reason."""
 
@@ -138,7 +158,7 @@ def _unique_keys(
 def _validated(raw: object, source: str) -> Command:
     """The Command of a decoded ``raw`` (shape checks only)."""
     if not isinstance(raw, Mapping):
-        raise CommandError(f"command must be a JSON object, got {type(raw).__name__}")
+        raise CommandError(f"command must be a JSON object, got {json_type(raw)}")
     if "op" not in raw:
         raise CommandError(f"command has no 'op'; it must be one of {list(OPS)}")
     op = raw.get("op")
@@ -156,10 +176,8 @@ def _validated(raw: object, source: str) -> Command:
         if name in raw and (
             not isinstance(raw[name], types) or (bool not in types and isinstance(raw[name], bool))
         ):
-            names = "/".join(t.__name__ for t in types)
-            raise CommandError(
-                f"{op}: field {name!r} must be {names}, got {type(raw[name]).__name__}"
-            )
+            names = " or ".join(_JSON_NAMES[t] for t in types)
+            raise CommandError(f"{op}: field {name!r} must be {names}, got {json_type(raw[name])}")
     if op == "select_device" and raw["device"] not in DEVICES:
         raise CommandError(
             f"select_device: device must be one of {list(DEVICES)}, got {raw['device']!r}"

@@ -235,7 +235,7 @@ def test_commands_are_validated_like_the_console_and_answered(engine, secure_sta
     assert "'op' must be one of" in rejected["unknown op"]["error"]
     assert "not valid JSON" in rejected["malformed"]["error"]
     assert "limit is 16384" in rejected["oversized"]["error"]
-    assert "must be str" in rejected["wrong type"]["error"]
+    assert "must be text" in rejected["wrong type"]["error"]
     assert "support_pct must be within 0.0..100.0" in rejected["out of range"]["error"]
     assert "turbo" in rejected["unknown mode"]["error"]
     assert "not UTF-8" in rejected["not UTF-8"]["error"]
@@ -299,7 +299,7 @@ def test_a_malformed_estop_over_the_bus_still_stops(engine, snapshots, secure_st
     assert reply == {"ok": True, "id": 7}
     after = [snapshots[seq] for seq in range(stopped_after + 1, engine.seq + 1)]
     assert all(s.actuators["motor"] == 0.0 and s.safety.state == "estop" for s in after)
-    assert "field 'reason' must be str" in (after[-1].safety.reason or "")
+    assert "field 'reason' must be text" in (after[-1].safety.reason or "")
 
 
 def test_liveliness_token_appears_and_disappears_with_the_station(engine, tmp_path):

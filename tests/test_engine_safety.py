@@ -41,10 +41,10 @@ def _running_engine(
         ({"op": "fly"}, "'op' must be one of"),
         ({}, "command has no 'op'; it must be one of"),
         ({"op": "set_mode"}, "missing field 'mode'"),
-        ({"op": "set_mode", "mode": 3}, "must be str"),
+        ({"op": "set_mode", "mode": 3}, "must be text, got an integer"),
         ({"op": "start", "speed": 2}, "unexpected field 'speed'"),
         ({"op": "select_device", "device": "toaster"}, "device must be one of"),
-        ({"op": "set_params", "params": True}, "must be dict"),
+        ({"op": "set_params", "params": True}, "must be an object, got true or false"),
         (b"\xff\xfe", "not UTF-8"),
         ("x" * 20000, "limit"),
     ],
@@ -254,8 +254,8 @@ def test_estop_zeroes_effort_from_the_next_tick_and_latches() -> None:
 @pytest.mark.parametrize(
     ("raw", "said"),
     [
-        ('{"op": "estop", "reason": 5}', "field 'reason' must be str"),
-        ('{"op": "estop", "id": 1.5}', "field 'id' must be str/int"),
+        ('{"op": "estop", "reason": 5}', "field 'reason' must be text"),
+        ('{"op": "estop", "id": 1.5}', "field 'id' must be text or an integer, got a number"),
         ('{"op": "estop", "reason": "x", "why": "typo"}', "emergency stop (x)"),
         (b'{"op": "estop", "reason": "\xff"}', "not UTF-8"),
         ('{"op": "start", "op": "estop"}', "'op' appears more than once"),

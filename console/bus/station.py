@@ -150,7 +150,7 @@ class BusStation:
         try:
             session = zenoh.open(self.config)
         except zenoh.ZError as exc:
-            reason = str(exc).split(" at ")[0]
+            reason = bus_config.zenoh_reason(exc)
             raise BusStartError(
                 f"station {self.station!r} cannot open its session on {endpoints}: {reason}"
             ) from None
