@@ -113,7 +113,7 @@ def parse_command(raw: object, source: str = "api") -> Command:
             )
         repeated: list[tuple[str, object, object]] = []
         try:
-            raw = json.loads(raw, object_pairs_hook=_unique_keys(repeated))
+            raw = json.loads(raw, object_pairs_hook=noting_repeated_keys(repeated))
         except (json.JSONDecodeError, RecursionError) as exc:
             raise CommandError(problem or f"command is not valid JSON: {exc}") from None
         if repeated and problem is None:
@@ -137,7 +137,7 @@ def parse_command(raw: object, source: str = "api") -> Command:
     return _validated(raw, source)
 
 
-def _unique_keys(
+def noting_repeated_keys(
     repeated: list[tuple[str, object, object]],
 ) -> Callable[[list[tuple[str, Any]]], dict[str, Any]]:
     """A ``json.loads`` object hook that keeps the last value of a repeated key, as JSON

@@ -394,3 +394,14 @@ def test_nothing_is_encoded_while_nobody_subscribes_but_seq_counts_on(engine, st
         samples = states.take(10) + states.drain()
     assert [s["seq"] for s in samples] == list(range(11, 21))
     assert bus.samples_published == 10
+
+
+def test_a_repeated_key_reaches_the_validator_as_sent():
+    """Decoded here, the last ``op`` would win before the validator could see the repeat."""
+    from console.bus.payloads import command_for_engine
+
+    raw = b'{"op": "start", "op": "stop"}'
+    assert command_for_engine(raw) == (raw, None)
+    engine = Engine(make_device("myoshirt"))
+    refused = engine.submit(command_for_engine(raw)[0], source="bus")
+    assert not refused.ok and "'op' appears more than once" in (refused.error or "")

@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from protocols.recording import snapshot_record
-from sim.commands import MAX_COMMAND_BYTES
+from sim.commands import MAX_COMMAND_BYTES, noting_repeated_keys
 from sim.engine import Engine, Event, Snapshot
 
 BUS_SCHEMA_VERSION = 1
@@ -109,11 +109,14 @@ def command_for_engine(payload: bytes) -> tuple[object, str | int | None]:
     """
     if len(payload) > MAX_COMMAND_BYTES:
         return payload, None
+    repeated: list[tuple[str, object, object]] = []
     try:
-        obj = json.loads(payload.decode("utf-8"), object_pairs_hook=_once_each)
+        obj = json.loads(payload.decode("utf-8"), object_pairs_hook=noting_repeated_keys(repeated))
     except (UnicodeDecodeError, ValueError, RecursionError):
         return payload, None
-    if not isinstance(obj, dict):
+    if not isinstance(obj, dict) or repeated:
+        # The raw bytes go to the validator, which names the repeated key (or stops, for an
+        # e-stop).
         return payload, None
     ident = obj.get("id")
     if isinstance(obj.get("source"), str):
@@ -121,15 +124,6 @@ def command_for_engine(payload: bytes) -> tuple[object, str | int | None]:
     if isinstance(ident, bool) or not isinstance(ident, (str, int)):
         ident = None
     return obj, ident
-
-
-def _once_each(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    """A JSON object whose keys are unique; a repeated one raises, so that the raw bytes go
-    to the validator, which names the repeated key (or stops, for an e-stop)."""
-    out = dict(pairs)
-    if len(out) != len(pairs):
-        raise ValueError("a key appears more than once")
-    return out
 
 
 def command_reply(
