@@ -45,6 +45,12 @@ _OPTIONAL: dict[str, dict[str, tuple[type, ...]]] = {
 }
 _COMMON_OPTIONAL: dict[str, tuple[type, ...]] = {"source": (str,), "id": (str, int)}
 
+MAX_ID_CHARS = 128
+"""The longest text ``id`` [characters]: a tag, not a payload."""
+MAX_ID_INTEGER = 2**53 - 1
+"""The largest integer ``id`` in magnitude: what every JSON reader holds exactly (a double's
+integer range); a larger one came back rounded to clients in JavaScript."""
+
 
 _JSON_NAMES: dict[type, str] = {
     str: "text",
@@ -56,6 +62,16 @@ _JSON_NAMES: dict[type, str] = {
     type(None): "null",
 }
 """The JSON name of what a Python type decodes from, for messages to clients of any language."""
+
+
+def usable_id(value: object) -> str | int | None:
+    """``value`` if it can tag a command (text of up to ``MAX_ID_CHARS`` characters, or an
+    integer within ``MAX_ID_INTEGER``), else None: what a reply or an event may echo."""
+    if isinstance(value, str) and len(value) <= MAX_ID_CHARS:
+        return value
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) <= MAX_ID_INTEGER:
+        return value
+    return None
 
 
 def json_type(value: object) -> str:
@@ -78,11 +94,14 @@ class Command:
         op: one of OPS.
         args: the op's fields (read-only).
         source: who sent it ("ui", "bus", "protocol", ...), for events and logs.
+        id: the sender's own tag (text or integer), carried into the command's events so
+            that a client can tell which of its commands an event answers; None if untagged.
     """
 
     op: str
     args: Mapping[str, Any] = field(default_factory=dict)
     source: str = "api"
+    id: str | int | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "args", MappingProxyType(dict(self.args)))
@@ -131,7 +150,9 @@ def parse_command(raw: object, source: str = "api") -> Command:
             reason = raw.get("reason")
             said = f" ({reason})" if isinstance(reason, str) and reason else ""
             why = f"emergency stop{said}; its request was malformed: {exc}"
-            return Command(op="estop", args={"reason": why}, source=source)
+            return Command(
+                op="estop", args={"reason": why}, source=source, id=usable_id(raw.get("id"))
+            )
     if problem is not None:
         raise CommandError(problem)
     return _validated(raw, source)
@@ -178,9 +199,19 @@ def _validated(raw: object, source: str) -> Command:
         ):
             names = " or ".join(_JSON_NAMES[t] for t in types)
             raise CommandError(f"{op}: field {name!r} must be {names}, got {json_type(raw[name])}")
+    ident = raw.get("id")
+    if isinstance(ident, str) and len(ident) > MAX_ID_CHARS:
+        raise CommandError(
+            f"{op}: field 'id' must be at most {MAX_ID_CHARS} characters, got {len(ident)}"
+        )
+    if isinstance(ident, int) and abs(ident) > MAX_ID_INTEGER:
+        raise CommandError(
+            f"{op}: field 'id' must be an integer within ±{MAX_ID_INTEGER} (2^53 - 1), "
+            f"got one of {len(str(abs(ident)))} digits"
+        )
     if op == "select_device" and raw["device"] not in DEVICES:
         raise CommandError(
             f"select_device: device must be one of {list(DEVICES)}, got {raw['device']!r}"
         )
     args = {k: v for k, v in raw.items() if k not in ("op", "source", "id")}
-    return Command(op=op, args=args, source=str(raw.get("source", source)))
+    return Command(op=op, args=args, source=str(raw.get("source", source)), id=usable_id(ident))

@@ -23,7 +23,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from sim.commands import Command, CommandError, parse_command
+from sim.commands import Command, CommandError, parse_command, usable_id
 from sim.device_settings import DeviceSettings, restore_settings, settings_of
 from sim.devices.base import Device, DeviceError
 from sim.params import ParamError
@@ -226,11 +226,13 @@ class Engine:
             with self._queue_lock:
                 self._pending.append(command)
         except (CommandError, DeviceError, ParamError) as exc:
+            tag = raw.id if isinstance(raw, Command) else _id_of(raw)
             self._emit(
                 "command_rejected",
                 op=getattr(raw, "op", None) or _op_of(raw),
                 reason=str(exc),
                 source=source,
+                **({} if tag is None else {"id": tag}),
             )
             return CommandResult(False, str(exc))
         return CommandResult(True)
@@ -266,6 +268,12 @@ class Engine:
                 raise CommandError(f"device change refused: device is {self.run_state}; stop first")
             if self._factory is None:
                 raise CommandError("device change refused: this engine runs a fixed device")
+            if not safety.ok:
+                # A new device comes with a new supervisor: switching would clear the latch
+                # without the deliberate reset it asks for.
+                raise CommandError(
+                    f"device change refused: safety {safety.state} ({safety.reason}); reset first"
+                )
         elif op == "set_patient":
             if self.run_state != "idle":
                 raise CommandError(
@@ -295,11 +303,19 @@ class Engine:
                 self._apply(command)
             except (CommandError, DeviceError, ParamError) as exc:
                 self._emit(
-                    "command_rejected", op=command.op, reason=str(exc), source=command.source
+                    "command_rejected",
+                    op=command.op,
+                    reason=str(exc),
+                    source=command.source,
+                    **_tag_of(command),
                 )
                 continue
             self._emit(
-                "command_accepted", op=command.op, source=command.source, args=dict(command.args)
+                "command_accepted",
+                op=command.op,
+                source=command.source,
+                args=dict(command.args),
+                **_tag_of(command),
             )
 
     def _apply(self, command: Command) -> None:
@@ -356,8 +372,12 @@ class Engine:
             self._put_on(args["patient"])
         elif op == "select_device":
             assert self._factory is not None
+            outgoing = self.supervisor
             self._left_settings[device.name] = settings_of(device)
             self._install(self._factory(args["device"]))
+            # An emergency stop pressed while the new device was being built latched the old
+            # supervisor; the new one must not start out cleared.
+            self.supervisor.carry_latch(outgoing)
             restored = self._restore_settings()
             self._emit("device_changed", device=self.device.name, **restored)
             self._carry_patient_over()
@@ -613,6 +633,17 @@ def _op_of(raw: object) -> str | None:
         op = raw.get("op")
         return op if isinstance(op, str) else None
     return None
+
+
+def _id_of(raw: object) -> str | int | None:
+    """The usable ``id`` of a command given as a mapping (text and bytes are not parsed
+    twice; the bus echoes their ``id`` in its reply)."""
+    return usable_id(raw.get("id")) if isinstance(raw, Mapping) else None
+
+
+def _tag_of(command: Command) -> dict[str, str | int]:
+    """The ``id`` field of a command's events: present only when the sender tagged it."""
+    return {} if command.id is None else {"id": command.id}
 
 
 def _sleep_until(due: float, spin_s: float) -> None:

@@ -160,6 +160,15 @@ class SafetySupervisor:
                 self._status = SafetyStatus("tripped", reason, category)
             return self._status
 
+    def carry_latch(self, other: SafetySupervisor) -> SafetyStatus:
+        """Latch whatever ``other`` has latched (its state, reason and category), for a
+        supervisor that takes over from ``other``; nothing changes if ``other`` is ok."""
+        latched = other.status
+        with self._lock:
+            if not latched.ok and self._status.ok:
+                self._status = SafetyStatus(latched.state, latched.reason, latched.category)
+            return self._status
+
     def reset(self) -> SafetyStatus:
         """Clear the latch. Motion does not restart: the engine stays idle until a start."""
         with self._lock:

@@ -247,7 +247,13 @@ def test_commands_are_validated_like_the_console_and_answered(engine, secure_sta
     assert kinds.count("command_rejected") == 9
     assert kinds[-2:] == ["mode_changed", "command_accepted"]  # applied, then reported
     assert received[-2]["data"] == {"mode": "DF"}
-    assert received[-1]["data"] == {"op": "set_mode", "source": "bus", "args": {"mode": "DF"}}
+    # The event names the command it answers by the client's own id.
+    assert received[-1]["data"] == {
+        "op": "set_mode",
+        "source": "bus",
+        "args": {"mode": "DF"},
+        "id": 7,
+    }
     assert [e["seq"] for e in received] == list(range(1, 12))
     assert {e["data"]["source"] for e in received if e["kind"] == "command_rejected"} == {"bus"}
 

@@ -92,6 +92,11 @@ def valid_by_schema(payload: bytes) -> bool:
         return False
     if not all(_typed(name, command[name]) for name in fields):
         return False
+    ident = command.get("id")
+    if (isinstance(ident, str) and len(ident) > 128) or (
+        isinstance(ident, int) and abs(ident) >= 2**53
+    ):
+        return False  # docs/bus.md: an id is a tag every JSON reader holds exactly
     if op == "set_mode":
         return command["mode"] in DEVICE.modes
     if op == "set_params":

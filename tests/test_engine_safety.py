@@ -96,6 +96,35 @@ def test_state_dependent_refusals_name_the_reason() -> None:
     assert "already running" in (engine.submit({"op": "start"}).error or "")
 
 
+def test_a_commands_events_carry_its_id() -> None:
+    """A client with several commands in flight tells which one an event answers by its own
+    id: accepted at the tick, refused at once, or refused at the tick after the state changed.
+    An id no JSON reader holds exactly, or a long text, is refused naming the field."""
+    engine = Engine(Myoshirt(mode="IF"), seed=0)
+    events: list[Event] = []
+    engine.add_listener(events.append)
+    assert engine.submit({"op": "start", "id": "go-1"}).ok
+    assert engine.submit({"op": "start", "id": 2}).ok  # valid now, refused at the tick
+    assert not engine.submit({"op": "set_mode", "mode": "XYZ", "id": "m"}).ok
+    engine.tick()
+    answered = [(e.kind, e.data.get("op"), e.data.get("id")) for e in events]
+    assert ("command_rejected", "set_mode", "m") in answered
+    assert ("command_accepted", "start", "go-1") in answered
+    assert ("command_rejected", "start", 2) in answered
+    untagged = engine.submit({"op": "pause"})
+    engine.tick()
+    assert untagged.ok and "id" not in events[-1].data
+    too_large = engine.submit({"op": "stop", "id": 2**53})
+    assert too_large.error == (
+        "stop: field 'id' must be an integer within ±9007199254740991 (2^53 - 1), "
+        "got one of 16 digits"
+    )
+    too_long = engine.submit({"op": "stop", "id": "x" * 129})
+    assert too_long.error == "stop: field 'id' must be at most 128 characters, got 129"
+    assert "id" not in events[-1].data  # not echoed either
+    assert engine.submit({"op": "stop", "id": -(2**53 - 1)}).ok
+
+
 def test_the_patient_goes_with_a_device_switch_or_its_refusal_is_said() -> None:
     """The new device simulates the patient the console names; one it cannot wear is dropped
     with the reason, not kept as a name over the default person."""
@@ -126,6 +155,37 @@ def test_the_patient_goes_with_a_device_switch_or_its_refusal_is_said() -> None:
     assert dropped.data["patient"] == {} and "right" in dropped.data["reason"]
     assert engine.patient == {}
     assert engine.status()["patient_profile"] is None
+
+
+def test_a_latched_stop_survives_a_device_switch() -> None:
+    """Choosing another device does not clear an emergency stop: the switch is refused until
+    a deliberate reset, and an e-stop pressed while the new device is being built stays
+    latched on it (a new device came with a cleared supervisor)."""
+    engine = Engine(make_device("myoshirt"), seed=0, device_factory=make_device)
+    assert engine.submit({"op": "estop", "reason": "pressed"}).ok
+    engine.tick()
+    refused = engine.submit({"op": "select_device", "device": "raupex"})
+    assert not refused.ok
+    assert refused.error == "device change refused: safety estop (pressed); reset first"
+    assert engine.device.name == "myoshirt"
+    assert engine.submit({"op": "reset"}).ok
+    engine.tick()
+
+    def build_while_pressed(name: str):
+        device = make_device(name)
+        assert engine.submit({"op": "estop", "reason": "pressed during the switch"}).ok
+        return device
+
+    engine._factory = build_while_pressed
+    assert engine.submit({"op": "select_device", "device": "raupex"}).ok
+    snapshot = engine.tick()
+    assert engine.device.name == "raupex"
+    assert snapshot.safety.state == "estop"
+    assert snapshot.safety.reason == "pressed during the switch"
+    assert engine.submit({"op": "start"}).error == (
+        "start refused: safety estop (pressed during the switch); reset first"
+    )
+    assert engine.tick().safety.state == "estop"
 
 
 def test_a_device_selected_again_takes_back_its_settings() -> None:

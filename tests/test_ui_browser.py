@@ -81,6 +81,9 @@ def services(tmp_path_factory):
             _widen_deadline(svc)
 
     svc.engine.add_listener(widen_on_switch)
+    events: collections.deque = collections.deque(maxlen=2_000)
+    svc.engine.add_listener(events.append)
+    svc.events = events  # type: ignore[attr-defined]  # the tests' own, not a Services field
     _widen_deadline(svc)
     svc.engine.submit({"op": "reset", "confirm": True})  # clear a trip from start-up, if any
     recorder = Recorder()
@@ -108,6 +111,26 @@ def open_console(browser: Browser, services: Services) -> tuple[Page, ClientPane
     new = wait_until(lambda: set(services.app.panels) - known, what="the page's panel")
     panel = services.app.panels[next(iter(new))]
     return page, panel
+
+
+def press_start(page: Page, services: Services, what: str = "running") -> None:
+    """Press Start and wait for the session to run; if it does not, fail saying why: the
+    engine's state, the safety latch, this page's role, the events around and the notices."""
+    events = services.events  # type: ignore[attr-defined]
+    before = list(events)
+    page.get_by_role("button", name="Start").click()
+    try:
+        wait_until(lambda: services.engine.run_state == "running", what=what)
+    except AssertionError as exc:
+        since = [e for e in list(events) if e not in before]
+        notices = page.locator(".mantine-Notification-root").all_inner_texts()
+        raise AssertionError(
+            f"{exc}: run state {services.engine.run_state}, safety "
+            f"{services.engine.supervisor.status}, operator "
+            f"{services.app.arbiter.operator} (panels {sorted(services.app.panels)}), events "
+            f"since Start {[(e.kind, dict(e.data)) for e in since]}, the last before it "
+            f"{[(e.kind, dict(e.data)) for e in before[-15:]]}, notices {notices}"
+        ) from None
 
 
 def row(page: Page, handle) -> Locator:
@@ -169,6 +192,10 @@ def pixels(locator: Locator) -> bytes:
 @pytest.fixture(scope="module")
 def operator(browser, services):
     page, panel = open_console(browser, services)
+    # A page opened while the server has not yet seen the last test's page go connects as an
+    # observer and is handed control a moment later; a click before that is refused.
+    wait_until(lambda: services.app.arbiter.is_operator(panel.id), what="the page operating")
+    expect(page.get_by_role("button", name="Start")).to_be_enabled()
     yield page, panel
     with contextlib.suppress(Exception):
         page.close()
@@ -275,8 +302,7 @@ def test_choose_mode_and_exercise(operator, services):
 
 def test_start_updates_plots_and_scene(operator, services):
     page, _ = operator
-    page.get_by_role("button", name="Start").click()
-    wait_until(lambda: services.engine.run_state == "running", what="running")
+    press_start(page, services, what="running")
     expect(page.locator("#safety-banner")).to_contain_text("SAFETY OK · running")
     frames = services.app.scene_view.frames
     chart = page.locator(".uplot").first
@@ -436,8 +462,7 @@ def test_the_session_is_stored_and_listed_in_history(operator, services):
 
 def test_second_browser_observes_and_can_only_press_the_estop(browser, operator, services):
     page, panel = operator
-    page.get_by_role("button", name="Start").click()
-    wait_until(lambda: services.engine.run_state == "running", what="running again")
+    press_start(page, services, what="running again")
     other, other_panel = open_console(browser, services)
     try:
         assert not services.app.arbiter.is_operator(other_panel.id)
@@ -468,8 +493,7 @@ def test_second_browser_observes_and_can_only_press_the_estop(browser, operator,
         page.get_by_role("button", name="Reset", exact=True).click()
         page.get_by_role("button", name="Confirm reset").click()
         wait_until(lambda: services.engine.supervisor.status.ok, what="reset")
-        page.get_by_role("button", name="Start").click()
-        wait_until(lambda: services.engine.run_state == "running", what="running")
+        press_start(page, services, what="running")
         other.get_by_role("button", name="Take control").click()
         wait_until(lambda: services.app.arbiter.is_operator(other_panel.id), what="take control")
         expect(page.get_by_text("Observer", exact=True)).to_be_visible()
@@ -500,8 +524,7 @@ def test_other_device_runs_and_is_shown(operator, services, device):
     if device not in available_devices():
         pytest.skip(f"{device} is not part of this build")
     page, panel = operator
-    page.get_by_role("button", name="Start").click()
-    wait_until(lambda: services.engine.run_state == "running", what="running")
+    press_start(page, services, what="running")
     choose(page, panel.device_dd, device_label(device))  # refused while running
     expect_notification(page, "device change refused")
     assert services.engine.device.name != device
@@ -527,8 +550,7 @@ def test_other_device_runs_and_is_shown(operator, services, device):
         lambda: expected.items() <= services.engine.status()["exercise"].items(),
         what=f"{device} exercise {label}",
     )
-    page.get_by_role("button", name="Start").click()
-    wait_until(lambda: services.engine.run_state == "running", what=f"{device} running")
+    press_start(page, services, what=f"{device} running")
     mark = services.recorder.seq
     wait_until(lambda: services.recorder.seq > mark + 2500, what="2.5 s of motion")
     screenshot_for_docs(page, f"{device}.png")
@@ -585,8 +607,7 @@ def test_raupex_passive_mode_follows_the_patients_own_movement(operator, service
     )
     assert services.engine.status()["exercise"]["repetitions"] == 1
     expect(hint).to_have_count(0)
-    page.get_by_role("button", name="Start").click()
-    wait_until(lambda: services.engine.run_state == "running", what="running")
+    press_start(page, services, what="running")
     expect_notification(page, "Exercise finished")
     expect(page.get_by_text("running · exercise finished")).to_be_visible()
     page.get_by_role("button", name="Stop", exact=True).click()

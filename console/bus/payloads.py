@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from protocols.recording import snapshot_record
-from sim.commands import MAX_COMMAND_BYTES, noting_repeated_keys
+from sim.commands import MAX_COMMAND_BYTES, noting_repeated_keys, usable_id
 from sim.engine import Engine, Event, Snapshot
 
 BUS_SCHEMA_VERSION = 1
@@ -118,12 +118,9 @@ def command_for_engine(payload: bytes) -> tuple[object, str | int | None]:
         # The raw bytes go to the validator, which names the repeated key (or stops, for an
         # e-stop).
         return payload, None
-    ident = obj.get("id")
     if isinstance(obj.get("source"), str):
         obj["source"] = "bus"
-    if isinstance(ident, bool) or not isinstance(ident, (str, int)):
-        ident = None
-    return obj, ident
+    return obj, usable_id(obj.get("id"))
 
 
 def command_reply(
