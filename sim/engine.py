@@ -538,8 +538,14 @@ class Engine:
                         real_time_factor=self.real_time_factor,
                     )
                     given_up = 0.0
+            device = self.device
             self.tick(timed=meter is not None)
             done += 1
+            if self.device is not device:
+                # Building the new device took this tick long; that is no lost simulation
+                # time (the new device starts at t = 0), so the schedule restarts from here
+                # instead of reporting the build as the loop falling behind.
+                start = time.perf_counter() - done * self.dt_s
         self.real_time_factor = None
 
     def start_thread(self, realtime: bool = True, spin_s: float = 0.001) -> None:

@@ -524,6 +524,25 @@ def test_a_computer_that_makes_the_loop_wait_is_no_deadline_miss() -> None:
     assert engine.real_time_factor is None  # only while a real-time loop runs
 
 
+def test_building_a_new_device_is_not_reported_as_the_loop_falling_behind() -> None:
+    """The tick that builds the selected device takes long (0.3 s more here); the new device
+    starts at t = 0, so no simulated time was lost, and a client must not read it as the
+    computer failing to keep up. The same delay in an ordinary tick is reported (above)."""
+
+    def slow_factory(name: str):
+        time.sleep(0.3)
+        return make_device(name)
+
+    engine = Engine(make_device("myoshirt"), seed=0, device_factory=slow_factory)
+    events: list = []
+    engine.add_listener(events.append)
+    assert engine.submit({"op": "select_device", "device": "myoshirt"}).ok
+    engine.run(duration_s=0.3, realtime=True)
+    assert [e.kind for e in events if e.kind in ("device_changed", "behind_real_time")] == [
+        "device_changed"
+    ]
+
+
 def test_a_trip_reason_tells_the_reading_from_its_limit() -> None:
     supervisor = SafetySupervisor(("a",), SafetyLimits((10.0,), (1.0,)))
     reading = SafetyReading("elbow flexion", 132.54, 132.5, "deg", category="hold")
