@@ -591,6 +591,44 @@ def test_a_late_tick_leaves_a_limp_robot_that_nothing_runs_limp() -> None:
 # (Raupex._soft_deg and the three soft readings of Raupex.safety_readings): the elbow's home,
 # 0 deg, is on its extension end stop, where the arm hangs at rest, so there is no elbow-extension
 # soft limit (and its switch is the homing switch, not a trip).
+def test_stopping_a_moving_arm_latches_nothing_and_the_next_start_waits_for_the_arm() -> None:
+    """Stopped mid-movement, the robot holds where it is while a heavy wearer's forearm swings
+    on in its cuff, past the 10 deg tracking limit for a moment. That is no control interrupt
+    (nothing is tracked while the drives hold; the cuff force is still watched): it used to
+    latch a hold trip, so that the next Start was refused until a reset. A Start while the arm
+    is beyond the limit is refused with the angle; once it has settled, it runs."""
+    heavy = {"pseudonym": "heavy", "sex": "male", "height_m": 1.90, "mass_kg": 80.0}
+    engine = Engine(make_device("raupex"), seed=0)
+    assert engine.submit({"op": "set_patient", "patient": heavy}).ok
+    assert engine.submit({"op": "select_exercise", "exercise": {"name": "Ex_12"}}).ok
+    engine.tick()
+    assert engine.submit({"op": "start"}).ok
+    engine.run(4.25)  # automatic mode, in passive, the elbow moving
+    assert engine.submit({"op": "stop"}).ok
+    beyond = None
+    for _ in range(500):
+        snap = engine.tick()
+        assert snap.safety.ok, snap.safety.reason
+        error = abs(snap.signals["theta_wearer_elbow_rad"] - snap.signals["theta_robot_elbow_rad"])
+        if math.degrees(error) > 10.0:
+            beyond = error
+            break
+    assert beyond is not None, "the forearm swings past the limit in this stop"
+    refused = engine.submit({"op": "start"})
+    assert not refused.ok
+    assert re.fullmatch(
+        r"start refused: the wearer's elbow is 1\d\.\d deg from the robot's, beyond the 10 deg "
+        r"tracking limit; let the arm settle in the cuffs \(or check how they are fitted\) and "
+        r"start again",
+        refused.error or "",
+    ), refused.error
+    engine.run(1.0)
+    assert engine.last_snapshot is not None and engine.last_snapshot.safety.ok
+    assert engine.submit({"op": "start"}).ok
+    engine.run(0.5)
+    assert engine.run_state == "running" and engine.last_snapshot.safety.ok
+
+
 @pytest.mark.parametrize(
     ("wearer_joint", "push_nm", "joint", "reason", "limit_deg", "stop_deg"),
     [

@@ -850,6 +850,28 @@ class Raupex(Device):
         trip's own tick) at the present one, so the hold starts without a step."""
         return self._hold(self._idle_hold if self._idle_hold is not None else self._theta_r)
 
+    def _wearer_error_deg(self) -> tuple[float, float]:
+        """The measured wearer-robot angle, shoulder and elbow [deg]: inclinometers less
+        encoders, what the tracking interrupt watches."""
+        return (
+            math.degrees(self._theta_o[0] - self._theta_r[0]),
+            math.degrees(self._theta_o[1] - self._theta_r[1]),
+        )
+
+    def start_refusal(self) -> str | None:
+        """A start with the wearer's arm already beyond the tracking limit from the robot
+        (it moved on in the cuffs while the robot held) would trip the tracking interrupt on
+        its first tick; it is refused with the angle instead."""
+        limit_deg = self.params["tracking_error_limit_deg"]
+        for joint, error in zip(("shoulder", "elbow"), self._wearer_error_deg(), strict=True):
+            if abs(error) > limit_deg:
+                return (
+                    f"the wearer's {joint} is {abs(error):.1f} deg from the robot's, beyond "
+                    f"the {limit_deg:g} deg tracking limit; let the arm settle in the cuffs "
+                    "(or check how they are fitted) and start again"
+                )
+        return None
+
     def safety_readings(self) -> tuple[SafetyReading, ...]:
         """Per group the reading nearest its limit (the supervisor trips on any beyond it, so
         the worst of a group decides; the reason names the joint or cuff).
@@ -885,9 +907,14 @@ class Raupex(Device):
         )[zone[1]]
         if not (self._running or self._drives_enabled):
             return (switch, force)
+        if not self._running:
+            # Holding after Stop or Pause: the drives hold a posture and make no motion. A
+            # wearer who moves on against them (a forearm swinging on in its cuff when a moving
+            # robot stops) is watched by the cuff force; the tracking interrupt's hold would
+            # only latch the hold already in force and refuse the next Start.
+            return (switch, force, soft)
         limit_deg = self.params["tracking_error_limit_deg"]
-        e0 = math.degrees(self._theta_o[0]) - t0
-        e1 = math.degrees(self._theta_o[1]) - t1
+        e0, e1 = self._wearer_error_deg()
         wearer = (
             SafetyReading("shoulder robot-wearer error", e0, limit_deg, "deg", "hold")
             if abs(e0) >= abs(e1)
