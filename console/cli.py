@@ -14,6 +14,7 @@ import sys
 from collections.abc import Sequence
 
 from console.pipe import discard_stdout
+from console.stopping import StopRequest
 
 # Modules that provide subcommands, in help order.
 _SUBCOMMAND_MODULES = (
@@ -41,13 +42,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    try:
-        parser = build_parser()
-    except KeyboardInterrupt:
-        # Ctrl-C while the subcommands' libraries load (about a second): nothing has started
-        # yet, so there is nothing to close and no traceback to show.
+    # While the subcommands' libraries load (about a second) a SIGINT is only noted: raised
+    # inside an import it can surface as another error (Python wraps it in a RuntimeError in
+    # a class's __set_name__), and a process started with SIGINT ignored (a script's
+    # background job) ignored it until a subcommand set its own handler. Nothing has started
+    # yet, so there is nothing to close.
+    with StopRequest((signal.SIGINT,)) as loading:
+        try:
+            parser = build_parser()
+        except KeyboardInterrupt:
+            loading.set()
+    if loading.is_set():
         print("interrupted", file=sys.stderr)
         return 128 + signal.SIGINT
+    # From here Ctrl-C raises KeyboardInterrupt whatever the parent set (every subcommand
+    # stops on SIGINT; those that run on install their own handler).
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     args = parser.parse_args(argv)
     handler = getattr(args, "handler", None)
     if handler is None:

@@ -10,6 +10,7 @@ import traceback
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from console.stopping import StopRequest
 from protocols.schema import ProtocolError
 
 if TYPE_CHECKING:
@@ -24,7 +25,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "protocol", type=Path, help="protocol TOML file, e.g. protocols/myoshirt_testbench.toml"
     )
     parser.add_argument(
-        "--out", type=Path, default=None, help="output folder (default: runs/<protocol name>)"
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default: runs/<the file's name without .toml>)",
     )
     parser.add_argument(
         "--jobs",
@@ -58,11 +62,28 @@ def _raise_terminated(signum: int, frame: object) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
+    if args.jobs < 1:
+        print(f"error: --jobs must be 1 or more, got {args.jobs}", file=sys.stderr)
+        return 2
+    # The runner's libraries take most of a second to load; a SIGINT meanwhile is noted and
+    # ends the command before anything starts (raised inside an import it could surface as
+    # another error).
+    with StopRequest((signal.SIGINT,)) as loading:
+        try:
+            from tqdm import tqdm
 
-    from protocols.runner import ConditionError, run_protocol
+            from protocols.runner import ConditionError, run_protocol
+        except KeyboardInterrupt:
+            loading.set()
+    if loading.is_set():
+        print("interrupted", file=sys.stderr)
+        return 128 + signal.SIGINT
 
     out = args.out or Path("runs") / args.protocol.stem
+    unusable = _unusable_output_folder(out)
+    if unusable is not None:
+        print(f"error: --out {out}: {unusable}", file=sys.stderr)
+        return 2
     # Shown after the file's checks (about a second), so a refused file prints its error alone.
     bar = tqdm(total=None, unit="condition", desc=args.protocol.stem, file=sys.stderr, delay=3.0)
 
@@ -82,6 +103,11 @@ def _run(args: argparse.Namespace) -> int:
         bar.close()
         _report_failure(exc, args.debug)
         return 1
+    except OSError as exc:
+        # The disk, not the protocol: full, or the folder taken away while the run wrote.
+        bar.close()
+        print(f"error: cannot write the run's output in {out}: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt as exc:
         bar.close()
         parts = out / "parts"
@@ -96,6 +122,23 @@ def _run(args: argparse.Namespace) -> int:
     print(f"report:  {out / 'report.md'}")
     print(f"recording: {out / 'recording.mcap'}")
     return 0
+
+
+def _unusable_output_folder(out: Path) -> str | None:
+    """Why ``out`` cannot be the output folder (checked before the file, so that nothing
+    runs for an hour to fail at its end), or None. Nothing is created here."""
+    if out.exists():
+        if not out.is_dir():
+            return "exists and is not a folder"
+        return None if os.access(out, os.W_OK | os.X_OK) else "is not writable"
+    parent = out.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        return f"{parent} is not a folder"
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return f"cannot be created: {parent} is not writable"
+    return None
 
 
 def _report_failure(exc: ConditionError, debug: bool) -> None:

@@ -11,6 +11,10 @@ field and line) and every condition's set-up, each device built and its set-up c
 validated by an engine without running it. A condition that fails while it runs raises
 ``ConditionError`` naming it; what the run recorded so far stays in ``parts/``.
 
+The outputs are written to ``.incoming`` in the output folder and moved into place, each by
+one rename, only once all are complete, ``results.json`` last: a run stopped or failing while
+it writes them leaves an earlier run's outputs as they were.
+
 Each part ends with a marker saying how its condition ended (finished, interrupted by SIGINT
 or SIGTERM, failed; ``protocols.recording.part_end``). An earlier run's ``parts/`` in the output
 folder is moved aside (``parts.previous-N``) before a run starts, never mixed with the new
@@ -25,7 +29,9 @@ import multiprocessing
 import os
 import re
 import shutil
+import signal
 import sys
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -42,6 +48,8 @@ from sim.engine import Engine, Snapshot
 
 LOG_RATE_HZ = 200.0
 """The paper's logging rate; analysis signals are kept at this rate."""
+STAGING = ".incoming"
+"""The folder in ``out`` where a run writes its outputs before they replace an earlier run's."""
 SET_ASIDE = "parts.previous-{n}"
 """Where an earlier run's ``parts/`` goes when a run starts in its folder (first free n >= 1)."""
 
@@ -310,10 +318,66 @@ def _run_protocol(
         results.sort(key=lambda r: order[r.condition.id])
         analysis: Analysis = analysis_for(protocol.device)
         document = _finite(_document(protocol, analysis, results))
-        (out / "results.json").write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
-        merge_recordings([(r.condition.id, r.recording) for r in results], out / "recording.mcap")
-    analysis.write_report(protocol, results, document, out)
+        with _staging(out) as staging:
+            merge_recordings(
+                [(r.condition.id, r.recording) for r in results], staging / "recording.mcap"
+            )
+            analysis.write_report(protocol, results, document, staging)
+            (staging / "results.json").write_text(
+                json.dumps(document, indent=2) + "\n", encoding="utf-8"
+            )
+            _move_into_place(staging, out)
     return document
+
+
+@contextmanager
+def _staging(out: Path) -> Iterator[Path]:
+    """``out/.incoming``, where the outputs are written before they replace an earlier run's.
+
+    Interrupted or failed while writing them (a stop in the last seconds, when the recording
+    is merged and the plots are drawn), the run removes the folder and leaves ``out`` as it
+    was: an earlier run's results, report and recording stay whole, and no new results.json
+    stands beside an old report. One left by a killed run is incomplete and is removed first.
+    """
+    staging = out / STAGING
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir()
+    try:
+        yield staging
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    shutil.rmtree(staging, ignore_errors=True)
+
+
+def _move_into_place(staging: Path, out: Path) -> None:
+    """Move the finished outputs from ``staging`` to ``out``, each by one atomic rename,
+    ``results.json`` last: it is the sign of a complete run.
+
+    A SIGINT or SIGTERM during the moves (a few milliseconds) is dropped: the outputs are
+    complete by then, the run ends as a finished one, and a stop between two moves would
+    leave the new report beside the old results.
+    """
+    names = sorted(p.name for p in staging.iterdir() if p.name != "results.json")
+    with _signals_deferred():
+        for name in [*names, "results.json"]:
+            os.replace(staging / name, out / name)
+
+
+@contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """SIGINT and SIGTERM noted and dropped for the block (main thread only; elsewhere signals
+    reach no Python handler of this thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    deferred = (signal.SIGINT, signal.SIGTERM)
+    previous = {sig: signal.signal(sig, lambda *_: None) for sig in deferred}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 @contextmanager

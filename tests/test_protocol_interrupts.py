@@ -196,6 +196,47 @@ def test_a_rerun_moves_an_interrupted_runs_parts_aside_and_never_deletes_them(
     assert _contents(out / "parts.previous-2") == second, "a complete rerun deletes nothing"
 
 
+def test_a_run_stopped_while_it_writes_its_outputs_leaves_the_earlier_ones_whole(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Stopped in its last seconds, while the recording is merged and the report drawn, a run
+    used to leave its new results.json beside the earlier run's report and an earlier
+    recording cut in the middle (no MCAP reader opened it). Now the outputs are written aside
+    and moved into place only when all are complete; a stop before leaves the earlier ones
+    byte for byte, and the next complete run replaces them."""
+    import protocols.runner as runner
+
+    bench, out = DATA / "myoshirt_bench_short.toml", tmp_path / "out"
+    run_protocol(bench, out, only=["ramp/IF"])
+    outputs = ("results.json", "report.md", "recording.mcap")
+    earlier = {name: (out / name).read_bytes() for name in outputs}
+
+    analysis = runner.analysis_for("myoshirt")
+    real_report = analysis.write_report
+
+    def stopped_while_reporting(protocol, results, document, folder: Path) -> None:
+        real_report(protocol, results, document, folder)
+        assert (folder / "recording.mcap").exists(), "the stop comes after the merge"
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(type(analysis), "write_report", staticmethod(stopped_while_reporting))
+    with pytest.raises(KeyboardInterrupt):
+        run_protocol(bench, out, only=["ramp/DFF"])
+    assert {name: (out / name).read_bytes() for name in outputs} == earlier
+    assert not (out / runner.STAGING).exists()
+    assert sorted(p.name for p in (out / "parts").iterdir()) == ["ramp_DFF.mcap"]
+
+    monkeypatch.undo()
+    (out / runner.STAGING).mkdir()  # as a killed run leaves it, half written
+    (out / runner.STAGING / "results.json").write_text("{")
+    run_protocol(bench, out, only=["ramp/DFF"])
+    document = json.loads((out / "results.json").read_text())
+    assert document["conditions"][0]["id"] == "ramp/DFF"
+    assert not (out / runner.STAGING).exists()
+    with (out / "recording.mcap").open("rb") as stream:
+        assert sum(1 for _ in make_reader(stream).iter_messages()) > 0
+
+
 def test_an_interrupted_part_says_so_where_a_finished_one_says_it_finished(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -315,3 +356,57 @@ def test_ctrl_c_while_the_command_loads_ends_it_without_a_traceback(monkeypatch,
     monkeypatch.setattr(cli.importlib, "import_module", interrupted)
     assert cli.main(["run", "x.toml", "--out", "x"]) == 128 + signal.SIGINT
     assert capsys.readouterr().err == "interrupted\n"
+
+
+def test_sigint_while_the_command_loads_stops_it_though_its_parent_ignored_sigint(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A script's background job starts with SIGINT ignored, and ``kill -INT`` in the first
+    second of ``rehab run`` was ignored too: the run went on and exited 0. A SIGINT landing
+    while the command loads now ends it before anything starts."""
+    import importlib
+
+    from console import cli
+
+    real_import = importlib.import_module
+
+    def import_then_interrupt(name: str):
+        module = real_import(name)
+        os.kill(os.getpid(), signal.SIGINT)
+        return module
+
+    monkeypatch.setattr(cli.importlib, "import_module", import_then_interrupt)
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        out = tmp_path / "out"
+        status = cli.main(["run", str(DATA / "myoshirt_bench_short.toml"), "--out", str(out)])
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert status == 128 + signal.SIGINT
+    assert capsys.readouterr().err == "interrupted\n"
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("out", "message"),
+    [
+        ("a_file", "exists and is not a folder"),
+        ("a_file/below", "a_file is not a folder"),
+    ],
+)
+def test_an_output_folder_that_cannot_be_one_is_refused_before_the_run(
+    tmp_path: Path, out: str, message: str
+) -> None:
+    (tmp_path / "a_file").write_text("not a folder")
+    bench = str(DATA / "myoshirt_bench_short.toml")
+    done = subprocess.run(
+        [sys.executable, "-m", "console.cli", "run", bench, "--out", str(tmp_path / out)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.startswith(f"error: --out {tmp_path / out}: ")
+    assert message in done.stderr and "Traceback" not in done.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
