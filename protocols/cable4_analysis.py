@@ -32,12 +32,14 @@ is the scheduler's, not the solver's (benchmarks/loop_speed.py measures the solv
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from protocols import metrics as mx
+from protocols.analysis import check_variant
 from protocols.report_util import figure, markdown_table, report_header, save
 from protocols.schema import Condition, protocol_error
 from protocols.schema import Protocol as ProtocolFile
@@ -52,7 +54,7 @@ from sim.devices.cable4 import (
     TENSION_SIGNALS,
     Cable4,
 )
-from sim.devices.cable4_exercise import SEGMENT_LABELS, ExerciseWindow
+from sim.devices.cable4_exercise import SEGMENT_LABELS, ExerciseWindow, plan_exercise
 
 LOG_HZ = 200.0
 NOISE_FILTER_HZ = 10.0
@@ -121,42 +123,62 @@ class Cable4Analysis:
         self._plans: dict[str, tuple[list[str], dict[str, str]]] = {}
 
     def validate(self, protocol: ProtocolFile) -> None:
-        """Refuse, before anything runs, a segment name the paper lacks or one named twice.
+        """Refuse, before anything runs, what the file gets wrong about the exercise: a variant
+        (the cable exoskeleton has none), a participant id that is a segment's, a segment name
+        the paper lacks or one named twice, and a value of the exercise the device refuses
+        whatever the pose (``repetitions``, ``stroke_s``, ``joint_signs``, an unknown key).
 
         The segments are screened one by one against Table II and the workspace when a
         condition's device is built, and a segment the device refuses there is reported as
-        not played; a misspelt name ("q5", "Q1") must not pass as such a refusal. A segment
-        named twice would give two rows of one id, of which only one could be kept.
+        not played; a misspelt name ("q5", "Q1") or a bad value of the exercise must not pass
+        as such a refusal, of every segment at once. A segment named twice would give two rows
+        of one id, of which only one could be kept.
 
         Raises:
             ProtocolError: naming the file, line and field, e.g. ``tests[0].exercise.segments``.
         """
-        for condition in protocol.conditions:
-            exercise = dict(condition.exercise)
-            key = "segment" if "segment" in exercise else "segments"
-            if key not in exercise:
-                continue
-            where = ("tests", condition.test_index, "exercise", key)
-            names = exercise[key] if key == "segments" else [exercise[key]]
-            if not isinstance(names, list) or not names:
+        check_variant(protocol, ())
+        for j, participant in enumerate(protocol.participants):
+            if participant.id in SEGMENT_LABELS:
                 raise protocol_error(
-                    protocol, where, f"expected a non-empty list from {list(SEGMENT_LABELS)}"
+                    protocol,
+                    ("participants", j, "id"),
+                    f"expected a participant id other than the segments' {list(SEGMENT_LABELS)} "
+                    f"(a segment's results row is '<condition id>/<segment>'), "
+                    f"got {participant.id!r}",
                 )
-            for name in names:
-                if name not in SEGMENT_LABELS:
-                    raise protocol_error(
-                        protocol,
-                        where,
-                        f"expected segments from {list(SEGMENT_LABELS)}, got {name!r}",
-                    )
-            repeated = sorted({n for n in names if names.count(n) > 1})
-            if repeated:
+        for condition in protocol.conditions:
+            self._check_segments(protocol, condition)
+            _check_exercise_form(protocol, condition)
+
+    @staticmethod
+    def _check_segments(protocol: ProtocolFile, condition: Condition) -> None:
+        """Refuse a segment name the paper lacks, or one named twice, at the segments' line."""
+        exercise = dict(condition.exercise)
+        key = "segment" if "segment" in exercise else "segments"
+        if key not in exercise:
+            return
+        where = ("tests", condition.test_index, "exercise", key)
+        names = exercise[key] if key == "segments" else [exercise[key]]
+        if not isinstance(names, list) or not names:
+            raise protocol_error(
+                protocol, where, f"expected a non-empty list from {list(SEGMENT_LABELS)}"
+            )
+        for name in names:
+            if name not in SEGMENT_LABELS:
                 raise protocol_error(
                     protocol,
                     where,
-                    f"expected each segment once, got {', '.join(map(repr, repeated))} more "
-                    "than once (use repetitions to play a segment again)",
+                    f"expected segments from {list(SEGMENT_LABELS)}, got {name!r}",
                 )
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        if repeated:
+            raise protocol_error(
+                protocol,
+                where,
+                f"expected each segment once, got {', '.join(map(repr, repeated))} more "
+                "than once (use repetitions to play a segment again)",
+            )
 
     def build_device(self, protocol: ProtocolFile, condition: Condition) -> Cable4:
         patient = condition.participant.profile if condition.participant else None
@@ -458,6 +480,31 @@ class Cable4Analysis:
             f"![Fig. 7-like tensions]({safe}_fig7_tensions.png)",
             "",
         ]
+
+
+def _check_exercise_form(protocol: ProtocolFile, condition: Condition) -> None:
+    """Refuse what the device refuses in the form of ``condition``'s exercise, at its field.
+
+    ``plan_exercise`` checks the request (its keys, counts, stroke time, joint signs) without
+    the workspace, the same way for every segment: what it refuses, ``_screen`` would find in
+    each segment alone and report every segment as not played, the run going on with none.
+
+    Raises:
+        ProtocolError: at ``tests[i].exercise.KEY`` (the key the device names, if the test's
+            exercise has it; else the exercise), with the device's reason.
+    """
+    exercise = dict(condition.exercise)
+    try:
+        plan_exercise(exercise)
+    except DeviceError as exc:
+        where: tuple[str | int, ...] = ("tests", condition.test_index, "exercise")
+        named = re.match(r"exercise\.(\w+)", str(exc))
+        if named and named.group(1) in exercise:
+            where = (*where, named.group(1))
+        reason = (
+            f"refused by the cable4 device in condition {condition.id!r}: select_exercise: {exc}"
+        )
+        raise protocol_error(protocol, where, reason) from None
 
 
 def window_metrics(

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from protocols import metrics as mx
+from protocols.analysis import check_exercise_integers, check_variant
 from protocols.report_util import figure, markdown_table, report_header, safety_trips_section, save
 from protocols.schema import Condition
 from protocols.schema import Protocol as ProtocolFile
@@ -120,8 +121,24 @@ _LOGGED = (
 )
 
 
+PERIODS_RANGE = (1, 100)
+"""The periods a step, sweep or force-sweep exercise may have (the device's range)."""
+
+
 class MyoshirtAnalysis:
     """Protocol hooks of the Myoshirt."""
+
+    def validate(self, protocol: ProtocolFile) -> None:
+        """Refuse, before anything runs, a variant the Myoshirt lacks and a fractional count.
+
+        The device takes ``periods`` as any number within 1..100 and plays its whole part
+        (2.5 as 2), so a count is required to be an integer here, at its own line.
+
+        Raises:
+            ProtocolError: naming the file, line and field, e.g. ``tests[0].exercise.periods``.
+        """
+        check_variant(protocol, Myoshirt.variants)
+        check_exercise_integers(protocol, {"periods": PERIODS_RANGE})
 
     def build_device(self, protocol: ProtocolFile, condition: Condition) -> Myoshirt:
         variant = protocol.variant or "wearable"

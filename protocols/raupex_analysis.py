@@ -55,8 +55,15 @@ from typing import Any
 import numpy as np
 
 from protocols import metrics as mx
+from protocols.analysis import check_exercise_integers, check_variant
 from protocols.report_util import figure, markdown_table, report_header, safety_trips_section, save
-from protocols.schema import Condition, protocol_error
+from protocols.schema import (
+    BY_SPEED_ROW_ID,
+    MAX_PARTICIPANT_REPETITIONS,
+    MEAN_ROW_ID,
+    Condition,
+    protocol_error,
+)
 from protocols.schema import Protocol as ProtocolFile
 from sim.control.raupex_dynamics import (
     CuffGeometry,
@@ -65,7 +72,9 @@ from sim.control.raupex_dynamics import (
     static_cuff_deviation,
 )
 from sim.control.raupex_exercises import (
+    COMPLEXITY_LEVELS,
     DEFAULT_EXERCISE_FILE,
+    SPEED_LEVELS,
     ExerciseFileError,
     load_exercises,
 )
@@ -201,11 +210,21 @@ _AE_SPLIT_KEYS = tuple(
 )
 
 
+_EXERCISE_INTEGERS = {
+    "repetitions": (1, MAX_PARTICIPANT_REPETITIONS),
+    "complexity": (min(COMPLEXITY_LEVELS), max(COMPLEXITY_LEVELS)),
+    "speed": (min(SPEED_LEVELS), max(SPEED_LEVELS)),
+}
+"""A test exercise's counts and levels: whole numbers (``complexity = 2.0`` would name
+``Ex_2.01``, an exercise no library has)."""
+
+
 class RaupexAnalysis:
     """Protocol hooks of RAUPEX."""
 
     def validate(self, protocol: ProtocolFile) -> None:
-        """Refuse, before anything runs, a participant's exercise the device's library lacks.
+        """Refuse, before anything runs, a variant (RAUPEX has none), a count or level that is
+        not an integer, and a participant's exercise the device's library lacks.
 
         Every name in a participant's ``exercises`` must be in the device's exercise library
         (``DEFAULT_EXERCISE_FILE``). Checked here, at the name's own line: the condition's set-up
@@ -215,6 +234,8 @@ class RaupexAnalysis:
         Raises:
             ProtocolError: naming the file, line and field, e.g. ``participants[0].exercises[2]``.
         """
+        check_variant(protocol, ())
+        check_exercise_integers(protocol, _EXERCISE_INTEGERS)
         path = library_file(protocol)
         try:
             library = load_exercises(path)
@@ -360,7 +381,7 @@ class RaupexAnalysis:
             }
             rows.append(
                 {
-                    "id": "active/fsm/by_speed",
+                    "id": f"active/fsm/{BY_SPEED_ROW_ID}",
                     "test": "active",
                     "controller": "fsm",
                     "participant": None,
@@ -372,7 +393,7 @@ class RaupexAnalysis:
             if runs:
                 rows.append(
                     {
-                        "id": f"{test}/{controller}/mean",
+                        "id": f"{test}/{controller}/{MEAN_ROW_ID}",
                         "test": test,
                         "controller": controller,
                         "participant": None,

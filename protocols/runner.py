@@ -24,6 +24,7 @@ parts nor deleted.
 from __future__ import annotations
 
 import concurrent.futures
+import hashlib
 import json
 import multiprocessing
 import os
@@ -100,7 +101,15 @@ class _Collector:
 
 
 def _safe_name(condition_id: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", condition_id)
+    """The file name of a condition's part: its id with "/" as "_" (``ramp/IF`` ->
+    ``ramp_IF``), and where the id holds other characters no file name should (a participant
+    "P 1"), those as "_" too and a short digest of the id after it, so that "P 1" and "P_1"
+    do not write one file."""
+    name = condition_id.replace("/", "_")
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
+    if safe == name:
+        return name
+    return f"{safe}-{hashlib.sha256(condition_id.encode()).hexdigest()[:8]}"
 
 
 def run_condition(protocol: Protocol, condition: Condition, parts_dir: Path) -> ConditionResult:

@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from sim.patient import PatientError, PatientProfile
-from sim.toml_location import line_of
+from sim.toml_location import line_of, syntax_error_at, undecodable_at
 
 DEVICE_TESTS = {
     "myoshirt": ("step", "ramp", "sine", "tracking"),
@@ -203,15 +203,34 @@ class _Checker:
 def load_protocol(path: str | Path) -> Protocol:
     """Parse and check a protocol file; ProtocolError says what is wrong and where."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ProtocolError(f"{path}: cannot read: {exc.strerror}") from None
+    text = _read_text(path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ProtocolError(f"{path}: not valid TOML: {exc}") from None
+        line, message = syntax_error_at(exc, text)
+        at = f"{path}:{line}" if line else str(path)
+        raise ProtocolError(f"{at}: not valid TOML: {message}") from None
     return parse_protocol(data, path, text)
+
+
+def _read_text(path: Path) -> str:
+    """The file's text, decoded as UTF-8 (TOML's encoding); ProtocolError if it cannot be.
+
+    A byte-order mark at the start, which some editors write, is dropped: tomllib would refuse
+    it as an invalid statement on line 1, where nothing visible is wrong.
+    """
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ProtocolError(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:  # a ValueError, not an OSError
+        line, column = undecodable_at(data, exc)
+        raise ProtocolError(
+            f"{path}: cannot read as UTF-8 text: line {line}, column {column}: byte "
+            f"0x{data[exc.start]:02x} is not UTF-8 there ({exc.reason}); save the file as UTF-8"
+        ) from None
 
 
 def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Protocol:
@@ -225,11 +244,18 @@ def parse_protocol(data: Mapping[str, Any], path: Path, text: str = "") -> Proto
         {"name", "device", "variant", "seed", "description", "exercise_library"},
     )
     name = c.get(head, ("protocol",), "name", str, "a name")
+    if not name.strip():
+        # The name heads the report and results.json: a blank one names nothing.
+        raise c.fail(("protocol", "name"), "a name (text that is not blank)", name)
     device = c.get(head, ("protocol",), "device", str, f"one of {sorted(DEVICE_CONTROLLERS)}")
     if device not in DEVICE_CONTROLLERS:
         raise c.fail(("protocol", "device"), f"one of {sorted(DEVICE_CONTROLLERS)}", device)
     variant = c.get(head, ("protocol",), "variant", str, "a device variant name", None)
-    seed = c.get(head, ("protocol",), "seed", int, "an integer seed", 0)
+    seed = c.get(head, ("protocol",), "seed", int, "an integer seed >= 0", 0)
+    if seed < 0:
+        # Every condition's random generators are seeded from it (numpy's SeedSequence
+        # takes no negative seed); refused here, at its line, not by the first condition.
+        raise c.fail(("protocol", "seed"), "an integer seed >= 0", seed)
     description = c.get(head, ("protocol",), "description", str, "text", "")
     library = c.get(head, ("protocol",), "exercise_library", str, "a file path", None)
     if library is not None and device not in EXERCISE_LIBRARY_DEVICES:
@@ -346,6 +372,50 @@ PARTICIPANT_EXERCISES_DEVICES = ("raupex",)
 would be ignored."""
 
 
+MAX_PARTICIPANT_REPETITIONS = 100
+"""The most repetitions a participant's exercises take (RAUPEX's exercises, 1..100)."""
+_REPETITIONS_EXPECTED = f"an integer within 1..{MAX_PARTICIPANT_REPETITIONS}"
+MAX_ID_CHARACTERS = 64
+"""A participant id's longest length: it is also their profile's pseudonym (1..64 characters)."""
+MEAN_ROW_ID = "mean"
+BY_SPEED_ROW_ID = "by_speed"
+RESERVED_PARTICIPANT_IDS = (MEAN_ROW_ID, BY_SPEED_ROW_ID)
+"""The last parts of the ids of results rows over several conditions (RAUPEX's
+``active/fsm/mean``, ``passive/impedance/mean``, ``active/fsm/by_speed``): a participant of such
+an id would give a condition the id of one of those rows. Refused on every device, so that a
+file keeps its ids whichever analysis reads it."""
+
+
+def _participant_id(c: _Checker, raw: Mapping[str, Any], where: tuple[str | int, ...]) -> str:
+    """A participant's ``id``: the last part of their conditions' ids (``tracking/DF/P1``).
+
+    It names the participant's rows in results.json and their recording topics, so it must be
+    text of 1..64 characters, not blank, without "/" (which separates an id's parts) and none
+    of ``RESERVED_PARTICIPANT_IDS``.
+    """
+    pid: str = c.get(raw, where, "id", str, "a participant id")
+    expected = f"a participant id (text of 1..{MAX_ID_CHARACTERS} characters, not blank)"
+    at = (*where, "id")
+    if not pid.strip() or len(pid) > MAX_ID_CHARACTERS:
+        raise c.fail(at, expected, pid)
+    if "/" in pid:
+        raise c.fail(
+            at,
+            "a participant id without '/' (it separates the parts of a condition id, "
+            "test/controller/participant)",
+            pid,
+        )
+    if pid in RESERVED_PARTICIPANT_IDS:
+        raise c.fail(
+            at,
+            f"a participant id other than {' and '.join(map(repr, RESERVED_PARTICIPANT_IDS))} "
+            f"(the last parts of the ids of results rows over all participants, e.g. "
+            f"'active/fsm/{MEAN_ROW_ID}')",
+            pid,
+        )
+    return pid
+
+
 def _participant(c: _Checker, raw: Any, i: int, device: str) -> Participant:
     """The ``i``-th ``[[participants]]`` table: its keys, id, repetitions, exercises, profile."""
     where: tuple[str | int, ...] = ("participants", i)
@@ -364,10 +434,10 @@ def _participant(c: _Checker, raw: Any, i: int, device: str) -> Participant:
             f"a participant's own count is read on {', '.join(PARTICIPANT_EXERCISES_DEVICES)})",
         )
     c.allowed(raw, where, _PARTICIPANT_KEYS | {f.name for f in fields(PatientProfile)})
-    pid = c.get(raw, where, "id", str, "a participant id")
-    repetitions = c.get(raw, where, "repetitions", int, "an integer >= 1", 1)
-    if repetitions < 1:
-        raise c.fail((*where, "repetitions"), "an integer >= 1", repetitions)
+    pid = _participant_id(c, raw, where)
+    repetitions = c.get(raw, where, "repetitions", int, _REPETITIONS_EXPECTED, 1)
+    if not 1 <= repetitions <= MAX_PARTICIPANT_REPETITIONS:
+        raise c.fail((*where, "repetitions"), _REPETITIONS_EXPECTED, repetitions)
     exercises = c.get(raw, where, "exercises", list, "a list of exercise names", [])
     for k, exercise in enumerate(exercises):
         if not isinstance(exercise, str):

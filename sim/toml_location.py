@@ -8,11 +8,16 @@ header of the nearest table on the path that is, so a message points at the tabl
 The finder reads headers (``[table]``, ``[[array.of.tables]]``) and ``key = value`` lines, the
 forms the project's data files use; it does not parse TOML (the file has been parsed already).
 Quoted and dotted keys are not looked up; such a field is reported at its table.
+
+Errors found before there is a key path have a place too: :func:`syntax_error_at` gives the
+line of a ``tomllib`` syntax error, :func:`undecodable_at` the line and column of a byte that is
+not UTF-8, so that every message about a file can start ``FILE:LINE:``.
 """
 
 from __future__ import annotations
 
 import re
+import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -111,3 +116,47 @@ def line_of(text: str, path: KeyPath) -> int | None:
             break
         found, table = sub.header, sub
     return None if found is None else found + 1
+
+
+_TOML_POSITION = re.compile(r"\s*\(at line (\d+), column (\d+)\)$")
+"""Where tomllib (Python 3.11) puts a syntax error's position: at the end of its message only."""
+_TOML_AT_END = re.compile(r"\s*\(at end of document\)$")
+_TOML_HINTS = {
+    "Cannot overwrite a value": "a key (or the first part of a dotted key) given a value twice",
+}
+"""What tomllib's terser messages mean, added after them."""
+
+
+def syntax_error_at(err: tomllib.TOMLDecodeError, text: str) -> tuple[int | None, str]:
+    """The line (1-based) of a TOML syntax error and its message without the line.
+
+    tomllib ends its message with "(at line L, column C)"; the line is taken out (a caller puts
+    it first, ``FILE:L:``, where editors look for it) and the column kept: ``Invalid value
+    (column 8)``. "(at end of document)" is the last line, and the message says so; a duplicated
+    key's terse "Cannot overwrite a value" says what it means. The line is None only for a
+    message of another form (kept whole).
+    """
+    message = str(err)
+    match = _TOML_POSITION.search(message)
+    if match:
+        line: int | None = int(match.group(1))
+        what, where = message[: match.start()], f" (column {match.group(2)})"
+    elif match := _TOML_AT_END.search(message):
+        line = max(1, len(text.splitlines()))
+        what, where = message[: match.start()], " (at end of file)"
+    else:
+        return None, message
+    hint = _TOML_HINTS.get(what)
+    return line, what + where + (f": {hint}" if hint else "")
+
+
+def undecodable_at(data: bytes, err: UnicodeDecodeError) -> tuple[int, int]:
+    """The line and column (1-based, in characters) of the first byte ``err`` could not decode.
+
+    ``err.start`` is a byte offset into ``data``; the column counts the characters before it on
+    its line (any earlier bad byte of that line as one character).
+    """
+    before = data[: err.start]
+    line_start = before.rfind(b"\n") + 1
+    column = len(before[line_start:].decode("utf-8", errors="replace")) + 1
+    return before.count(b"\n") + 1, column
