@@ -245,6 +245,9 @@ def test_a_misspelled_exercise_field_is_refused_not_ignored() -> None:
     assert "'periods'" in (result.error or ""), "the valid fields are listed"
     sine = {"kind": "sine", "frequency_hz": 0.5, "amplitude_deg": 20.0, "offset_deg": 40.0}
     assert engine.submit({"op": "select_exercise", "exercise": {**sine, "lead_in_s": 1.0}}).ok
+    # A count is a whole number: 2.5 periods used to play 2 without a word.
+    halves = engine.submit({"op": "select_exercise", "exercise": {**sweep, "periods": 2.5}})
+    assert halves.error == "exercise.periods must be an integer within 1..100, got 2.5"
 
 
 def test_a_refusal_can_be_asked_for_without_sending_the_command() -> None:

@@ -356,6 +356,14 @@ def test_parser_reports_syntax_error_with_line(tmp_path):
     assert "line 2" in str(err.value)
 
 
+def test_a_library_saved_with_a_byte_order_mark_loads(tmp_path):
+    """Some editors start a UTF-8 file with a byte-order mark; it was refused as a TOML
+    syntax error on line 1, where nothing visible is wrong."""
+    p = tmp_path / "bom.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + DEFAULT_EXERCISE_FILE.read_bytes())
+    assert load_exercises(p).names == load_exercises(DEFAULT_EXERCISE_FILE).names
+
+
 def test_parser_names_file_exercise_field_and_expectation(tmp_path):
     text = DEFAULT_EXERCISE_FILE.read_text(encoding="utf-8")
     # Complexity 2, state 3 ("forearm_up", elbow 90) -> out of range.

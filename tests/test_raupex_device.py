@@ -154,6 +154,7 @@ def test_random_intention_is_seeded_and_stays_in_range() -> None:
     [
         ({"name": "Ex_99"}, "exercise.name"),
         ({"complexity": 6, "speed": 1}, "exercise.complexity"),
+        ({"complexity": 2.0, "speed": 1}, "exercise.complexity"),  # equal to 2, names no Ex
         ({"complexity": 2, "speed": 0}, "exercise.speed"),
         ({"sequence": []}, "exercise.sequence"),
         ({"sequence": ["Ex_11", "Ex_70"]}, "exercise.sequence"),

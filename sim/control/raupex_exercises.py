@@ -576,7 +576,8 @@ def load_exercises(path: str | Path) -> ExerciseLibrary:
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        # utf-8-sig: a byte-order mark some editors write is no TOML error on line 1.
+        text = p.read_text(encoding="utf-8-sig")
     except OSError as err:
         raise ExerciseFileError(f"{p}: cannot read exercise file: {err}") from err
     except UnicodeDecodeError as err:  # a ValueError, not an OSError

@@ -306,6 +306,12 @@ class Myoshirt(Device):
                     )
             return tuple(float(f) for f in values)
 
+        periods_value = ex.get("periods", 5)
+        if isinstance(periods_value, bool) or not isinstance(periods_value, int):
+            # A count: 2.5 periods used to play 2 without a word.
+            raise DeviceError(
+                f"exercise.periods must be an integer within 1..100, got {periods_value!r}"
+            )
         periods = int(number("periods", 5, 1, 100))
         if kind == "step":
             return StepProfile(periods=periods if "periods" in ex else 10)

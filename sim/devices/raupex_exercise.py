@@ -283,7 +283,8 @@ def exercise_sequence(
     else:
         for key, levels in (("complexity", COMPLEXITY_LEVELS), ("speed", SPEED_LEVELS)):
             value = ex.get(key)
-            if isinstance(value, bool) or value not in levels:
+            # 2.0 equals the level 2 but names no exercise (Ex_2.02): levels are integers.
+            if isinstance(value, bool) or not isinstance(value, int) or value not in levels:
                 raise DeviceError(f"exercise.{key} must be one of {list(levels)}, got {value!r}")
         names = [f"Ex_{ex['complexity']}{ex['speed']}"]
     out = []
