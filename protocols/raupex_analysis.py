@@ -1032,6 +1032,16 @@ def _torque_share_section(results: list[Any]) -> list[str]:
     ]
 
 
+def _shown_path(path: Path) -> str:
+    """``path`` as the report names it: relative to the repository for the shipped library,
+    as given otherwise (a lab's own file)."""
+    root = DEFAULT_EXERCISE_FILE.parents[2]
+    try:
+        return str(path.resolve().relative_to(root))
+    except ValueError:
+        return str(path)
+
+
 def _speed_levels_text(library_path: Path) -> str:
     """What the set-point ramp lets each speed level reach on the exercise library played."""
     library = load_exercises(library_path)
@@ -1051,7 +1061,7 @@ def _speed_levels_text(library_path: Path) -> str:
     fastest = max(top, key=lambda e: max(e.move_peak_speeds_rad_s()))
     return (
         f"- **Speed levels**: the set point ramps with an acceleration limit "
-        f"({math.degrees(accel):.0f} deg/s^2, assets/raupex/exercises.toml), so a move reaches its "
+        f"({math.degrees(accel):.0f} deg/s^2, {_shown_path(library_path)}), so a move reaches its "
         f"level's speed only if it is at least speed^2 / acceleration long: {', '.join(needed)}. "
         f"Of the library's {n_moves} moves {', '.join(reached)}; the top level peaks at "
         f"{min(means):.0f}-{max(means):.0f} deg/s on average over a sequence and at "

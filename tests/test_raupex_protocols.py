@@ -415,6 +415,16 @@ def test_a_protocol_plays_the_labs_own_exercise_library(tmp_path: Path) -> None:
     assert (75.0, 110.0) in [tuple(round(v, 6) for v in t) for t in targets]
 
 
+def test_the_report_names_the_library_whose_acceleration_limit_it_quotes(tmp_path: Path) -> None:
+    """The speed-levels line quoted a lab's acceleration limit as the shipped file's."""
+    from protocols.raupex_analysis import _speed_levels_text
+
+    ours = tmp_path / "ours.toml"
+    ours.write_text(DEFAULT_EXERCISE_FILE.read_text(encoding="utf-8"))
+    assert f"deg/s^2, {ours})" in _speed_levels_text(ours)
+    assert "deg/s^2, assets/raupex/exercises.toml)" in _speed_levels_text(DEFAULT_EXERCISE_FILE)
+
+
 @pytest.mark.parametrize(
     ("library", "fragment"),
     [
