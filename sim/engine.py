@@ -285,6 +285,9 @@ class Engine:
                 raise CommandError(
                     f"set_mode: mode must be one of {list(device.modes)}, got {args['mode']!r}"
                 )
+            refusal = device.mode_refusal(args["mode"]) if self.run_state != "idle" else None
+            if refusal is not None:
+                raise CommandError(f"mode change refused: {refusal}")
         elif op == "set_params":
             device.params.validate(args["params"])
         elif op == "select_exercise":

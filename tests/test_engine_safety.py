@@ -455,6 +455,32 @@ def test_a_start_certain_to_trip_the_tendon_limit_is_refused_with_its_numbers(
     assert engine.tick().run_state == "running"
 
 
+def test_a_mode_change_certain_to_trip_the_tendon_limit_is_refused_too() -> None:
+    """Running unpowered the tendon carries nothing, so a 50 N limit is taken; switching to a
+    force controller then tripped at once (50.1 N beyond 50 N). The change is refused with the
+    numbers Start gives, and the session runs on unpowered."""
+    engine = Engine(Myoshirt(mode="unpowered"), seed=1)
+    assert engine.submit({"op": "start"}).ok
+    engine.run(0.5)
+    assert engine.submit({"op": "set_params", "params": {"tendon_force_limit_n": 50.0}}).ok
+    engine.run(0.1)
+    refused = engine.submit({"op": "set_mode", "mode": "IF"})
+    assert refused.error == (
+        "mode change refused: the tendon force limit (50 N) is below the 101 N the reference "
+        "asks for at 69 deg of elevation; raise the limit or lower the support"
+    )
+    engine.run(0.5)
+    snap = engine.last_snapshot
+    assert snap is not None and snap.safety.ok
+    assert snap.mode == "unpowered" and snap.run_state == "running"
+    assert engine.submit({"op": "pause"}).ok
+    engine.tick()
+    assert not engine.submit({"op": "set_mode", "mode": "DF"}).ok, "nor into a resume"
+    assert engine.submit({"op": "stop"}).ok
+    engine.tick()
+    assert engine.submit({"op": "set_mode", "mode": "DF"}).ok, "idle, Start checks"
+
+
 def test_deadline_miss_trips() -> None:
     engine, _ = _running_engine(seconds=0.1)
     snap = engine.tick(late_s=0.05)

@@ -87,6 +87,12 @@ class Device(ABC):
         The engine refuses Start (from idle or a pause) with this reason."""
         return None
 
+    def mode_refusal(self, mode: str) -> str | None:
+        """Why ``mode`` cannot take over the session running or paused now (a safety limit it
+        is certain to trip, as ``start_refusal`` finds for a start); None if it can. The
+        engine refuses such a ``set_mode`` with this reason; idle, Start checks."""
+        return None
+
     def activate(self) -> None:
         """Called on start: controllers begin from the present measurement."""
 

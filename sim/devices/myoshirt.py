@@ -420,7 +420,12 @@ class Myoshirt(Device):
         there, so it is refused before anything moves. The measured force also carries the
         controller's overshoot, so a limit just above the reference's peak can still trip.
         """
-        if self.mode not in self._controllers:
+        return self.mode_refusal(self.mode)
+
+    def mode_refusal(self, mode: str) -> str | None:
+        """The same limit check for ``mode`` taking over a running or paused session (from
+        ``unpowered``, whose reference asks for no force, into a force controller)."""
+        if mode not in self._controllers:
             return None
         targets = self.params.targets()
         limit = targets["tendon_force_limit_n"]
