@@ -245,6 +245,33 @@ def test_the_3d_view_lies_between_the_plots_and_the_controls(operator):
     assert view["width"] >= 0.3 * VIEWPORT["width"]
 
 
+def test_the_emergency_stop_stays_in_sight_when_the_panel_is_scrolled(operator):
+    """A therapist tuning the parameters at the bottom of the control panel scrolled the
+    emergency stop out of the window. It stays at the panel's top, uncovered, however far the
+    panel is scrolled."""
+    page, _ = operator
+    estop = page.get_by_role("button", name="EMERGENCY STOP")
+    scroll_panel = """(to) => {
+        const b = [...document.querySelectorAll('button')]
+            .find(x => x.innerText.includes('EMERGENCY STOP'));
+        const view = b.closest('.mantine-ScrollArea-viewport');
+        view.scrollTop = to === 'bottom' ? view.scrollHeight : 0;
+        return view.scrollHeight - view.clientHeight;
+    }"""
+    assert page.evaluate(scroll_panel, "bottom") > 200, "the panel is taller than the window"
+    try:
+        expect(estop).to_be_in_viewport(ratio=1.0)
+        box = estop.bounding_box()
+        assert box is not None
+        on_top = page.evaluate(
+            "([x, y]) => document.elementFromPoint(x, y).closest('button').innerText",
+            [box["x"] + box["width"] / 2, box["y"] + box["height"] / 2],
+        )
+        assert "EMERGENCY STOP" in on_top, "nothing scrolls over it"
+    finally:
+        page.evaluate(scroll_panel, "top")
+
+
 def test_choose_patient_from_a_preset(operator, services):
     page, panel = operator
     page.get_by_role("tab", name="Patient").click()

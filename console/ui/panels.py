@@ -113,9 +113,17 @@ text the box drops (``abc``) would leave it empty with no word. The console's ow
 
 ESTOP_STYLE = (
     "<style>[id='{id}'] {{ height: 4.5rem !important; font-size: 1.4rem !important; "
-    "font-weight: 800 !important; letter-spacing: 0.05em; }}</style>"
+    "font-weight: 800 !important; letter-spacing: 0.05em; }} "
+    ".mantine-ScrollArea-content div:has([id='{id}']):not(:has(> [id='{id}'])) "
+    "{{ overflow: clip !important; }} "
+    "div:has(> [id='{id}']) {{ position: sticky; top: 0; z-index: 5; "
+    "background: var(--mantine-color-body); }}</style>"
 )
-"""The emergency stop is the largest control on the page (viser has no button sizes)."""
+"""The emergency stop is the largest control on the page (viser has no button sizes), and it
+stays at the top of the panel however far the panel is scrolled: a therapist tuning the
+parameters at its bottom scrolled it out of sight. It sticks to the panel's scrolling view;
+``overflow: clip`` on the panel's inner boxes (viser gives one ``hidden``) keeps them from
+being the box it would stick to, without letting their contents out."""
 
 
 def slider_step(spec: ParamSpec) -> float:
