@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 
 from console.pipe import discard_stdout
-from console.stopping import StopRequest
+from console.stopping import unless_interrupted
 
 # Modules that provide subcommands, in help order.
 _SUBCOMMAND_MODULES = (
@@ -42,17 +42,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    # While the subcommands' libraries load (about a second) a SIGINT is only noted: raised
-    # inside an import it can surface as another error (Python wraps it in a RuntimeError in
-    # a class's __set_name__), and a process started with SIGINT ignored (a script's
-    # background job) ignored it until a subcommand set its own handler. Nothing has started
-    # yet, so there is nothing to close.
-    with StopRequest((signal.SIGINT,)) as loading:
-        try:
-            parser = build_parser()
-        except KeyboardInterrupt:
-            loading.set()
-    if loading.is_set():
+    # The subcommands' libraries load for about a second; a SIGINT meanwhile ends the command
+    # before anything starts, however the process was started.
+    parser = unless_interrupted(build_parser)
+    if parser is None:
         print("interrupted", file=sys.stderr)
         return 128 + signal.SIGINT
     # From here Ctrl-C raises KeyboardInterrupt whatever the parent set (every subcommand

@@ -7,10 +7,11 @@ import os
 import signal
 import sys
 import traceback
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
-from console.stopping import StopRequest
+from console.stopping import unless_interrupted
 from protocols.schema import ProtocolError
 
 if TYPE_CHECKING:
@@ -65,19 +66,13 @@ def _run(args: argparse.Namespace) -> int:
     if args.jobs < 1:
         print(f"error: --jobs must be 1 or more, got {args.jobs}", file=sys.stderr)
         return 2
-    # The runner's libraries take most of a second to load; a SIGINT meanwhile is noted and
-    # ends the command before anything starts (raised inside an import it could surface as
-    # another error).
-    with StopRequest((signal.SIGINT,)) as loading:
-        try:
-            from tqdm import tqdm
-
-            from protocols.runner import ConditionError, run_protocol
-        except KeyboardInterrupt:
-            loading.set()
-    if loading.is_set():
+    # The runner's libraries take most of a second to load; a SIGINT meanwhile ends the
+    # command before anything starts.
+    loaded = unless_interrupted(_load_runner)
+    if loaded is None:
         print("interrupted", file=sys.stderr)
         return 128 + signal.SIGINT
+    tqdm, ConditionError, run_protocol = loaded
 
     out = args.out or Path("runs") / args.protocol.stem
     unusable = _unusable_output_folder(out)
@@ -104,6 +99,8 @@ def _run(args: argparse.Namespace) -> int:
         _report_failure(exc, args.debug)
         return 1
     except OSError as exc:
+        if isinstance(exc, BrokenPipeError):
+            raise  # the reader of the output has gone: the command line's own handling
         # The disk, not the protocol: full, or the folder taken away while the run wrote.
         bar.close()
         print(f"error: cannot write the run's output in {out}: {exc}", file=sys.stderr)
@@ -122,6 +119,16 @@ def _run(args: argparse.Namespace) -> int:
     print(f"report:  {out / 'report.md'}")
     print(f"recording: {out / 'recording.mcap'}")
     return 0
+
+
+def _load_runner() -> tuple[Any, type[ConditionError], Callable[..., dict[str, Any]]]:
+    """The progress bar and the runner (imported here: numpy, MuJoCo and scipy take most of
+    a second, which the other subcommands need not wait for)."""
+    from tqdm import tqdm
+
+    from protocols.runner import ConditionError, run_protocol
+
+    return tqdm, ConditionError, run_protocol
 
 
 def _unusable_output_folder(out: Path) -> str | None:

@@ -14,9 +14,11 @@ from __future__ import annotations
 import signal
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from types import FrameType
-from typing import Any
+from typing import Any, TypeVar
+
+T = TypeVar("T")
 
 POLL_S = 0.05
 """How often ``StopRequest.wait`` looks at the flag [s]: the delay a stop request may wait."""
@@ -69,3 +71,19 @@ class StopRequest:
                 break
             time.sleep(min(POLL_S, remaining))
         return self._requested
+
+
+def unless_interrupted(load: Callable[[], T]) -> T | None:
+    """``load()`` with SIGINT only noted while it runs; None if a SIGINT came meanwhile.
+
+    For a command's imports (a second or so): a KeyboardInterrupt raised inside an import can
+    surface as another error (Python wraps it in a RuntimeError in a class's ``__set_name__``),
+    and a process started with SIGINT ignored (a script's background job) would ignore it.
+    Nothing has started then, so the caller just says ``interrupted`` and ends.
+    """
+    with StopRequest((signal.SIGINT,)) as request:
+        try:
+            value = load()
+        except KeyboardInterrupt:
+            return None
+    return None if request.is_set() else value
