@@ -194,25 +194,26 @@ class ClientPanel:
         """Run ``action`` when this browser's person uses ``handle``.
 
         Programmatic changes (``event.client is None``) are ignored. An observer's use, an
-        ``InputError`` (a value refused) and a refused command all notify and call ``revert``.
+        ``InputError`` (a value refused) and a refused command all call ``revert``, then
+        notify: the notice never stands beside the refused value.
         """
 
         def callback(event: viser.GuiEvent) -> None:
             if event.client is None:
                 return
             if operator_only and not self.app.arbiter.is_operator(self.id):
+                if revert is not None:
+                    revert()
                 self.notify(
                     "Observer", "This browser observes. Press 'Take control' first.", "yellow"
                 )
-                if revert is not None:
-                    revert()
                 return
             try:
                 action()
             except InputError as exc:
-                self.notify("Refused", str(exc))
                 if revert is not None:
-                    revert()
+                    revert()  # first, so the notice never stands beside the refused value
+                self.notify("Refused", str(exc))
 
         if isinstance(handle, viser.GuiButtonHandle | viser.GuiButtonGroupHandle):
             handle.on_click(callback)
@@ -533,8 +534,10 @@ class ClientPanel:
                 )
                 self._request_param(name, value)
             except InputError as exc:
-                self.notify("Refused", str(exc))
+                # The box shows the value in force again before the notice says why: a notice
+                # beside the refused text read as if it had been taken.
                 self._sync_param(name)
+                self.notify("Refused", str(exc))
 
     def _sync_param(self, name: str) -> None:
         """Slider and box of ``name`` to the requested value."""
