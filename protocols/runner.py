@@ -30,9 +30,7 @@ import multiprocessing
 import os
 import re
 import shutil
-import signal
 import sys
-import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -368,25 +366,9 @@ def _move_into_place(staging: Path, out: Path) -> None:
     leave the new report beside the old results.
     """
     names = sorted(p.name for p in staging.iterdir() if p.name != "results.json")
-    with _signals_deferred():
+    with worker_processes.stops_ignored():
         for name in [*names, "results.json"]:
             os.replace(staging / name, out / name)
-
-
-@contextmanager
-def _signals_deferred() -> Iterator[None]:
-    """SIGINT and SIGTERM noted and dropped for the block (main thread only; elsewhere signals
-    reach no Python handler of this thread)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    deferred = (signal.SIGINT, signal.SIGTERM)
-    previous = {sig: signal.signal(sig, lambda *_: None) for sig in deferred}
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 @contextmanager

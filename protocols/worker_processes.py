@@ -116,6 +116,22 @@ def _noting(
     return note_then_handle
 
 
+@contextlib.contextmanager
+def stops_ignored() -> Iterator[None]:
+    """SIGINT and SIGTERM ignored for the block, in the main process's main thread (elsewhere
+    no Python handler runs): for the few milliseconds in which a finished run's outputs are
+    moved into place, where a stop would leave half of them moved."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def init_worker(parent_pid: int) -> None:
     """The pool's initializer: signals interrupt a condition so that its recording closes, and
     the worker ends with the run's main process.
